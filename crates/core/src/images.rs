@@ -1,0 +1,111 @@
+//! Minimal owned images: 8-bit RGB colour and depth in metres.
+
+use crate::CoreError;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// An 8-bit sRGB image, row-major, 3 bytes per pixel.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Rgb8Image {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height * 3` bytes.
+    pub data: Vec<u8>,
+}
+
+impl Rgb8Image {
+    /// A black image.
+    pub fn new(width: u32, height: u32) -> Self {
+        Self { width, height, data: vec![0; width as usize * height as usize * 3] }
+    }
+
+    /// The colour at pixel `(i, j)`.
+    pub fn get(&self, i: u32, j: u32) -> [u8; 3] {
+        let k = (j as usize * self.width as usize + i as usize) * 3;
+        [self.data[k], self.data[k + 1], self.data[k + 2]]
+    }
+
+    /// Set the colour at pixel `(i, j)`.
+    pub fn put(&mut self, i: u32, j: u32, rgb: [u8; 3]) {
+        let k = (j as usize * self.width as usize + i as usize) * 3;
+        self.data[k..k + 3].copy_from_slice(&rgb);
+    }
+
+    /// Read a PNG or JPEG file.
+    pub fn read(path: &Path) -> Result<Self, CoreError> {
+        let img = image::open(path)
+            .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?
+            .to_rgb8();
+        Ok(Self { width: img.width(), height: img.height(), data: img.into_raw() })
+    }
+
+    /// Write as PNG (or any format the extension names).
+    pub fn write(&self, path: &Path) -> Result<(), CoreError> {
+        image::save_buffer(path, &self.data, self.width, self.height, image::ExtendedColorType::Rgb8)
+            .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
+    }
+}
+
+/// A depth image in metres along the camera z axis; `0.0` means no measurement.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct DepthImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height` depths in metres, row-major.
+    pub depth_m: Vec<f32>,
+}
+
+impl DepthImage {
+    /// An image with no valid depth anywhere.
+    pub fn new(width: u32, height: u32) -> Self {
+        Self { width, height, depth_m: vec![0.0; width as usize * height as usize] }
+    }
+
+    /// Depth at pixel `(i, j)`, `None` where there is no valid measurement.
+    pub fn get(&self, i: u32, j: u32) -> Option<f32> {
+        let d = self.depth_m[j as usize * self.width as usize + i as usize];
+        (d.is_finite() && d > 0.0).then_some(d)
+    }
+
+    /// Read a 16-bit PNG whose values are `units_per_m` per metre (1000 for millimetres,
+    /// 5000 for TUM). A zero value is "no measurement".
+    pub fn read_png_u16(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
+        let img = image::open(path)
+            .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?;
+        let img = match img {
+            image::DynamicImage::ImageLuma16(g) => g,
+            other => {
+                return Err(CoreError::Image {
+                    path: path.to_owned(),
+                    message: format!(
+                        "expected a 16-bit single-channel depth PNG, found {:?}",
+                        other.color()
+                    ),
+                });
+            }
+        };
+        let (width, height) = img.dimensions();
+        let depth_m = img.into_raw().into_iter().map(|v| v as f32 / units_per_m).collect();
+        Ok(Self { width, height, depth_m })
+    }
+
+    /// Write as a 16-bit PNG with `units_per_m` per metre (values clamped to `0..=65535`).
+    pub fn write_png_u16(&self, path: &Path, units_per_m: f32) -> Result<(), CoreError> {
+        let raw: Vec<u16> = self.to_u16(units_per_m);
+        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(self.width, self.height, raw)
+            .ok_or_else(|| CoreError::Invalid("depth buffer size does not match its dimensions".into()))?;
+        img.save(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
+    }
+
+    /// Quantise to 16-bit units (`units_per_m` per metre), invalid depth as `0`.
+    pub fn to_u16(&self, units_per_m: f32) -> Vec<u16> {
+        self.depth_m
+            .iter()
+            .map(|&d| if d.is_finite() && d > 0.0 { (d * units_per_m).round().clamp(0.0, 65535.0) as u16 } else { 0 })
+            .collect()
+    }
+}

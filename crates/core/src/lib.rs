@@ -1,0 +1,35 @@
+//! # countertop-core: the scene model every stage shares
+//!
+//! countertop turns hand-held RGB-D video into object proposals and detections. Every stage
+//! (pose source, fusion, plane detector, clusterer, proposal generator, classifier) reads and
+//! writes the types of this crate, so a component can be swapped without touching the others.
+//!
+//! Conventions, fixed once here and used everywhere:
+//!
+//! * **Units.** Lengths are metres (`_m` suffix where a name could be ambiguous), angles radians.
+//! * **Camera frame.** x right, y down, z forward (OpenCV / COLMAP, "RDF").
+//! * **World frame.** Whatever the pose source defines; the built-in benchmark uses z up.
+//! * **Poses.** [`Pose`] is `world_from_camera`: it maps a point in the camera frame to the
+//!   world frame, `point_in_world = world_from_camera * point_in_camera`.
+//! * **Pixels.** See [`Box2`]: continuous image coordinates with `(0, 0)` at the top-left corner
+//!   of the top-left pixel; pixel `(i, j)` covers `[i, i+1) x [j, j+1)`.
+//! * **Depth.** Metres along the camera z axis; `0.0` (or any non-finite or negative value)
+//!   means "no measurement".
+
+pub mod boxes;
+pub mod camera;
+pub mod classes;
+pub mod cloud;
+pub mod error;
+pub mod frame;
+pub mod images;
+pub mod proposals;
+
+pub use boxes::{Box2, Cuboid};
+pub use camera::{Distortion, Intrinsics, Pose};
+pub use classes::{BIGBIRD_OBJECTS, ClassId, ClassSet, ObjectClass};
+pub use cloud::PointCloud;
+pub use error::CoreError;
+pub use frame::{Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Scene, SparseModel};
+pub use images::{DepthImage, Rgb8Image};
+pub use proposals::{Proposal2d, Proposal3d, ProposalOrigin};

@@ -1,0 +1,111 @@
+//! Dense fusion of registered depth maps.
+
+use countertop_core::{CoreError, DepthImage, Frame, Intrinsics, PointCloud, Pose, Rgb8Image};
+use std::collections::HashMap;
+
+/// Fusion parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct FusionParams {
+    /// Voxel edge, metres: points in one voxel are averaged into one.
+    pub voxel_size_m: f32,
+    /// Depths beyond this are ignored (time-of-flight noise grows with depth), metres.
+    pub max_depth_m: f32,
+    /// Use every `pixel_stride`-th pixel in each direction.
+    pub pixel_stride: u32,
+}
+
+/// Accumulates points into voxels; memory grows with the number of occupied voxels, not with
+/// the number of frames.
+#[derive(Debug, Default)]
+pub struct VoxelGrid {
+    voxel_size_m: f32,
+    cells: HashMap<[i32; 3], Acc>,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Acc {
+    sum: [f64; 3],
+    rgb: [u64; 3],
+    n: u32,
+}
+
+impl VoxelGrid {
+    /// An empty grid.
+    pub fn new(voxel_size_m: f32) -> Self {
+        Self { voxel_size_m, cells: HashMap::new() }
+    }
+
+    /// Add one point with its colour.
+    pub fn add(&mut self, p: [f32; 3], rgb: [u8; 3]) {
+        let key = p.map(|v| (v / self.voxel_size_m).floor() as i32);
+        let a = self.cells.entry(key).or_default();
+        for k in 0..3 {
+            a.sum[k] += p[k] as f64;
+            a.rgb[k] += rgb[k] as u64;
+        }
+        a.n += 1;
+    }
+
+    /// The averaged cloud, in a deterministic order (sorted by voxel).
+    pub fn into_cloud(self) -> PointCloud {
+        let mut cells: Vec<_> = self.cells.into_iter().collect();
+        cells.sort_unstable_by_key(|(k, _)| *k);
+        let n = cells.len();
+        let mut positions = Vec::with_capacity(n);
+        let mut colors = Vec::with_capacity(n);
+        for (_, a) in cells {
+            let f = a.n as f64;
+            positions.push([(a.sum[0] / f) as f32, (a.sum[1] / f) as f32, (a.sum[2] / f) as f32]);
+            colors.push([(a.rgb[0] / a.n as u64) as u8, (a.rgb[1] / a.n as u64) as u8, (a.rgb[2] / a.n as u64) as u8]);
+        }
+        PointCloud { positions_m: positions, colors: Some(colors), normals: None, labels: None }
+    }
+}
+
+/// Back-project a frame's valid depth pixels into `world_from_camera`'s frame (or the camera
+/// frame for the identity), calling `sink` with each point and its colour.
+pub fn for_each_point(
+    color: &Rgb8Image,
+    depth: &DepthImage,
+    intrinsics: &Intrinsics,
+    world_from_camera: &Pose,
+    params: &FusionParams,
+    mut sink: impl FnMut([f32; 3], [u8; 3]),
+) {
+    let stride = params.pixel_stride.max(1);
+    for j in (0..depth.height).step_by(stride as usize) {
+        for i in (0..depth.width).step_by(stride as usize) {
+            let Some(d) = depth.get(i, j) else { continue };
+            if d > params.max_depth_m {
+                continue;
+            }
+            let p = world_from_camera.transform_point(intrinsics.backproject_pixel(i, j, d as f64));
+            sink(p.map(|v| v as f32), color.get(i, j));
+        }
+    }
+}
+
+/// Fuse every frame that has a pose into one cloud in the world frame. Frames without a
+/// pose are skipped and their names returned, so the caller can record a warning.
+pub fn fuse(frames: &[Frame], params: &FusionParams, mut progress: impl FnMut(usize)) -> Result<(PointCloud, Vec<String>), CoreError> {
+    let mut grid = VoxelGrid::new(params.voxel_size_m);
+    let mut skipped = Vec::new();
+    for (f, frame) in frames.iter().enumerate() {
+        let Some(pose) = frame.world_from_camera else {
+            skipped.push(frame.name.clone());
+            continue;
+        };
+        let images = frame.load()?;
+        for_each_point(&images.color, &images.depth, &frame.intrinsics, &pose, params, |p, c| grid.add(p, c));
+        progress(f);
+    }
+    Ok((grid.into_cloud(), skipped))
+}
+
+/// One frame's own cloud, in the camera frame, voxel-averaged.
+pub fn frame_cloud(frame: &Frame, params: &FusionParams) -> Result<PointCloud, CoreError> {
+    let images = frame.load()?;
+    let mut grid = VoxelGrid::new(params.voxel_size_m);
+    for_each_point(&images.color, &images.depth, &frame.intrinsics, &Pose::identity(), params, |p, c| grid.add(p, c));
+    Ok(grid.into_cloud())
+}

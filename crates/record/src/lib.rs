@@ -1,0 +1,378 @@
+//! # countertop-record: everything goes into one Rerun recording
+//!
+//! This crate owns the **entity-path scheme** and the **timelines**; no other crate spells an
+//! entity path. A researcher opening `run.rrd` in the Rerun viewer finds:
+//!
+//! | entity path | what | archetype |
+//! |---|---|---|
+//! | `world` | the world frame, z up | `ViewCoordinates` |
+//! | `world/{scene}/fused` | the fused dense cloud in colour (downsampled) | `Points3D` |
+//! | `world/{scene}/fused_by_class` | the same cloud coloured by ground-truth class | `Points3D` |
+//! | `world/{scene}/gt/{object}` | ground-truth 3D segments | `Points3D` |
+//! | `world/{scene}/planes` | plane inliers, one colour per plane | `Points3D` |
+//! | `world/{scene}/clusters/{setting}` | clusters per removal level and radius | `Points3D` |
+//! | `world/{scene}/proposals3d` | 3D proposal cuboids | `Boxes3D` |
+//! | `world/{scene}/path` | the camera path | `LineStrips3D` |
+//! | `world/{scene}/cameras/{frame}` | a frustum per frame (static) | `Transform3D` + `Pinhole` |
+//! | `world/{scene}/camera` | the current camera (on timeline `frame`) | `Transform3D` + `Pinhole` |
+//! | `world/{scene}/camera/rgb` | its colour image | `Image` |
+//! | `world/{scene}/camera/depth` | its depth image (metres) | `DepthImage` |
+//! | `world/{scene}/camera/gt_boxes` | ground-truth boxes | `Boxes2D` |
+//! | `world/{scene}/camera/proposals` | 2D proposals | `Boxes2D` |
+//! | `plots/{plot}/{series}` | curves (recall vs IoU, losses) | `Scalars` + `SeriesLines` |
+//! | `summary` | the run's `results.md` | `TextDocument` |
+//! | `log` | warnings (unusable frames, ...) | `TextLog` |
+//!
+//! Timelines: `frame` (the frame index within its scene), `iou_percent` (IoU threshold x 100
+//! for recall curves), `step` (training iterations).
+//!
+//! Scene, frame and object names are used as single path parts; [`part`] makes any string
+//! safe for that.
+
+use countertop_core::{Box2, Cuboid, DepthImage, Intrinsics, PointCloud, Pose, Rgb8Image};
+use std::path::Path;
+
+pub mod inspect;
+
+/// Recording errors.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// The recording could not be created or written.
+    #[error("recording {path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+    /// Logging failed.
+    #[error("recording: {0}")]
+    Stream(String),
+}
+
+/// The timelines, one name each.
+pub mod timeline {
+    /// Frame index within a scene.
+    pub const FRAME: &str = "frame";
+    /// IoU threshold in percent (recall curves).
+    pub const IOU_PERCENT: &str = "iou_percent";
+    /// Training step.
+    pub const STEP: &str = "step";
+}
+
+/// The entity-path scheme (see the crate docs for the table).
+pub mod paths {
+    use super::part;
+
+    /// World root.
+    pub const WORLD: &str = "world";
+    /// The run summary.
+    pub const SUMMARY: &str = "summary";
+    /// Warnings.
+    pub const LOG: &str = "log";
+
+    /// `world/{scene}`.
+    pub fn scene(scene: &str) -> String {
+        format!("world/{}", part(scene))
+    }
+    /// Fused cloud in colour.
+    pub fn fused(scene: &str) -> String {
+        format!("{}/fused", self::scene(scene))
+    }
+    /// Fused cloud by class.
+    pub fn fused_by_class(scene: &str) -> String {
+        format!("{}/fused_by_class", self::scene(scene))
+    }
+    /// A ground-truth segment.
+    pub fn gt_segment(scene: &str, object: &str) -> String {
+        format!("{}/gt/{}", self::scene(scene), part(object))
+    }
+    /// Plane inliers.
+    pub fn planes(scene: &str) -> String {
+        format!("{}/planes", self::scene(scene))
+    }
+    /// Clusters of one pipeline setting (e.g. `removed_33_r0.04`).
+    pub fn clusters(scene: &str, setting: &str) -> String {
+        format!("{}/clusters/{}", self::scene(scene), part(setting))
+    }
+    /// 3D proposals.
+    pub fn proposals3d(scene: &str) -> String {
+        format!("{}/proposals3d", self::scene(scene))
+    }
+    /// Camera path.
+    pub fn path(scene: &str) -> String {
+        format!("{}/path", self::scene(scene))
+    }
+    /// Static frustum of one frame.
+    pub fn frustum(scene: &str, frame: &str) -> String {
+        format!("{}/cameras/{}", self::scene(scene), part(frame))
+    }
+    /// The moving camera.
+    pub fn camera(scene: &str) -> String {
+        format!("{}/camera", self::scene(scene))
+    }
+    /// The moving camera's colour image.
+    pub fn rgb(scene: &str) -> String {
+        format!("{}/rgb", camera(scene))
+    }
+    /// The moving camera's depth image.
+    pub fn depth(scene: &str) -> String {
+        format!("{}/depth", camera(scene))
+    }
+    /// Ground-truth boxes over the image.
+    pub fn gt_boxes(scene: &str) -> String {
+        format!("{}/gt_boxes", camera(scene))
+    }
+    /// 2D proposals over the image.
+    pub fn proposals2d(scene: &str) -> String {
+        format!("{}/proposals", camera(scene))
+    }
+    /// One series of a plot.
+    pub fn plot(plot: &str, series: &str) -> String {
+        format!("plots/{}/{}", part(plot), part(series))
+    }
+}
+
+/// Make `s` safe as one entity-path part: letters, digits, `_`, `-` and `.` are kept,
+/// anything else becomes `_`.
+pub fn part(s: &str) -> String {
+    let p: String = s
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.') { c } else { '_' })
+        .collect();
+    if p.is_empty() { "_".into() } else { p }
+}
+
+/// A palette of distinct colours (for classes, planes, clusters).
+pub fn palette(i: usize) -> [u8; 3] {
+    const P: [[u8; 3]; 12] = [
+        [230, 25, 75],
+        [60, 180, 75],
+        [255, 225, 25],
+        [0, 130, 200],
+        [245, 130, 48],
+        [145, 30, 180],
+        [70, 240, 240],
+        [240, 50, 230],
+        [210, 245, 60],
+        [250, 190, 212],
+        [0, 128, 128],
+        [170, 110, 40],
+    ];
+    P[i % P.len()]
+}
+
+/// Colours of the paper's first figure.
+pub mod colors {
+    /// Ground truth.
+    pub const GT: [u8; 3] = [40, 90, 255];
+    /// Correct detections / good proposals.
+    pub const CORRECT: [u8; 3] = [40, 220, 60];
+    /// False detections.
+    pub const FALSE: [u8; 3] = [240, 40, 40];
+    /// Proposals without a verdict.
+    pub const PROPOSAL: [u8; 3] = [255, 200, 0];
+}
+
+/// A Rerun recording, written as the run goes.
+pub struct Recorder {
+    rec: rerun::RecordingStream,
+    max_points: usize,
+}
+
+fn stream_err(e: impl std::fmt::Display) -> RecordError {
+    RecordError::Stream(e.to_string())
+}
+
+impl Recorder {
+    /// A recording written to `path` (an `.rrd` file). `recording_id` should be derived from
+    /// the experiment (name and seed) so the same run gives the same id. Clouds are logged
+    /// with at most `max_points` points (uniformly subsampled).
+    pub fn to_file(path: &Path, recording_id: &str, max_points: usize) -> Result<Self, RecordError> {
+        let rec = rerun::RecordingStreamBuilder::new("countertop")
+            .recording_id(recording_id)
+            .default_enabled(true)
+            .save(path)
+            .map_err(|e| RecordError::Io { path: path.display().to_string(), message: e.to_string() })?;
+        let r = Self { rec, max_points };
+        r.init()?;
+        Ok(r)
+    }
+
+    /// A recording kept in memory (tests, or runs with recording off).
+    pub fn memory(recording_id: &str, max_points: usize) -> Result<(Self, rerun::sink::MemorySinkStorage), RecordError> {
+        let (rec, storage) = rerun::RecordingStreamBuilder::new("countertop")
+            .recording_id(recording_id)
+            .default_enabled(true)
+            .memory()
+            .map_err(stream_err)?;
+        let r = Self { rec, max_points };
+        r.init()?;
+        Ok((r, storage))
+    }
+
+    fn init(&self) -> Result<(), RecordError> {
+        self.rec
+            .log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
+            .map_err(stream_err)
+    }
+
+    /// The underlying stream, for logging something this module has no helper for yet
+    /// (add a helper and a path here rather than spelling paths elsewhere).
+    pub fn stream(&self) -> &rerun::RecordingStream {
+        &self.rec
+    }
+
+    /// Set the current frame index (timeline `frame`) for what follows on this thread.
+    pub fn set_frame(&self, index: usize) {
+        self.rec.set_time_sequence(timeline::FRAME, index as i64);
+    }
+
+    /// Clear the timelines: what follows is logged at no particular time.
+    pub fn reset_time(&self) {
+        self.rec.reset_time();
+    }
+
+    fn subsample(&self, n: usize) -> Vec<usize> {
+        if n <= self.max_points || self.max_points == 0 {
+            return (0..n).collect();
+        }
+        let step = n as f64 / self.max_points as f64;
+        (0..self.max_points).map(|k| (k as f64 * step) as usize).collect()
+    }
+
+    /// A cloud in its own colours (grey where it has none), static.
+    pub fn cloud(&self, path: &str, cloud: &PointCloud, radius_m: f32) -> Result<(), RecordError> {
+        let keep = self.subsample(cloud.len());
+        let pos: Vec<[f32; 3]> = keep.iter().map(|&i| cloud.positions_m[i]).collect();
+        let mut pts = rerun::Points3D::new(pos).with_radii([radius_m]);
+        if let Some(c) = &cloud.colors {
+            pts = pts.with_colors(keep.iter().map(|&i| rerun::Color::from_rgb(c[i][0], c[i][1], c[i][2])));
+        }
+        self.rec.log_static(path, &pts).map_err(stream_err)
+    }
+
+    /// Points coloured by a label each (class, plane, cluster); `None` labels are grey.
+    pub fn labelled_points(
+        &self,
+        path: &str,
+        positions_m: &[[f32; 3]],
+        labels: &[Option<u32>],
+        radius_m: f32,
+    ) -> Result<(), RecordError> {
+        let keep = self.subsample(positions_m.len());
+        let pos: Vec<[f32; 3]> = keep.iter().map(|&i| positions_m[i]).collect();
+        let colors = keep.iter().map(|&i| {
+            let c = labels.get(i).copied().flatten().map_or([128, 128, 128], |l| palette(l as usize));
+            rerun::Color::from_rgb(c[0], c[1], c[2])
+        });
+        let class_ids = keep.iter().map(|&i| labels.get(i).copied().flatten().unwrap_or(u32::MAX) as u16);
+        let pts = rerun::Points3D::new(pos).with_radii([radius_m]).with_colors(colors).with_class_ids(class_ids);
+        self.rec.log_static(path, &pts).map_err(stream_err)
+    }
+
+    /// Cuboids with labels, one colour for all, static.
+    pub fn cuboids(&self, path: &str, cuboids: &[Cuboid], labels: &[String], color: [u8; 3]) -> Result<(), RecordError> {
+        let boxes = rerun::Boxes3D::from_mins_and_sizes(
+            cuboids.iter().map(|c| c.min_m),
+            cuboids.iter().map(|c| c.size_m()),
+        )
+        .with_colors([rerun::Color::from_rgb(color[0], color[1], color[2])]);
+        let boxes = if labels.is_empty() { boxes } else { boxes.with_labels(labels.iter().cloned()) };
+        self.rec.log_static(path, &boxes).map_err(stream_err)
+    }
+
+    /// The camera path as a line through the camera centres, static.
+    pub fn camera_path(&self, path: &str, poses: &[Pose]) -> Result<(), RecordError> {
+        let strip: Vec<[f32; 3]> = poses.iter().map(|p| p.center().map(|v| v as f32)).collect();
+        self.rec.log_static(path, &rerun::LineStrips3D::new([strip])).map_err(stream_err)
+    }
+
+    fn pinhole(intrinsics: &Intrinsics) -> rerun::Pinhole {
+        // Rerun's image coordinates put (0, 0) at the top-left pixel's corner, as countertop's
+        // do; the OpenCV principal point is half a pixel off that.
+        rerun::Pinhole::from_focal_length_and_resolution(
+            [intrinsics.fx as f32, intrinsics.fy as f32],
+            [intrinsics.width as f32, intrinsics.height as f32],
+        )
+        .with_principal_point([intrinsics.cx as f32 + 0.5, intrinsics.cy as f32 + 0.5])
+        .with_camera_xyz(rerun::components::ViewCoordinates::RDF)
+    }
+
+    fn transform(pose: &Pose) -> rerun::Transform3D {
+        let q = pose.quaternion_wxyz();
+        rerun::Transform3D::from_translation_rotation(
+            pose.center().map(|v| v as f32),
+            rerun::Quaternion::from_xyzw([q[1] as f32, q[2] as f32, q[3] as f32, q[0] as f32]),
+        )
+    }
+
+    /// A static camera frustum with its pose (`image_plane_m` sets the drawn frustum depth).
+    pub fn frustum(&self, path: &str, intrinsics: &Intrinsics, world_from_camera: &Pose, image_plane_m: f32) -> Result<(), RecordError> {
+        self.rec.log_static(path, &Self::transform(world_from_camera)).map_err(stream_err)?;
+        self.rec
+            .log_static(path, &Self::pinhole(intrinsics).with_image_plane_distance(image_plane_m))
+            .map_err(stream_err)
+    }
+
+    /// The moving camera at the current time.
+    pub fn camera(&self, path: &str, intrinsics: &Intrinsics, world_from_camera: &Pose) -> Result<(), RecordError> {
+        self.rec.log(path, &Self::transform(world_from_camera)).map_err(stream_err)?;
+        self.rec.log(path, &Self::pinhole(intrinsics).with_image_plane_distance(0.3)).map_err(stream_err)
+    }
+
+    /// A colour image at the current time.
+    pub fn rgb(&self, path: &str, image: &Rgb8Image) -> Result<(), RecordError> {
+        self.rec
+            .log(path, &rerun::Image::from_rgb24(image.data.clone(), [image.width, image.height]))
+            .map_err(stream_err)
+    }
+
+    /// A depth image at the current time, logged as 16-bit millimetres.
+    pub fn depth(&self, path: &str, depth: &DepthImage) -> Result<(), RecordError> {
+        let mm = depth.to_u16(1000.0);
+        let bytes: Vec<u8> = mm.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.rec
+            .log(path, &rerun::DepthImage::from_gray16(bytes, [depth.width, depth.height]).with_meter(1000.0))
+            .map_err(stream_err)
+    }
+
+    /// 2D boxes at the current time, one colour, optional labels.
+    pub fn boxes2d(&self, path: &str, boxes: &[Box2], labels: &[String], color: [u8; 3]) -> Result<(), RecordError> {
+        let (mins, sizes): (Vec<_>, Vec<_>) = boxes.iter().map(|b| b.min_and_size()).unzip();
+        let b = rerun::Boxes2D::from_mins_and_sizes(mins, sizes)
+            .with_colors([rerun::Color::from_rgb(color[0], color[1], color[2])]);
+        let b = if labels.is_empty() { b } else { b.with_labels(labels.iter().cloned()) };
+        self.rec.log(path, &b).map_err(stream_err)
+    }
+
+    /// One point of a curve: `value` at `step` on `timeline`.
+    pub fn scalar(&self, path: &str, timeline_name: &'static str, step: i64, value: f64) -> Result<(), RecordError> {
+        self.rec.set_time_sequence(timeline_name, step);
+        let r = self.rec.log(path, &rerun::Scalars::single(value)).map_err(stream_err);
+        self.rec.disable_timeline(timeline_name);
+        r
+    }
+
+    /// Name a curve (shown in the plot's legend).
+    pub fn series_name(&self, path: &str, name: &str) -> Result<(), RecordError> {
+        self.rec.log_static(path, &rerun::SeriesLines::new().with_names([name])).map_err(stream_err)
+    }
+
+    /// A markdown document, static.
+    pub fn markdown(&self, path: &str, markdown: &str) -> Result<(), RecordError> {
+        self.rec.log_static(path, &rerun::TextDocument::from_markdown(markdown)).map_err(stream_err)
+    }
+
+    /// A warning at the current time, under `log`.
+    pub fn warning(&self, text: &str) -> Result<(), RecordError> {
+        self.rec
+            .log(paths::LOG, &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::WARN))
+            .map_err(stream_err)
+    }
+
+    /// Write everything out (call before reading the file).
+    pub fn flush(&self) -> Result<(), RecordError> {
+        self.rec.flush_blocking().map_err(stream_err)
+    }
+}

@@ -1,0 +1,281 @@
+//! The experiment file: sections, defaults, `--set` overrides, validation.
+
+use countertop_synth::Preset;
+use countertop_traits::{ConfigError, check, parse_params};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A whole experiment file. Every section refuses unknown keys.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentFile {
+    /// `[experiment]`: name, description, seed.
+    pub experiment: ExperimentSection,
+    /// `[dataset]`: where the scenes come from.
+    pub dataset: DatasetSection,
+    /// `[poses]`: the pose source (`kind` plus its parameters). Default `kind = "dataset"`.
+    #[serde(default = "default_poses")]
+    pub poses: toml::Value,
+    /// `[fusion]`: how depth maps become the fused cloud.
+    #[serde(default)]
+    pub fusion: FusionSection,
+    /// `[planes]`: the plane detector (`kind` plus parameters).
+    pub planes: toml::Value,
+    /// `[clusterer]`: the clusterer (`kind` plus parameters).
+    pub clusterer: toml::Value,
+    /// `[proposals]`: the proposal generator (`kind` plus parameters).
+    pub proposals: toml::Value,
+    /// `[evaluation]`: how proposals are scored.
+    #[serde(default)]
+    pub evaluation: EvaluationSection,
+    /// `[recording]`: what goes into `run.rrd`.
+    #[serde(default)]
+    pub recording: RecordingSection,
+}
+
+fn default_poses() -> toml::Value {
+    let mut t = toml::Table::new();
+    t.insert("kind".into(), "dataset".into());
+    toml::Value::Table(t)
+}
+
+/// `[experiment]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSection {
+    /// Name: letters, digits, `_` and `-` (it names the run directory).
+    pub name: String,
+    /// One line on what the experiment is for.
+    #[serde(default)]
+    pub description: String,
+    /// Seed of every random choice (dataset generation, sampling in plugins).
+    #[serde(default)]
+    pub seed: u64,
+}
+
+/// `[dataset]`, chosen by `kind`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DatasetSection {
+    /// The built-in benchmark, generated in memory.
+    Builtin {
+        /// `tiny` (tests) or `small` (the demo).
+        preset: Preset,
+        /// Use only the first this many scenes (all when absent).
+        #[serde(default)]
+        max_scenes: Option<u64>,
+        /// Use only the first this many frames of each scene (all when absent).
+        #[serde(default)]
+        max_frames: Option<u64>,
+    },
+}
+
+/// `[fusion]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FusionSection {
+    /// Voxel edge of the fused cloud, metres (> 0).
+    #[serde(default = "d_voxel")]
+    pub voxel_size_m: f64,
+    /// Depths beyond this are not fused, metres (> 0).
+    #[serde(default = "d_max_depth")]
+    pub max_depth_m: f64,
+    /// Use every n-th pixel in each direction (>= 1).
+    #[serde(default = "d_stride")]
+    pub pixel_stride: u64,
+}
+
+fn d_voxel() -> f64 {
+    0.01
+}
+fn d_max_depth() -> f64 {
+    4.0
+}
+fn d_stride() -> u64 {
+    1
+}
+
+impl Default for FusionSection {
+    fn default() -> Self {
+        Self { voxel_size_m: d_voxel(), max_depth_m: d_max_depth(), pixel_stride: d_stride() }
+    }
+}
+
+/// `[evaluation]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvaluationSection {
+    /// Ground-truth boxes of objects less visible than this are not counted (`[0, 1]`).
+    #[serde(default)]
+    pub min_visible_fraction: f64,
+}
+
+impl Default for EvaluationSection {
+    fn default() -> Self {
+        Self { min_visible_fraction: 0.0 }
+    }
+}
+
+/// `[recording]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingSection {
+    /// Clouds are logged with at most this many points (uniform subsample; >= 1).
+    #[serde(default = "d_max_points")]
+    pub max_points: u64,
+    /// Images, depth and boxes are logged for at most this many frames per scene, evenly
+    /// spread (0 logs none).
+    #[serde(default = "d_frames")]
+    pub max_frames_logged: u64,
+}
+
+fn d_max_points() -> u64 {
+    300_000
+}
+fn d_frames() -> u64 {
+    30
+}
+
+impl Default for RecordingSection {
+    fn default() -> Self {
+        Self { max_points: d_max_points(), max_frames_logged: d_frames() }
+    }
+}
+
+/// Errors of loading an experiment.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The file cannot be read.
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML.
+    #[error("{path}: not valid TOML: {message}")]
+    Syntax {
+        /// The file.
+        path: String,
+        /// The parser's message, with line and column.
+        message: String,
+    },
+    /// A `--set` override is malformed.
+    #[error("--set {arg}: {message}")]
+    Override {
+        /// The argument as given.
+        arg: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A value is not allowed.
+    #[error("{path}: {error}")]
+    Config {
+        /// The file.
+        path: String,
+        /// The problem, naming the field.
+        error: ConfigError,
+    },
+}
+
+impl LoadError {
+    /// The configuration error inside, if that is what this is.
+    pub fn config_error(&self) -> Option<&ConfigError> {
+        match self {
+            LoadError::Config { error, .. } => Some(error),
+            _ => None,
+        }
+    }
+}
+
+/// Apply `a.b.c=value` to `table`. The value is parsed as TOML (`0.5`, `true`, `[1, 2]`,
+/// `"text"`); anything that is not valid TOML is taken as a string, so `kind=dbscan` works.
+pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), LoadError> {
+    let err = |m: &str| LoadError::Override { arg: arg.to_string(), message: m.to_string() };
+    let (key, raw) = arg.split_once('=').ok_or_else(|| err("expected KEY=VALUE, e.g. clusterer.kind=euclidean"))?;
+    let parts: Vec<&str> = key.trim().split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(err("the key has an empty part"));
+    }
+    let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.trim().to_string()),
+    };
+    let mut t = table;
+    for (i, p) in parts.iter().enumerate() {
+        if i + 1 == parts.len() {
+            t.insert((*p).to_string(), value);
+            return Ok(());
+        }
+        let entry = t.entry((*p).to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = entry
+            .as_table_mut()
+            .ok_or_else(|| err(&format!("`{}` is not a table", parts[..=i].join("."))))?;
+    }
+    Ok(())
+}
+
+/// Read an experiment file, apply overrides, and check every typed section (plugins are
+/// checked when built, see [`crate::experiment`]).
+pub fn load_experiment(path: &Path, overrides: &[String]) -> Result<(ExperimentFile, toml::Table), LoadError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io { path: p.clone(), source })?;
+    let mut table: toml::Table =
+        toml::from_str(&text).map_err(|e| LoadError::Syntax { path: p.clone(), message: e.to_string() })?;
+    for o in overrides {
+        apply_override(&mut table, o)?;
+    }
+    let root = toml::Value::Table(table.clone());
+    let file: ExperimentFile = parse_params("", &root).map_err(|error| LoadError::Config { path: p.clone(), error })?;
+    file.validate().map_err(|error| LoadError::Config { path: p, error })?;
+    Ok((file, table))
+}
+
+impl ExperimentFile {
+    /// Range checks of the typed sections.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let name = &self.experiment.name;
+        if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            return Err(ConfigError::Invalid {
+                field: "experiment.name".into(),
+                value: format!("{name:?}"),
+                expected: "a non-empty name of letters, digits, `_` and `-`".into(),
+            });
+        }
+        match &self.dataset {
+            DatasetSection::Builtin { max_scenes, max_frames, .. } => {
+                if let Some(n) = max_scenes {
+                    check::at_least("dataset.max_scenes", *n, 1)?;
+                }
+                if let Some(n) = max_frames {
+                    check::at_least("dataset.max_frames", *n, 1)?;
+                }
+            }
+        }
+        check::positive("fusion.voxel_size_m", self.fusion.voxel_size_m)?;
+        check::positive("fusion.max_depth_m", self.fusion.max_depth_m)?;
+        check::at_least("fusion.pixel_stride", self.fusion.pixel_stride, 1)?;
+        check::in_range("evaluation.min_visible_fraction", self.evaluation.min_visible_fraction, 0.0, 1.0)?;
+        check::at_least("recording.max_points", self.recording.max_points, 1)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overrides_parse_toml_values_and_bare_strings() {
+        let mut t = toml::Table::new();
+        apply_override(&mut t, "clusterer.kind=euclidean").unwrap();
+        apply_override(&mut t, "proposals.radii_m=[0.1, 0.2]").unwrap();
+        apply_override(&mut t, "experiment.seed=4").unwrap();
+        assert_eq!(t["clusterer"]["kind"].as_str(), Some("euclidean"));
+        assert_eq!(t["proposals"]["radii_m"].as_array().unwrap().len(), 2);
+        assert_eq!(t["experiment"]["seed"].as_integer(), Some(4));
+        assert!(apply_override(&mut t, "noequals").is_err());
+        assert!(apply_override(&mut t, "experiment.seed.x=1").is_err());
+    }
+}

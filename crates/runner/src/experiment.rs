@@ -1,0 +1,409 @@
+//! Running an experiment: dataset, poses, fusion, proposals, evaluation, recording, results.
+
+use crate::config::{DatasetSection, ExperimentFile, LoadError, load_experiment};
+use crate::rundir::{RunDir, write_file};
+use crate::{paper, plot};
+use anyhow::{Context as _, Result};
+use countertop_core::{BIGBIRD_OBJECTS, PointCloud, Pose, Scene};
+use countertop_pipeline::eval::{RecallAccumulator, RecallReport};
+use countertop_pipeline::fusion::{FusionParams, fuse};
+use countertop_record::{Recorder, colors, paths, timeline};
+use countertop_traits::{Context, ProposalInput, Registry};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How to run.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// `--set KEY=VALUE` overrides, applied in order.
+    pub overrides: Vec<String>,
+    /// Output directory; default `recordings/<experiment>/<timestamp>/`.
+    pub out: Option<PathBuf>,
+    /// The command line, for `env.json`.
+    pub command_line: Vec<String>,
+    /// Hide progress bars.
+    pub quiet: bool,
+}
+
+/// What a finished run produced.
+#[derive(Debug, Clone)]
+pub struct RunOutput {
+    /// The run directory.
+    pub dir: PathBuf,
+    /// `results.json`, parsed.
+    pub results: serde_json::Value,
+}
+
+/// The version of `results.json`'s layout (bumped when a field changes meaning).
+pub const RESULTS_SCHEMA_VERSION: u32 = 1;
+
+#[derive(Serialize)]
+struct SceneSummary {
+    name: String,
+    frames: usize,
+    registered_frames: usize,
+    objects: usize,
+    fused_points: usize,
+    planes: usize,
+    proposals3d: usize,
+    warnings: Vec<String>,
+}
+
+#[derive(Serialize)]
+struct Results {
+    schema_version: u32,
+    experiment: String,
+    description: String,
+    seed: u64,
+    dataset: serde_json::Value,
+    scenes: Vec<SceneSummary>,
+    proposals: BTreeMap<String, RecallReport>,
+    timings_secs: BTreeMap<String, f64>,
+}
+
+fn stage_seed(seed: u64, stage: &str, scene: usize) -> u64 {
+    // FNV-1a over the stage name, mixed with the experiment seed and scene index.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in stage.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    h ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (scene as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
+}
+
+fn bar(len: u64, msg: String, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len).with_message(msg);
+    if let Ok(style) = ProgressStyle::with_template("{spinner} {msg:28} [{bar:30}] {pos}/{len} {elapsed}") {
+        pb.set_style(style.progress_chars("=> "));
+    }
+    pb
+}
+
+/// Load the dataset of an experiment.
+fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<Vec<Scene>> {
+    match &file.dataset {
+        DatasetSection::Builtin { preset, max_scenes, max_frames } => {
+            let mut synth = countertop_synth::generate(*preset, file.experiment.seed);
+            if let Some(n) = max_scenes {
+                synth.truncate(*n as usize);
+            }
+            if let Some(n) = max_frames {
+                for s in &mut synth {
+                    s.poses.truncate(*n as usize);
+                }
+            }
+            let total: usize = synth.iter().map(|s| s.poses.len()).sum();
+            let pb = bar(total as u64, "rendering built-in scenes".into(), quiet);
+            let scenes = synth
+                .iter()
+                .map(|s| {
+                    let scene = countertop_synth::to_scene(s);
+                    pb.inc(s.poses.len() as u64);
+                    scene
+                })
+                .collect();
+            pb.finish_and_clear();
+            Ok(scenes)
+        }
+    }
+}
+
+/// Which frames to log images for: at most `max` spread evenly.
+fn logged_frames(n: usize, max: usize) -> Vec<usize> {
+    if max == 0 || n == 0 {
+        return Vec::new();
+    }
+    if n <= max {
+        return (0..n).collect();
+    }
+    (0..max).map(|k| k * (n - 1) / (max - 1).max(1)).collect()
+}
+
+/// Run an experiment file and write its run directory.
+pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<RunOutput> {
+    let started = Instant::now();
+    // 1. Everything that can be wrong with the configuration is found before any output.
+    let (file, _raw) = load_experiment(experiment, &opts.overrides)?;
+    let cfg_err = |error| LoadError::Config { path: experiment.display().to_string(), error };
+    let poses = registry.pose_sources.build("poses", &file.poses).map_err(cfg_err)?;
+    let planes = registry.plane_detectors.build("planes", &file.planes).map_err(cfg_err)?;
+    let clusterer = registry.clusterers.build("clusterer", &file.clusterer).map_err(cfg_err)?;
+    let generator = registry.proposal_generators.build("proposals", &file.proposals).map_err(cfg_err)?;
+
+    let mut resolved = toml::Table::try_from(&file).context("serialising the resolved configuration")?;
+    resolved.insert("poses".into(), toml::Value::Table(poses.resolved.clone()));
+    resolved.insert("planes".into(), toml::Value::Table(planes.resolved.clone()));
+    resolved.insert("clusterer".into(), toml::Value::Table(clusterer.resolved.clone()));
+    resolved.insert("proposals".into(), toml::Value::Table(generator.resolved.clone()));
+
+    // 2. The run directory.
+    let name = file.experiment.name.clone();
+    let stamp = chrono::Utc::now().format("%Y-%m-%dT%H-%M-%SZ").to_string();
+    let final_dir = opts.out.clone().unwrap_or_else(|| PathBuf::from("recordings").join(&name).join(&stamp));
+    let dir = RunDir::create(final_dir)?;
+    let header = format!(
+        "# countertop resolved configuration\n# experiment file: {}\n# overrides: {:?}\n\n",
+        experiment.display(),
+        opts.overrides
+    );
+    write_file(&dir.file("config.toml"), (header + &toml::to_string_pretty(&resolved)?).as_bytes())?;
+    let env = serde_json::json!({
+        "countertop_version": env!("CARGO_PKG_VERSION"),
+        "rerun_sdk_version": "0.36.3",
+        "seed": file.experiment.seed,
+        "command_line": opts.command_line,
+        "experiment_file": experiment.display().to_string(),
+        "overrides": opts.overrides,
+        "started_utc": stamp,
+        "os": std::env::consts::OS,
+        "arch": std::env::consts::ARCH,
+        "threads": rayon::current_num_threads(),
+        "git_commit": option_env!("COUNTERTOP_GIT_COMMIT"),
+    });
+    write_file(&dir.file("env.json"), serde_json::to_string_pretty(&env)?.as_bytes())?;
+
+    let recording_id = format!("{name}-seed{}", file.experiment.seed);
+    let rec = Recorder::to_file(&dir.file("run.rrd"), &recording_id, file.recording.max_points as usize)?;
+
+    // 3. The data.
+    let mut timings = BTreeMap::new();
+    let t = Instant::now();
+    let mut scenes = load_scenes(&file, opts.quiet).context("loading the dataset")?;
+    timings.insert("dataset".to_string(), t.elapsed().as_secs_f64());
+
+    let fusion = FusionParams {
+        voxel_size_m: file.fusion.voxel_size_m as f32,
+        max_depth_m: file.fusion.max_depth_m as f32,
+        pixel_stride: file.fusion.pixel_stride as u32,
+    };
+    let method = generator.plugin.name().to_string();
+    let mut acc = RecallAccumulator::default();
+    let mut summaries = Vec::new();
+    let (mut t_poses, mut t_fusion, mut t_props) = (0.0, 0.0, 0.0);
+    for (si, scene) in scenes.iter_mut().enumerate() {
+        let mut warnings = Vec::new();
+        // Poses.
+        let t = Instant::now();
+        let est = poses
+            .plugin
+            .estimate(scene, &Context { seed: stage_seed(file.experiment.seed, "poses", si) })
+            .with_context(|| format!("scene {}: pose source `{}`", scene.name, poses.plugin.name()))?;
+        for (f, p) in scene.frames.iter_mut().zip(&est.world_from_camera) {
+            f.world_from_camera = *p;
+            if p.is_none() {
+                warnings.push(format!("frame {} has no pose and is skipped", f.name));
+            }
+        }
+        t_poses += t.elapsed().as_secs_f64();
+        let registered: Vec<Pose> = scene.frames.iter().filter_map(|f| f.world_from_camera).collect();
+        rec.camera_path(&paths::path(&scene.name), &registered)?;
+        for f in scene.frames.iter() {
+            if let Some(p) = &f.world_from_camera {
+                rec.frustum(&paths::frustum(&scene.name, &f.name), &f.intrinsics, p, 0.08)?;
+            }
+        }
+        // Fusion.
+        let t = Instant::now();
+        let pb = bar(scene.frames.len() as u64, format!("fusing {}", scene.name), opts.quiet);
+        let (fused, _) = fuse(&scene.frames, &fusion, |_| pb.inc(1)).with_context(|| format!("scene {}: fusion", scene.name))?;
+        pb.finish_and_clear();
+        t_fusion += t.elapsed().as_secs_f64();
+        rec.cloud(&paths::fused(&scene.name), &fused, 0.004)?;
+        if let Some(gt) = &scene.ground_truth {
+            for o in &gt.objects {
+                let name = format!("{}_{}", scene.classes.name(o.class), o.instance);
+                let seg = PointCloud::from_positions(o.segment_in_world_m.clone());
+                rec.labelled_points(
+                    &paths::gt_segment(&scene.name, &name),
+                    &seg.positions_m,
+                    &vec![Some(o.class.0 as u32); seg.len()],
+                    0.003,
+                )?;
+            }
+        }
+        // Proposals.
+        let t = Instant::now();
+        let pb = bar(1, format!("proposals for {}", scene.name), opts.quiet);
+        let set = generator
+            .plugin
+            .propose(
+                &ProposalInput {
+                    scene,
+                    fused_in_world: Some(&fused),
+                    plane_detector: planes.plugin.as_ref(),
+                    clusterer: clusterer.plugin.as_ref(),
+                },
+                &Context { seed: stage_seed(file.experiment.seed, "proposals", si) },
+            )
+            .with_context(|| format!("scene {}: proposal generator `{}`", scene.name, generator.plugin.name()))?;
+        pb.finish_and_clear();
+        t_props += t.elapsed().as_secs_f64();
+        if set.per_frame.len() != scene.frames.len() {
+            anyhow::bail!(
+                "proposal generator `{}` returned {} frames of proposals for {} frames",
+                generator.plugin.name(),
+                set.per_frame.len(),
+                scene.frames.len()
+            );
+        }
+        if !set.planes.is_empty() {
+            let mut labels = vec![None; fused.len()];
+            for (k, p) in set.planes.iter().enumerate() {
+                for &i in &p.inliers {
+                    if let Some(l) = labels.get_mut(i as usize) {
+                        *l = Some(k as u32);
+                    }
+                }
+            }
+            rec.labelled_points(&paths::planes(&scene.name), &fused.positions_m, &labels, 0.004)?;
+        }
+        let cuboids: Vec<_> = set.proposals3d.iter().map(|p| p.cuboid).collect();
+        rec.cuboids(&paths::proposals3d(&scene.name), &cuboids, &[], colors::PROPOSAL)?;
+        // Evaluation and per-frame logging.
+        let logged = logged_frames(scene.frames.len(), file.recording.max_frames_logged as usize);
+        for (fi, frame) in scene.frames.iter().enumerate() {
+            let gt: Vec<_> = scene
+                .ground_truth
+                .as_ref()
+                .and_then(|g| g.boxes_per_frame.get(fi))
+                .map(|b| {
+                    b.iter()
+                        .filter(|g| g.visible_fraction.unwrap_or(1.0) as f64 >= file.evaluation.min_visible_fraction)
+                        .cloned()
+                        .collect()
+                })
+                .unwrap_or_default();
+            acc.add_frame(&scene.classes, &gt, &set.per_frame[fi]);
+            if !logged.contains(&fi) {
+                continue;
+            }
+            let Some(pose) = &frame.world_from_camera else { continue };
+            rec.set_frame(fi);
+            let images = frame.load()?;
+            rec.camera(&paths::camera(&scene.name), &frame.intrinsics, pose)?;
+            rec.rgb(&paths::rgb(&scene.name), &images.color)?;
+            rec.depth(&paths::depth(&scene.name), &images.depth)?;
+            let labels: Vec<String> = gt.iter().map(|g| scene.classes.name(g.class)).collect();
+            rec.boxes2d(&paths::gt_boxes(&scene.name), &gt.iter().map(|g| g.bbox).collect::<Vec<_>>(), &labels, colors::GT)?;
+            // For clarity (as the paper's figures) only the best proposal per object is drawn.
+            let best: Vec<_> = gt
+                .iter()
+                .filter_map(|g| {
+                    set.per_frame[fi]
+                        .iter()
+                        .map(|p| (g.bbox.iou(&p.bbox), p.bbox))
+                        .max_by(|a, b| a.0.total_cmp(&b.0))
+                        .filter(|(iou, _)| *iou >= 0.5)
+                })
+                .collect();
+            let blabels: Vec<String> = best.iter().map(|(iou, _)| format!("IoU {iou:.2}")).collect();
+            rec.boxes2d(
+                &paths::proposals2d(&scene.name),
+                &best.iter().map(|b| b.1).collect::<Vec<_>>(),
+                &blabels,
+                colors::CORRECT,
+            )?;
+        }
+        rec.reset_time();
+        for w in &warnings {
+            rec.warning(&format!("{}: {w}", scene.name))?;
+        }
+        summaries.push(SceneSummary {
+            name: scene.name.clone(),
+            frames: scene.frames.len(),
+            registered_frames: registered.len(),
+            objects: scene.ground_truth.as_ref().map_or(0, |g| g.objects.len()),
+            fused_points: fused.len(),
+            planes: set.planes.len(),
+            proposals3d: set.proposals3d.len(),
+            warnings,
+        });
+    }
+    timings.insert("poses".into(), t_poses);
+    timings.insert("fusion".into(), t_fusion);
+    timings.insert("proposals".into(), t_props);
+
+    // 4. Results.
+    let report = acc.report();
+    for (iou, r) in &report.recall_vs_iou {
+        rec.scalar(&paths::plot("recall_vs_iou", &method), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
+    }
+    rec.series_name(&paths::plot("recall_vs_iou", &method), &method)?;
+    let mut proposals = BTreeMap::new();
+    proposals.insert(method.clone(), report);
+    plot::recall_vs_iou(
+        &dir.file("recall_vs_iou.png"),
+        &proposals.iter().map(|(k, v)| (k.clone(), v.recall_vs_iou.clone())).collect::<Vec<_>>(),
+    )?;
+    timings.insert("total".into(), started.elapsed().as_secs_f64());
+    let results = Results {
+        schema_version: RESULTS_SCHEMA_VERSION,
+        experiment: name.clone(),
+        description: file.experiment.description.clone(),
+        seed: file.experiment.seed,
+        dataset: serde_json::to_value(&file.dataset)?,
+        scenes: summaries,
+        proposals,
+        timings_secs: timings,
+    };
+    let json = serde_json::to_value(&results)?;
+    write_file(&dir.file("results.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
+    let md = results_markdown(&results);
+    write_file(&dir.file("results.md"), md.as_bytes())?;
+    rec.markdown(paths::SUMMARY, &md)?;
+    rec.flush()?;
+    drop(rec);
+    let dir = dir.finish()?;
+    Ok(RunOutput { dir, results: json })
+}
+
+fn pct(v: Option<f64>) -> String {
+    v.map_or_else(|| "–".into(), |v| format!("{:.1}", 100.0 * v))
+}
+
+fn results_markdown(r: &Results) -> String {
+    let mut s = format!("# {}\n\n{}\n\nSeed {}. Dataset: `{}`.\n\n", r.experiment, r.description, r.seed, r.dataset);
+    s += "## Scenes (the paper's Table 1)\n\n| scene | objects | frames | registered | 3D points | planes | 3D proposals |\n|---|---|---|---|---|---|---|\n";
+    for sc in &r.scenes {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            sc.name, sc.objects, sc.frames, sc.registered_frames, sc.fused_points, sc.planes, sc.proposals3d
+        );
+    }
+    s += "\n## Proposal recall at IoU 0.5, % (the paper's Table 2)\n\n| method |";
+    for n in paper::SHORT_NAMES {
+        s += &format!(" {n} |");
+    }
+    s += " avg | w/o coca cola | proposals/frame |\n|---|";
+    s += &"---|".repeat(14);
+    s += "\n";
+    for (method, rep) in &r.proposals {
+        s += &format!("| {method} (ours) |");
+        for name in BIGBIRD_OBJECTS {
+            s += &format!(" {} |", pct(rep.recall_at_05.get(name).copied()));
+        }
+        s += &format!(
+            " {} | {} | {:.0} |\n",
+            pct(rep.recall_at_05.get("avg").copied()),
+            pct(rep.recall_at_05.get("avg_without_transparent").copied()),
+            rep.proposals_per_frame
+        );
+        if let Some(row) = paper::table2_row(method) {
+            s += &format!("| {method} (paper) |");
+            for v in row {
+                s += &format!(" {v:.1} |");
+            }
+            s += " ~3000 |\n";
+        }
+    }
+    s += "\n– : no ground-truth box of that object in these scenes.\n\n## Timings (s)\n\n";
+    for (k, v) in &r.timings_secs {
+        s += &format!("- {k}: {v:.2}\n");
+    }
+    s
+}

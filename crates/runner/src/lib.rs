@@ -1,0 +1,45 @@
+//! # countertop-runner: experiment files in, run directories out
+//!
+//! `countertop run EXPERIMENT.toml` is [`run`]: the file is read, `--set` overrides applied,
+//! every section checked (unknown keys refused, wrong types and out-of-range values named),
+//! every `kind` built from the [`Registry`], and only then is a run directory made:
+//!
+//! ```text
+//! recordings/<experiment>/<timestamp>/
+//!   run.rrd          the Rerun recording of every stage
+//!   config.toml      the resolved configuration (defaults filled in)
+//!   results.json     machine-readable results (schema in the README)
+//!   results.md       the tables, with the paper's numbers beside ours
+//!   recall_vs_iou.png
+//!   env.json         versions, seed, command line
+//! ```
+//!
+//! The directory is written as `<dir>.partial` and renamed when complete, so an interrupted
+//! run never looks finished.
+
+pub mod config;
+pub mod experiment;
+pub mod paper;
+pub mod plot;
+pub mod rundir;
+
+pub use config::{ExperimentFile, load_experiment};
+pub use experiment::{RunOptions, RunOutput, run};
+
+use countertop_traits::Registry;
+
+/// A registry with every built-in plugin. A user's own `main` can register more kinds on it
+/// (or replace built-ins) and pass it to [`run`]:
+///
+/// ```no_run
+/// let mut registry = countertop_runner::builtin_registry();
+/// // registry.clusterers.register("my_clusterer", countertop_traits::factory(...));
+/// ```
+pub fn builtin_registry() -> Registry {
+    let mut r = Registry::default();
+    countertop_plugin_poses::register(&mut r);
+    countertop_plugin_ransac::register(&mut r);
+    countertop_plugin_euclidean::register(&mut r);
+    countertop_plugin_proposals3d::register(&mut r);
+    r
+}

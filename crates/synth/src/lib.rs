@@ -1,0 +1,20 @@
+//! # countertop-synth: the built-in kitchen benchmark
+//!
+//! Generates kitchen scenes whose ground truth we control: product-like objects (the 11
+//! evaluated BigBird products with their real sizes, plus clutter) on a counter and a shelf
+//! against a wall, seen by a hand-held camera, rendered by exact ray casting into colour,
+//! depth (with a time-of-flight noise model) and instance ids.
+//!
+//! Geometry is a handful of analytic primitives (axis-aligned boxes and upright cylinders),
+//! so every depth and every box has a closed-form check.
+//!
+//! Determinism: everything derives from the seed; pixel noise is a hash of
+//! `(seed, frame, pixel)`, so the output does not depend on how many threads render.
+
+pub mod library;
+pub mod render;
+pub mod scene;
+
+pub use library::{ObjectKind, Shape};
+pub use render::{Render, render_frame};
+pub use scene::{Preset, SynthScene, generate, to_scene};

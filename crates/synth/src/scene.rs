@@ -1,0 +1,453 @@
+//! Scene layout, placement of objects on support surfaces, and the hand-held camera path.
+
+use crate::library::{ObjectKind, Shape, library};
+use crate::render::render_frame;
+use countertop_core::camera::KINECT_V2_COLOR_1080P;
+use countertop_core::{
+    ClassSet, Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics, ObjectClass, Pose, Scene,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// A primitive placed in the world: standing on `base_m`, rotated by `yaw` about z.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placed {
+    /// Shape in its local frame.
+    pub shape: Shape,
+    /// Centre of its base, world frame (metres).
+    pub base_m: [f32; 3],
+    /// Rotation about the world z axis (radians).
+    pub yaw: f32,
+    /// Base colour.
+    pub base: [u8; 3],
+    /// Label-band colour.
+    pub band: [u8; 3],
+    /// Number of label bands (0 for plain surfaces).
+    pub bands: u32,
+    /// Tile size of a checker texture on room surfaces (0 for none), metres.
+    pub checker_m: f32,
+    /// Whether the depth sensor sees through it.
+    pub transparent: bool,
+    /// Index into the library for objects (`None` for room surfaces).
+    pub kind: Option<usize>,
+}
+
+/// A generated scene: geometry, camera and path.
+#[derive(Debug, Clone)]
+pub struct SynthScene {
+    /// Name (`gmu_scene_001`, ...).
+    pub name: String,
+    /// The seed it was made from.
+    pub seed: u64,
+    /// Room surfaces: floor, wall, counter, shelf, appliance.
+    pub room: Vec<Placed>,
+    /// Objects, evaluated and clutter.
+    pub objects: Vec<Placed>,
+    /// The library the objects' `kind` indexes.
+    pub library: Vec<ObjectKind>,
+    /// Camera intrinsics.
+    pub intrinsics: Intrinsics,
+    /// `world_from_camera` per frame.
+    pub poses: Vec<Pose>,
+}
+
+impl SynthScene {
+    /// Room surfaces then objects.
+    pub fn all_primitives(&self) -> impl Iterator<Item = &Placed> {
+        self.room.iter().chain(self.objects.iter())
+    }
+
+    /// Primitive `k` of [`SynthScene::all_primitives`].
+    pub fn primitive(&self, k: usize) -> &Placed {
+        if k < self.room.len() { &self.room[k] } else { &self.objects[k - self.room.len()] }
+    }
+}
+
+/// Sizes of generated datasets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// For tests: one kitchen, 12 frames at 240x135.
+    Tiny,
+    /// The demo: nine kitchens of 60 frames at 640x360.
+    Small,
+}
+
+impl Preset {
+    /// `(scenes, frames per scene, width, height)`.
+    pub fn dimensions(self) -> (usize, usize, u32, u32) {
+        match self {
+            Preset::Tiny => (1, 12, 240, 135),
+            Preset::Small => (9, 60, 640, 360),
+        }
+    }
+
+    /// All presets with their names.
+    pub const ALL: [(&'static str, Preset); 2] = [("tiny", Preset::Tiny), ("small", Preset::Small)];
+}
+
+fn room_box(min: [f32; 3], max: [f32; 3], color: [u8; 3], checker_m: f32) -> Placed {
+    Placed {
+        shape: Shape::Box { size_m: [max[0] - min[0], max[1] - min[1], max[2] - min[2]] },
+        base_m: [0.5 * (min[0] + max[0]), 0.5 * (min[1] + max[1]), min[2]],
+        yaw: 0.0,
+        base: color,
+        band: color,
+        bands: 0,
+        checker_m,
+        transparent: false,
+        kind: None,
+    }
+}
+
+/// A support surface: a rectangle `[x0, x1] x [y0, y1]` at height `z` with a height limit.
+struct Surface {
+    x: [f32; 2],
+    y: [f32; 2],
+    z: f32,
+    max_height: f32,
+}
+
+/// Generate the scenes of a preset. Scene `k` is made from its own seed, `seed + k`.
+pub fn generate(preset: Preset, seed: u64) -> Vec<SynthScene> {
+    let (scenes, frames, w, h) = preset.dimensions();
+    (0..scenes).map(|k| generate_scene(k, seed.wrapping_add(k as u64), frames, w, h)).collect()
+}
+
+fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u32) -> SynthScene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let lib = library();
+    // The room: a counter along x against a wall at y = 0.62, an upper shelf, a microwave.
+    let counter_top = 0.9;
+    let counter_len = rng.random_range(1.8..2.4f32);
+    let micro_x = rng.random_range(0.25..0.6f32) * counter_len * 0.5;
+    let micro = ([micro_x, 0.2, counter_top], [micro_x + 0.48, 0.58, counter_top + 0.3]);
+    let shelf_z = rng.random_range(1.32..1.45f32);
+    let shelf = ([-0.5 * counter_len + 0.1, 0.32, shelf_z - 0.025], [micro_x - 0.05, 0.62, shelf_z]);
+    let wall_color = [200 + rng.random_range(0..40u8), 195, 180];
+    let counter_color = [rng.random_range(90..160u8), 100, rng.random_range(80..130u8)];
+    let room = vec![
+        room_box([-3.0, -3.0, -0.05], [3.0, 3.0, 0.0], [120, 110, 100], 0.3),
+        room_box([-3.0, 0.62, 0.0], [3.0, 0.7, 2.6], wall_color, 0.15),
+        room_box([-0.5 * counter_len, 0.0, 0.0], [0.5 * counter_len, 0.62, counter_top], counter_color, 0.1),
+        room_box(shelf.0, shelf.1, [150, 120, 90], 0.0),
+        room_box(micro.0, micro.1, [60, 60, 65], 0.07),
+    ];
+    let surfaces = [
+        Surface { x: [-0.5 * counter_len + 0.05, micro_x - 0.05], y: [0.05, 0.55], z: counter_top, max_height: shelf_z - counter_top - 0.06 },
+        Surface { x: [micro_x + 0.53, 0.5 * counter_len - 0.05], y: [0.05, 0.55], z: counter_top, max_height: 1.0 },
+        Surface { x: [shelf.0[0] + 0.03, shelf.1[0] - 0.03], y: [0.36, 0.58], z: shelf_z, max_height: 1.0 },
+        Surface { x: [micro.0[0] + 0.04, micro.1[0] - 0.04], y: [0.24, 0.54], z: micro.1[2], max_height: 1.0 },
+    ];
+    // Objects: 10 to 16, drawn from the products (each at most once) and some clutter.
+    let n_products = 11usize;
+    let total = rng.random_range(10..=16usize).min(n_products + 4);
+    let mut kinds: Vec<usize> = (0..n_products).collect();
+    for i in (1..kinds.len()).rev() {
+        let j = rng.random_range(0..=i);
+        kinds.swap(i, j);
+    }
+    let n_prod = (total - rng.random_range(2..=4usize)).min(n_products);
+    let mut chosen: Vec<usize> = kinds[..n_prod].to_vec();
+    while chosen.len() < total {
+        chosen.push(rng.random_range(n_products..lib.len()));
+    }
+    let mut objects: Vec<Placed> = Vec::new();
+    let mut placed_on = [0usize; 4];
+    for (n, &kind) in chosen.iter().enumerate() {
+        let k = &lib[kind];
+        // Spread over the surfaces: the first four objects go one per surface.
+        for attempt in 0..200 {
+            let s = if n < 4 && attempt < 50 { n } else { rng.random_range(0..surfaces.len()) };
+            let surf = &surfaces[s];
+            let r = k.shape.footprint_radius_m();
+            if k.shape.height_m() > surf.max_height || surf.x[1] - surf.x[0] < 2.0 * r || surf.y[1] - surf.y[0] < 2.0 * r {
+                continue;
+            }
+            let x = rng.random_range(surf.x[0] + r..=surf.x[1] - r);
+            let y = rng.random_range(surf.y[0] + r..=surf.y[1] - r);
+            let yaw = if matches!(k.shape, Shape::Box { .. }) { rng.random_range(-0.6..0.6f32) } else { 0.0 };
+            let clear = objects.iter().all(|o| {
+                let d = ((o.base_m[0] - x).powi(2) + (o.base_m[1] - y).powi(2)).sqrt();
+                (o.base_m[2] - surf.z).abs() > 0.01 || d > r + o.shape.footprint_radius_m() + 0.01
+            });
+            if !clear {
+                continue;
+            }
+            objects.push(Placed {
+                shape: k.shape,
+                base_m: [x, y, surf.z],
+                yaw,
+                base: k.base,
+                band: k.band,
+                bands: k.bands,
+                checker_m: 0.0,
+                transparent: k.transparent,
+                kind: Some(kind),
+            });
+            placed_on[s] += 1;
+            break;
+        }
+    }
+    // The hand-held path: a smooth sweep in front of the counter with jitter.
+    let intrinsics = KINECT_V2_COLOR_1080P.scaled_to(width, height);
+    let phase = rng.random_range(0.0..std::f32::consts::TAU);
+    let poses = (0..frames)
+        .map(|f| {
+            let s = if frames > 1 { f as f32 / (frames - 1) as f32 } else { 0.5 };
+            let jitter = |rng: &mut ChaCha8Rng, a: f32| rng.random_range(-a..a);
+            let eye = [
+                (s - 0.5) * counter_len * 0.9 + jitter(&mut rng, 0.01),
+                -0.55 - 0.55 * (0.5 + 0.5 * (std::f32::consts::TAU * s * 1.3 + phase).sin()) + jitter(&mut rng, 0.01),
+                1.3 + 0.2 * (std::f32::consts::TAU * s * 0.8 + phase).cos() + jitter(&mut rng, 0.01),
+            ];
+            let target = [
+                (s - 0.5) * counter_len * 0.5 + jitter(&mut rng, 0.03),
+                0.35,
+                counter_top + 0.15 + 0.1 * (std::f32::consts::TAU * s).sin() + jitter(&mut rng, 0.03),
+            ];
+            Pose::look_at(eye.map(f64::from), target.map(f64::from), [0.0, 0.0, 1.0])
+        })
+        .collect();
+    SynthScene {
+        name: format!("gmu_scene_{:03}", index + 1),
+        seed,
+        room,
+        objects,
+        library: lib,
+        intrinsics,
+        poses,
+    }
+}
+
+/// Objects with fewer visible pixels than this in a frame get no ground-truth box there.
+pub const MIN_VISIBLE_PIXELS: u32 = 12;
+
+/// Surface points of a placed object in the world frame, on a grid of `spacing_m`.
+pub fn surface_points(p: &Placed, spacing_m: f32) -> Vec<[f32; 3]> {
+    let (s, c) = p.yaw.sin_cos();
+    let to_world = |l: [f32; 3]| [p.base_m[0] + c * l[0] - s * l[1], p.base_m[1] + s * l[0] + c * l[1], p.base_m[2] + l[2]];
+    let steps = |len: f32| ((len / spacing_m).ceil() as usize).max(1);
+    let mut out = Vec::new();
+    match p.shape {
+        Shape::Box { size_m: [sx, sy, sz] } => {
+            let (hx, hy) = (0.5 * sx, 0.5 * sy);
+            let (nx, ny, nz) = (steps(sx), steps(sy), steps(sz));
+            let lerp = |a: f32, b: f32, i: usize, n: usize| a + (b - a) * i as f32 / n as f32;
+            for i in 0..=nx {
+                for k in 0..=nz {
+                    let (x, z) = (lerp(-hx, hx, i, nx), lerp(0.0, sz, k, nz));
+                    out.push(to_world([x, -hy, z]));
+                    out.push(to_world([x, hy, z]));
+                }
+                for j in 0..=ny {
+                    out.push(to_world([lerp(-hx, hx, i, nx), lerp(-hy, hy, j, ny), sz]));
+                }
+            }
+            for j in 1..ny {
+                for k in 0..=nz {
+                    let (y, z) = (lerp(-hy, hy, j, ny), lerp(0.0, sz, k, nz));
+                    out.push(to_world([-hx, y, z]));
+                    out.push(to_world([hx, y, z]));
+                }
+            }
+        }
+        Shape::Cylinder { radius_m, height_m } => {
+            let na = steps(std::f32::consts::TAU * radius_m);
+            let nz = steps(height_m);
+            for a in 0..na {
+                let th = std::f32::consts::TAU * a as f32 / na as f32;
+                for k in 0..=nz {
+                    out.push(to_world([radius_m * th.cos(), radius_m * th.sin(), height_m * k as f32 / nz as f32]));
+                }
+            }
+            let nr = steps(radius_m);
+            for r in 1..nr {
+                let rr = radius_m * r as f32 / nr as f32;
+                let na = steps(std::f32::consts::TAU * rr);
+                for a in 0..na {
+                    let th = std::f32::consts::TAU * a as f32 / na as f32;
+                    out.push(to_world([rr * th.cos(), rr * th.sin(), height_m]));
+                }
+            }
+            out.push(to_world([0.0, 0.0, height_m]));
+        }
+    }
+    out
+}
+
+/// The class set of generated scenes: the 11 products, then the clutter classes.
+pub fn class_set(lib: &[ObjectKind]) -> ClassSet {
+    let mut classes = ClassSet::bigbird();
+    for k in lib.iter().filter(|k| !k.evaluated) {
+        classes.add(ObjectClass { name: k.name.to_string(), evaluated: false, transparent: false });
+    }
+    classes
+}
+
+/// Render every frame and build the scene model with its ground truth: 3D segments, and per
+/// frame the box of each object's visible pixels and its visible fraction.
+pub fn to_scene(synth: &SynthScene) -> Scene {
+    let classes = class_set(&synth.library);
+    let mut frames = Vec::with_capacity(synth.poses.len());
+    let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
+    for (f, pose) in synth.poses.iter().enumerate() {
+        let r = render_frame(synth, &synth.intrinsics, pose, f);
+        let (w, h) = (synth.intrinsics.width, synth.intrinsics.height);
+        let mut ext: Vec<Option<[u32; 4]>> = vec![None; synth.objects.len()];
+        let mut count = vec![0u32; synth.objects.len()];
+        for j in 0..h {
+            for i in 0..w {
+                let inst = r.instance[(j * w + i) as usize];
+                if inst == 0 {
+                    continue;
+                }
+                let k = (inst - 1) as usize;
+                count[k] += 1;
+                let e = ext[k].get_or_insert([i, j, i, j]);
+                *e = [e[0].min(i), e[1].min(j), e[2].max(i), e[3].max(j)];
+            }
+        }
+        let boxes = synth
+            .objects
+            .iter()
+            .enumerate()
+            .filter_map(|(k, o)| {
+                let e = ext[k]?;
+                if count[k] < MIN_VISIBLE_PIXELS {
+                    return None;
+                }
+                let name = synth.library[o.kind?].name;
+                Some(GtBox {
+                    instance: k as u32,
+                    class: classes.id_of(name)?,
+                    bbox: countertop_core::Box2::from_pixel_range(e[0], e[1], e[2], e[3]),
+                    visible_fraction: Some(count[k] as f32 / r.unoccluded_pixels[k].max(1) as f32),
+                })
+            })
+            .collect();
+        boxes_per_frame.push(boxes);
+        frames.push(Frame {
+            name: format!("rgb_{}", f + 1),
+            intrinsics: synth.intrinsics.clone(),
+            world_from_camera: Some(*pose),
+            source: FrameSource::InMemory(Arc::new(FrameImages { color: r.color, depth: r.depth })),
+        });
+    }
+    let objects = synth
+        .objects
+        .iter()
+        .enumerate()
+        .filter_map(|(k, o)| {
+            Some(GtObject {
+                instance: k as u32,
+                class: classes.id_of(synth.library[o.kind?].name)?,
+                segment_in_world_m: surface_points(o, 0.005),
+            })
+        })
+        .collect();
+    Scene {
+        name: synth.name.clone(),
+        frames,
+        classes,
+        ground_truth: Some(GroundTruth { objects, boxes_per_frame }),
+        sparse: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::depth_sigma_m;
+
+    #[test]
+    fn same_seed_same_scene_and_other_seed_differs() {
+        let a = generate(Preset::Tiny, 3);
+        let b = generate(Preset::Tiny, 3);
+        let c = generate(Preset::Tiny, 4);
+        assert_eq!(a[0].objects, b[0].objects);
+        assert_ne!(a[0].objects, c[0].objects);
+        let ra = render_frame(&a[0], &a[0].intrinsics, &a[0].poses[2], 2);
+        let rb = render_frame(&b[0], &b[0].intrinsics, &b[0].poses[2], 2);
+        assert_eq!(ra.color, rb.color);
+        assert_eq!(ra.depth, rb.depth);
+    }
+
+    #[test]
+    fn objects_count_and_surfaces() {
+        for seed in 0..5 {
+            let s = &generate(Preset::Tiny, seed)[0];
+            assert!((10..=16).contains(&s.objects.len()), "seed {seed}: {} objects", s.objects.len());
+            let heights: std::collections::BTreeSet<i32> =
+                s.objects.iter().map(|o| (o.base_m[2] * 100.0).round() as i32).collect();
+            assert!(heights.len() >= 3, "seed {seed}: objects on {heights:?}");
+        }
+    }
+
+    #[test]
+    fn depth_of_the_floor_matches_the_plane_within_noise() {
+        // A camera 1.5 m above the floor looking straight down: every valid pixel is the
+        // floor (z = 0 plane) unless something is in the way.
+        let mut s = generate(Preset::Tiny, 1).remove(0);
+        s.objects.clear();
+        s.room.truncate(1);
+        let k = Intrinsics::pinhole(64, 48, 50.0, 50.0, 31.5, 23.5);
+        let pose = Pose::look_at([0.0, 0.0, 1.5], [0.0, 0.001, 0.0], [0.0, 1.0, 0.0]);
+        let r = render_frame(&s, &k, &pose, 0);
+        let mut n = 0;
+        for j in 0..48 {
+            for i in 0..64 {
+                let Some(d) = r.depth.get(i, j) else { continue };
+                let p = pose.transform_point(k.backproject_pixel(i, j, d as f64));
+                let ray_z = pose.transform_point(k.backproject_pixel(i, j, 1.0))[2] - 1.5;
+                // Height error tolerance: 5 sigma of the axial noise, scaled along the ray.
+                let tol = 5.0 * depth_sigma_m(d) as f64 * ray_z.abs() + 1e-4;
+                assert!(p[2].abs() < tol, "pixel ({i},{j}): z = {} tol {tol}", p[2]);
+                n += 1;
+            }
+        }
+        assert!(n > 64 * 48 * 9 / 10);
+    }
+
+    #[test]
+    fn transparent_bottle_has_no_depth_and_boxes_match_projected_geometry() {
+        let synth = &generate(Preset::Tiny, 5)[0];
+        let scene = to_scene(synth);
+        let gt = scene.ground_truth.as_ref().unwrap();
+        let mut checked = 0;
+        for (f, frame) in scene.frames.iter().enumerate() {
+            let r = render_frame(synth, &synth.intrinsics, &synth.poses[f], f);
+            for (idx, &inst) in r.instance.iter().enumerate() {
+                if inst > 0 && synth.objects[(inst - 1) as usize].transparent {
+                    assert_eq!(r.depth.depth_m[idx], 0.0, "glass pixel {idx} has depth");
+                }
+            }
+            // A fully visible object's box equals the box of its projected surface points.
+            for b in &gt.boxes_per_frame[f] {
+                if b.visible_fraction.unwrap() < 0.999 {
+                    continue;
+                }
+                let o = &synth.objects[b.instance as usize];
+                let camera_from_world = frame.world_from_camera.unwrap().inverse();
+                let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+                for p in surface_points(o, 0.002) {
+                    let q = camera_from_world.transform_point(p.map(f64::from));
+                    let uv = frame.intrinsics.project(q).unwrap();
+                    for k in 0..2 {
+                        lo[k] = lo[k].min(uv[k]);
+                        hi[k] = hi[k].max(uv[k]);
+                    }
+                }
+                // Pixel boxes are quantised: within 1.5 px of the continuous extent.
+                let bb = b.bbox;
+                for (a, e) in [(bb.min_x, lo[0]), (bb.min_y, lo[1]), (bb.max_x, hi[0]), (bb.max_y, hi[1])] {
+                    assert!((a as f64 - e).abs() <= 1.5, "frame {f} object {}: {bb:?} vs {lo:?} {hi:?}", b.instance);
+                }
+                checked += 1;
+            }
+        }
+        assert!(checked > 5, "only {checked} fully visible boxes checked");
+    }
+}

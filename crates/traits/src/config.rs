@@ -1,0 +1,235 @@
+//! Configuration errors and the helpers plugins use to turn TOML into checked parameters.
+
+use serde::de::DeserializeOwned;
+
+/// A configuration problem, naming the field (as a dotted path from the file's root), the
+/// value found and what is allowed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// A key the section does not know.
+    #[error("unknown key `{field}` (value {value}); allowed keys here: {allowed}")]
+    UnknownKey {
+        /// Dotted path of the key.
+        field: String,
+        /// Its value, as written.
+        value: String,
+        /// The keys that are allowed in this section.
+        allowed: String,
+    },
+    /// A `kind` no plugin is registered under.
+    #[error("`{field}` = \"{value}\" is not a known kind; known kinds: {known}")]
+    UnknownKind {
+        /// Dotted path of the `kind` key.
+        field: String,
+        /// The kind asked for.
+        value: String,
+        /// The registered kinds, comma separated.
+        known: String,
+    },
+    /// A value of the wrong type or out of its allowed range.
+    #[error("`{field}` = {value}: expected {expected}")]
+    Invalid {
+        /// Dotted path.
+        field: String,
+        /// The value, as written.
+        value: String,
+        /// What is allowed.
+        expected: String,
+    },
+    /// A required key is missing.
+    #[error("`{field}` is missing: expected {expected}")]
+    Missing {
+        /// Dotted path.
+        field: String,
+        /// What it should hold.
+        expected: String,
+    },
+}
+
+impl ConfigError {
+    /// The dotted path of the offending field.
+    pub fn field(&self) -> &str {
+        match self {
+            Self::UnknownKey { field, .. }
+            | Self::UnknownKind { field, .. }
+            | Self::Invalid { field, .. }
+            | Self::Missing { field, .. } => field,
+        }
+    }
+}
+
+fn join(prefix: &str, rest: &str) -> String {
+    match (prefix.is_empty(), rest.is_empty()) {
+        (true, _) => rest.to_string(),
+        (_, true) => prefix.to_string(),
+        _ => format!("{prefix}.{rest}"),
+    }
+}
+
+fn lookup<'a>(root: &'a toml::Value, path: &str) -> Option<&'a toml::Value> {
+    let mut v = root;
+    for part in path.split('.').filter(|p| !p.is_empty()) {
+        v = match v {
+            toml::Value::Table(t) => t.get(part)?,
+            toml::Value::Array(a) => a.get(part.parse::<usize>().ok()?)?,
+            _ => return None,
+        };
+    }
+    Some(v)
+}
+
+/// Render a TOML value as it would be written in a file.
+pub fn show(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Table(t) if t.is_empty() => "{}".into(),
+        toml::Value::Table(_) => "{ ... }".into(),
+        other => other.to_string(),
+    }
+}
+
+/// Deserialise `value` (the table at dotted path `section`) into `T`, turning serde's
+/// messages into [`ConfigError`]s that name the full path of the offending key and its value.
+/// `T` should use `#[serde(deny_unknown_fields)]` so typos are refused.
+pub fn parse_params<T: DeserializeOwned>(section: &str, value: &toml::Value) -> Result<T, ConfigError> {
+    let mut track = serde_path_to_error::Track::new();
+    let de = serde_path_to_error::Deserializer::new(value.clone(), &mut track);
+    match T::deserialize(de) {
+        Ok(t) => Ok(t),
+        Err(err) => {
+            let path = track.path().to_string();
+            let path = if path == "?" || path == "." { String::new() } else { path };
+            Err(classify(section, &path, value, &err.to_string()))
+        }
+    }
+}
+
+fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> ConfigError {
+    // serde's messages: "unknown field `x`, expected one of `a`, `b`", "missing field `x`",
+    // "invalid type: string \"a\", expected f32", "invalid value: ...".
+    if let Some(rest) = message.strip_prefix("unknown field `") {
+        let (name, tail) = rest.split_once('`').unwrap_or((rest, ""));
+        // serde_path_to_error reports the unknown key itself as the last path segment.
+        let parent = match path.rsplit_once('.') {
+            Some((p, last)) if last == name => p.to_string(),
+            None if path == name => String::new(),
+            _ => path.to_string(),
+        };
+        let key_path = join(&parent, name);
+        let value = lookup(root, &key_path).map_or_else(|| "?".into(), show);
+        let allowed = tail
+            .trim_start_matches(", ")
+            .trim_start_matches("expected one of ")
+            .trim_start_matches("expected ")
+            .to_string();
+        let allowed = if allowed.is_empty() { "none".into() } else { allowed };
+        return ConfigError::UnknownKey { field: join(section, &key_path), value, allowed };
+    }
+    if let Some(rest) = message.strip_prefix("missing field `") {
+        let name = rest.split('`').next().unwrap_or(rest);
+        return ConfigError::Missing {
+            field: join(section, &join(path, name)),
+            expected: "a value (this key has no default)".into(),
+        };
+    }
+    let value = lookup(root, path).map_or_else(|| "?".into(), show);
+    let expected = message
+        .split_once(", expected ")
+        .map_or_else(|| message.to_string(), |(_, e)| e.to_string());
+    ConfigError::Invalid { field: join(section, path), value, expected }
+}
+
+/// Range checks for validated parameters, each returning an error naming `field`.
+pub mod check {
+    use super::ConfigError;
+
+    /// `value > 0`.
+    pub fn positive(field: &str, value: f64) -> Result<(), ConfigError> {
+        if value > 0.0 && value.is_finite() {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid { field: field.into(), value: value.to_string(), expected: "a finite number > 0".into() })
+        }
+    }
+
+    /// `lo <= value <= hi`.
+    pub fn in_range(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
+        if value >= lo && value <= hi {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid {
+                field: field.into(),
+                value: value.to_string(),
+                expected: format!("a number in [{lo}, {hi}]"),
+            })
+        }
+    }
+
+    /// `value >= min` for counts.
+    pub fn at_least(field: &str, value: u64, min: u64) -> Result<(), ConfigError> {
+        if value >= min {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid { field: field.into(), value: value.to_string(), expected: format!("an integer >= {min}") })
+        }
+    }
+
+    /// A non-empty list.
+    pub fn non_empty<T>(field: &str, values: &[T]) -> Result<(), ConfigError> {
+        if values.is_empty() {
+            Err(ConfigError::Invalid { field: field.into(), value: "[]".into(), expected: "a non-empty list".into() })
+        } else {
+            Ok(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct P {
+        radius_m: f32,
+        #[serde(default)]
+        inner: Inner,
+    }
+    #[derive(Debug, Default, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    #[allow(dead_code)]
+    struct Inner {
+        #[serde(default)]
+        count: u32,
+    }
+
+    fn val(s: &str) -> toml::Value {
+        toml::Value::Table(toml::from_str(s).unwrap())
+    }
+
+    #[test]
+    fn unknown_key_names_path_and_value() {
+        let e = parse_params::<P>("clusterer", &val("radius_m = 1.0\nradus = 2")).unwrap_err();
+        assert_eq!(e.field(), "clusterer.radus");
+        let msg = e.to_string();
+        assert!(msg.contains("radus") && msg.contains('2') && msg.contains("radius_m"), "{msg}");
+        let e = parse_params::<P>("c", &val("radius_m = 1.0\n[inner]\ncont = 3")).unwrap_err();
+        assert_eq!(e.field(), "c.inner.cont", "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_path_value_and_type() {
+        let e = parse_params::<P>("clusterer", &val("radius_m = \"big\"")).unwrap_err();
+        assert_eq!(e.field(), "clusterer.radius_m");
+        assert!(e.to_string().contains("\"big\""), "{e}");
+        let e = parse_params::<P>("c", &val("radius_m = 1.0\ninner = { count = -1 }")).unwrap_err();
+        assert_eq!(e.field(), "c.inner.count", "{e}");
+    }
+
+    #[test]
+    fn missing_key_is_named() {
+        let e = parse_params::<P>("clusterer", &val("")).unwrap_err();
+        assert_eq!(e.field(), "clusterer.radius_m", "{e}");
+    }
+}

@@ -1,0 +1,221 @@
+//! # countertop-traits: the swap points
+//!
+//! Five extension points, each a small trait with a written contract:
+//!
+//! | trait | input | output |
+//! |---|---|---|
+//! | [`PoseSource`] | a [`Scene`] | `world_from_camera` per frame, maybe a sparse model |
+//! | [`PlaneDetector`] | a cloud (metres) | planes with inlier indices, largest first |
+//! | [`Clusterer`] | a cloud and a radius (metres) | a cluster label per point |
+//! | [`ProposalGenerator`] | a scene with poses, a fused cloud, a plane detector and a clusterer | 3D proposals and 2D boxes per frame |
+//! | [`Classifier`] | labelled image patches | class scores per patch |
+//!
+//! An experiment file picks one implementation per point with `kind = "..."` plus that
+//! implementation's own typed parameters. The [`Registry`] maps kinds to factories; built-in
+//! plugins are registered by the runner, and a user's own `main` can register more before
+//! running (see `countertop_runner::Registry::with_builtins`). Every factory turns its TOML
+//! table into checked parameters or a [`ConfigError`] that names the field.
+
+mod config;
+mod registry;
+
+pub use config::{ConfigError, check, parse_params};
+pub use registry::{Built, Factory, KindRegistry, Registry, factory};
+
+use countertop_core::{
+    Box2, ClassSet, Frame, PointCloud, Pose, Proposal2d, Proposal3d, Rgb8Image, Scene, SparseModel,
+};
+
+/// The error every plugin returns: what went wrong, in words a researcher can act on.
+#[derive(Debug, thiserror::Error)]
+pub enum PluginError {
+    /// The input cannot be processed (too few points, no frames, missing poses...).
+    #[error("{plugin}: {message}")]
+    BadInput {
+        /// The plugin's `name()`.
+        plugin: String,
+        /// What is wrong with the input and what was expected.
+        message: String,
+    },
+    /// An external tool or file failed.
+    #[error("{plugin}: {message}")]
+    External {
+        /// The plugin's `name()`.
+        plugin: String,
+        /// What failed, with the command or file.
+        message: String,
+    },
+    /// The core model rejected a value.
+    #[error(transparent)]
+    Core(#[from] countertop_core::CoreError),
+}
+
+impl PluginError {
+    /// A [`PluginError::BadInput`].
+    pub fn bad_input(plugin: &str, message: impl Into<String>) -> Self {
+        Self::BadInput { plugin: plugin.to_string(), message: message.into() }
+    }
+}
+
+/// Things every stage may use: the experiment's seed (every random choice derives from it).
+#[derive(Debug, Clone, Copy)]
+pub struct Context {
+    /// Seed for this call; the runner derives it from the experiment's seed and the stage.
+    pub seed: u64,
+}
+
+/// Poses for a scene's frames.
+#[derive(Debug, Clone, Default)]
+pub struct PoseEstimate {
+    /// `world_from_camera` per frame (same order as `scene.frames`); `None` for a frame the
+    /// source could not register.
+    pub world_from_camera: Vec<Option<Pose>>,
+    /// The sparse model, for sources that make one (SfM).
+    pub sparse: Option<SparseModel>,
+    /// Whether translations are in metres. `false` for SfM, whose scale is unknown until
+    /// scale estimation.
+    pub metric: bool,
+}
+
+/// Gives each frame of a scene its camera pose.
+///
+/// Contract: returns one entry per frame of `scene`, in order. Poses are `world_from_camera`
+/// with the camera frame x right, y down, z forward. A frame that cannot be registered is
+/// `None` (and the caller records a warning), never dropped from the vector. Fails when the
+/// whole scene cannot be registered (no frames, a missing tool, too few registered frames).
+pub trait PoseSource: Send + Sync {
+    /// Unique name (the `kind` it is registered under).
+    fn name(&self) -> &str;
+    /// Estimate poses for every frame of `scene`.
+    fn estimate(&self, scene: &Scene, ctx: &Context) -> Result<PoseEstimate, PluginError>;
+}
+
+/// A plane, `normal . p = distance_m`, with the indices of its inlier points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plane {
+    /// Unit normal.
+    pub normal: [f32; 3],
+    /// Signed distance from the origin along the normal, metres (Hesse normal form).
+    pub distance_m: f32,
+    /// Indices of the inliers in the input cloud (ascending, unique).
+    pub inliers: Vec<u32>,
+}
+
+impl Plane {
+    /// Signed distance of `p` from the plane (metres).
+    pub fn signed_distance_m(&self, p: [f32; 3]) -> f32 {
+        self.normal[0] * p[0] + self.normal[1] * p[1] + self.normal[2] * p[2] - self.distance_m
+    }
+}
+
+/// Finds large planes (walls, counters, shelves) in a cloud.
+///
+/// Contract: input positions in metres in any frame; output planes in the same frame, sorted
+/// by inlier count, largest first; each point is an inlier of at most one plane. An empty or
+/// too small cloud gives `Ok(vec![])`, not an error. Deterministic for a given `ctx.seed`.
+pub trait PlaneDetector: Send + Sync {
+    /// Unique name.
+    fn name(&self) -> &str;
+    /// Detect planes.
+    fn detect(&self, cloud: &PointCloud, ctx: &Context) -> Result<Vec<Plane>, PluginError>;
+}
+
+/// A cluster label.
+pub type ClusterId = u32;
+
+/// Groups the points of a cloud into clusters.
+///
+/// Contract: returns exactly one label per input point; `None` for points left unclustered
+/// (noise). `radius_m` is the clusterer's spatial scale in metres (mean shift's bandwidth,
+/// DBSCAN's neighbourhood). Cluster ids are `0..k` with no gaps. Empty input gives an empty
+/// vector. Deterministic for a given `ctx.seed`. A non-positive radius is an error.
+pub trait Clusterer: Send + Sync {
+    /// Unique name.
+    fn name(&self) -> &str;
+    /// Cluster `cloud` at scale `radius_m`.
+    fn cluster(
+        &self,
+        cloud: &PointCloud,
+        radius_m: f32,
+        ctx: &Context,
+    ) -> Result<Vec<Option<ClusterId>>, PluginError>;
+}
+
+/// What a proposal generator works from.
+pub struct ProposalInput<'a> {
+    /// The scene, with `world_from_camera` set on every registered frame.
+    pub scene: &'a Scene,
+    /// The fused dense cloud in the world frame (metres), where the pipeline made one.
+    pub fused_in_world: Option<&'a PointCloud>,
+    /// The plane detector of the experiment.
+    pub plane_detector: &'a dyn PlaneDetector,
+    /// The clusterer of the experiment.
+    pub clusterer: &'a dyn Clusterer,
+}
+
+/// Proposals for a scene.
+#[derive(Debug, Clone, Default)]
+pub struct ProposalSet {
+    /// 3D proposals (empty for image-only methods). Indices refer to the fused cloud for
+    /// multi-view methods.
+    pub proposals3d: Vec<Proposal3d>,
+    /// Per frame (same order as `scene.frames`), its 2D proposals, best first.
+    pub per_frame: Vec<Vec<Proposal2d>>,
+    /// Planes found on the way (indices into the fused cloud), for the recording; empty for
+    /// methods that find none or work per frame.
+    pub planes: Vec<Plane>,
+}
+
+/// Produces category-agnostic object proposals for every frame of a scene.
+///
+/// Contract: `per_frame` has one entry per frame of the scene. Boxes are in pixels (see
+/// [`Box2`]) and clipped to the image. At most the generator's configured budget per frame.
+/// Frames without a pose get no proposals from 3D multi-view methods (not an error).
+pub trait ProposalGenerator: Send + Sync {
+    /// Unique name.
+    fn name(&self) -> &str;
+    /// Generate proposals.
+    fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError>;
+}
+
+/// A labelled training patch.
+#[derive(Debug, Clone)]
+pub struct Patch {
+    /// The pixels (any size; classifiers resize).
+    pub image: Rgb8Image,
+    /// Index into the classifier's classes; `classes.len()` is the background class.
+    pub label: usize,
+}
+
+/// Scores image patches as one of a set of classes or background.
+///
+/// Contract: `fit` learns from patches labelled `0..classes.len()` (objects) or
+/// `classes.len()` (background). `score` returns, per patch, `classes.len() + 1` scores (the
+/// last is background); larger is more confident. Calling `score` before `fit` is an error.
+pub trait Classifier: Send {
+    /// Unique name.
+    fn name(&self) -> &str;
+    /// Train.
+    fn fit(&mut self, classes: &ClassSet, patches: &[Patch], ctx: &Context) -> Result<(), PluginError>;
+    /// Score patches.
+    fn score(&self, patches: &[Rgb8Image]) -> Result<Vec<Vec<f32>>, PluginError>;
+}
+
+/// Crop `bbox` out of a frame's colour image (clipped to the image), for classifiers.
+pub fn crop(image: &Rgb8Image, bbox: &Box2) -> Option<Rgb8Image> {
+    let b = bbox.clip(image.width, image.height)?;
+    let (x0, y0) = (b.min_x.floor() as u32, b.min_y.floor() as u32);
+    let (x1, y1) = (b.max_x.ceil() as u32, b.max_y.ceil() as u32);
+    let mut out = Rgb8Image::new(x1 - x0, y1 - y0);
+    for j in y0..y1 {
+        for i in x0..x1 {
+            out.put(i - x0, j - y0, image.get(i, j));
+        }
+    }
+    Some(out)
+}
+
+/// Whether a frame has a pose (helper for generators that need one).
+pub fn has_pose(frame: &Frame) -> bool {
+    frame.world_from_camera.is_some()
+}

@@ -1,0 +1,110 @@
+//! The kind registry: `kind = "..."` in an experiment file to a constructed plugin.
+
+use crate::{Classifier, Clusterer, ConfigError, PlaneDetector, PoseSource, ProposalGenerator};
+use std::collections::BTreeMap;
+
+/// A constructed plugin and its fully resolved parameters (defaults filled in), which the
+/// runner writes to the run directory's `config.toml`.
+pub struct Built<T: ?Sized> {
+    /// The plugin.
+    pub plugin: Box<T>,
+    /// Its parameters as they will be used, `kind` included.
+    pub resolved: toml::Table,
+}
+
+/// Builds a plugin from its section of the experiment file. The first argument is the
+/// section's dotted path (for error messages), the second the section's table with `kind`
+/// removed.
+pub type Factory<T> = Box<dyn Fn(&str, &toml::Value) -> Result<Built<T>, ConfigError> + Send + Sync>;
+
+/// The kinds registered for one extension point.
+pub struct KindRegistry<T: ?Sized> {
+    factories: BTreeMap<String, Factory<T>>,
+}
+
+impl<T: ?Sized> Default for KindRegistry<T> {
+    fn default() -> Self {
+        Self { factories: BTreeMap::new() }
+    }
+}
+
+impl<T: ?Sized> KindRegistry<T> {
+    /// Register `factory` under `kind`, replacing any earlier one of that name (so a user can
+    /// override a built-in).
+    pub fn register(&mut self, kind: &str, factory: Factory<T>) {
+        self.factories.insert(kind.to_string(), factory);
+    }
+
+    /// The registered kinds, sorted.
+    pub fn kinds(&self) -> Vec<&str> {
+        self.factories.keys().map(String::as_str).collect()
+    }
+
+    /// Build the plugin named by `section.kind`.
+    pub fn build(&self, section: &str, table: &toml::Value) -> Result<Built<T>, ConfigError> {
+        let kind_field = format!("{section}.kind");
+        let known = self.kinds().join(", ");
+        let Some(t) = table.as_table() else {
+            return Err(ConfigError::Invalid {
+                field: section.into(),
+                value: crate::config::show(table),
+                expected: format!("a table with `kind = \"...\"` (one of {known})"),
+            });
+        };
+        let kind = match t.get("kind") {
+            Some(toml::Value::String(k)) => k.clone(),
+            Some(other) => {
+                return Err(ConfigError::Invalid {
+                    field: kind_field,
+                    value: other.to_string(),
+                    expected: format!("a string, one of {known}"),
+                });
+            }
+            None => return Err(ConfigError::Missing { field: kind_field, expected: format!("one of {known}") }),
+        };
+        let factory = self
+            .factories
+            .get(&kind)
+            .ok_or_else(|| ConfigError::UnknownKind { field: kind_field, value: kind.clone(), known })?;
+        let mut params = t.clone();
+        params.remove("kind");
+        let mut built = factory(section, &toml::Value::Table(params))?;
+        built.resolved.insert("kind".into(), toml::Value::String(kind));
+        Ok(built)
+    }
+}
+
+/// Every extension point's registry.
+#[derive(Default)]
+pub struct Registry {
+    /// `[poses]`.
+    pub pose_sources: KindRegistry<dyn PoseSource>,
+    /// `[planes]`.
+    pub plane_detectors: KindRegistry<dyn PlaneDetector>,
+    /// `[clusterer]`.
+    pub clusterers: KindRegistry<dyn Clusterer>,
+    /// `[proposals]`.
+    pub proposal_generators: KindRegistry<dyn ProposalGenerator>,
+    /// `[classifier]`.
+    pub classifiers: KindRegistry<dyn Classifier>,
+}
+
+/// Make a [`Factory`] from a parameter type and a constructor. `P` is deserialised with
+/// [`crate::parse_params`] (so unknown keys and wrong types name their field), then `make`
+/// validates and builds. The resolved table is `P` serialised back.
+pub fn factory<T: ?Sized + 'static, P>(
+    make: impl Fn(&str, P) -> Result<Box<T>, ConfigError> + Send + Sync + 'static,
+) -> Factory<T>
+where
+    P: serde::de::DeserializeOwned + serde::Serialize,
+{
+    Box::new(move |section, value| {
+        let params: P = crate::parse_params(section, value)?;
+        let resolved = toml::Table::try_from(&params).map_err(|e| ConfigError::Invalid {
+            field: section.into(),
+            value: "?".into(),
+            expected: format!("parameters that serialise to TOML ({e})"),
+        })?;
+        Ok(Built { plugin: make(section, params)?, resolved })
+    })
+}

@@ -1,0 +1,234 @@
+//! 3D proposal generators, the paper's section 4.
+//!
+//! * `multi_view`: planes are found in the fused cloud; for each removal level and radius the
+//!   rest is clustered; each cluster's cuboid is a 3D proposal; its points are projected into
+//!   every frame with a depth test, and their extent is the frame's 2D proposal.
+//! * `single_view`: the same on each frame's own cloud (camera frame), for every frame.
+
+use countertop_core::{Frame, PointCloud, Pose, Proposal2d};
+use countertop_pipeline::fusion::{FusionParams, frame_cloud};
+use countertop_pipeline::projection::visible_box;
+use countertop_pipeline::proposals::{ClusterProposalParams, cluster_proposals};
+use countertop_traits::{
+    ConfigError, Context, PluginError, ProposalGenerator, ProposalInput, ProposalSet, Registry, check, factory,
+};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Parameters shared by both generators.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Proposals3dParams {
+    /// Fractions of the largest planes to remove, one cloud per entry (each in `(0, 1]`).
+    #[serde(default = "d_fractions")]
+    pub removal_fractions: Vec<f64>,
+    /// Clusterer radii in metres (each > 0). The paper's 0.3 to 1.0 has no unit; see the
+    /// README for how metres were chosen.
+    #[serde(default = "d_radii")]
+    pub radii_m: Vec<f64>,
+    /// Clusters with fewer points are not proposals (>= 1).
+    #[serde(default = "d_min_points")]
+    pub min_cluster_points: u64,
+    /// Clusters with more points are not proposals (walls, floor remnants).
+    #[serde(default = "d_max_points")]
+    pub max_cluster_points: u64,
+    /// Near-duplicates (3D IoU above this with an earlier proposal) are dropped (`[0, 1]`).
+    #[serde(default = "d_dup")]
+    pub duplicate_iou: f64,
+    /// At most this many 2D proposals per frame (>= 1); larger clusters first.
+    #[serde(default = "d_budget")]
+    pub max_per_frame: u64,
+    /// A point farther than the frame's measured depth by more than this is occluded (metres).
+    #[serde(default = "d_tol")]
+    pub depth_tolerance_m: f64,
+    /// A proposal needs this many visible points to give a box in a frame (>= 1).
+    #[serde(default = "d_min_visible")]
+    pub min_visible_points: u64,
+    /// Single-view only: voxel size of each frame's own cloud (metres).
+    #[serde(default = "d_voxel")]
+    pub frame_voxel_size_m: f64,
+    /// Single-view only: depths beyond this are ignored (metres).
+    #[serde(default = "d_max_depth")]
+    pub max_depth_m: f64,
+}
+
+fn d_fractions() -> Vec<f64> {
+    vec![0.5, 0.33, 0.25, 0.15, 0.1]
+}
+fn d_radii() -> Vec<f64> {
+    vec![0.02, 0.04]
+}
+fn d_min_points() -> u64 {
+    30
+}
+fn d_max_points() -> u64 {
+    200_000
+}
+fn d_dup() -> f64 {
+    0.9
+}
+fn d_budget() -> u64 {
+    3000
+}
+fn d_tol() -> f64 {
+    0.03
+}
+fn d_min_visible() -> u64 {
+    10
+}
+fn d_voxel() -> f64 {
+    0.01
+}
+fn d_max_depth() -> f64 {
+    4.0
+}
+
+impl Proposals3dParams {
+    fn validate(&self, s: &str) -> Result<(), ConfigError> {
+        check::non_empty(&format!("{s}.removal_fractions"), &self.removal_fractions)?;
+        for (i, f) in self.removal_fractions.iter().enumerate() {
+            check::in_range(&format!("{s}.removal_fractions[{i}]"), *f, 1e-6, 1.0)?;
+        }
+        check::non_empty(&format!("{s}.radii_m"), &self.radii_m)?;
+        for (i, r) in self.radii_m.iter().enumerate() {
+            check::positive(&format!("{s}.radii_m[{i}]"), *r)?;
+        }
+        check::at_least(&format!("{s}.min_cluster_points"), self.min_cluster_points, 1)?;
+        check::at_least(&format!("{s}.max_cluster_points"), self.max_cluster_points, self.min_cluster_points)?;
+        check::in_range(&format!("{s}.duplicate_iou"), self.duplicate_iou, 0.0, 1.0)?;
+        check::at_least(&format!("{s}.max_per_frame"), self.max_per_frame, 1)?;
+        check::positive(&format!("{s}.depth_tolerance_m"), self.depth_tolerance_m)?;
+        check::at_least(&format!("{s}.min_visible_points"), self.min_visible_points, 1)?;
+        check::positive(&format!("{s}.frame_voxel_size_m"), self.frame_voxel_size_m)?;
+        check::positive(&format!("{s}.max_depth_m"), self.max_depth_m)
+    }
+
+    fn cluster_params(&self) -> ClusterProposalParams {
+        ClusterProposalParams {
+            removal_fractions: self.removal_fractions.iter().map(|&f| f as f32).collect(),
+            radii_m: self.radii_m.iter().map(|&r| r as f32).collect(),
+            min_cluster_points: self.min_cluster_points as usize,
+            max_cluster_points: self.max_cluster_points as usize,
+            duplicate_iou: self.duplicate_iou as f32,
+        }
+    }
+}
+
+/// `kind = "multi_view"`.
+#[derive(Debug, Clone)]
+pub struct MultiView {
+    params: Proposals3dParams,
+}
+
+/// `kind = "single_view"`.
+#[derive(Debug, Clone)]
+pub struct SingleView {
+    params: Proposals3dParams,
+}
+
+fn project_into(
+    frame: &Frame,
+    cloud: &PointCloud,
+    proposals: &[countertop_core::Proposal3d],
+    world_from_camera: &Pose,
+    params: &Proposals3dParams,
+) -> Result<Vec<Proposal2d>, PluginError> {
+    let images = frame.load()?;
+    let camera_from_world = world_from_camera.inverse();
+    let mut out: Vec<Proposal2d> = proposals
+        .iter()
+        .enumerate()
+        .filter_map(|(k, p)| {
+            let b = visible_box(
+                p.point_indices.iter().map(|&i| cloud.positions_m[i as usize]),
+                &camera_from_world,
+                &frame.intrinsics,
+                &images.depth,
+                params.depth_tolerance_m as f32,
+                params.min_visible_points as usize,
+            )?;
+            Some(Proposal2d { bbox: b, score: p.point_indices.len() as f32, proposal3d: Some(k as u32) })
+        })
+        .collect();
+    out.sort_by(|a, b| b.score.total_cmp(&a.score));
+    out.truncate(params.max_per_frame as usize);
+    Ok(out)
+}
+
+impl ProposalGenerator for MultiView {
+    fn name(&self) -> &str {
+        "multi_view"
+    }
+
+    fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError> {
+        let cloud = input.fused_in_world.ok_or_else(|| {
+            PluginError::bad_input(self.name(), "needs the fused cloud of the scene (the fusion stage did not run)")
+        })?;
+        let planes = input.plane_detector.detect(cloud, ctx)?;
+        let proposals3d = cluster_proposals(cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
+        let per_frame = input
+            .scene
+            .frames
+            .par_iter()
+            .map(|f| match &f.world_from_camera {
+                Some(pose) => project_into(f, cloud, &proposals3d, pose, &self.params),
+                None => Ok(Vec::new()),
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(ProposalSet { proposals3d, per_frame, planes })
+    }
+}
+
+impl SingleView {
+    /// Proposals for one frame from its own cloud (the `propose` subcommand uses this).
+    pub fn propose_frame(
+        &self,
+        frame: &Frame,
+        input: &ProposalInput<'_>,
+        ctx: &Context,
+    ) -> Result<Vec<Proposal2d>, PluginError> {
+        let fp = FusionParams {
+            voxel_size_m: self.params.frame_voxel_size_m as f32,
+            max_depth_m: self.params.max_depth_m as f32,
+            pixel_stride: 1,
+        };
+        let cloud = frame_cloud(frame, &fp)?;
+        let planes = input.plane_detector.detect(&cloud, ctx)?;
+        let props = cluster_proposals(&cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
+        project_into(frame, &cloud, &props, &Pose::identity(), &self.params)
+    }
+}
+
+impl ProposalGenerator for SingleView {
+    fn name(&self) -> &str {
+        "single_view"
+    }
+
+    fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError> {
+        let per_frame = input
+            .scene
+            .frames
+            .par_iter()
+            .map(|f| self.propose_frame(f, input, ctx))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(ProposalSet { proposals3d: Vec::new(), per_frame, planes: Vec::new() })
+    }
+}
+
+/// Register `multi_view` and `single_view`.
+pub fn register(registry: &mut Registry) {
+    registry.proposal_generators.register(
+        "multi_view",
+        factory(|s, p: Proposals3dParams| {
+            p.validate(s)?;
+            Ok(Box::new(MultiView { params: p }) as Box<dyn ProposalGenerator>)
+        }),
+    );
+    registry.proposal_generators.register(
+        "single_view",
+        factory(|s, p: Proposals3dParams| {
+            p.validate(s)?;
+            Ok(Box::new(SingleView { params: p }) as Box<dyn ProposalGenerator>)
+        }),
+    );
+}
