@@ -21,7 +21,8 @@ pub fn entity_tree(path: &Path) -> Result<EntityTree, RecordError> {
                 continue;
             }
             let chunk = re_chunk::Chunk::from_arrow_msg(arrow).map_err(|e| io(&e))?;
-            let entry = tree.entry(chunk.entity_path().to_string()).or_default();
+            let path = chunk.entity_path().to_string();
+            let entry = tree.entry(path.trim_start_matches('/').to_string()).or_default();
             for d in chunk.component_descriptors() {
                 entry.insert(d.display_name().to_string());
             }

@@ -131,6 +131,23 @@ fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> Con
             expected: "a value (this key has no default)".into(),
         };
     }
+    if let Some(rest) = message.strip_prefix("unknown variant `") {
+        // Internally tagged enums (`kind = ...`) lose the path inside the table: find the
+        // key whose value is the unknown variant.
+        let (variant, tail) = rest.split_once('`').unwrap_or((rest, ""));
+        let expected = tail.trim_start_matches(", expected ").lines().next().unwrap_or("").to_string();
+        let key = lookup(root, path).and_then(|v| v.as_table()).and_then(|t| {
+            t.iter().find(|(_, v)| v.as_str() == Some(variant)).map(|(k, _)| k.clone())
+        });
+        let field = match &key {
+            Some(k) => join(section, &join(path, k)),
+            None => join(section, path),
+        };
+        if key.as_deref() == Some("kind") {
+            return ConfigError::UnknownKind { field, value: variant.to_string(), known: expected };
+        }
+        return ConfigError::Invalid { field, value: format!("\"{variant}\""), expected: format!("one of {expected}") };
+    }
     let value = lookup(root, path).map_or_else(|| "?".into(), show);
     let expected = message
         .split_once(", expected ")

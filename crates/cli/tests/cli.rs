@@ -1,0 +1,203 @@
+//! The `countertop` binary as a user meets it: bad experiment files exit non-zero with a
+//! message naming the key and the value, `--help` is useful, and the smoke experiment writes
+//! a complete run directory whose recording the real Rerun tooling accepts.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn countertop() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_countertop"))
+}
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn smoke() -> PathBuf {
+    workspace().join("experiments/smoke.toml")
+}
+
+fn run_with(args: &[&str], out: &Path) -> Output {
+    let mut c = countertop();
+    c.arg("run").arg(smoke()).arg("--quiet").arg("--out").arg(out);
+    for a in args {
+        c.arg(a);
+    }
+    c.output().expect("the countertop binary runs")
+}
+
+/// Run with one bad override; assert failure, that stderr names `key` and `value`, and that
+/// no run directory was made.
+fn assert_rejected(set: &str, key: &str, value: &str) -> String {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let o = run_with(&["--set", set], &out);
+    let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(!o.status.success(), "--set {set} was accepted");
+    assert!(stderr.contains(key), "--set {set}: stderr does not name `{key}`:\n{stderr}");
+    assert!(stderr.contains(value), "--set {set}: stderr does not show the value `{value}`:\n{stderr}");
+    assert!(!out.exists() && !tmp.path().join("run.partial").exists(), "a run directory was left behind");
+    stderr
+}
+
+#[test]
+fn unknown_keys_are_refused_with_key_and_value() {
+    let e = assert_rejected("experiment.colour=7", "experiment.colour", "7");
+    assert!(e.contains("seed"), "the allowed keys are listed: {e}");
+    assert_rejected("clusterer.min_pionts=5", "clusterer.min_pionts", "5");
+    assert_rejected("planes.distance_treshold_m=0.01", "planes.distance_treshold_m", "0.01");
+    assert_rejected("fusion.voxel=0.02", "fusion.voxel", "0.02");
+    assert_rejected("bogus_section.x=1", "bogus_section", "x");
+}
+
+#[test]
+fn wrong_types_are_refused_with_key_and_value() {
+    assert_rejected("experiment.seed=\"abc\"", "experiment.seed", "abc");
+    let e = assert_rejected("planes.iterations=\"many\"", "planes.iterations", "many");
+    assert!(e.contains("integer") || e.contains("u64"), "the expected type is said: {e}");
+    assert_rejected("proposals.radii_m=0.5", "proposals.radii_m", "0.5");
+}
+
+#[test]
+fn out_of_range_values_are_refused_with_key_value_and_range() {
+    let e = assert_rejected("planes.distance_threshold_m=-0.5", "planes.distance_threshold_m", "-0.5");
+    assert!(e.contains("> 0"), "the allowed range is said: {e}");
+    assert_rejected("fusion.voxel_size_m=0", "fusion.voxel_size_m", "0");
+    assert_rejected("proposals.radii_m=[0.02, -1.0]", "proposals.radii_m[1]", "-1");
+    assert_rejected("evaluation.min_visible_fraction=1.5", "evaluation.min_visible_fraction", "1.5");
+    assert_rejected("experiment.name=\"a b\"", "experiment.name", "a b");
+}
+
+#[test]
+fn unknown_kinds_are_refused_and_the_known_ones_listed() {
+    let e = assert_rejected("clusterer.kind=kmeans", "clusterer.kind", "kmeans");
+    assert!(e.contains("euclidean"), "known kinds listed: {e}");
+    let e = assert_rejected("planes.kind=hough9", "planes.kind", "hough9");
+    assert!(e.contains("ransac"), "{e}");
+    assert_rejected("proposals.kind=magic", "proposals.kind", "magic");
+    assert_rejected("poses.kind=gps", "poses.kind", "gps");
+    let e = assert_rejected("dataset.kind=nowhere", "dataset", "nowhere");
+    assert!(e.contains("builtin"), "{e}");
+    let e = assert_rejected("dataset.preset=huge", "dataset.preset", "huge");
+    assert!(e.contains("tiny"), "{e}");
+}
+
+#[test]
+fn malformed_files_and_overrides_are_reported() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("bad.toml");
+    std::fs::write(&bad, "[experiment\nname = 1").unwrap();
+    let o = countertop().arg("run").arg(&bad).arg("--quiet").output().unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("bad.toml") && e.contains("TOML"), "{e}");
+    let o = countertop().arg("run").arg(tmp.path().join("missing.toml")).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.toml"));
+    let o = run_with(&["--set", "noequals"], &tmp.path().join("r"));
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("KEY=VALUE"));
+}
+
+#[test]
+fn help_is_useful_on_every_subcommand() {
+    for (sub, words) in [
+        ("run", &["--set", "--out", "EXPERIMENT"][..]),
+        ("synth", &["--preset", "--seed", "--out"][..]),
+        ("inspect", &["--json", ".rrd"][..]),
+    ] {
+        let o = countertop().args([sub, "--help"]).output().unwrap();
+        assert!(o.status.success());
+        let s = String::from_utf8_lossy(&o.stdout);
+        for w in words {
+            assert!(s.contains(w), "`countertop {sub} --help` lacks {w}:\n{s}");
+        }
+        assert!(s.contains("Example"), "`countertop {sub} --help` has no example");
+    }
+    let o = countertop().arg("--help").output().unwrap();
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("run") && s.contains("synth") && s.contains("inspect"));
+}
+
+/// Path of the `rerun` CLI (from `pip install rerun-sdk==0.36.3`), which the checks of our
+/// recordings need. Missing it is a failure, not a skip: run `scripts/setup.sh`.
+pub fn rerun_cli() -> PathBuf {
+    let found = std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths).map(|p| p.join("rerun")).find(|p| p.is_file())
+    });
+    found.expect("the `rerun` CLI is not on PATH: install it with `pip install rerun-sdk==0.36.3` (scripts/setup.sh does)")
+}
+
+#[test]
+fn smoke_experiment_writes_a_complete_run_directory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("smoke");
+    let o = run_with(&[], &out);
+    assert!(o.status.success(), "smoke run failed:\n{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["run.rrd", "config.toml", "results.json", "results.md", "recall_vs_iou.png", "env.json"] {
+        let p = out.join(f);
+        assert!(p.is_file() && std::fs::metadata(&p).unwrap().len() > 0, "{f} missing or empty");
+    }
+    assert!(!tmp.path().join("smoke.partial").exists());
+
+    // The resolved config is complete (defaults filled) and runs again as it is.
+    let resolved = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(resolved.contains("min_visible_points"), "plugin defaults are written out:\n{resolved}");
+    let again = tmp.path().join("again");
+    let o = countertop().arg("run").arg(out.join("config.toml")).arg("--quiet").arg("--out").arg(&again).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let a: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(again.join("results.json")).unwrap()).unwrap();
+    assert_eq!(a["proposals"], b["proposals"], "same config, same numbers");
+
+    // results.json has the documented fields, with recall as fractions.
+    assert_eq!(a["schema_version"], 1);
+    let mv = &a["proposals"]["multi_view"];
+    let avg = mv["recall_at_0.5"]["avg"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&avg));
+    assert!(avg >= 0.5, "multi-view recall on the tiny kitchen is {avg}");
+    assert!(mv["proposals_per_frame"].as_f64().unwrap() > 0.0);
+    assert_eq!(mv["recall_vs_iou"].as_array().unwrap().len(), 11);
+    let env: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("env.json")).unwrap()).unwrap();
+    assert_eq!(env["seed"], 0);
+    assert!(env["command_line"].as_array().unwrap().len() > 2);
+
+    // The real Rerun tooling accepts the recording.
+    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(out.join("run.rrd")).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify failed:\n{}\n{}", String::from_utf8_lossy(&v.stdout), String::from_utf8_lossy(&v.stderr));
+
+    // `inspect` reads the run directory and the recording.
+    let o = countertop().arg("inspect").arg(&out).output().unwrap();
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("multi_view"));
+    let o = countertop().arg("inspect").arg(out.join("run.rrd")).arg("--json").output().unwrap();
+    let tree: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert!(tree.get("world/gmu_scene_001/fused").is_some(), "{tree}");
+}
+
+#[test]
+fn an_existing_non_empty_out_dir_is_not_overwritten() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("keep.txt"), "precious").unwrap();
+    let o = run_with(&[], tmp.path());
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not empty"));
+    assert_eq!(std::fs::read_to_string(tmp.path().join("keep.txt")).unwrap(), "precious");
+}
+
+#[test]
+fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("tiny");
+    let o = countertop().args(["synth", "--preset", "tiny", "--seed", "2", "--out"]).arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scene = out.join("gmu_scene_001");
+    assert!(scene.join("Images/rgb_1.png").is_file());
+    assert!(scene.join("Depths/depth_12.png").is_file());
+    let o = countertop().arg("inspect").arg(&out).arg("--json").output().unwrap();
+    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rows[0]["frames"], 12);
+    let n = rows[0]["objects"].as_u64().unwrap();
+    assert!((10..=16).contains(&n), "{n} objects");
+    let o = countertop().args(["synth", "--preset", "huge", "--out"]).arg(tmp.path().join("x")).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("tiny"));
+}
