@@ -440,6 +440,12 @@ mod tests {
                         hi[k] = hi[k].max(uv[k]);
                     }
                 }
+                // The visible fraction counts pixels inside the image: clip the extent too.
+                let size = [frame.intrinsics.width as f64, frame.intrinsics.height as f64];
+                for k in 0..2 {
+                    lo[k] = lo[k].clamp(0.0, size[k]);
+                    hi[k] = hi[k].clamp(0.0, size[k]);
+                }
                 // Pixel boxes are quantised: within 1.5 px of the continuous extent.
                 let bb = b.bbox;
                 for (a, e) in [(bb.min_x, lo[0]), (bb.min_y, lo[1]), (bb.max_x, hi[0]), (bb.max_y, hi[1])] {

@@ -104,6 +104,8 @@ pub fn parse_params<T: DeserializeOwned>(section: &str, value: &toml::Value) -> 
 }
 
 fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> ConfigError {
+    // The TOML deserialiser appends "in `key`" lines; the path is reported separately.
+    let message = message.lines().next().unwrap_or(message);
     // serde's messages: "unknown field `x`, expected one of `a`, `b`", "missing field `x`",
     // "invalid type: string \"a\", expected f32", "invalid value: ...".
     if let Some(rest) = message.strip_prefix("unknown field `") {
@@ -143,7 +145,7 @@ fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> Con
             Some(k) => join(section, &join(path, k)),
             None => join(section, path),
         };
-        if key.as_deref() == Some("kind") {
+        if key.as_deref() == Some("kind") || field.ends_with(".kind") || field == "kind" {
             return ConfigError::UnknownKind { field, value: variant.to_string(), known: expected };
         }
         return ConfigError::Invalid { field, value: format!("\"{variant}\""), expected: format!("one of {expected}") };
@@ -152,6 +154,12 @@ fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> Con
     let expected = message
         .split_once(", expected ")
         .map_or_else(|| message.to_string(), |(_, e)| e.to_string());
+    let expected = match expected.as_str() {
+        "u64" | "u32" | "usize" => "a non-negative integer".to_string(),
+        "i64" | "i32" => "an integer".to_string(),
+        "f64" | "f32" => "a number".to_string(),
+        _ => expected,
+    };
     ConfigError::Invalid { field: join(section, path), value, expected }
 }
 

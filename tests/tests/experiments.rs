@@ -1,0 +1,43 @@
+//! Every experiment file in `experiments/` loads, and runs end to end when shrunk to a tiny
+//! scene: a file that drifts from the code fails here, not in a researcher's hands.
+
+use countertop_runner::{RunOptions, builtin_registry, load_experiment, run};
+use std::path::{Path, PathBuf};
+
+fn experiment_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            experiment_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "toml") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn every_experiment_file_runs_on_a_tiny_scene() {
+    let mut files = Vec::new();
+    experiment_files(&countertop_tests::workspace().join("experiments"), &mut files);
+    files.sort();
+    assert!(files.iter().any(|f| f.ends_with("smoke.toml")), "{files:?}");
+    let shrink = vec![
+        "dataset.preset=tiny".to_string(),
+        "dataset.max_scenes=1".to_string(),
+        "dataset.max_frames=4".to_string(),
+    ];
+    for f in &files {
+        load_experiment(f, &[]).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        let tmp = tempfile::tempdir().unwrap();
+        let out = run(
+            &builtin_registry(),
+            f,
+            &RunOptions { overrides: shrink.clone(), out: Some(tmp.path().join("run")), quiet: true, ..Default::default() },
+        )
+        .unwrap_or_else(|e| panic!("{}: {e:#}", f.display()));
+        for name in ["run.rrd", "results.json", "results.md", "config.toml", "env.json"] {
+            assert!(out.dir.join(name).is_file(), "{}: {name} missing", f.display());
+        }
+        assert!(out.results["proposals"].as_object().is_some_and(|p| !p.is_empty()), "{}", f.display());
+    }
+}
