@@ -252,15 +252,17 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             );
         }
         if !set.planes.is_empty() {
-            let mut labels = vec![None; fused.len()];
+            // Only the inliers, a colour per plane, so the rest of the cloud stays visible.
+            let (mut pos, mut labels) = (Vec::new(), Vec::new());
             for (k, p) in set.planes.iter().enumerate() {
                 for &i in &p.inliers {
-                    if let Some(l) = labels.get_mut(i as usize) {
-                        *l = Some(k as u32);
+                    if let Some(q) = fused.positions_m.get(i as usize) {
+                        pos.push(*q);
+                        labels.push(Some(k as u32));
                     }
                 }
             }
-            rec.labelled_points(&paths::planes(&scene.name), &fused.positions_m, &labels, 0.004)?;
+            rec.labelled_points(&paths::planes(&scene.name), &pos, &labels, 0.004)?;
         }
         let cuboids: Vec<_> = set.proposals3d.iter().map(|p| p.cuboid).collect();
         rec.cuboids(&paths::proposals3d(&scene.name), &cuboids, &[], colors::PROPOSAL)?;
@@ -367,7 +369,12 @@ fn pct(v: Option<f64>) -> String {
 }
 
 fn results_markdown(r: &Results) -> String {
-    let mut s = format!("# {}\n\n{}\n\nSeed {}. Dataset: `{}`.\n\n", r.experiment, r.description, r.seed, r.dataset);
+    let dataset = r
+        .dataset
+        .as_object()
+        .map(|o| o.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", "))
+        .unwrap_or_default();
+    let mut s = format!("# {}\n\n{}\n\nSeed {}. Dataset: {dataset}.\n\n", r.experiment, r.description, r.seed);
     s += "## Scenes (the paper's Table 1)\n\n| scene | objects | frames | registered | 3D points | planes | 3D proposals |\n|---|---|---|---|---|---|---|\n";
     for sc in &r.scenes {
         s += &format!(

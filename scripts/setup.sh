@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Installs what countertop's tests and recordings need on a fresh machine. Idempotent.
+#  - the Rerun CLI of the same version as our `rerun` crate (0.36.3), from PyPI's rerun-sdk,
+#    used by the tests (`rerun rrd verify`) and to look at recordings (`rerun run.rrd`);
+#  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
+set -euo pipefail
+RERUN_VERSION=0.36.3
+
+if ! command -v cargo >/dev/null 2>&1; then
+    echo "setup: cargo not found; install Rust (https://rustup.rs), rustc >= 1.95" >&2
+    exit 1
+fi
+
+have_rerun() {
+    command -v rerun >/dev/null 2>&1 && rerun --version 2>/dev/null | grep -q "$RERUN_VERSION"
+}
+
+if ! have_rerun; then
+    echo "setup: installing rerun-sdk==$RERUN_VERSION (the rerun CLI)"
+    python3 -m pip install --quiet --disable-pip-version-check "rerun-sdk==$RERUN_VERSION"
+    hash -r
+fi
+if ! have_rerun; then
+    # pip may have put the script where PATH does not look (user installs).
+    for d in "$(python3 -m site --user-base 2>/dev/null)/bin" /usr/local/bin; do
+        if [ -x "$d/rerun" ]; then export PATH="$d:$PATH"; fi
+    done
+fi
+have_rerun || { echo "setup: the rerun CLI $RERUN_VERSION is not on PATH after installing rerun-sdk" >&2; exit 1; }
+# No usage analytics from test machines (and no banner in test output).
+rerun analytics disable >/dev/null 2>&1 || true
+echo "setup: $(rerun --version | head -n 1), $(cargo --version)"
