@@ -12,7 +12,9 @@ pub fn workspace() -> PathBuf {
 pub fn rerun_cli() -> PathBuf {
     std::env::var_os("PATH")
         .and_then(|paths| std::env::split_paths(&paths).map(|p| p.join("rerun")).find(|p| p.is_file()))
-        .unwrap_or_else(|| panic!("the `rerun` CLI is not on PATH: run scripts/setup.sh (pip install rerun-sdk==0.36.3)"))
+        .unwrap_or_else(|| {
+            panic!("the `rerun` CLI is not on PATH: run scripts/setup.sh (pip install rerun-sdk==0.36.3)")
+        })
 }
 
 /// Run `rerun rrd verify` on a file; panics with its output when it fails.

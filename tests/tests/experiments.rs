@@ -21,18 +21,20 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
     experiment_files(&countertop_tests::workspace().join("experiments"), &mut files);
     files.sort();
     assert!(files.iter().any(|f| f.ends_with("smoke.toml")), "{files:?}");
-    let shrink = vec![
-        "dataset.preset=tiny".to_string(),
-        "dataset.max_scenes=1".to_string(),
-        "dataset.max_frames=4".to_string(),
-    ];
+    let shrink =
+        vec!["dataset.preset=tiny".to_string(), "dataset.max_scenes=1".to_string(), "dataset.max_frames=4".to_string()];
     for f in &files {
         load_experiment(f, &[]).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
         let tmp = tempfile::tempdir().unwrap();
         let out = run(
             &builtin_registry(),
             f,
-            &RunOptions { overrides: shrink.clone(), out: Some(tmp.path().join("run")), quiet: true, ..Default::default() },
+            &RunOptions {
+                overrides: shrink.clone(),
+                out: Some(tmp.path().join("run")),
+                quiet: true,
+                ..Default::default()
+            },
         )
         .unwrap_or_else(|e| panic!("{}: {e:#}", f.display()));
         for name in ["run.rrd", "results.json", "results.md", "config.toml", "env.json"] {

@@ -26,9 +26,15 @@ impl Clusterer for GridClusterer {
     fn name(&self) -> &str {
         "grid_cells"
     }
-    fn cluster(&self, cloud: &PointCloud, radius_m: f32, _ctx: &Context) -> Result<Vec<Option<ClusterId>>, PluginError> {
+    fn cluster(
+        &self,
+        cloud: &PointCloud,
+        radius_m: f32,
+        _ctx: &Context,
+    ) -> Result<Vec<Option<ClusterId>>, PluginError> {
         let mut ids = std::collections::BTreeMap::new();
-        let cells: Vec<[i32; 3]> = cloud.positions_m.iter().map(|p| p.map(|v| (v / (4.0 * radius_m)).floor() as i32)).collect();
+        let cells: Vec<[i32; 3]> =
+            cloud.positions_m.iter().map(|p| p.map(|v| (v / (4.0 * radius_m)).floor() as i32)).collect();
         let mut count = std::collections::BTreeMap::new();
         for c in &cells {
             *count.entry(*c).or_insert(0usize) += 1;
@@ -52,7 +58,11 @@ fn a_user_registered_clusterer_is_used_by_name() {
         "grid_cells",
         factory(|section, p: GridParams| {
             if p.min_points == 0 {
-                return Err(ConfigError::Invalid { field: format!("{section}.min_points"), value: "0".into(), expected: ">= 1".into() });
+                return Err(ConfigError::Invalid {
+                    field: format!("{section}.min_points"),
+                    value: "0".into(),
+                    expected: ">= 1".into(),
+                });
             }
             Ok(Box::new(GridClusterer { min_points: p.min_points as usize }) as Box<dyn Clusterer>)
         }),
@@ -65,32 +75,46 @@ fn a_user_registered_clusterer_is_used_by_name() {
     t["experiment"]["name"] = "grid_experiment".into();
     t.insert("clusterer".into(), toml::Value::Table(toml::from_str("kind = \"grid_cells\"\nmin_points = 5").unwrap()));
     std::fs::write(&exp, toml::to_string(&t).unwrap()).unwrap();
-    let out = run(&registry, &exp, &RunOptions { out: Some(tmp.path().join("run")), quiet: true, ..Default::default() }).unwrap();
+    let out =
+        run(&registry, &exp, &RunOptions { out: Some(tmp.path().join("run")), quiet: true, ..Default::default() })
+            .unwrap();
     let resolved = std::fs::read_to_string(out.dir.join("config.toml")).unwrap();
     assert!(resolved.contains("grid_cells"), "{resolved}");
     assert!(out.results["scenes"][0]["proposals3d"].as_u64().unwrap() > 0);
 
     // Its parameters are checked like a built-in's.
-    let err = run(&registry, &exp, &RunOptions {
-        out: Some(tmp.path().join("run2")),
-        overrides: vec!["clusterer.min_points=0".into()],
-        quiet: true,
-        ..Default::default()
-    })
+    let err = run(
+        &registry,
+        &exp,
+        &RunOptions {
+            out: Some(tmp.path().join("run2")),
+            overrides: vec!["clusterer.min_points=0".into()],
+            quiet: true,
+            ..Default::default()
+        },
+    )
     .unwrap_err();
     assert!(err.to_string().contains("clusterer.min_points"), "{err}");
-    let err = run(&registry, &exp, &RunOptions {
-        out: Some(tmp.path().join("run3")),
-        overrides: vec!["clusterer.min_ponts=2".into()],
-        quiet: true,
-        ..Default::default()
-    })
+    let err = run(
+        &registry,
+        &exp,
+        &RunOptions {
+            out: Some(tmp.path().join("run3")),
+            overrides: vec!["clusterer.min_ponts=2".into()],
+            quiet: true,
+            ..Default::default()
+        },
+    )
     .unwrap_err();
     assert!(err.to_string().contains("clusterer.min_ponts"), "{err}");
 
     // Without registration, the same file names the kinds that exist.
-    let err = run(&builtin_registry(), &exp, &RunOptions { out: Some(tmp.path().join("run4")), quiet: true, ..Default::default() })
-        .unwrap_err();
+    let err = run(
+        &builtin_registry(),
+        &exp,
+        &RunOptions { out: Some(tmp.path().join("run4")), quiet: true, ..Default::default() },
+    )
+    .unwrap_err();
     let msg = err.to_string();
     assert!(msg.contains("grid_cells") && msg.contains("euclidean"), "{msg}");
 }

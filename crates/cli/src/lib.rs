@@ -31,7 +31,9 @@ pub struct Cli {
 pub enum Command {
     /// Run an experiment file and write a run directory (run.rrd, config.toml, results.json,
     /// results.md, plots, env.json).
-    #[command(after_help = "Examples:\n  countertop run experiments/smoke.toml\n  countertop run experiments/smoke.toml --set clusterer.kind=euclidean --set experiment.seed=3\n  countertop run experiments/smoke.toml --out /tmp/run1\n\nThen: rerun <run dir>/run.rrd")]
+    #[command(
+        after_help = "Examples:\n  countertop run experiments/smoke.toml\n  countertop run experiments/smoke.toml --set clusterer.kind=euclidean --set experiment.seed=3\n  countertop run experiments/smoke.toml --out /tmp/run1\n\nThen: rerun <run dir>/run.rrd"
+    )]
     Run {
         /// The experiment file (TOML; see experiments/ and the README).
         experiment: PathBuf,
@@ -62,7 +64,9 @@ pub enum Command {
         out: PathBuf,
     },
     /// Describe a run directory, a recording (.rrd) or a generated dataset.
-    #[command(after_help = "Examples:\n  countertop inspect recordings/smoke/<timestamp>\n  countertop inspect run.rrd --json\n  countertop inspect data/tiny")]
+    #[command(
+        after_help = "Examples:\n  countertop inspect recordings/smoke/<timestamp>\n  countertop inspect run.rrd --json\n  countertop inspect data/tiny"
+    )]
     Inspect {
         /// A run directory, an .rrd file, or a dataset written by `countertop synth`.
         path: PathBuf,
@@ -141,7 +145,10 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
             let images = frame.load()?;
             images.color.write(&dir.join("Images").join(format!("{}.png", frame.name)))?;
             images.depth.write_png_u16(&dir.join("Depths").join(format!("depth_{}.png", f + 1)), 1000.0)?;
-            let pose = frame.world_from_camera.as_ref().map(|p| serde_json::json!({"q_wxyz": p.quaternion_wxyz(), "t": p.center()}));
+            let pose = frame
+                .world_from_camera
+                .as_ref()
+                .map(|p| serde_json::json!({"q_wxyz": p.quaternion_wxyz(), "t": p.center()}));
             frames.push(serde_json::json!({"name": frame.name, "world_from_camera": pose}));
             pb.inc(1);
         }
@@ -183,7 +190,8 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
     }
     if path.join("results.json").is_file() {
         let text = std::fs::read_to_string(path.join("results.json"))?;
-        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.join("results.json").display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not JSON", path.join("results.json").display()))?;
         if json {
             println!("{}", serde_json::to_string_pretty(&v)?);
         } else {
@@ -203,18 +211,30 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
                 .with_context(|| format!("{}: not JSON", gt_path.display()))?;
             let objects = v["objects"].as_array().map_or(0, |a| a.len());
             let frames = v["frames"].as_array().map_or(0, |a| a.len());
-            let points: u64 = v["objects"].as_array().map_or(0, |a| a.iter().filter_map(|o| o["segment_points"].as_u64()).sum());
-            rows.push(serde_json::json!({"scene": v["scene"], "objects": objects, "frames": frames, "object_points": points}));
+            let points: u64 =
+                v["objects"].as_array().map_or(0, |a| a.iter().filter_map(|o| o["segment_points"].as_u64()).sum());
+            rows.push(
+                serde_json::json!({"scene": v["scene"], "objects": objects, "frames": frames, "object_points": points}),
+            );
         }
         if rows.is_empty() {
-            bail!("{}: not a run directory (no results.json), a recording (.rrd), or a dataset written by `countertop synth` (no */ground_truth.json)", path.display());
+            bail!(
+                "{}: not a run directory (no results.json), a recording (.rrd), or a dataset written by `countertop synth` (no */ground_truth.json)",
+                path.display()
+            );
         }
         if json {
             println!("{}", serde_json::to_string_pretty(&rows)?);
         } else {
             println!("| scene | objects | frames | object surface points |\n|---|---|---|---|");
             for r in rows {
-                println!("| {} | {} | {} | {} |", r["scene"].as_str().unwrap_or("?"), r["objects"], r["frames"], r["object_points"]);
+                println!(
+                    "| {} | {} | {} | {} |",
+                    r["scene"].as_str().unwrap_or("?"),
+                    r["objects"],
+                    r["frames"],
+                    r["object_points"]
+                );
             }
         }
         return Ok(());

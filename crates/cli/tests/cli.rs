@@ -122,10 +122,11 @@ fn help_is_useful_on_every_subcommand() {
 /// Path of the `rerun` CLI (from `pip install rerun-sdk==0.36.3`), which the checks of our
 /// recordings need. Missing it is a failure, not a skip: run `scripts/setup.sh`.
 pub fn rerun_cli() -> PathBuf {
-    let found = std::env::var_os("PATH").and_then(|paths| {
-        std::env::split_paths(&paths).map(|p| p.join("rerun")).find(|p| p.is_file())
-    });
-    found.expect("the `rerun` CLI is not on PATH: install it with `pip install rerun-sdk==0.36.3` (scripts/setup.sh does)")
+    let found = std::env::var_os("PATH")
+        .and_then(|paths| std::env::split_paths(&paths).map(|p| p.join("rerun")).find(|p| p.is_file()));
+    found.expect(
+        "the `rerun` CLI is not on PATH: install it with `pip install rerun-sdk==0.36.3` (scripts/setup.sh does)",
+    )
 }
 
 #[test]
@@ -144,10 +145,13 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     let resolved = std::fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(resolved.contains("min_visible_points"), "plugin defaults are written out:\n{resolved}");
     let again = tmp.path().join("again");
-    let o = countertop().arg("run").arg(out.join("config.toml")).arg("--quiet").arg("--out").arg(&again).output().unwrap();
+    let o =
+        countertop().arg("run").arg(out.join("config.toml")).arg("--quiet").arg("--out").arg(&again).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let a: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
-    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(again.join("results.json")).unwrap()).unwrap();
+    let a: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(again.join("results.json")).unwrap()).unwrap();
     assert_eq!(a["proposals"], b["proposals"], "same config, same numbers");
 
     // results.json has the documented fields, with recall as fractions.
@@ -164,7 +168,12 @@ fn smoke_experiment_writes_a_complete_run_directory() {
 
     // The real Rerun tooling accepts the recording.
     let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(out.join("run.rrd")).output().unwrap();
-    assert!(v.status.success(), "rerun rrd verify failed:\n{}\n{}", String::from_utf8_lossy(&v.stdout), String::from_utf8_lossy(&v.stderr));
+    assert!(
+        v.status.success(),
+        "rerun rrd verify failed:\n{}\n{}",
+        String::from_utf8_lossy(&v.stdout),
+        String::from_utf8_lossy(&v.stderr)
+    );
 
     // `inspect` reads the run directory and the recording.
     let o = countertop().arg("inspect").arg(&out).output().unwrap();

@@ -27,12 +27,7 @@ pub struct Box2 {
 impl Box2 {
     /// A box from its edges; edges given in the wrong order are swapped.
     pub fn new(min_x: f32, min_y: f32, max_x: f32, max_y: f32) -> Self {
-        Self {
-            min_x: min_x.min(max_x),
-            min_y: min_y.min(max_y),
-            max_x: min_x.max(max_x),
-            max_y: min_y.max(max_y),
-        }
+        Self { min_x: min_x.min(max_x), min_y: min_y.min(max_y), max_x: min_x.max(max_x), max_y: min_y.max(max_y) }
     }
 
     /// The box covering pixels `i0..=i1` by `j0..=j1` (0-based pixel indices).
@@ -128,11 +123,7 @@ impl Cuboid {
 
     /// Edge lengths (metres).
     pub fn size_m(&self) -> [f32; 3] {
-        [
-            self.max_m[0] - self.min_m[0],
-            self.max_m[1] - self.min_m[1],
-            self.max_m[2] - self.min_m[2],
-        ]
+        [self.max_m[0] - self.min_m[0], self.max_m[1] - self.min_m[1], self.max_m[2] - self.min_m[2]]
     }
 
     /// Centre (metres, world frame).

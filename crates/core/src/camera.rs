@@ -54,10 +54,7 @@ impl Distortion {
             }
             Distortion::BrownConrady { k1, k2, p1, p2, k3 } => {
                 let f = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2;
-                (
-                    x * f + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
-                    y * f + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
-                )
+                (x * f + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), y * f + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
             }
         }
     }
@@ -133,11 +130,7 @@ impl Intrinsics {
     /// Back-project pixel `(i, j)` (its centre) at depth `depth_m` to the camera frame.
     /// Distortion is ignored (countertop's data is undistorted before use).
     pub fn backproject_pixel(&self, i: u32, j: u32, depth_m: f64) -> [f64; 3] {
-        [
-            (i as f64 - self.cx) * depth_m / self.fx,
-            (j as f64 - self.cy) * depth_m / self.fy,
-            depth_m,
-        ]
+        [(i as f64 - self.cx) * depth_m / self.fx, (j as f64 - self.cy) * depth_m / self.fy, depth_m]
     }
 
     /// Whether a pixel coordinate (countertop convention) lies inside the image.
@@ -158,9 +151,7 @@ impl Pose {
 
     /// From a unit quaternion `(w, x, y, z)` (Hamilton) and a translation.
     pub fn from_quaternion_translation(q_wxyz: [f64; 4], t: [f64; 3]) -> Self {
-        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3],
-        ));
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]));
         Self(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), q))
     }
 
@@ -169,10 +160,7 @@ impl Pose {
     pub fn from_rotation_rows_translation(r: [[f64; 3]; 3], t: [f64; 3]) -> Self {
         let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
         let rot = nalgebra::Rotation3::from_matrix(&m);
-        Self(Isometry3::from_parts(
-            Translation3::new(t[0], t[1], t[2]),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        ))
+        Self(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_rotation_matrix(&rot)))
     }
 
     /// A camera at `eye` looking at `target`, with image "up" as close to `up` as possible
@@ -188,10 +176,7 @@ impl Pose {
         let y = z.cross(&x);
         let m = nalgebra::Matrix3::from_columns(&[x, y, z]);
         let rot = nalgebra::Rotation3::from_matrix_unchecked(m);
-        Self(Isometry3::from_parts(
-            Translation3::from(eye),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        ))
+        Self(Isometry3::from_parts(Translation3::from(eye), UnitQuaternion::from_rotation_matrix(&rot)))
     }
 
     /// Apply the transform to a point.
@@ -221,11 +206,7 @@ impl Pose {
     pub fn rotation_rows(&self) -> [[f64; 3]; 3] {
         let m = self.0.rotation.to_rotation_matrix();
         let m = m.matrix();
-        [
-            [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
-            [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
-            [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
-        ]
+        [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]]
     }
 }
 

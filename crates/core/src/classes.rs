@@ -81,11 +81,7 @@ impl ClassSet {
 
     /// Ids of the evaluated classes, in id order.
     pub fn evaluated(&self) -> impl Iterator<Item = ClassId> + '_ {
-        self.classes
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.evaluated)
-            .map(|(i, _)| ClassId(i as u16))
+        self.classes.iter().enumerate().filter(|(_, c)| c.evaluated).map(|(i, _)| ClassId(i as u16))
     }
 
     /// Number of classes.

@@ -38,11 +38,7 @@ impl PointCloud {
     pub fn validate(&self) -> Result<(), CoreError> {
         let n = self.len();
         let check = |what: &str, len: Option<usize>| match len {
-            Some(found) if found != n => Err(CoreError::SizeMismatch {
-                what: what.to_string(),
-                expected: n,
-                found,
-            }),
+            Some(found) if found != n => Err(CoreError::SizeMismatch { what: what.to_string(), expected: n, found }),
             _ => Ok(()),
         };
         check("colors", self.colors.as_ref().map(Vec::len))?;

@@ -74,17 +74,13 @@ impl DepthImage {
     /// Read a 16-bit PNG whose values are `units_per_m` per metre (1000 for millimetres,
     /// 5000 for TUM). A zero value is "no measurement".
     pub fn read_png_u16(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
-        let img = image::open(path)
-            .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?;
+        let img = image::open(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?;
         let img = match img {
             image::DynamicImage::ImageLuma16(g) => g,
             other => {
                 return Err(CoreError::Image {
                     path: path.to_owned(),
-                    message: format!(
-                        "expected a 16-bit single-channel depth PNG, found {:?}",
-                        other.color()
-                    ),
+                    message: format!("expected a 16-bit single-channel depth PNG, found {:?}", other.color()),
                 });
             }
         };

@@ -87,7 +87,11 @@ pub fn for_each_point(
 
 /// Fuse every frame that has a pose into one cloud in the world frame. Frames without a
 /// pose are skipped and their names returned, so the caller can record a warning.
-pub fn fuse(frames: &[Frame], params: &FusionParams, mut progress: impl FnMut(usize)) -> Result<(PointCloud, Vec<String>), CoreError> {
+pub fn fuse(
+    frames: &[Frame],
+    params: &FusionParams,
+    mut progress: impl FnMut(usize),
+) -> Result<(PointCloud, Vec<String>), CoreError> {
     let mut grid = VoxelGrid::new(params.voxel_size_m);
     let mut skipped = Vec::new();
     for (f, frame) in frames.iter().enumerate() {

@@ -22,7 +22,8 @@ pub struct ClusterProposalParams {
 /// sorted largest first). The number removed is `round(fraction * planes.len())`, at least
 /// one when there are planes.
 pub fn removal_level(n_points: usize, planes: &[Plane], fraction: f32) -> Vec<u32> {
-    let n_remove = if planes.is_empty() { 0 } else { ((fraction * planes.len() as f32).round() as usize).clamp(1, planes.len()) };
+    let n_remove =
+        if planes.is_empty() { 0 } else { ((fraction * planes.len() as f32).round() as usize).clamp(1, planes.len()) };
     let mut removed = vec![false; n_points];
     for plane in &planes[..n_remove] {
         for &i in &plane.inliers {

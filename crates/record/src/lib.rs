@@ -136,10 +136,8 @@ pub mod paths {
 /// Make `s` safe as one entity-path part: letters, digits, `_`, `-` and `.` are kept,
 /// anything else becomes `_`.
 pub fn part(s: &str) -> String {
-    let p: String = s
-        .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.') { c } else { '_' })
-        .collect();
+    let p: String =
+        s.chars().map(|c| if c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.') { c } else { '_' }).collect();
     if p.is_empty() { "_".into() } else { p }
 }
 
@@ -200,7 +198,10 @@ impl Recorder {
     }
 
     /// A recording kept in memory (tests, or runs with recording off).
-    pub fn memory(recording_id: &str, max_points: usize) -> Result<(Self, rerun::sink::MemorySinkStorage), RecordError> {
+    pub fn memory(
+        recording_id: &str,
+        max_points: usize,
+    ) -> Result<(Self, rerun::sink::MemorySinkStorage), RecordError> {
         let (rec, storage) = rerun::RecordingStreamBuilder::new("countertop")
             .recording_id(recording_id)
             .default_enabled(true)
@@ -212,9 +213,7 @@ impl Recorder {
     }
 
     fn init(&self) -> Result<(), RecordError> {
-        self.rec
-            .log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
-            .map_err(stream_err)
+        self.rec.log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(stream_err)
     }
 
     /// The underlying stream, for logging something this module has no helper for yet
@@ -272,12 +271,16 @@ impl Recorder {
     }
 
     /// Cuboids with labels, one colour for all, static.
-    pub fn cuboids(&self, path: &str, cuboids: &[Cuboid], labels: &[String], color: [u8; 3]) -> Result<(), RecordError> {
-        let boxes = rerun::Boxes3D::from_mins_and_sizes(
-            cuboids.iter().map(|c| c.min_m),
-            cuboids.iter().map(|c| c.size_m()),
-        )
-        .with_colors([rerun::Color::from_rgb(color[0], color[1], color[2])]);
+    pub fn cuboids(
+        &self,
+        path: &str,
+        cuboids: &[Cuboid],
+        labels: &[String],
+        color: [u8; 3],
+    ) -> Result<(), RecordError> {
+        let boxes =
+            rerun::Boxes3D::from_mins_and_sizes(cuboids.iter().map(|c| c.min_m), cuboids.iter().map(|c| c.size_m()))
+                .with_colors([rerun::Color::from_rgb(color[0], color[1], color[2])]);
         let boxes = if labels.is_empty() { boxes } else { boxes.with_labels(labels.iter().cloned()) };
         self.rec.log_static(path, &boxes).map_err(stream_err)
     }
@@ -308,7 +311,13 @@ impl Recorder {
     }
 
     /// A static camera frustum with its pose (`image_plane_m` sets the drawn frustum depth).
-    pub fn frustum(&self, path: &str, intrinsics: &Intrinsics, world_from_camera: &Pose, image_plane_m: f32) -> Result<(), RecordError> {
+    pub fn frustum(
+        &self,
+        path: &str,
+        intrinsics: &Intrinsics,
+        world_from_camera: &Pose,
+        image_plane_m: f32,
+    ) -> Result<(), RecordError> {
         self.rec.log_static(path, &Self::transform(world_from_camera)).map_err(stream_err)?;
         self.rec
             .log_static(path, &Self::pinhole(intrinsics).with_image_plane_distance(image_plane_m))
@@ -366,9 +375,7 @@ impl Recorder {
 
     /// A warning at the current time, under `log`.
     pub fn warning(&self, text: &str) -> Result<(), RecordError> {
-        self.rec
-            .log(paths::LOG, &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::WARN))
-            .map_err(stream_err)
+        self.rec.log(paths::LOG, &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::WARN)).map_err(stream_err)
     }
 
     /// Write everything out (call before reading the file).

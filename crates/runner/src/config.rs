@@ -209,9 +209,7 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), LoadErro
             return Ok(());
         }
         let entry = t.entry((*p).to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        t = entry
-            .as_table_mut()
-            .ok_or_else(|| err(&format!("`{}` is not a table", parts[..=i].join("."))))?;
+        t = entry.as_table_mut().ok_or_else(|| err(&format!("`{}` is not a table", parts[..=i].join("."))))?;
     }
     Ok(())
 }

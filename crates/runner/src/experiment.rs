@@ -210,7 +210,8 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         // Fusion.
         let t = Instant::now();
         let pb = bar(scene.frames.len() as u64, format!("fusing {}", scene.name), opts.quiet);
-        let (fused, _) = fuse(&scene.frames, &fusion, |_| pb.inc(1)).with_context(|| format!("scene {}: fusion", scene.name))?;
+        let (fused, _) =
+            fuse(&scene.frames, &fusion, |_| pb.inc(1)).with_context(|| format!("scene {}: fusion", scene.name))?;
         pb.finish_and_clear();
         t_fusion += t.elapsed().as_secs_f64();
         rec.cloud(&paths::fused(&scene.name), &fused, 0.004)?;
@@ -291,7 +292,12 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             rec.rgb(&paths::rgb(&scene.name), &images.color)?;
             rec.depth(&paths::depth(&scene.name), &images.depth)?;
             let labels: Vec<String> = gt.iter().map(|g| scene.classes.name(g.class)).collect();
-            rec.boxes2d(&paths::gt_boxes(&scene.name), &gt.iter().map(|g| g.bbox).collect::<Vec<_>>(), &labels, colors::GT)?;
+            rec.boxes2d(
+                &paths::gt_boxes(&scene.name),
+                &gt.iter().map(|g| g.bbox).collect::<Vec<_>>(),
+                &labels,
+                colors::GT,
+            )?;
             // For clarity (as the paper's figures) only the best proposal per object is drawn.
             let best: Vec<_> = gt
                 .iter()
@@ -372,7 +378,9 @@ fn results_markdown(r: &Results) -> String {
     let dataset = r
         .dataset
         .as_object()
-        .map(|o| o.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", "))
+        .map(|o| {
+            o.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
+        })
         .unwrap_or_default();
     let mut s = format!("# {}\n\n{}\n\nSeed {}. Dataset: {dataset}.\n\n", r.experiment, r.description, r.seed);
     s += "## Scenes (the paper's Table 1)\n\n| scene | objects | frames | registered | 3D points | planes | 3D proposals |\n|---|---|---|---|---|---|---|\n";

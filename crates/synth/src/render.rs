@@ -105,7 +105,12 @@ fn intersect(p: &Placed, origin: [f32; 3], dir: [f32; 3]) -> Option<Hit> {
                         if t > 1e-4 && (0.0..=height_m).contains(&z) {
                             let (x, y) = (o[0] + t * d[0], o[1] + t * d[1]);
                             let u = (y.atan2(x) / std::f32::consts::TAU).rem_euclid(1.0);
-                            best = Some(Hit { t, normal: to_world([x / radius_m, y / radius_m, 0.0]), v: z / height_m, u });
+                            best = Some(Hit {
+                                t,
+                                normal: to_world([x / radius_m, y / radius_m, 0.0]),
+                                v: z / height_m,
+                                u,
+                            });
                             break;
                         }
                     }
@@ -193,7 +198,12 @@ fn shade(p: &Placed, h: &Hit, dir: [f32; 3], pos: [f32; 3]) -> [f32; 3] {
 }
 
 /// Render frame `frame_index` of `scene` from `world_from_camera`.
-pub fn render_frame(scene: &SynthScene, intrinsics: &Intrinsics, world_from_camera: &Pose, frame_index: usize) -> Render {
+pub fn render_frame(
+    scene: &SynthScene,
+    intrinsics: &Intrinsics,
+    world_from_camera: &Pose,
+    frame_index: usize,
+) -> Render {
     let (w, h) = (intrinsics.width, intrinsics.height);
     let n_obj = scene.objects.len();
     let n_room = scene.room.len();
@@ -241,7 +251,11 @@ pub fn render_frame(scene: &SynthScene, intrinsics: &Intrinsics, world_from_came
                         // Glass: the colour is a tint over what is behind; no valid depth.
                         if let Some((kb, hb)) = first_hit(scene, eye, dir, true) {
                             let behind = shade(scene.primitive(kb), &hb, dir, at(hb.t));
-                            rgb = [0.45 * rgb[0] + 0.55 * behind[0], 0.45 * rgb[1] + 0.55 * behind[1], 0.45 * rgb[2] + 0.55 * behind[2]];
+                            rgb = [
+                                0.45 * rgb[0] + 0.55 * behind[0],
+                                0.45 * rgb[1] + 0.55 * behind[1],
+                                0.45 * rgb[2] + 0.55 * behind[2],
+                            ];
                         }
                         depth = 0.0;
                     }

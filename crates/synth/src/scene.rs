@@ -136,7 +136,12 @@ fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u3
         room_box(micro.0, micro.1, [60, 60, 65], 0.07),
     ];
     let surfaces = [
-        Surface { x: [-0.5 * counter_len + 0.05, micro_x - 0.05], y: [0.05, 0.55], z: counter_top, max_height: shelf_z - counter_top - 0.06 },
+        Surface {
+            x: [-0.5 * counter_len + 0.05, micro_x - 0.05],
+            y: [0.05, 0.55],
+            z: counter_top,
+            max_height: shelf_z - counter_top - 0.06,
+        },
         Surface { x: [micro_x + 0.53, 0.5 * counter_len - 0.05], y: [0.05, 0.55], z: counter_top, max_height: 1.0 },
         Surface { x: [shelf.0[0] + 0.03, shelf.1[0] - 0.03], y: [0.36, 0.58], z: shelf_z, max_height: 1.0 },
         Surface { x: [micro.0[0] + 0.04, micro.1[0] - 0.04], y: [0.24, 0.54], z: micro.1[2], max_height: 1.0 },
@@ -163,7 +168,10 @@ fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u3
             let s = if n < 4 && attempt < 50 { n } else { rng.random_range(0..surfaces.len()) };
             let surf = &surfaces[s];
             let r = k.shape.footprint_radius_m();
-            if k.shape.height_m() > surf.max_height || surf.x[1] - surf.x[0] < 2.0 * r || surf.y[1] - surf.y[0] < 2.0 * r {
+            if k.shape.height_m() > surf.max_height
+                || surf.x[1] - surf.x[0] < 2.0 * r
+                || surf.y[1] - surf.y[0] < 2.0 * r
+            {
                 continue;
             }
             let x = rng.random_range(surf.x[0] + r..=surf.x[1] - r);
@@ -211,15 +219,7 @@ fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u3
             Pose::look_at(eye.map(f64::from), target.map(f64::from), [0.0, 0.0, 1.0])
         })
         .collect();
-    SynthScene {
-        name: format!("gmu_scene_{:03}", index + 1),
-        seed,
-        room,
-        objects,
-        library: lib,
-        intrinsics,
-        poses,
-    }
+    SynthScene { name: format!("gmu_scene_{:03}", index + 1), seed, room, objects, library: lib, intrinsics, poses }
 }
 
 /// Objects with fewer visible pixels than this in a frame get no ground-truth box there.
@@ -228,7 +228,8 @@ pub const MIN_VISIBLE_PIXELS: u32 = 12;
 /// Surface points of a placed object in the world frame, on a grid of `spacing_m`.
 pub fn surface_points(p: &Placed, spacing_m: f32) -> Vec<[f32; 3]> {
     let (s, c) = p.yaw.sin_cos();
-    let to_world = |l: [f32; 3]| [p.base_m[0] + c * l[0] - s * l[1], p.base_m[1] + s * l[0] + c * l[1], p.base_m[2] + l[2]];
+    let to_world =
+        |l: [f32; 3]| [p.base_m[0] + c * l[0] - s * l[1], p.base_m[1] + s * l[0] + c * l[1], p.base_m[2] + l[2]];
     let steps = |len: f32| ((len / spacing_m).ceil() as usize).max(1);
     let mut out = Vec::new();
     match p.shape {

@@ -138,9 +138,9 @@ fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> Con
         // key whose value is the unknown variant.
         let (variant, tail) = rest.split_once('`').unwrap_or((rest, ""));
         let expected = tail.trim_start_matches(", expected ").lines().next().unwrap_or("").to_string();
-        let key = lookup(root, path).and_then(|v| v.as_table()).and_then(|t| {
-            t.iter().find(|(_, v)| v.as_str() == Some(variant)).map(|(k, _)| k.clone())
-        });
+        let key = lookup(root, path)
+            .and_then(|v| v.as_table())
+            .and_then(|t| t.iter().find(|(_, v)| v.as_str() == Some(variant)).map(|(k, _)| k.clone()));
         let field = match &key {
             Some(k) => join(section, &join(path, k)),
             None => join(section, path),
@@ -151,9 +151,7 @@ fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> Con
         return ConfigError::Invalid { field, value: format!("\"{variant}\""), expected: format!("one of {expected}") };
     }
     let value = lookup(root, path).map_or_else(|| "?".into(), show);
-    let expected = message
-        .split_once(", expected ")
-        .map_or_else(|| message.to_string(), |(_, e)| e.to_string());
+    let expected = message.split_once(", expected ").map_or_else(|| message.to_string(), |(_, e)| e.to_string());
     let expected = match expected.as_str() {
         "u64" | "u32" | "usize" => "a non-negative integer".to_string(),
         "i64" | "i32" => "an integer".to_string(),
@@ -172,7 +170,11 @@ pub mod check {
         if value > 0.0 && value.is_finite() {
             Ok(())
         } else {
-            Err(ConfigError::Invalid { field: field.into(), value: value.to_string(), expected: "a finite number > 0".into() })
+            Err(ConfigError::Invalid {
+                field: field.into(),
+                value: value.to_string(),
+                expected: "a finite number > 0".into(),
+            })
         }
     }
 
@@ -194,7 +196,11 @@ pub mod check {
         if value >= min {
             Ok(())
         } else {
-            Err(ConfigError::Invalid { field: field.into(), value: value.to_string(), expected: format!("an integer >= {min}") })
+            Err(ConfigError::Invalid {
+                field: field.into(),
+                value: value.to_string(),
+                expected: format!("an integer >= {min}"),
+            })
         }
     }
 

@@ -22,9 +22,7 @@ mod registry;
 pub use config::{ConfigError, check, parse_params};
 pub use registry::{Built, Factory, KindRegistry, Registry, factory};
 
-use countertop_core::{
-    Box2, ClassSet, Frame, PointCloud, Pose, Proposal2d, Proposal3d, Rgb8Image, Scene, SparseModel,
-};
+use countertop_core::{Box2, ClassSet, Frame, PointCloud, Pose, Proposal2d, Proposal3d, Rgb8Image, Scene, SparseModel};
 
 /// The error every plugin returns: what went wrong, in words a researcher can act on.
 #[derive(Debug, thiserror::Error)]
@@ -133,12 +131,7 @@ pub trait Clusterer: Send + Sync {
     /// Unique name.
     fn name(&self) -> &str;
     /// Cluster `cloud` at scale `radius_m`.
-    fn cluster(
-        &self,
-        cloud: &PointCloud,
-        radius_m: f32,
-        ctx: &Context,
-    ) -> Result<Vec<Option<ClusterId>>, PluginError>;
+    fn cluster(&self, cloud: &PointCloud, radius_m: f32, ctx: &Context) -> Result<Vec<Option<ClusterId>>, PluginError>;
 }
 
 /// What a proposal generator works from.

@@ -62,10 +62,11 @@ impl<T: ?Sized> KindRegistry<T> {
             }
             None => return Err(ConfigError::Missing { field: kind_field, expected: format!("one of {known}") }),
         };
-        let factory = self
-            .factories
-            .get(&kind)
-            .ok_or_else(|| ConfigError::UnknownKind { field: kind_field, value: kind.clone(), known })?;
+        let factory = self.factories.get(&kind).ok_or_else(|| ConfigError::UnknownKind {
+            field: kind_field,
+            value: kind.clone(),
+            known,
+        })?;
         let mut params = t.clone();
         params.remove("kind");
         let mut built = factory(section, &toml::Value::Table(params))?;

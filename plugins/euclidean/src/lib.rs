@@ -39,7 +39,12 @@ impl Clusterer for Euclidean {
         "euclidean"
     }
 
-    fn cluster(&self, cloud: &PointCloud, radius_m: f32, _ctx: &Context) -> Result<Vec<Option<ClusterId>>, PluginError> {
+    fn cluster(
+        &self,
+        cloud: &PointCloud,
+        radius_m: f32,
+        _ctx: &Context,
+    ) -> Result<Vec<Option<ClusterId>>, PluginError> {
         if !(radius_m > 0.0 && radius_m.is_finite()) {
             return Err(PluginError::bad_input(self.name(), format!("radius must be > 0 metres, got {radius_m}")));
         }
@@ -94,9 +99,10 @@ impl Clusterer for Euclidean {
 
 /// Register this crate's clusterers.
 pub fn register(registry: &mut Registry) {
-    registry
-        .clusterers
-        .register("euclidean", factory(|s, p: EuclideanParams| Ok(Box::new(Euclidean::new(s, p)?) as Box<dyn Clusterer>)));
+    registry.clusterers.register(
+        "euclidean",
+        factory(|s, p: EuclideanParams| Ok(Box::new(Euclidean::new(s, p)?) as Box<dyn Clusterer>)),
+    );
 }
 
 #[cfg(test)]
@@ -128,6 +134,9 @@ mod tests {
         assert!(c.cluster(&PointCloud::default(), 0.1, &ctx).unwrap().is_empty());
         assert_eq!(c.cluster(&PointCloud::from_positions(vec![[0.0; 3]]), 0.1, &ctx).unwrap(), vec![Some(0)]);
         assert!(c.cluster(&PointCloud::from_positions(vec![[0.0; 3]]), 0.0, &ctx).is_err());
-        assert_eq!(Euclidean::new("clusterer", EuclideanParams { min_points: 0 }).unwrap_err().field(), "clusterer.min_points");
+        assert_eq!(
+            Euclidean::new("clusterer", EuclideanParams { min_points: 0 }).unwrap_err().field(),
+            "clusterer.min_points"
+        );
     }
 }

@@ -27,7 +27,12 @@ pub struct DatasetPoses {
 impl DatasetPoses {
     /// Check parameters and build.
     pub fn new(section: &str, params: DatasetPosesParams) -> Result<Self, ConfigError> {
-        countertop_traits::check::in_range(&format!("{section}.min_registered_fraction"), params.min_registered_fraction, 0.0, 1.0)?;
+        countertop_traits::check::in_range(
+            &format!("{section}.min_registered_fraction"),
+            params.min_registered_fraction,
+            0.0,
+            1.0,
+        )?;
         Ok(Self { params })
     }
 }

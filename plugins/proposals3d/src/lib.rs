@@ -205,12 +205,8 @@ impl ProposalGenerator for SingleView {
     }
 
     fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError> {
-        let per_frame = input
-            .scene
-            .frames
-            .par_iter()
-            .map(|f| self.propose_frame(f, input, ctx))
-            .collect::<Result<Vec<_>, _>>()?;
+        let per_frame =
+            input.scene.frames.par_iter().map(|f| self.propose_frame(f, input, ctx)).collect::<Result<Vec<_>, _>>()?;
         Ok(ProposalSet { proposals3d: Vec::new(), per_frame, planes: Vec::new() })
     }
 }

@@ -44,7 +44,12 @@ fn d_max_planes() -> u64 {
 
 impl Default for RansacParams {
     fn default() -> Self {
-        Self { distance_threshold_m: d_threshold(), iterations: d_iterations(), min_inliers: d_min_inliers(), max_planes: d_max_planes() }
+        Self {
+            distance_threshold_m: d_threshold(),
+            iterations: d_iterations(),
+            min_inliers: d_min_inliers(),
+            max_planes: d_max_planes(),
+        }
     }
 }
 
