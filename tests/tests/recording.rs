@@ -8,7 +8,9 @@ use countertop_record::{Recorder, colors, inspect, paths, timeline};
 fn a_small_recording_verifies_and_has_the_documented_entity_tree() {
     let tmp = tempfile::tempdir().unwrap();
     let file = tmp.path().join("small.rrd");
-    let rec = Recorder::to_file(&file, "test-recording", 1000).unwrap();
+    let layout = countertop_record::blueprint(&["scene a".to_string()], &["recall_vs_iou"]);
+    let rec = Recorder::to_file(&file, "test-recording", 1000, Some(layout)).unwrap();
+    rec.scene_root("scene a").unwrap();
     let mut cloud = PointCloud::from_positions((0..5000).map(|i| [i as f32 * 1e-3, 0.0, 0.0]).collect());
     cloud.colors = Some(vec![[200, 10, 10]; 5000]);
     rec.cloud(&paths::fused("scene a"), &cloud, 0.01).unwrap();

@@ -18,6 +18,21 @@ pub const BIGBIRD_OBJECTS: [&str; 11] = [
     "red_bull",
 ];
 
+/// Short names of the 11 products, as the paper's table columns (same order).
+pub const BIGBIRD_SHORT_NAMES: [&str; 11] = [
+    "coca cola",
+    "coffee mate",
+    "honey b.",
+    "hunts",
+    "mahatma",
+    "nature v.1",
+    "nature v.2",
+    "palmolive",
+    "pop secret",
+    "pringles",
+    "red bull",
+];
+
 /// Index of a class in a [`ClassSet`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 pub struct ClassId(pub u16);
@@ -77,6 +92,12 @@ impl ClassSet {
     /// The class's name, or `class_<id>` for an id outside the set.
     pub fn name(&self, id: ClassId) -> String {
         self.get(id).map_or_else(|| format!("class_{}", id.0), |c| c.name.clone())
+    }
+
+    /// A short name for labels: the paper's column name for a BigBird product, else the name.
+    pub fn short_name(&self, id: ClassId) -> String {
+        let name = self.name(id);
+        BIGBIRD_OBJECTS.iter().position(|n| *n == name).map_or(name, |k| BIGBIRD_SHORT_NAMES[k].to_string())
     }
 
     /// Ids of the evaluated classes, in id order.

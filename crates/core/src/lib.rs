@@ -27,7 +27,7 @@ pub mod proposals;
 
 pub use boxes::{Box2, Cuboid};
 pub use camera::{Distortion, Intrinsics, Pose};
-pub use classes::{BIGBIRD_OBJECTS, ClassId, ClassSet, ObjectClass};
+pub use classes::{BIGBIRD_OBJECTS, BIGBIRD_SHORT_NAMES, ClassId, ClassSet, ObjectClass};
 pub use cloud::PointCloud;
 pub use error::CoreError;
 pub use frame::{Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Scene, SparseModel};

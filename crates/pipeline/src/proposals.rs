@@ -14,6 +14,9 @@ pub struct ClusterProposalParams {
     pub min_cluster_points: usize,
     /// Clusters with more points are dropped (walls, floor remnants).
     pub max_cluster_points: usize,
+    /// Cuboids with an edge longer than this are not proposals (metres): the paper's objects
+    /// are hand-held, and counter fronts or shelf edges left by plane removal are not.
+    pub max_extent_m: f32,
     /// Proposals whose cuboids overlap an earlier one by more than this 3D IoU are dropped.
     pub duplicate_iou: f32,
 }
@@ -69,6 +72,9 @@ pub fn cluster_proposals(
             members.sort_by_key(|m| std::cmp::Reverse(m.len()));
             for m in members {
                 let Some(cuboid) = Cuboid::bounding(m.iter().map(|&i| cloud.positions_m[i as usize])) else { continue };
+                if cuboid.size_m().iter().any(|&e| e > params.max_extent_m) {
+                    continue;
+                }
                 if out.iter().any(|p| p.cuboid.iou(&cuboid) > params.duplicate_iou) {
                     continue;
                 }

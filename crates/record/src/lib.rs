@@ -20,11 +20,15 @@
 //! | `world/{scene}/camera/gt_boxes` | ground-truth boxes | `Boxes2D` |
 //! | `world/{scene}/camera/proposals` | 2D proposals | `Boxes2D` |
 //! | `plots/{plot}/{series}` | curves (recall vs IoU, losses) | `Scalars` + `SeriesLines` |
+//! | `figures/{name}` | the run's PNG plots | `EncodedImage` |
 //! | `summary` | the run's `results.md` | `TextDocument` |
 //! | `log` | warnings (unusable frames, ...) | `TextLog` |
 //!
 //! Timelines: `frame` (the frame index within its scene), `iou_percent` (IoU threshold x 100
 //! for recall curves), `step` (training iterations).
+//!
+//! A default layout (blueprint) comes with each recording: one tab per scene (the 3D world
+//! beside the camera with its boxes), then a `results` tab (figures, curves, summary, log).
 //!
 //! Scene, frame and object names are used as single path parts; [`part`] makes any string
 //! safe for that.
@@ -131,6 +135,14 @@ pub mod paths {
     pub fn plot(plot: &str, series: &str) -> String {
         format!("plots/{}/{}", part(plot), part(series))
     }
+    /// All series of a plot.
+    pub fn plot_root(plot: &str) -> String {
+        format!("plots/{}", part(plot))
+    }
+    /// A figure (PNG) of the run.
+    pub fn figure(name: &str) -> String {
+        format!("figures/{}", part(name))
+    }
 }
 
 /// Make `s` safe as one entity-path part: letters, digits, `_`, `-` and `.` are kept,
@@ -182,14 +194,56 @@ fn stream_err(e: impl std::fmt::Display) -> RecordError {
     RecordError::Stream(e.to_string())
 }
 
+/// The default viewer layout: a tab per scene (3D world beside its camera) and a results tab.
+pub fn blueprint(scenes: &[String], plots: &[&str]) -> rerun::blueprint::Blueprint {
+    use rerun::blueprint::{
+        Blueprint, ContainerLike, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextDocumentView, TextLogView,
+        TimePanel, TimeSeriesView, Vertical,
+    };
+    let mut tabs: Vec<ContainerLike> = Vec::new();
+    let mut results: Vec<ContainerLike> = Vec::new();
+    for p in plots {
+        results.push(Spatial2DView::new(*p).with_origin(paths::figure(p)).into());
+    }
+    results.push(
+        Vertical::new([
+            TextDocumentView::new("summary").with_origin(paths::SUMMARY).into(),
+            TimeSeriesView::new("curves (pick the iou_percent timeline)").with_origin("plots").into(),
+            TextLogView::new("warnings").with_origin(paths::LOG).into(),
+        ])
+        .into(),
+    );
+    for s in scenes {
+        tabs.push(
+            Horizontal::new([
+                Spatial3DView::new(s.as_str()).with_origin(paths::scene(s)).into(),
+                Spatial2DView::new(format!("{s} camera")).with_origin(paths::camera(s)).into(),
+            ])
+            .with_name(s.as_str())
+            .into(),
+        );
+    }
+    tabs.push(Horizontal::new(results).with_name("results").into());
+    Blueprint::new(Tabs::new(tabs)).with_time_panel(TimePanel::new().with_timeline(timeline::FRAME))
+}
+
 impl Recorder {
     /// A recording written to `path` (an `.rrd` file). `recording_id` should be derived from
     /// the experiment (name and seed) so the same run gives the same id. Clouds are logged
-    /// with at most `max_points` points (uniformly subsampled).
-    pub fn to_file(path: &Path, recording_id: &str, max_points: usize) -> Result<Self, RecordError> {
-        let rec = rerun::RecordingStreamBuilder::new("countertop")
-            .recording_id(recording_id)
-            .default_enabled(true)
+    /// with at most `max_points` points (uniformly subsampled). `layout` is the default
+    /// viewer layout (see [`blueprint`]).
+    pub fn to_file(
+        path: &Path,
+        recording_id: &str,
+        max_points: usize,
+        layout: Option<rerun::blueprint::Blueprint>,
+    ) -> Result<Self, RecordError> {
+        let mut builder =
+            rerun::RecordingStreamBuilder::new("countertop").recording_id(recording_id).default_enabled(true);
+        if let Some(b) = layout {
+            builder = builder.with_blueprint(b);
+        }
+        let rec = builder
             .save(path)
             .map_err(|e| RecordError::Io { path: path.display().to_string(), message: e.to_string() })?;
         let r = Self { rec, max_points };
@@ -214,6 +268,11 @@ impl Recorder {
 
     fn init(&self) -> Result<(), RecordError> {
         self.rec.log_static(paths::WORLD, &rerun::ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(stream_err)
+    }
+
+    /// Declare a scene's root (z up, like the world), so a view rooted there is upright.
+    pub fn scene_root(&self, scene: &str) -> Result<(), RecordError> {
+        self.rec.log_static(paths::scene(scene), &rerun::ViewCoordinates::RIGHT_HAND_Z_UP()).map_err(stream_err)
     }
 
     /// The underlying stream, for logging something this module has no helper for yet
@@ -366,6 +425,13 @@ impl Recorder {
     /// Name a curve (shown in the plot's legend).
     pub fn series_name(&self, path: &str, name: &str) -> Result<(), RecordError> {
         self.rec.log_static(path, &rerun::SeriesLines::new().with_names([name])).map_err(stream_err)
+    }
+
+    /// A PNG file as a static image (plots made by the run).
+    pub fn png(&self, path: &str, file: &Path) -> Result<(), RecordError> {
+        let bytes = std::fs::read(file)
+            .map_err(|e| RecordError::Io { path: file.display().to_string(), message: e.to_string() })?;
+        self.rec.log_static(path, &rerun::EncodedImage::from_file_contents(bytes)).map_err(stream_err)
     }
 
     /// A markdown document, static.

@@ -37,6 +37,9 @@ pub struct RunOutput {
     pub results: serde_json::Value,
 }
 
+/// Name of the recall-against-IoU figure (file stem and recording entity).
+const RECALL_PLOT: &str = "recall_vs_iou";
+
 /// The version of `results.json`'s layout (bumped when a field changes meaning).
 pub const RESULTS_SCHEMA_VERSION: u32 = 1;
 
@@ -167,14 +170,19 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     });
     write_file(&dir.file("env.json"), serde_json::to_string_pretty(&env)?.as_bytes())?;
 
-    let recording_id = format!("{name}-seed{}", file.experiment.seed);
-    let rec = Recorder::to_file(&dir.file("run.rrd"), &recording_id, file.recording.max_points as usize)?;
-
-    // 3. The data.
+    // 3. The data, then the recording (its layout has a tab per scene).
     let mut timings = BTreeMap::new();
     let t = Instant::now();
     let mut scenes = load_scenes(&file, opts.quiet).context("loading the dataset")?;
     timings.insert("dataset".to_string(), t.elapsed().as_secs_f64());
+    let recording_id = format!("{name}-seed{}", file.experiment.seed);
+    let scene_names: Vec<String> = scenes.iter().map(|s| s.name.clone()).collect();
+    let rec = Recorder::to_file(
+        &dir.file("run.rrd"),
+        &recording_id,
+        file.recording.max_points as usize,
+        Some(countertop_record::blueprint(&scene_names, &[RECALL_PLOT])),
+    )?;
 
     let fusion = FusionParams {
         voxel_size_m: file.fusion.voxel_size_m as f32,
@@ -200,6 +208,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             }
         }
         t_poses += t.elapsed().as_secs_f64();
+        rec.scene_root(&scene.name)?;
         let registered: Vec<Pose> = scene.frames.iter().filter_map(|f| f.world_from_camera).collect();
         rec.camera_path(&paths::path(&scene.name), &registered)?;
         for f in scene.frames.iter() {
@@ -291,7 +300,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             rec.camera(&paths::camera(&scene.name), &frame.intrinsics, pose)?;
             rec.rgb(&paths::rgb(&scene.name), &images.color)?;
             rec.depth(&paths::depth(&scene.name), &images.depth)?;
-            let labels: Vec<String> = gt.iter().map(|g| scene.classes.name(g.class)).collect();
+            let labels: Vec<String> = gt.iter().map(|g| scene.classes.short_name(g.class)).collect();
             rec.boxes2d(
                 &paths::gt_boxes(&scene.name),
                 &gt.iter().map(|g| g.bbox).collect::<Vec<_>>(),
@@ -339,15 +348,17 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     // 4. Results.
     let report = acc.report();
     for (iou, r) in &report.recall_vs_iou {
-        rec.scalar(&paths::plot("recall_vs_iou", &method), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
+        rec.scalar(&paths::plot(RECALL_PLOT, &method), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
     }
-    rec.series_name(&paths::plot("recall_vs_iou", &method), &method)?;
+    rec.series_name(&paths::plot(RECALL_PLOT, &method), &method)?;
     let mut proposals = BTreeMap::new();
     proposals.insert(method.clone(), report);
+    let png = dir.file(&format!("{RECALL_PLOT}.png"));
     plot::recall_vs_iou(
-        &dir.file("recall_vs_iou.png"),
+        &png,
         &proposals.iter().map(|(k, v)| (k.clone(), v.recall_vs_iou.clone())).collect::<Vec<_>>(),
     )?;
+    rec.png(&paths::figure(RECALL_PLOT), &png)?;
     timings.insert("total".into(), started.elapsed().as_secs_f64());
     let results = Results {
         schema_version: RESULTS_SCHEMA_VERSION,

@@ -11,19 +11,7 @@ pub const TABLE2: [(&str, [f64; 13]); 5] = [
 ];
 
 /// Short column names of the 11 products, in the same order.
-pub const SHORT_NAMES: [&str; 11] = [
-    "coca cola",
-    "coffee mate",
-    "honey b.",
-    "hunts",
-    "mahatma",
-    "nature v.1",
-    "nature v.2",
-    "palmolive",
-    "pop secret",
-    "pringles",
-    "red bull",
-];
+pub use countertop_core::BIGBIRD_SHORT_NAMES as SHORT_NAMES;
 
 /// The paper's Table 2 row for a method, if it has one.
 pub fn table2_row(method: &str) -> Option<&'static [f64; 13]> {

@@ -159,9 +159,19 @@ fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u3
     while chosen.len() < total {
         chosen.push(rng.random_range(n_products..lib.len()));
     }
+    // Should a big object find no room, small clutter (mugs, jars) fills in, so that every
+    // scene has at least 10 objects.
+    let small_clutter: Vec<usize> =
+        (n_products..lib.len()).filter(|&k| lib[k].shape.footprint_radius_m() <= 0.05).collect();
+    for _ in 0..8 {
+        chosen.push(small_clutter[rng.random_range(0..small_clutter.len())]);
+    }
     let mut objects: Vec<Placed> = Vec::new();
     let mut placed_on = [0usize; 4];
     for (n, &kind) in chosen.iter().enumerate() {
+        if objects.len() >= total.max(10) || (n >= total && objects.len() >= 10) {
+            break;
+        }
         let k = &lib[kind];
         // Spread over the surfaces: the first four objects go one per surface.
         for attempt in 0..200 {
@@ -378,7 +388,7 @@ mod tests {
 
     #[test]
     fn objects_count_and_surfaces() {
-        for seed in 0..5 {
+        for seed in 0..30 {
             let s = &generate(Preset::Tiny, seed)[0];
             assert!((10..=16).contains(&s.objects.len()), "seed {seed}: {} objects", s.objects.len());
             let heights: std::collections::BTreeSet<i32> =

@@ -32,6 +32,9 @@ pub struct Proposals3dParams {
     /// Clusters with more points are not proposals (walls, floor remnants).
     #[serde(default = "d_max_points")]
     pub max_cluster_points: u64,
+    /// Cuboids with an edge longer than this are not proposals (metres, > 0).
+    #[serde(default = "d_extent")]
+    pub max_extent_m: f64,
     /// Near-duplicates (3D IoU above this with an earlier proposal) are dropped (`[0, 1]`).
     #[serde(default = "d_dup")]
     pub duplicate_iou: f64,
@@ -64,6 +67,9 @@ fn d_min_points() -> u64 {
 fn d_max_points() -> u64 {
     200_000
 }
+fn d_extent() -> f64 {
+    0.6
+}
 fn d_dup() -> f64 {
     0.9
 }
@@ -95,6 +101,7 @@ impl Proposals3dParams {
         }
         check::at_least(&format!("{s}.min_cluster_points"), self.min_cluster_points, 1)?;
         check::at_least(&format!("{s}.max_cluster_points"), self.max_cluster_points, self.min_cluster_points)?;
+        check::positive(&format!("{s}.max_extent_m"), self.max_extent_m)?;
         check::in_range(&format!("{s}.duplicate_iou"), self.duplicate_iou, 0.0, 1.0)?;
         check::at_least(&format!("{s}.max_per_frame"), self.max_per_frame, 1)?;
         check::positive(&format!("{s}.depth_tolerance_m"), self.depth_tolerance_m)?;
@@ -109,6 +116,7 @@ impl Proposals3dParams {
             radii_m: self.radii_m.iter().map(|&r| r as f32).collect(),
             min_cluster_points: self.min_cluster_points as usize,
             max_cluster_points: self.max_cluster_points as usize,
+            max_extent_m: self.max_extent_m as f32,
             duplicate_iou: self.duplicate_iou as f32,
         }
     }
