@@ -17,6 +17,8 @@ use countertop_traits::Registry;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+pub mod dataset;
+
 /// countertop: a workbench for multi-view RGB-D object instance detection (GMU Kitchens).
 #[derive(Debug, Parser)]
 #[command(name = "countertop", version, about, long_about = None)]
@@ -49,8 +51,9 @@ pub enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
-    /// Generate the built-in benchmark and write it to disk (colour and depth PNGs in the GMU
-    /// Kitchens layout, poses and ground truth as JSON).
+    /// Generate the built-in benchmark and write it to disk in the real datasets' layouts
+    /// (GMU Kitchens: colour, millimetre depth, VOC boxes, a COLMAP model at unknown scale, 3D
+    /// segments; the true poses and scale apart under truth/).
     #[command(after_help = "Example:\n  countertop synth --preset tiny --seed 0 --out data/tiny")]
     Synth {
         /// `tiny` (one kitchen, 12 frames at 240x135) or `small` (nine kitchens, 60 frames at 640x360).
@@ -63,7 +66,8 @@ pub enum Command {
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
     },
-    /// Describe a run directory, a recording (.rrd) or a generated dataset.
+    /// Describe a run directory, a recording (.rrd), or a dataset in the GMU Kitchens layout
+    /// (the paper's Table 1: scene, objects, frames, 3D points).
     #[command(
         after_help = "Examples:\n  countertop inspect recordings/smoke/<timestamp>\n  countertop inspect run.rrd --json\n  countertop inspect data/tiny"
     )]
@@ -126,53 +130,43 @@ fn parse_preset(name: &str) -> Result<Preset> {
 fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     let preset = parse_preset(preset)?;
     if out.exists() && std::fs::read_dir(out)?.next().is_some() {
-        bail!("{}: already exists and is not empty", out.display());
+        bail!("{}: already exists and is not empty; choose another --out", out.display());
     }
-    let partial = out.with_extension("partial");
+    // Written as `<out>.partial` and renamed when complete.
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "synth".into());
+    let partial = out.with_file_name(format!("{name}.partial"));
     if partial.exists() {
-        std::fs::remove_dir_all(&partial)?;
+        std::fs::remove_dir_all(&partial).with_context(|| format!("removing {}", partial.display()))?;
     }
     let scenes = countertop_synth::generate(preset, seed);
     let total: u64 = scenes.iter().map(|s| s.poses.len() as u64).sum();
-    let pb = indicatif::ProgressBar::new(total).with_message("rendering");
+    let pb = indicatif::ProgressBar::new(total).with_message("rendering kitchens");
+    let started = std::time::Instant::now();
+    let mut stats = Vec::new();
     for s in &scenes {
-        let scene = countertop_synth::to_scene(s);
-        let dir = partial.join(&scene.name);
-        std::fs::create_dir_all(dir.join("Images"))?;
-        std::fs::create_dir_all(dir.join("Depths"))?;
-        let mut frames = Vec::new();
-        for (f, frame) in scene.frames.iter().enumerate() {
-            let images = frame.load()?;
-            images.color.write(&dir.join("Images").join(format!("{}.png", frame.name)))?;
-            images.depth.write_png_u16(&dir.join("Depths").join(format!("depth_{}.png", f + 1)), 1000.0)?;
-            let pose = frame
-                .world_from_camera
-                .as_ref()
-                .map(|p| serde_json::json!({"q_wxyz": p.quaternion_wxyz(), "t": p.center()}));
-            frames.push(serde_json::json!({"name": frame.name, "world_from_camera": pose}));
-            pb.inc(1);
-        }
-        let gt = scene.ground_truth.as_ref();
-        let info = serde_json::json!({
-            "scene": scene.name,
-            "seed": s.seed,
-            "intrinsics": s.intrinsics,
-            "classes": scene.classes,
-            "frames": frames,
-            "objects": gt.map(|g| g.objects.iter().map(|o| serde_json::json!({
-                "instance": o.instance, "class": scene.classes.name(o.class), "segment_points": o.segment_in_world_m.len()
-            })).collect::<Vec<_>>()),
-            "boxes_per_frame": gt.map(|g| &g.boxes_per_frame),
-        });
-        std::fs::write(dir.join("ground_truth.json"), serde_json::to_string_pretty(&info)?)
-            .with_context(|| format!("writing {}", dir.display()))?;
+        stats.push(countertop_synth::write::write_kitchen(s, &partial, || pb.inc(1))?);
     }
     pb.finish_and_clear();
+    let secs = started.elapsed().as_secs_f64();
+    let manifest = serde_json::json!({
+        "generator": "countertop synth",
+        "version": env!("CARGO_PKG_VERSION"),
+        "preset": preset,
+        "seed": seed,
+        "kitchens": stats,
+    });
+    std::fs::write(partial.join("synth.json"), serde_json::to_string_pretty(&manifest)?)
+        .with_context(|| format!("writing {}", partial.join("synth.json").display()))?;
     if out.exists() {
         std::fs::remove_dir(out)?;
     }
-    std::fs::rename(&partial, out)?;
-    println!("{} scenes written to {}", scenes.len(), out.display());
+    std::fs::rename(&partial, out).with_context(|| format!("moving {} to {}", partial.display(), out.display()))?;
+    println!(
+        "{} kitchens, {total} frames written to {} in {secs:.1} s ({:.1} frames/s)",
+        scenes.len(),
+        out.display(),
+        total as f64 / secs.max(1e-9)
+    );
     Ok(())
 }
 
@@ -201,41 +195,17 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
         return Ok(());
     }
     if path.is_dir() {
-        // A generated dataset: one folder per scene with ground_truth.json.
-        let mut rows = Vec::new();
-        let mut entries: Vec<_> = std::fs::read_dir(path)?.filter_map(|e| e.ok()).map(|e| e.path()).collect();
-        entries.sort();
-        for scene in entries.iter().filter(|p| p.join("ground_truth.json").is_file()) {
-            let gt_path = scene.join("ground_truth.json");
-            let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&gt_path)?)
-                .with_context(|| format!("{}: not JSON", gt_path.display()))?;
-            let objects = v["objects"].as_array().map_or(0, |a| a.len());
-            let frames = v["frames"].as_array().map_or(0, |a| a.len());
-            let points: u64 =
-                v["objects"].as_array().map_or(0, |a| a.iter().filter_map(|o| o["segment_points"].as_u64()).sum());
-            rows.push(
-                serde_json::json!({"scene": v["scene"], "objects": objects, "frames": frames, "object_points": points}),
-            );
-        }
+        let rows = dataset::table1(path)?;
         if rows.is_empty() {
             bail!(
-                "{}: not a run directory (no results.json), a recording (.rrd), or a dataset written by `countertop synth` (no */ground_truth.json)",
+                "{}: not a run directory (no results.json), a recording (.rrd), or a dataset in the GMU Kitchens layout (no GMU_Kitchens/gmu_scene_*/Images)",
                 path.display()
             );
         }
         if json {
             println!("{}", serde_json::to_string_pretty(&rows)?);
         } else {
-            println!("| scene | objects | frames | object surface points |\n|---|---|---|---|");
-            for r in rows {
-                println!(
-                    "| {} | {} | {} | {} |",
-                    r["scene"].as_str().unwrap_or("?"),
-                    r["objects"],
-                    r["frames"],
-                    r["object_points"]
-                );
-            }
+            println!("{}", dataset::table1_markdown(&rows));
         }
         return Ok(());
     }

@@ -199,14 +199,56 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
     let out = tmp.path().join("tiny");
     let o = countertop().args(["synth", "--preset", "tiny", "--seed", "2", "--out"]).arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let scene = out.join("gmu_scene_001");
-    assert!(scene.join("Images/rgb_1.png").is_file());
-    assert!(scene.join("Depths/depth_12.png").is_file());
+    let scene = out.join("GMU_Kitchens/gmu_scene_001");
+    for f in ["Images/rgb_1.png", "Depths/depth_12.png", "Annotations/rgb_3.xml", "sparse/0/images.txt"] {
+        assert!(scene.join(f).is_file(), "{f} missing");
+    }
+    assert!(out.join("truth/gmu_scene_001/poses.txt").is_file());
     let o = countertop().arg("inspect").arg(&out).arg("--json").output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(rows[0]["frames"], 12);
     let n = rows[0]["objects"].as_u64().unwrap();
     assert!((10..=16).contains(&n), "{n} objects");
+    assert!(rows[0]["dense_points"].as_u64().unwrap() > 10_000);
+    assert!(rows[0]["sparse_points"].as_u64().unwrap() > 100);
+    let o = countertop().arg("inspect").arg(&out).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("| gmu_scene_001 |"));
     let o = countertop().args(["synth", "--preset", "huge", "--out"]).arg(tmp.path().join("x")).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("tiny"));
+}
+
+#[test]
+fn synth_is_byte_identical_for_a_seed_and_differs_for_another() {
+    let tmp = tempfile::tempdir().unwrap();
+    let generate = |name: &str, seed: &str| {
+        let out = tmp.path().join(name);
+        let o = countertop().args(["synth", "--preset", "tiny", "--seed", seed, "--out"]).arg(&out).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        out
+    };
+    let (a, b, c) = (generate("a", "7"), generate("b", "7"), generate("c", "8"));
+    fn files(root: &Path, dir: &Path, out: &mut Vec<(String, Vec<u8>)>) {
+        let mut entries: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
+        entries.sort();
+        for p in entries {
+            if p.is_dir() {
+                files(root, &p, out);
+            } else {
+                out.push((p.strip_prefix(root).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    let (mut fa, mut fb, mut fc) = (Vec::new(), Vec::new(), Vec::new());
+    files(&a, &a, &mut fa);
+    files(&b, &b, &mut fb);
+    files(&c, &c, &mut fc);
+    assert!(fa.len() > 40, "{} files", fa.len());
+    assert_eq!(fa.len(), fb.len());
+    for (x, y) in fa.iter().zip(&fb) {
+        assert_eq!(x.0, y.0);
+        assert!(x.1 == y.1, "{} differs between two runs with the same seed", x.0);
+    }
+    let img = |f: &[(String, Vec<u8>)]| f.iter().find(|(n, _)| n.ends_with("Images/rgb_1.png")).unwrap().1.clone();
+    assert_ne!(img(&fa), img(&fc), "another seed gives another scene");
 }

@@ -14,6 +14,7 @@
 pub mod library;
 pub mod render;
 pub mod scene;
+pub mod write;
 
 pub use library::{ObjectKind, Shape};
 pub use render::{Render, render_frame};

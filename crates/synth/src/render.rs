@@ -197,6 +197,24 @@ fn shade(p: &Placed, h: &Hit, dir: [f32; 3], pos: [f32; 3]) -> [f32; 3] {
     [col[0] as f32 * k, col[1] as f32 * k, col[2] as f32 * k]
 }
 
+/// The first surface seen through the centre of pixel `(i, j)`: its world position (metres)
+/// and whether it is transparent. `None` when the ray hits nothing.
+pub fn surface_at(
+    scene: &SynthScene,
+    intrinsics: &Intrinsics,
+    world_from_camera: &Pose,
+    i: u32,
+    j: u32,
+) -> Option<([f32; 3], bool)> {
+    let eye = world_from_camera.center().map(|v| v as f32);
+    let far = world_from_camera.transform_point(intrinsics.backproject_pixel(i, j, 1.0)).map(|v| v as f32);
+    let d = sub(far, eye);
+    let len = dot(d, d).sqrt();
+    let dir = [d[0] / len, d[1] / len, d[2] / len];
+    let (k, hit) = first_hit(scene, eye, dir, false)?;
+    Some(([eye[0] + hit.t * dir[0], eye[1] + hit.t * dir[1], eye[2] + hit.t * dir[2]], scene.primitive(k).transparent))
+}
+
 /// Render frame `frame_index` of `scene` from `world_from_camera`.
 pub fn render_frame(
     scene: &SynthScene,

@@ -298,56 +298,46 @@ pub fn class_set(lib: &[ObjectKind]) -> ClassSet {
     classes
 }
 
-/// Render every frame and build the scene model with its ground truth: 3D segments, and per
-/// frame the box of each object's visible pixels and its visible fraction.
-pub fn to_scene(synth: &SynthScene) -> Scene {
-    let classes = class_set(&synth.library);
-    let mut frames = Vec::with_capacity(synth.poses.len());
-    let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
-    for (f, pose) in synth.poses.iter().enumerate() {
-        let r = render_frame(synth, &synth.intrinsics, pose, f);
-        let (w, h) = (synth.intrinsics.width, synth.intrinsics.height);
-        let mut ext: Vec<Option<[u32; 4]>> = vec![None; synth.objects.len()];
-        let mut count = vec![0u32; synth.objects.len()];
-        for j in 0..h {
-            for i in 0..w {
-                let inst = r.instance[(j * w + i) as usize];
-                if inst == 0 {
-                    continue;
-                }
-                let k = (inst - 1) as usize;
-                count[k] += 1;
-                let e = ext[k].get_or_insert([i, j, i, j]);
-                *e = [e[0].min(i), e[1].min(j), e[2].max(i), e[3].max(j)];
+/// The ground-truth boxes of one rendered frame: the box of each object's visible pixels
+/// (objects with at least [`MIN_VISIBLE_PIXELS`]) and its visible fraction.
+pub fn frame_boxes(synth: &SynthScene, classes: &ClassSet, r: &crate::Render) -> Vec<GtBox> {
+    let (w, h) = (synth.intrinsics.width, synth.intrinsics.height);
+    let mut ext: Vec<Option<[u32; 4]>> = vec![None; synth.objects.len()];
+    let mut count = vec![0u32; synth.objects.len()];
+    for j in 0..h {
+        for i in 0..w {
+            let inst = r.instance[(j * w + i) as usize];
+            if inst == 0 {
+                continue;
             }
+            let k = (inst - 1) as usize;
+            count[k] += 1;
+            let e = ext[k].get_or_insert([i, j, i, j]);
+            *e = [e[0].min(i), e[1].min(j), e[2].max(i), e[3].max(j)];
         }
-        let boxes = synth
-            .objects
-            .iter()
-            .enumerate()
-            .filter_map(|(k, o)| {
-                let e = ext[k]?;
-                if count[k] < MIN_VISIBLE_PIXELS {
-                    return None;
-                }
-                let name = synth.library[o.kind?].name;
-                Some(GtBox {
-                    instance: k as u32,
-                    class: classes.id_of(name)?,
-                    bbox: countertop_core::Box2::from_pixel_range(e[0], e[1], e[2], e[3]),
-                    visible_fraction: Some(count[k] as f32 / r.unoccluded_pixels[k].max(1) as f32),
-                })
-            })
-            .collect();
-        boxes_per_frame.push(boxes);
-        frames.push(Frame {
-            name: format!("rgb_{}", f + 1),
-            intrinsics: synth.intrinsics.clone(),
-            world_from_camera: Some(*pose),
-            source: FrameSource::InMemory(Arc::new(FrameImages { color: r.color, depth: r.depth })),
-        });
     }
-    let objects = synth
+    synth
+        .objects
+        .iter()
+        .enumerate()
+        .filter_map(|(k, o)| {
+            let e = ext[k]?;
+            if count[k] < MIN_VISIBLE_PIXELS {
+                return None;
+            }
+            Some(GtBox {
+                instance: k as u32,
+                class: classes.id_of(synth.library[o.kind?].name)?,
+                bbox: countertop_core::Box2::from_pixel_range(e[0], e[1], e[2], e[3]),
+                visible_fraction: Some(count[k] as f32 / r.unoccluded_pixels[k].max(1) as f32),
+            })
+        })
+        .collect()
+}
+
+/// The scene's objects with their 3D segments (surface points every 5 mm).
+pub fn gt_objects(synth: &SynthScene, classes: &ClassSet) -> Vec<GtObject> {
+    synth
         .objects
         .iter()
         .enumerate()
@@ -358,12 +348,49 @@ pub fn to_scene(synth: &SynthScene) -> Scene {
                 segment_in_world_m: surface_points(o, 0.005),
             })
         })
-        .collect();
+        .collect()
+}
+
+/// Render every frame in order, handing each render and its ground-truth boxes to `sink`.
+pub fn render_frames<E>(
+    synth: &SynthScene,
+    mut sink: impl FnMut(usize, crate::Render, Vec<GtBox>) -> Result<(), E>,
+) -> Result<(), E> {
+    let classes = class_set(&synth.library);
+    for (f, pose) in synth.poses.iter().enumerate() {
+        let r = render_frame(synth, &synth.intrinsics, pose, f);
+        let boxes = frame_boxes(synth, &classes, &r);
+        sink(f, r, boxes)?;
+    }
+    Ok(())
+}
+
+/// The frame name of frame `f` (GMU Kitchens' colour file stem, 1-based, not padded).
+pub fn frame_name(f: usize) -> String {
+    format!("rgb_{}", f + 1)
+}
+
+/// Render every frame and build the scene model with its ground truth: 3D segments, and per
+/// frame the box of each object's visible pixels and its visible fraction.
+pub fn to_scene(synth: &SynthScene) -> Scene {
+    let classes = class_set(&synth.library);
+    let mut frames = Vec::with_capacity(synth.poses.len());
+    let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
+    let _ = render_frames::<std::convert::Infallible>(synth, |f, r, boxes| {
+        boxes_per_frame.push(boxes);
+        frames.push(Frame {
+            name: frame_name(f),
+            intrinsics: synth.intrinsics.clone(),
+            world_from_camera: Some(synth.poses[f]),
+            source: FrameSource::InMemory(Arc::new(FrameImages { color: r.color, depth: r.depth })),
+        });
+        Ok(())
+    });
     Scene {
         name: synth.name.clone(),
         frames,
-        classes,
-        ground_truth: Some(GroundTruth { objects, boxes_per_frame }),
+        classes: classes.clone(),
+        ground_truth: Some(GroundTruth { objects: gt_objects(synth, &classes), boxes_per_frame }),
         sparse: None,
     }
 }
