@@ -53,10 +53,12 @@ pub enum Command {
     },
     /// Generate the built-in benchmark and write it to disk in the real datasets' layouts
     /// (GMU Kitchens: colour, millimetre depth, VOC boxes, a COLMAP model at unknown scale, 3D
-    /// segments; the true poses and scale apart under truth/).
+    /// segments; BigBird turntables with masks; background kitchens; Washington RGB-D Scenes v2
+    /// easy scenes; the true poses and scale apart under truth/).
     #[command(after_help = "Example:\n  countertop synth --preset tiny --seed 0 --out data/tiny")]
     Synth {
-        /// `tiny` (one kitchen, 12 frames at 240x135) or `small` (nine kitchens, 60 frames at 640x360).
+        /// `tiny` (one kitchen, 12 frames at 240x135: tests), `small` (nine kitchens, 60 frames at
+        /// 640x360: the demo) or `paper` (Table 1's frame counts at 1920x1080).
         #[arg(long, default_value = "tiny")]
         preset: String,
         /// Seed; scene k uses seed + k.
@@ -147,6 +149,19 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
         stats.push(countertop_synth::write::write_kitchen(s, &partial, || pb.inc(1))?);
     }
     pb.finish_and_clear();
+    let kitchen_secs = started.elapsed().as_secs_f64();
+    let (tw, th, step) = countertop_synth::turntable::turntable_dimensions(preset);
+    let pb = indicatif::ProgressBar::new(11 * 5 * (360 / step) as u64).with_message("rendering turntables");
+    let turntable_images = countertop_synth::turntable::write_turntables(preset, &partial, || pb.inc(1))?;
+    pb.finish_and_clear();
+    let (nb, _, _) = countertop_synth::turntable::background_dimensions(preset);
+    let pb = indicatif::ProgressBar::new(nb as u64).with_message("rendering backgrounds");
+    let backgrounds = countertop_synth::turntable::write_backgrounds(preset, seed, &partial, || pb.inc(1))?;
+    pb.finish_and_clear();
+    let (ne, fe) = countertop_synth::washington::easy_dimensions(preset);
+    let pb = indicatif::ProgressBar::new((ne * fe) as u64).with_message("rendering easy scenes");
+    let easy_scenes = countertop_synth::washington::write_easy_scenes(preset, seed, &partial, || pb.inc(1))?;
+    pb.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     let manifest = serde_json::json!({
         "generator": "countertop synth",
@@ -154,6 +169,9 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
         "preset": preset,
         "seed": seed,
         "kitchens": stats,
+        "turntable": { "images": turntable_images, "width": tw, "height": th, "angle_step_deg": step },
+        "backgrounds": backgrounds,
+        "easy_scenes": { "scenes": easy_scenes, "frames_per_scene": fe },
     });
     std::fs::write(partial.join("synth.json"), serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("writing {}", partial.join("synth.json").display()))?;
@@ -162,10 +180,10 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     }
     std::fs::rename(&partial, out).with_context(|| format!("moving {} to {}", partial.display(), out.display()))?;
     println!(
-        "{} kitchens, {total} frames written to {} in {secs:.1} s ({:.1} frames/s)",
+        "{} kitchens ({total} frames, {:.1} frames/s), {turntable_images} turntable images, {backgrounds} backgrounds, {easy_scenes} easy scenes written to {} in {secs:.1} s",
         scenes.len(),
+        total as f64 / kitchen_secs.max(1e-9),
         out.display(),
-        total as f64 / secs.max(1e-9)
     );
     Ok(())
 }

@@ -204,6 +204,16 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
         assert!(scene.join(f).is_file(), "{f} missing");
     }
     assert!(out.join("truth/gmu_scene_001/poses.txt").is_file());
+    for f in [
+        "BigBird/red_bull/NP1_0.jpg",
+        "BigBird/red_bull/NP5_330.jpg",
+        "BigBird/red_bull/masks/NP3_90_mask.pbm",
+        "backgrounds/kitchen_003.png",
+        "rgbd-scenes-v2/imgs/scene_01/00000-color.png",
+        "rgbd-scenes-v2/pc/01.label",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
     let o = countertop().arg("inspect").arg(&out).arg("--json").output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

@@ -59,7 +59,7 @@ pub struct ExperimentSection {
 pub enum DatasetSection {
     /// The built-in benchmark, generated in memory.
     Builtin {
-        /// `tiny` (tests) or `small` (the demo).
+        /// `tiny` (tests), `small` (the demo) or `paper` (Table 1's frame counts at 1920x1080).
         preset: Preset,
         /// Use only the first this many scenes (all when absent).
         #[serde(default)]

@@ -14,6 +14,8 @@
 pub mod library;
 pub mod render;
 pub mod scene;
+pub mod turntable;
+pub mod washington;
 pub mod write;
 
 pub use library::{ObjectKind, Shape};

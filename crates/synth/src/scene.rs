@@ -73,19 +73,35 @@ pub enum Preset {
     Tiny,
     /// The demo: nine kitchens of 60 frames at 640x360.
     Small,
+    /// The paper's Table 1: nine kitchens with its frame counts at 1920x1080.
+    Paper,
 }
 
+/// Frames per kitchen in the paper's Table 1.
+pub const PAPER_FRAMES: [usize; 9] = [880, 728, 763, 714, 1316, 451, 740, 398, 745];
+
 impl Preset {
-    /// `(scenes, frames per scene, width, height)`.
-    pub fn dimensions(self) -> (usize, usize, u32, u32) {
+    /// Frames of each kitchen.
+    pub fn frames_per_scene(self) -> Vec<usize> {
         match self {
-            Preset::Tiny => (1, 12, 240, 135),
-            Preset::Small => (9, 60, 640, 360),
+            Preset::Tiny => vec![12],
+            Preset::Small => vec![60; 9],
+            Preset::Paper => PAPER_FRAMES.to_vec(),
+        }
+    }
+
+    /// Image size `(width, height)` of the kitchens.
+    pub fn resolution(self) -> (u32, u32) {
+        match self {
+            Preset::Tiny => (240, 135),
+            Preset::Small => (640, 360),
+            Preset::Paper => (1920, 1080),
         }
     }
 
     /// All presets with their names.
-    pub const ALL: [(&'static str, Preset); 2] = [("tiny", Preset::Tiny), ("small", Preset::Small)];
+    pub const ALL: [(&'static str, Preset); 3] =
+        [("tiny", Preset::Tiny), ("small", Preset::Small), ("paper", Preset::Paper)];
 }
 
 fn room_box(min: [f32; 3], max: [f32; 3], color: [u8; 3], checker_m: f32) -> Placed {
@@ -112,11 +128,25 @@ struct Surface {
 
 /// Generate the scenes of a preset. Scene `k` is made from its own seed, `seed + k`.
 pub fn generate(preset: Preset, seed: u64) -> Vec<SynthScene> {
-    let (scenes, frames, w, h) = preset.dimensions();
-    (0..scenes).map(|k| generate_scene(k, seed.wrapping_add(k as u64), frames, w, h)).collect()
+    let (w, h) = preset.resolution();
+    preset
+        .frames_per_scene()
+        .into_iter()
+        .enumerate()
+        .map(|(k, frames)| generate_scene_with(k, seed.wrapping_add(k as u64), frames, w, h, true))
+        .collect()
 }
 
-fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u32) -> SynthScene {
+/// One kitchen: scene `index` (it names the scene) from `seed`, with `frames` frames at
+/// `width x height`. Without products, only clutter is placed (background images).
+pub fn generate_scene_with(
+    index: usize,
+    seed: u64,
+    frames: usize,
+    width: u32,
+    height: u32,
+    with_products: bool,
+) -> SynthScene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let lib = library();
     // The room: a counter along x against a wall at y = 0.62, an upper shelf, a microwave.
@@ -131,6 +161,8 @@ fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u3
     let room = vec![
         room_box([-3.0, -3.0, -0.05], [3.0, 3.0, 0.0], [120, 110, 100], 0.3),
         room_box([-3.0, 0.62, 0.0], [3.0, 0.7, 2.6], wall_color, 0.15),
+        room_box([-3.05, -3.0, 0.0], [-3.0, 0.7, 2.6], wall_color, 0.15),
+        room_box([3.0, -3.0, 0.0], [3.05, 0.7, 2.6], wall_color, 0.15),
         room_box([-0.5 * counter_len, 0.0, 0.0], [0.5 * counter_len, 0.62, counter_top], counter_color, 0.1),
         room_box(shelf.0, shelf.1, [150, 120, 90], 0.0),
         room_box(micro.0, micro.1, [60, 60, 65], 0.07),
@@ -154,7 +186,11 @@ fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u3
         let j = rng.random_range(0..=i);
         kinds.swap(i, j);
     }
-    let n_prod = (total - rng.random_range(2..=4usize)).min(n_products);
+    let (n_prod, total) = if with_products {
+        ((total - rng.random_range(2..=4usize)).min(n_products), total)
+    } else {
+        (0, rng.random_range(3..=6))
+    };
     let mut chosen: Vec<usize> = kinds[..n_prod].to_vec();
     while chosen.len() < total {
         chosen.push(rng.random_range(n_products..lib.len()));
@@ -169,7 +205,8 @@ fn generate_scene(index: usize, seed: u64, frames: usize, width: u32, height: u3
     let mut objects: Vec<Placed> = Vec::new();
     let mut placed_on = [0usize; 4];
     for (n, &kind) in chosen.iter().enumerate() {
-        if objects.len() >= total.max(10) || (n >= total && objects.len() >= 10) {
+        let wanted = if with_products { total.max(10) } else { total };
+        if objects.len() >= wanted {
             break;
         }
         let k = &lib[kind];
