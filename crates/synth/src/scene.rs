@@ -510,16 +510,14 @@ mod tests {
                 for p in surface_points(o, 0.002) {
                     let q = camera_from_world.transform_point(p.map(f64::from));
                     let uv = frame.intrinsics.project(q).unwrap();
+                    // The box is of the pixels inside the image: so is the extent.
+                    if !frame.intrinsics.contains(uv) {
+                        continue;
+                    }
                     for k in 0..2 {
                         lo[k] = lo[k].min(uv[k]);
                         hi[k] = hi[k].max(uv[k]);
                     }
-                }
-                // The visible fraction counts pixels inside the image: clip the extent too.
-                let size = [frame.intrinsics.width as f64, frame.intrinsics.height as f64];
-                for k in 0..2 {
-                    lo[k] = lo[k].clamp(0.0, size[k]);
-                    hi[k] = hi[k].clamp(0.0, size[k]);
                 }
                 // Pixel boxes are quantised: within 1.5 px of the continuous extent.
                 let bb = b.bbox;
