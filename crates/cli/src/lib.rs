@@ -68,6 +68,13 @@ pub enum Command {
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
     },
+    /// Benchmarks that print a table (timings as ratios against a baseline of the same run).
+    #[command(after_help = "Example:\n  countertop bench render --frames 8")]
+    Bench {
+        /// What to measure.
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
     /// Describe a run directory, a recording (.rrd), or a dataset in the GMU Kitchens layout
     /// (the paper's Table 1: scene, objects, frames, 3D points).
     #[command(
@@ -79,6 +86,18 @@ pub enum Command {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+    },
+}
+
+/// The benchmarks.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Rendering speed of the built-in benchmark at each preset's resolution, on one thread
+    /// and on all.
+    Render {
+        /// Frames rendered per resolution (a quarter of them at 1920x1080).
+        #[arg(long, default_value_t = 8)]
+        frames: usize,
     },
 }
 
@@ -117,6 +136,7 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         }
         Command::Synth { preset, seed, out } => synth(&preset, seed, &out),
         Command::Inspect { path, json } => inspect(&path, json),
+        Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
     }
 }
 
@@ -150,6 +170,7 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     }
     pb.finish_and_clear();
     let kitchen_secs = started.elapsed().as_secs_f64();
+    record_synth(&scenes, &partial.join("synth.rrd"))?;
     let (tw, th, step) = countertop_synth::turntable::turntable_dimensions(preset);
     let pb = indicatif::ProgressBar::new(11 * 5 * (360 / step) as u64).with_message("rendering turntables");
     let turntable_images = countertop_synth::turntable::write_turntables(preset, &partial, || pb.inc(1))?;
@@ -185,6 +206,83 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
         total as f64 / kitchen_secs.max(1e-9),
         out.display(),
     );
+    Ok(())
+}
+
+/// Log what `synth` made: room and object geometry as points, the camera path with frustums,
+/// and three frames per kitchen with their ground-truth boxes.
+fn record_synth(scenes: &[countertop_synth::SynthScene], path: &Path) -> Result<()> {
+    use countertop_record::{Recorder, colors, paths};
+    let names: Vec<String> = scenes.iter().map(|s| s.name.clone()).collect();
+    let rec = Recorder::to_file(path, "countertop-synth", 400_000, Some(countertop_record::blueprint(&names, &[])))?;
+    for s in scenes {
+        rec.scene_root(&s.name)?;
+        let classes = countertop_synth::scene::class_set(&s.library);
+        let (mut pos, mut rgb) = (Vec::new(), Vec::new());
+        for p in &s.room {
+            for q in countertop_synth::scene::surface_points(p, 0.04) {
+                pos.push(q);
+                rgb.push(p.base);
+            }
+        }
+        let mut room = countertop_core::PointCloud::from_positions(pos);
+        room.colors = Some(rgb);
+        rec.cloud(&paths::fused(&s.name), &room, 0.01)?;
+        for o in countertop_synth::scene::gt_objects(s, &classes) {
+            let name = format!("{}_{}", classes.name(o.class), o.instance);
+            let labels = vec![Some(o.class.0 as u32); o.segment_in_world_m.len()];
+            rec.labelled_points(&paths::gt_segment(&s.name, &name), &o.segment_in_world_m, &labels, 0.003)?;
+        }
+        rec.camera_path(&paths::path(&s.name), &s.poses)?;
+        for (f, pose) in s.poses.iter().enumerate() {
+            rec.frustum(&paths::frustum(&s.name, &countertop_synth::scene::frame_name(f)), &s.intrinsics, pose, 0.08)?;
+        }
+        let n = s.poses.len();
+        for f in [0, n / 2, n.saturating_sub(1)] {
+            let r = countertop_synth::render_frame(s, &s.intrinsics, &s.poses[f], f);
+            let boxes = countertop_synth::scene::frame_boxes(s, &classes, &r);
+            rec.set_frame(f);
+            rec.camera(&paths::camera(&s.name), &s.intrinsics, &s.poses[f])?;
+            rec.rgb(&paths::rgb(&s.name), &r.color)?;
+            rec.depth(&paths::depth(&s.name), &r.depth)?;
+            let labels: Vec<String> = boxes.iter().map(|b| classes.short_name(b.class)).collect();
+            rec.boxes2d(
+                &paths::gt_boxes(&s.name),
+                &boxes.iter().map(|b| b.bbox).collect::<Vec<_>>(),
+                &labels,
+                colors::GT,
+            )?;
+        }
+        rec.reset_time();
+    }
+    rec.flush()?;
+    Ok(())
+}
+
+fn bench_render(frames: usize) -> Result<()> {
+    use countertop_synth::{Preset, generate, render_frame};
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let run = |preset: Preset, n: usize| -> f64 {
+        let s = &generate(preset, 0)[0];
+        let n = n.min(s.poses.len());
+        let t = std::time::Instant::now();
+        for f in 0..n {
+            std::hint::black_box(render_frame(s, &s.intrinsics, &s.poses[f], f));
+        }
+        n as f64 / t.elapsed().as_secs_f64()
+    };
+    println!("Rendering the built-in kitchens (colour, depth with noise, instance ids), frames per second");
+    println!("| resolution | frames | fps, 1 thread | fps, {} threads | speed-up |", rayon::current_num_threads());
+    println!("|---|---|---|---|---|");
+    for (name, preset, n) in [
+        ("240x135 (tiny)", Preset::Tiny, frames),
+        ("640x360 (small)", Preset::Small, frames),
+        ("1920x1080 (paper)", Preset::Paper, frames.div_ceil(4)),
+    ] {
+        let base = one.install(|| run(preset, n));
+        let all = run(preset, n);
+        println!("| {name} | {n} | {base:.2} | {all:.2} | {:.2}x |", all / base);
+    }
     Ok(())
 }
 

@@ -204,6 +204,8 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
         assert!(scene.join(f).is_file(), "{f} missing");
     }
     assert!(out.join("truth/gmu_scene_001/poses.txt").is_file());
+    assert!(out.join("truth/gmu_scene_001/masks/mask_12.png").is_file());
+    countertop_tests_rrd_verify(&out.join("synth.rrd"));
     for f in [
         "BigBird/red_bull/NP1_0.jpg",
         "BigBird/red_bull/NP5_330.jpg",
@@ -228,6 +230,11 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("tiny"));
 }
 
+fn countertop_tests_rrd_verify(path: &Path) {
+    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).output().unwrap();
+    assert!(v.status.success(), "rerun rrd verify {} failed: {}", path.display(), String::from_utf8_lossy(&v.stderr));
+}
+
 #[test]
 fn synth_is_byte_identical_for_a_seed_and_differs_for_another() {
     let tmp = tempfile::tempdir().unwrap();
@@ -244,6 +251,9 @@ fn synth_is_byte_identical_for_a_seed_and_differs_for_another() {
         for p in entries {
             if p.is_dir() {
                 files(root, &p, out);
+            } else if p.extension().is_some_and(|e| e == "rrd") {
+                // The recording of what was made carries wall-clock log times; the data does not.
+                continue;
             } else {
                 out.push((p.strip_prefix(root).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
             }

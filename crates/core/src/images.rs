@@ -105,3 +105,11 @@ impl DepthImage {
             .collect()
     }
 }
+
+/// Write 16-bit single-channel pixels (instance masks, raw depth) as a PNG.
+pub fn write_gray16(path: &Path, width: u32, height: u32, data: Vec<u16>) -> Result<(), CoreError> {
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width, height, data).ok_or_else(|| {
+        CoreError::Invalid(format!("{}: buffer size does not match {width}x{height}", path.display()))
+    })?;
+    img.save(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
+}

@@ -156,6 +156,9 @@ pub fn generate_scene_with(
     let micro = ([micro_x, 0.2, counter_top], [micro_x + 0.48, 0.58, counter_top + 0.3]);
     let shelf_z = rng.random_range(1.32..1.45f32);
     let shelf = ([-0.5 * counter_len + 0.1, 0.32, shelf_z - 0.025], [micro_x - 0.05, 0.62, shelf_z]);
+    // A table beside the counter's left end.
+    let table_top = rng.random_range(0.72..0.78f32);
+    let table = ([-0.5 * counter_len - 1.0, -0.2, 0.0], [-0.5 * counter_len - 0.25, 0.5, table_top]);
     let wall_color = [200 + rng.random_range(0..40u8), 195, 180];
     let counter_color = [rng.random_range(90..160u8), 100, rng.random_range(80..130u8)];
     let room = vec![
@@ -166,6 +169,7 @@ pub fn generate_scene_with(
         room_box([-0.5 * counter_len, 0.0, 0.0], [0.5 * counter_len, 0.62, counter_top], counter_color, 0.1),
         room_box(shelf.0, shelf.1, [150, 120, 90], 0.0),
         room_box(micro.0, micro.1, [60, 60, 65], 0.07),
+        room_box(table.0, table.1, [120, 80, 50], 0.0),
     ];
     let surfaces = [
         Surface {
@@ -176,6 +180,7 @@ pub fn generate_scene_with(
         },
         Surface { x: [micro_x + 0.53, 0.5 * counter_len - 0.05], y: [0.05, 0.55], z: counter_top, max_height: 1.0 },
         Surface { x: [shelf.0[0] + 0.03, shelf.1[0] - 0.03], y: [0.36, 0.58], z: shelf_z, max_height: 1.0 },
+        Surface { x: [table.0[0] + 0.05, table.1[0] - 0.05], y: [-0.15, 0.45], z: table_top, max_height: 1.0 },
         Surface { x: [micro.0[0] + 0.04, micro.1[0] - 0.04], y: [0.24, 0.54], z: micro.1[2], max_height: 1.0 },
     ];
     // Objects: 10 to 16, drawn from the products (each at most once) and some clutter.
@@ -203,16 +208,16 @@ pub fn generate_scene_with(
         chosen.push(small_clutter[rng.random_range(0..small_clutter.len())]);
     }
     let mut objects: Vec<Placed> = Vec::new();
-    let mut placed_on = [0usize; 4];
+    let mut placed_on = [0usize; 5];
     for (n, &kind) in chosen.iter().enumerate() {
         let wanted = if with_products { total.max(10) } else { total };
         if objects.len() >= wanted {
             break;
         }
         let k = &lib[kind];
-        // Spread over the surfaces: the first four objects go one per surface.
+        // Spread over the surfaces: the first five objects go one per surface.
         for attempt in 0..200 {
-            let s = if n < 4 && attempt < 50 { n } else { rng.random_range(0..surfaces.len()) };
+            let s = if n < surfaces.len() && attempt < 50 { n } else { rng.random_range(0..surfaces.len()) };
             let surf = &surfaces[s];
             let r = k.shape.footprint_radius_m();
             if k.shape.height_m() > surf.max_height
@@ -253,13 +258,14 @@ pub fn generate_scene_with(
         .map(|f| {
             let s = if frames > 1 { f as f32 / (frames - 1) as f32 } else { 0.5 };
             let jitter = |rng: &mut ChaCha8Rng, a: f32| rng.random_range(-a..a);
+            // From the table at the left to the counter's right end.
             let eye = [
-                (s - 0.5) * counter_len * 0.9 + jitter(&mut rng, 0.01),
+                -0.5 * counter_len - 0.4 + s * (0.95 * counter_len + 0.4) + jitter(&mut rng, 0.01),
                 -0.55 - 0.55 * (0.5 + 0.5 * (std::f32::consts::TAU * s * 1.3 + phase).sin()) + jitter(&mut rng, 0.01),
                 1.3 + 0.2 * (std::f32::consts::TAU * s * 0.8 + phase).cos() + jitter(&mut rng, 0.01),
             ];
             let target = [
-                (s - 0.5) * counter_len * 0.5 + jitter(&mut rng, 0.03),
+                -0.5 * counter_len - 0.55 + s * (0.8 * counter_len + 0.55) + jitter(&mut rng, 0.03),
                 0.35,
                 counter_top + 0.15 + 0.1 * (std::f32::consts::TAU * s).sin() + jitter(&mut rng, 0.03),
             ];

@@ -12,6 +12,7 @@
 //! <out>/truth/gmu_scene_00k/poses.txt        metric world_from_camera: name qw qx qy qz tx ty tz
 //! <out>/truth/gmu_scene_00k/similarity.json  colmap_point = scale * R * world_point + t
 //! <out>/truth/gmu_scene_00k/ground_truth.json objects, boxes and visible fractions per frame
+//! <out>/truth/gmu_scene_00k/masks/mask_<N>.png instance masks: uint16, object k is k + 1, 0 the room
 //! ```
 
 use crate::render::surface_at;
@@ -142,7 +143,8 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
         (scene_dir.join("Images"), scene_dir.join("Depths"), scene_dir.join("Annotations"));
     let sparse_dir = scene_dir.join("sparse").join("0");
     let truth_dir = out.join("truth").join(&name);
-    for d in [&img_dir, &depth_dir, &ann_dir, &sparse_dir, &truth_dir] {
+    let mask_dir = truth_dir.join("masks");
+    for d in [&img_dir, &depth_dir, &ann_dir, &sparse_dir, &truth_dir, &mask_dir] {
         mkdir(d)?;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(synth.seed ^ 0x5FA7_5EED);
@@ -173,6 +175,9 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
         let frame = frame_name(f);
         r.color.write(&img_dir.join(format!("{frame}.png"))).map_err(io::Error::other)?;
         r.depth.write_png_u16(&depth_dir.join(format!("depth_{}.png", f + 1)), 1000.0).map_err(io::Error::other)?;
+        let mask: Vec<u16> = r.instance.iter().map(|&v| v.min(u16::MAX as u32) as u16).collect();
+        countertop_core::images::write_gray16(&mask_dir.join(format!("mask_{}.png", f + 1)), k.width, k.height, mask)
+            .map_err(io::Error::other)?;
         let voc: Vec<(String, Box2)> = boxes
             .iter()
             .filter(|b| classes.get(b.class).is_some_and(|c| c.evaluated))
