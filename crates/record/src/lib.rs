@@ -217,7 +217,11 @@ pub fn blueprint(scenes: &[String], plots: &[&str]) -> rerun::blueprint::Bluepri
         tabs.push(
             Horizontal::new([
                 Spatial3DView::new(s.as_str()).with_origin(paths::scene(s)).into(),
-                Spatial2DView::new(format!("{s} camera")).with_origin(paths::camera(s)).into(),
+                // Depth is there but hidden at first, so the boxes read over the colour image.
+                Spatial2DView::new(format!("{s} camera"))
+                    .with_origin(paths::camera(s))
+                    .with_contents(["$origin/**".to_string(), format!("- {}", paths::depth(s))])
+                    .into(),
             ])
             .with_name(s.as_str())
             .into(),

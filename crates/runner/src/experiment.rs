@@ -286,6 +286,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 .map(|b| {
                     b.iter()
                         .filter(|g| g.visible_fraction.unwrap_or(1.0) as f64 >= file.evaluation.min_visible_fraction)
+                        .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated))
                         .cloned()
                         .collect()
                 })
