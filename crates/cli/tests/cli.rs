@@ -44,8 +44,8 @@ fn assert_rejected(set: &str, key: &str, value: &str) -> String {
 fn unknown_keys_are_refused_with_key_and_value() {
     let e = assert_rejected("experiment.colour=7", "experiment.colour", "7");
     assert!(e.contains("seed"), "the allowed keys are listed: {e}");
-    assert_rejected("clusterer.min_pionts=5", "clusterer.min_pionts", "5");
-    assert_rejected("planes.distance_treshold_m=0.01", "planes.distance_treshold_m", "0.01");
+    assert_rejected("clusterer.euclidean.min_pionts=5", "clusterer.euclidean.min_pionts", "5");
+    assert_rejected("planes.ransac.distance_treshold_m=0.01", "planes.ransac.distance_treshold_m", "0.01");
     assert_rejected("fusion.voxel=0.02", "fusion.voxel", "0.02");
     assert_rejected("bogus_section.x=1", "bogus_section", "x");
 }
@@ -53,14 +53,15 @@ fn unknown_keys_are_refused_with_key_and_value() {
 #[test]
 fn wrong_types_are_refused_with_key_and_value() {
     assert_rejected("experiment.seed=\"abc\"", "experiment.seed", "abc");
-    let e = assert_rejected("planes.iterations=\"many\"", "planes.iterations", "many");
+    let e = assert_rejected("planes.ransac.iterations=\"many\"", "planes.ransac.iterations", "many");
     assert!(e.contains("integer") || e.contains("u64"), "the expected type is said: {e}");
     assert_rejected("proposals.radii_m=0.5", "proposals.radii_m", "0.5");
 }
 
 #[test]
 fn out_of_range_values_are_refused_with_key_value_and_range() {
-    let e = assert_rejected("planes.distance_threshold_m=-0.5", "planes.distance_threshold_m", "-0.5");
+    let e = assert_rejected("planes.ransac.distance_threshold_m=-0.5", "planes.ransac.distance_threshold_m", "-0.5");
+    assert_rejected("planes.distance_threshold_m=0.01", "planes.distance_threshold_m", "either directly");
     assert!(e.contains("> 0"), "the allowed range is said: {e}");
     assert_rejected("fusion.voxel_size_m=0", "fusion.voxel_size_m", "0");
     assert_rejected("proposals.radii_m=[0.02, -1.0]", "proposals.radii_m[1]", "-1");
@@ -80,6 +81,23 @@ fn unknown_kinds_are_refused_and_the_known_ones_listed() {
     assert!(e.contains("builtin"), "{e}");
     let e = assert_rejected("dataset.preset=huge", "dataset.preset", "huge");
     assert!(e.contains("tiny"), "{e}");
+}
+
+#[test]
+fn switching_a_kind_uses_that_kinds_parameters() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let o = run_with(
+        &["--set", "planes.kind=hough", "--set", "clusterer.kind=mean_shift", "--set", "proposals.radii_m=[0.05]"],
+        &out,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let resolved = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    let t: toml::Table = toml::from_str(resolved.split_once("\n\n").map_or(resolved.as_str(), |x| x.1)).unwrap();
+    assert_eq!(t["planes"]["kind"].as_str(), Some("hough"));
+    assert!(t["planes"]["hough"].get("rho_step_m").is_some(), "hough's defaults are written out");
+    assert!(t["planes"]["ransac"].get("distance_threshold_m").is_some(), "the other kind's table is kept");
+    assert_eq!(t["clusterer"]["kind"].as_str(), Some("mean_shift"));
 }
 
 #[test]

@@ -41,6 +41,7 @@ pub fn builtin_registry() -> Registry {
     countertop_plugin_ransac::register(&mut r);
     countertop_plugin_euclidean::register(&mut r);
     countertop_plugin_meanshift::register(&mut r);
+    countertop_plugin_hough::register(&mut r);
     countertop_plugin_proposals3d::register(&mut r);
     r
 }

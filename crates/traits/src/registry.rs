@@ -41,6 +41,12 @@ impl<T: ?Sized> KindRegistry<T> {
     }
 
     /// Build the plugin named by `section.kind`.
+    ///
+    /// Its parameters are either the section's other keys, or the subtable named after the
+    /// kind (`[planes.hough]`), not both. Subtables named after other registered kinds are
+    /// kept for when the kind is switched (`--set planes.kind=ransac`) and otherwise ignored.
+    /// The resolved table has `kind`, the active kind's resolved parameters in its subtable,
+    /// and the other kinds' subtables as given.
     pub fn build(&self, section: &str, table: &toml::Value) -> Result<Built<T>, ConfigError> {
         let kind_field = format!("{section}.kind");
         let known = self.kinds().join(", ");
@@ -67,11 +73,32 @@ impl<T: ?Sized> KindRegistry<T> {
             value: kind.clone(),
             known,
         })?;
-        let mut params = t.clone();
-        params.remove("kind");
-        let mut built = factory(section, &toml::Value::Table(params))?;
-        built.resolved.insert("kind".into(), toml::Value::String(kind));
-        Ok(built)
+        let is_kind_table = |k: &str, v: &toml::Value| v.is_table() && self.factories.contains_key(k);
+        let mut top = t.clone();
+        top.remove("kind");
+        top.retain(|k, v| !is_kind_table(k, v));
+        let others: toml::Table =
+            t.iter().filter(|(k, v)| *k != &kind && is_kind_table(k, v)).map(|(k, v)| (k.clone(), v.clone())).collect();
+        let (params_section, params) = match t.get(&kind) {
+            Some(sub @ toml::Value::Table(_)) => {
+                if let Some(key) = top.keys().next() {
+                    return Err(ConfigError::Invalid {
+                        field: format!("{section}.{key}"),
+                        value: crate::config::show(&top[key]),
+                        expected: format!(
+                            "parameters of `{kind}` either directly in [{section}] or in [{section}.{kind}], not both"
+                        ),
+                    });
+                }
+                (format!("{section}.{kind}"), sub.clone())
+            }
+            _ => (section.to_string(), toml::Value::Table(top)),
+        };
+        let built = factory(&params_section, &params)?;
+        let mut resolved = others;
+        resolved.insert("kind".into(), toml::Value::String(kind.clone()));
+        resolved.insert(kind, toml::Value::Table(built.resolved));
+        Ok(Built { plugin: built.plugin, resolved })
     }
 }
 

@@ -1,0 +1,454 @@
+//! `kind = "hough"`: the randomized 3D Hough transform with the ball accumulator, after
+//! Borrmann et al. (2011) and 3DTK's `planes` tool, which the paper used.
+//!
+//! Planes are in Hesse normal form `n . p = rho`, `rho >= 0`,
+//! `n = (cos(theta) sin(phi), sin(theta) sin(phi), cos(phi))`. The accumulator is a ball:
+//! `phi` is binned uniformly over `[0, pi]` and each `phi` ring gets a number of `theta` cells
+//! proportional to its circumference, so cells have similar area; `rho` is binned by
+//! `rho_step_m`.
+//!
+//! Loop: draw three points whose pairwise distances lie in `[min_dist_m, max_dist_m]` (the
+//! second and third among the first's neighbours, from a KD-tree) and vote once for their
+//! plane. When a cell reaches `accumulator_max` votes, its plane is refitted by PCA to the
+//! points within `max_point_plane_dist_m`, the largest connected component of those inliers on
+//! a grid of `component_cell_m` in the plane is kept, and if it has at least `min_plane_size`
+//! points it is a plane: its points are removed and the accumulator reset. Otherwise the
+//! candidate is trash. Stop when fewer than `stop_fraction` of the points remain, after
+//! `max_planes` planes, after `trash_max` consecutive trash candidates, or after
+//! `max_samples` draws.
+//!
+//! 3DTK's defaults are in centimetres (rho step 5, MaxPointPlaneDist 10, MinDist 50, MaxDist
+//! 500 for building-scale scans); ours are scaled to kitchen clouds fused at 1 cm.
+
+use countertop_core::PointCloud;
+use countertop_plugin_ransac::fit_plane;
+use countertop_traits::{ConfigError, Context, Plane, PlaneDetector, PluginError, Registry, check, factory};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::f64::consts::PI;
+
+/// Parameters of `kind = "hough"`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoughParams {
+    /// Accumulator bin of the plane's distance from the origin, metres (> 0).
+    #[serde(default = "d_rho_step")]
+    pub rho_step_m: f64,
+    /// Largest distance from the origin a plane may have, metres (> 0).
+    #[serde(default = "d_rho_max")]
+    pub rho_max_m: f64,
+    /// Rings of the ball accumulator over phi in [0, pi] (>= 4).
+    #[serde(default = "d_phi")]
+    pub phi_num: u64,
+    /// Theta cells of the equator ring (>= 4); other rings get fewer, by circumference.
+    #[serde(default = "d_theta")]
+    pub theta_num: u64,
+    /// Votes that make a cell a candidate plane (>= 1).
+    #[serde(default = "d_acc")]
+    pub accumulator_max: u64,
+    /// A point this close to a plane is its inlier, metres (> 0).
+    #[serde(default = "d_dist")]
+    pub max_point_plane_dist_m: f64,
+    /// Grid cell for the connected component of the inliers, metres (> 0).
+    #[serde(default = "d_cell")]
+    pub component_cell_m: f64,
+    /// A plane needs at least this many points (>= 3).
+    #[serde(default = "d_min_size")]
+    pub min_plane_size: u64,
+    /// Sampled points must be at least this far apart, metres (>= 0).
+    #[serde(default = "d_min_dist")]
+    pub min_dist_m: f64,
+    /// ... and at most this far, metres (> min_dist_m).
+    #[serde(default = "d_max_dist")]
+    pub max_dist_m: f64,
+    /// At most this many planes (>= 1).
+    #[serde(default = "d_max_planes")]
+    pub max_planes: u64,
+    /// Stop after this many rejected candidates in a row (>= 1).
+    #[serde(default = "d_trash")]
+    pub trash_max: u64,
+    /// Stop when this fraction of the points is left (`[0, 1]`; 3DTK uses 0.2).
+    #[serde(default = "d_stop")]
+    pub stop_fraction: f64,
+    /// Stop after this many triples in all (>= 1).
+    #[serde(default = "d_samples")]
+    pub max_samples: u64,
+}
+
+fn d_rho_step() -> f64 {
+    0.02
+}
+fn d_rho_max() -> f64 {
+    15.0
+}
+fn d_phi() -> u64 {
+    176
+}
+fn d_theta() -> u64 {
+    360
+}
+fn d_acc() -> u64 {
+    50
+}
+fn d_dist() -> f64 {
+    0.012
+}
+fn d_cell() -> f64 {
+    0.03
+}
+fn d_min_size() -> u64 {
+    500
+}
+fn d_min_dist() -> f64 {
+    0.03
+}
+fn d_max_dist() -> f64 {
+    0.3
+}
+fn d_max_planes() -> u64 {
+    20
+}
+fn d_trash() -> u64 {
+    20
+}
+fn d_stop() -> f64 {
+    // 3DTK stops at 0.2; in a kitchen the objects are a few percent of the cloud, and the
+    // shelves and appliance tops that hold them are small planes found late.
+    0.05
+}
+fn d_samples() -> u64 {
+    400_000
+}
+
+impl Default for HoughParams {
+    fn default() -> Self {
+        Self {
+            rho_step_m: d_rho_step(),
+            rho_max_m: d_rho_max(),
+            phi_num: d_phi(),
+            theta_num: d_theta(),
+            accumulator_max: d_acc(),
+            max_point_plane_dist_m: d_dist(),
+            component_cell_m: d_cell(),
+            min_plane_size: d_min_size(),
+            min_dist_m: d_min_dist(),
+            max_dist_m: d_max_dist(),
+            max_planes: d_max_planes(),
+            trash_max: d_trash(),
+            stop_fraction: d_stop(),
+            max_samples: d_samples(),
+        }
+    }
+}
+
+/// The randomized Hough transform.
+#[derive(Debug, Clone)]
+pub struct Hough {
+    params: HoughParams,
+    /// Theta cells per phi ring.
+    ring_cells: Vec<u32>,
+}
+
+impl Hough {
+    /// Check parameters and build.
+    pub fn new(section: &str, p: HoughParams) -> Result<Self, ConfigError> {
+        let f = |k: &str| format!("{section}.{k}");
+        check::positive(&f("rho_step_m"), p.rho_step_m)?;
+        check::positive(&f("rho_max_m"), p.rho_max_m)?;
+        check::at_least(&f("phi_num"), p.phi_num, 4)?;
+        check::at_least(&f("theta_num"), p.theta_num, 4)?;
+        check::at_least(&f("accumulator_max"), p.accumulator_max, 1)?;
+        check::positive(&f("max_point_plane_dist_m"), p.max_point_plane_dist_m)?;
+        check::positive(&f("component_cell_m"), p.component_cell_m)?;
+        check::at_least(&f("min_plane_size"), p.min_plane_size, 3)?;
+        check::in_range(&f("min_dist_m"), p.min_dist_m, 0.0, f64::MAX)?;
+        if p.max_dist_m <= p.min_dist_m {
+            return Err(ConfigError::Invalid {
+                field: f("max_dist_m"),
+                value: p.max_dist_m.to_string(),
+                expected: format!("a distance greater than min_dist_m = {}", p.min_dist_m),
+            });
+        }
+        check::at_least(&f("max_planes"), p.max_planes, 1)?;
+        check::at_least(&f("trash_max"), p.trash_max, 1)?;
+        check::in_range(&f("stop_fraction"), p.stop_fraction, 0.0, 1.0)?;
+        check::at_least(&f("max_samples"), p.max_samples, 1)?;
+        let ring_cells = (0..p.phi_num)
+            .map(|i| {
+                let phi = (i as f64 + 0.5) * PI / p.phi_num as f64;
+                ((p.theta_num as f64 * phi.sin()).round() as u32).max(1)
+            })
+            .collect();
+        Ok(Self { params: p, ring_cells })
+    }
+
+    /// The accumulator cell of a plane `(n, rho)`, `rho >= 0`.
+    fn cell(&self, n: [f64; 3], rho: f64) -> Option<(u32, u32, u32)> {
+        let p = &self.params;
+        if rho > p.rho_max_m {
+            return None;
+        }
+        let phi = n[2].clamp(-1.0, 1.0).acos();
+        let theta = n[1].atan2(n[0]).rem_euclid(2.0 * PI);
+        let pi_ = ((phi / PI * p.phi_num as f64) as u32).min(p.phi_num as u32 - 1);
+        let cells = self.ring_cells[pi_ as usize];
+        let ti = ((theta / (2.0 * PI) * cells as f64) as u32).min(cells - 1);
+        Some(((rho / p.rho_step_m) as u32, pi_, ti))
+    }
+}
+
+fn sub(a: [f32; 3], b: [f32; 3]) -> [f64; 3] {
+    [(a[0] - b[0]) as f64, (a[1] - b[1]) as f64, (a[2] - b[2]) as f64]
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// The largest 8-connected component of the inliers on a grid of `cell` in the plane.
+fn largest_component(points: &[[f32; 3]], inliers: &[u32], normal: [f32; 3], cell: f64) -> Vec<u32> {
+    // An orthonormal basis (u, v) of the plane.
+    let n = [normal[0] as f64, normal[1] as f64, normal[2] as f64];
+    let a = if n[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let u = [n[1] * a[2] - n[2] * a[1], n[2] * a[0] - n[0] * a[2], n[0] * a[1] - n[1] * a[0]];
+    let un = norm(u);
+    let u = u.map(|x| x / un);
+    let v = [n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]];
+    let key = |p: [f32; 3]| {
+        let (x, y) = (p[0] as f64, p[1] as f64);
+        let z = p[2] as f64;
+        (
+            ((x * u[0] + y * u[1] + z * u[2]) / cell).floor() as i64,
+            ((x * v[0] + y * v[1] + z * v[2]) / cell).floor() as i64,
+        )
+    };
+    let mut cells: HashMap<(i64, i64), Vec<u32>> = HashMap::new();
+    for &i in inliers {
+        cells.entry(key(points[i as usize])).or_default().push(i);
+    }
+    let mut seen: HashMap<(i64, i64), bool> = cells.keys().map(|k| (*k, false)).collect();
+    let mut best: Vec<u32> = Vec::new();
+    let mut keys: Vec<(i64, i64)> = cells.keys().copied().collect();
+    keys.sort_unstable();
+    for start in keys {
+        if seen[&start] {
+            continue;
+        }
+        let mut comp = Vec::new();
+        let mut stack = vec![start];
+        seen.insert(start, true);
+        while let Some(c) = stack.pop() {
+            comp.extend_from_slice(&cells[&c]);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    let nb = (c.0 + dx, c.1 + dy);
+                    if let Some(s) = seen.get_mut(&nb) {
+                        if !*s {
+                            *s = true;
+                            stack.push(nb);
+                        }
+                    }
+                }
+            }
+        }
+        if comp.len() > best.len() {
+            best = comp;
+        }
+    }
+    best.sort_unstable();
+    best
+}
+
+impl PlaneDetector for Hough {
+    fn name(&self) -> &str {
+        "hough"
+    }
+
+    fn detect(&self, cloud: &PointCloud, ctx: &Context) -> Result<Vec<Plane>, PluginError> {
+        let p = &self.params;
+        let pts = &cloud.positions_m;
+        if (pts.len() as u64) < p.min_plane_size.max(3) {
+            return Ok(Vec::new());
+        }
+        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(pts)
+            .map_err(|e| PluginError::bad_input(self.name(), format!("cannot index the cloud: {e:?}")))?;
+        let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
+        let mut alive = vec![true; pts.len()];
+        let mut remaining: Vec<u32> = (0..pts.len() as u32).collect();
+        let stop_at = (p.stop_fraction * pts.len() as f64) as usize;
+        let mut acc: HashMap<(u32, u32, u32), u32> = HashMap::new();
+        let mut planes = Vec::new();
+        let (mut trash, mut samples) = (0u64, 0u64);
+        let (dmin, dmax) = (p.min_dist_m, p.max_dist_m);
+        let thr = p.max_point_plane_dist_m;
+        while remaining.len() > stop_at.max(2)
+            && (planes.len() as u64) < p.max_planes
+            && trash < p.trash_max
+            && samples < p.max_samples
+        {
+            samples += 1;
+            let i1 = remaining[rng.random_range(0..remaining.len())] as usize;
+            let nb = tree.query(&pts[i1]).within::<SquaredEuclidean<f32>>((dmax * dmax) as f32).unsorted().execute();
+            let nb: Vec<usize> = nb.iter().map(|q| q.item as usize).filter(|&j| alive[j] && j != i1).collect();
+            if nb.len() < 2 {
+                continue;
+            }
+            let i2 = nb[rng.random_range(0..nb.len())];
+            let i3 = nb[rng.random_range(0..nb.len())];
+            let (a, b, c) = (pts[i1], pts[i2], pts[i3]);
+            let (ab, ac, bc) = (sub(b, a), sub(c, a), sub(c, b));
+            if [norm(ab), norm(ac), norm(bc)].iter().any(|&d| d < dmin || d > dmax) {
+                continue;
+            }
+            let n = [ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]];
+            let len = norm(n);
+            if len < 1e-12 {
+                continue;
+            }
+            let mut n = n.map(|x| x / len);
+            let mut rho = n[0] * a[0] as f64 + n[1] * a[1] as f64 + n[2] * a[2] as f64;
+            if rho < 0.0 {
+                n = n.map(|x| -x);
+                rho = -rho;
+            }
+            let Some(cell) = self.cell(n, rho) else { continue };
+            let votes = acc.entry(cell).or_insert(0);
+            *votes += 1;
+            if (*votes as u64) < p.accumulator_max {
+                continue;
+            }
+            // A candidate: the cell's plane (its centre), refitted to its inliers.
+            acc.clear();
+            let phi = (cell.1 as f64 + 0.5) * PI / p.phi_num as f64;
+            let theta = (cell.2 as f64 + 0.5) * 2.0 * PI / self.ring_cells[cell.1 as usize] as f64;
+            let nc = [theta.cos() * phi.sin(), theta.sin() * phi.sin(), phi.cos()];
+            let rc = (cell.0 as f64 + 0.5) * p.rho_step_m;
+            // The cell is coarse: gather with a margin of half a rho cell plus the offset a half
+            // cell of angle (about 0.01 rad) makes at this distance from the origin, then refit.
+            let margin = thr + 0.5 * p.rho_step_m + 0.02 * norm(sub(pts[i1], [0.0; 3]));
+            let dist = |n: [f64; 3], r: f64, q: [f32; 3]| {
+                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - r).abs()
+            };
+            let near: Vec<u32> =
+                remaining.iter().copied().filter(|&i| dist(nc, rc, pts[i as usize]) <= margin).collect();
+            let refit = fit_plane(near.iter().map(|&i| pts[i as usize]));
+            let Some((nf, df)) = refit else {
+                trash += 1;
+                continue;
+            };
+            let nf64 = nf.map(|x| x as f64);
+            let mut inliers: Vec<u32> =
+                remaining.iter().copied().filter(|&i| dist(nf64, df as f64, pts[i as usize]) <= thr).collect();
+            // A second refit on the true inliers sharpens the plane.
+            if let Some((n2, d2)) = fit_plane(inliers.iter().map(|&i| pts[i as usize])) {
+                let n2_64 = n2.map(|x| x as f64);
+                inliers =
+                    remaining.iter().copied().filter(|&i| dist(n2_64, d2 as f64, pts[i as usize]) <= thr).collect();
+                let comp = largest_component(pts, &inliers, n2, p.component_cell_m);
+                if (comp.len() as u64) < p.min_plane_size {
+                    trash += 1;
+                    continue;
+                }
+                for &i in &comp {
+                    alive[i as usize] = false;
+                }
+                remaining.retain(|&i| alive[i as usize]);
+                let (n3, d3) = fit_plane(comp.iter().map(|&i| pts[i as usize])).unwrap_or((n2, d2));
+                planes.push(Plane { normal: n3, distance_m: d3, inliers: comp });
+                trash = 0;
+            } else {
+                trash += 1;
+            }
+        }
+        planes.sort_by_key(|pl| std::cmp::Reverse(pl.inliers.len()));
+        Ok(planes)
+    }
+}
+
+/// Register `hough`.
+pub fn register(registry: &mut Registry) {
+    registry
+        .plane_detectors
+        .register("hough", factory(|s, p: HoughParams| Ok(Box::new(Hough::new(s, p)?) as Box<dyn PlaneDetector>)));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A floor z = 0.1, a wall y = 1.2 and a shelf z = 0.9 (small), on 1 cm grids with noise,
+    /// plus a blob that is no plane.
+    fn scene() -> (PointCloud, Vec<([f64; 3], f64, usize)>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut pts = Vec::new();
+        let mut noise = || rng.random_range(-0.003..0.003f32);
+        for i in 0..120 {
+            for j in 0..100 {
+                pts.push([i as f32 * 0.01, j as f32 * 0.01 + 0.15, 0.1 + noise()]);
+            }
+        }
+        for i in 0..120 {
+            for k in 0..80 {
+                pts.push([i as f32 * 0.01, 1.2 + noise(), 0.15 + k as f32 * 0.01]);
+            }
+        }
+        for i in 0..50 {
+            for j in 0..30 {
+                pts.push([0.3 + i as f32 * 0.01, 0.5 + j as f32 * 0.01, 0.9 + noise()]);
+            }
+        }
+        for k in 0..400 {
+            let t = k as f32 * 0.1;
+            pts.push([0.6 + 0.05 * t.sin(), 0.6 + 0.05 * (1.3 * t).cos(), 0.4 + 0.05 * (0.7 * t).sin()]);
+        }
+        (
+            PointCloud::from_positions(pts),
+            vec![([0.0, 0.0, 1.0], 0.1, 12000), ([0.0, 1.0, 0.0], 1.2, 9600), ([0.0, 0.0, 1.0], 0.9, 1500)],
+        )
+    }
+
+    #[test]
+    fn recovers_known_planes_within_two_degrees_and_a_centimetre() {
+        let (cloud, truth) = scene();
+        let h = Hough::new("planes", HoughParams::default()).unwrap();
+        let planes = h.detect(&cloud, &Context { seed: 1 }).unwrap();
+        assert!(planes.len() >= 3, "{} planes", planes.len());
+        for (n, d, size) in truth {
+            let found = planes.iter().find(|p| {
+                let dot = (p.normal[0] as f64 * n[0] + p.normal[1] as f64 * n[1] + p.normal[2] as f64 * n[2]).abs();
+                dot.acos().to_degrees() < 2.0 && (p.distance_m as f64 - d).abs() < 0.01
+            });
+            let found = found.unwrap_or_else(|| {
+                panic!(
+                    "plane {n:?} {d} not found in {:?}",
+                    planes.iter().map(|p| (p.normal, p.distance_m, p.inliers.len())).collect::<Vec<_>>()
+                )
+            });
+            assert!(found.inliers.len() as f64 >= 0.95 * size as f64, "{} of {size} points", found.inliers.len());
+        }
+        // Sorted by size; disjoint inliers.
+        assert!(planes.windows(2).all(|w| w[0].inliers.len() >= w[1].inliers.len()));
+        let mut all: Vec<u32> = planes.iter().flat_map(|p| p.inliers.clone()).collect();
+        let n = all.len();
+        all.sort_unstable();
+        all.dedup();
+        assert_eq!(all.len(), n);
+    }
+
+    #[test]
+    fn conformance_empty_one_point_invalid_deterministic() {
+        let h = Hough::new("planes", HoughParams::default()).unwrap();
+        let ctx = Context { seed: 3 };
+        assert!(h.detect(&PointCloud::default(), &ctx).unwrap().is_empty());
+        assert!(h.detect(&PointCloud::from_positions(vec![[0.0; 3]]), &ctx).unwrap().is_empty());
+        let (cloud, _) = scene();
+        assert_eq!(h.detect(&cloud, &ctx).unwrap(), h.detect(&cloud, &ctx).unwrap());
+        let e = Hough::new("planes", HoughParams { max_dist_m: 0.01, ..Default::default() }).unwrap_err();
+        assert_eq!(e.field(), "planes.max_dist_m");
+        let e = Hough::new("planes", HoughParams { rho_step_m: 0.0, ..Default::default() }).unwrap_err();
+        assert_eq!(e.field(), "planes.rho_step_m");
+    }
+}
