@@ -8,7 +8,7 @@
 //! `rho_step_m`.
 //!
 //! Loop: draw three points whose pairwise distances lie in `[min_dist_m, max_dist_m]` (the
-//! second and third among the first's neighbours, from a KD-tree) and vote once for their
+//! second and third from the first's cell of a grid of `max_dist_m`) and vote once for their
 //! plane. When a cell reaches `accumulator_max` votes, its plane is refitted by PCA to the
 //! points within `max_point_plane_dist_m`, the largest connected component of those inliers on
 //! a grid of `component_cell_m` in the plane is kept, and if it has at least `min_plane_size`
@@ -23,7 +23,6 @@
 use countertop_core::PointCloud;
 use countertop_plugin_ransac::fit_plane;
 use countertop_traits::{ConfigError, Context, Plane, PlaneDetector, PluginError, Registry, check, factory};
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -273,8 +272,15 @@ impl PlaneDetector for Hough {
         if (pts.len() as u64) < p.min_plane_size.max(3) {
             return Ok(Vec::new());
         }
-        let tree = ImmutableKdTree::<f32, 3>::new_from_slice(pts)
-            .map_err(|e| PluginError::bad_input(self.name(), format!("cannot index the cloud: {e:?}")))?;
+        // Neighbours for the second and third point come from a grid of cell `max_dist_m`: the
+        // first point's cell. (A KD-tree radius query returns thousands of points per draw on
+        // a dense cloud; a cell lookup is constant time, and the distance test follows.)
+        let cell_m = p.max_dist_m as f32;
+        let key = |q: [f32; 3]| q.map(|v| (v / cell_m).floor() as i32);
+        let mut grid: HashMap<[i32; 3], Vec<u32>> = HashMap::new();
+        for (i, q) in pts.iter().enumerate() {
+            grid.entry(key(*q)).or_default().push(i as u32);
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed);
         let mut alive = vec![true; pts.len()];
         let mut remaining: Vec<u32> = (0..pts.len() as u32).collect();
@@ -291,13 +297,15 @@ impl PlaneDetector for Hough {
         {
             samples += 1;
             let i1 = remaining[rng.random_range(0..remaining.len())] as usize;
-            let nb = tree.query(&pts[i1]).within::<SquaredEuclidean<f32>>((dmax * dmax) as f32).unsorted().execute();
-            let nb: Vec<usize> = nb.iter().map(|q| q.item as usize).filter(|&j| alive[j] && j != i1).collect();
-            if nb.len() < 2 {
+            let nb = &grid[&key(pts[i1])];
+            if nb.len() < 3 {
                 continue;
             }
-            let i2 = nb[rng.random_range(0..nb.len())];
-            let i3 = nb[rng.random_range(0..nb.len())];
+            let i2 = nb[rng.random_range(0..nb.len())] as usize;
+            let i3 = nb[rng.random_range(0..nb.len())] as usize;
+            if !alive[i2] || !alive[i3] || i2 == i1 || i3 == i1 || i2 == i3 {
+                continue;
+            }
             let (a, b, c) = (pts[i1], pts[i2], pts[i3]);
             let (ab, ac, bc) = (sub(b, a), sub(c, a), sub(c, b));
             if [norm(ab), norm(ac), norm(bc)].iter().any(|&d| d < dmin || d > dmax) {

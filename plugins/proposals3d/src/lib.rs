@@ -35,6 +35,9 @@ pub struct Proposals3dParams {
     /// Cuboids with an edge longer than this are not proposals (metres, > 0).
     #[serde(default = "d_extent")]
     pub max_extent_m: f64,
+    /// A cluster's cuboid holds at least this fraction of its points (`(0, 1]`; the paper's 0.9).
+    #[serde(default = "d_cuboid_fraction")]
+    pub cuboid_min_fraction: f64,
     /// Near-duplicates (3D IoU above this with an earlier proposal) are dropped (`[0, 1]`).
     #[serde(default = "d_dup")]
     pub duplicate_iou: f64,
@@ -70,6 +73,9 @@ fn d_max_points() -> u64 {
 fn d_extent() -> f64 {
     0.6
 }
+fn d_cuboid_fraction() -> f64 {
+    0.9
+}
 fn d_dup() -> f64 {
     0.9
 }
@@ -102,6 +108,7 @@ impl Proposals3dParams {
         check::at_least(&format!("{s}.min_cluster_points"), self.min_cluster_points, 1)?;
         check::at_least(&format!("{s}.max_cluster_points"), self.max_cluster_points, self.min_cluster_points)?;
         check::positive(&format!("{s}.max_extent_m"), self.max_extent_m)?;
+        check::in_range(&format!("{s}.cuboid_min_fraction"), self.cuboid_min_fraction, 1e-6, 1.0)?;
         check::in_range(&format!("{s}.duplicate_iou"), self.duplicate_iou, 0.0, 1.0)?;
         check::at_least(&format!("{s}.max_per_frame"), self.max_per_frame, 1)?;
         check::positive(&format!("{s}.depth_tolerance_m"), self.depth_tolerance_m)?;
@@ -117,6 +124,7 @@ impl Proposals3dParams {
             min_cluster_points: self.min_cluster_points as usize,
             max_cluster_points: self.max_cluster_points as usize,
             max_extent_m: self.max_extent_m as f32,
+            cuboid_min_fraction: self.cuboid_min_fraction as f32,
             duplicate_iou: self.duplicate_iou as f32,
         }
     }
