@@ -44,7 +44,7 @@ impl<T: ?Sized> KindRegistry<T> {
     ///
     /// Its parameters are either the section's other keys, or the subtable named after the
     /// kind (`[planes.hough]`), not both. Subtables named after other registered kinds are
-    /// kept for when the kind is switched (`--set planes.kind=ransac`) and otherwise ignored.
+    /// checked as well and kept for when the kind is switched (`--set planes.kind=ransac`).
     /// The resolved table has `kind`, the active kind's resolved parameters in its subtable,
     /// and the other kinds' subtables as given.
     pub fn build(&self, section: &str, table: &toml::Value) -> Result<Built<T>, ConfigError> {
@@ -94,6 +94,13 @@ impl<T: ?Sized> KindRegistry<T> {
             }
             _ => (section.to_string(), toml::Value::Table(top)),
         };
+        // The other kinds' tables are checked too: a typo there would otherwise surface only
+        // when someone switches to that kind.
+        for (other, table) in &others {
+            if let Some(f) = self.factories.get(other) {
+                f(&format!("{section}.{other}"), table)?;
+            }
+        }
         let built = factory(&params_section, &params)?;
         let mut resolved = others;
         resolved.insert("kind".into(), toml::Value::String(kind.clone()));
