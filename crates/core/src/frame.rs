@@ -121,4 +121,7 @@ pub struct Scene {
     pub ground_truth: Option<GroundTruth>,
     /// A sparse model, where the pose source made one.
     pub sparse: Option<SparseModel>,
+    /// The scene's folder on disk, for datasets read from files (pose sources find their
+    /// models relative to it).
+    pub source_dir: Option<PathBuf>,
 }

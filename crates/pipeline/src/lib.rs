@@ -11,3 +11,4 @@ pub mod eval;
 pub mod fusion;
 pub mod projection;
 pub mod proposals;
+pub mod scale;

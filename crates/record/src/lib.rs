@@ -9,6 +9,7 @@
 //! | `world/{scene}/fused` | the fused dense cloud in colour (downsampled) | `Points3D` |
 //! | `world/{scene}/fused_by_class` | the same cloud coloured by ground-truth class | `Points3D` |
 //! | `world/{scene}/gt/{object}` | ground-truth 3D segments | `Points3D` |
+//! | `world/{scene}/sparse` | the sparse SfM points, scaled to metres | `Points3D` |
 //! | `world/{scene}/planes` | plane inliers, one colour per plane | `Points3D` |
 //! | `world/{scene}/clusters/{setting}` | clusters per removal level and radius | `Points3D` |
 //! | `world/{scene}/proposals3d` | 3D proposal cuboids | `Boxes3D` |
@@ -90,6 +91,10 @@ pub mod paths {
     /// A ground-truth segment.
     pub fn gt_segment(scene: &str, object: &str) -> String {
         format!("{}/gt/{}", self::scene(scene), part(object))
+    }
+    /// The sparse (SfM) cloud, made metric.
+    pub fn sparse(scene: &str) -> String {
+        format!("{}/sparse", self::scene(scene))
     }
     /// Plane inliers.
     pub fn planes(scene: &str) -> String {

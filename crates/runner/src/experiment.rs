@@ -52,6 +52,10 @@ struct SceneSummary {
     fused_points: usize,
     planes: usize,
     proposals3d: usize,
+    /// SfM scale estimate, for pose sources at an unknown scale.
+    scale: Option<countertop_pipeline::scale::ScaleEstimate>,
+    /// What the dataset loader found (file variants, calibration).
+    loader_notes: Vec<String>,
     warnings: Vec<String>,
 }
 
@@ -87,9 +91,31 @@ fn bar(len: u64, msg: String, quiet: bool) -> ProgressBar {
     pb
 }
 
-/// Load the dataset of an experiment.
-fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<Vec<Scene>> {
+/// Load the dataset of an experiment, with notes on what the loaders found per scene.
+fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<(Vec<String>, Vec<String>)>)> {
     match &file.dataset {
+        DatasetSection::GmuKitchens { path, scenes, max_scenes, max_frames } => {
+            let mut dirs = countertop_datasets::gmu::scene_dirs(path)?;
+            if let Some(names) = scenes {
+                for n in names {
+                    if !dirs.iter().any(|d| d.file_name().is_some_and(|f| f.to_string_lossy() == *n)) {
+                        anyhow::bail!("dataset.scenes: {n:?} is not a scene folder under {}", path.display());
+                    }
+                }
+                dirs.retain(|d| d.file_name().is_some_and(|f| names.iter().any(|n| f.to_string_lossy() == *n)));
+            }
+            if let Some(n) = max_scenes {
+                dirs.truncate(*n as usize);
+            }
+            let mut out = Vec::new();
+            let mut notes = Vec::new();
+            for d in dirs {
+                let (scene, n) = countertop_datasets::gmu::load_scene(path, &d, max_frames.map(|m| m as usize))?;
+                out.push(scene);
+                notes.push((n.found, n.warnings));
+            }
+            Ok((out, notes))
+        }
         DatasetSection::Builtin { preset, max_scenes, max_frames } => {
             let mut synth = countertop_synth::generate(*preset, file.experiment.seed);
             if let Some(n) = max_scenes {
@@ -111,7 +137,8 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<Vec<Scene>> {
                 })
                 .collect();
             pb.finish_and_clear();
-            Ok(scenes)
+            let notes = vec![(Vec::new(), Vec::new()); synth.len()];
+            Ok((scenes, notes))
         }
     }
 }
@@ -173,7 +200,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     // 3. The data, then the recording (its layout has a tab per scene).
     let mut timings = BTreeMap::new();
     let t = Instant::now();
-    let mut scenes = load_scenes(&file, opts.quiet).context("loading the dataset")?;
+    let (mut scenes, load_notes) = load_scenes(&file, opts.quiet).context("loading the dataset")?;
     timings.insert("dataset".to_string(), t.elapsed().as_secs_f64());
     let recording_id = format!("{name}-seed{}", file.experiment.seed);
     let scene_names: Vec<String> = scenes.iter().map(|s| s.name.clone()).collect();
@@ -201,11 +228,39 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             .plugin
             .estimate(scene, &Context { seed: stage_seed(file.experiment.seed, "poses", si) })
             .with_context(|| format!("scene {}: pose source `{}`", scene.name, poses.plugin.name()))?;
+        let (loader_notes, loader_warnings) = load_notes.get(si).cloned().unwrap_or_default();
+        warnings.extend(loader_warnings);
         for (f, p) in scene.frames.iter_mut().zip(&est.world_from_camera) {
             f.world_from_camera = *p;
             if p.is_none() {
                 warnings.push(format!("frame {} has no pose and is skipped", f.name));
             }
+        }
+        // Poses at an unknown scale (structure from motion) are made metric first.
+        let mut scale = None;
+        if !est.metric {
+            let sparse = est.sparse.as_ref().ok_or_else(|| {
+                anyhow::anyhow!(
+                    "scene {}: pose source `{}` gives no metric poses and no sparse model to scale them by",
+                    scene.name,
+                    poses.plugin.name()
+                )
+            })?;
+            let s = countertop_pipeline::scale::estimate_scale(&scene.frames, sparse)?.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "scene {}: no sparse point of `{}` falls on valid depth; the scale cannot be estimated",
+                    scene.name,
+                    poses.plugin.name()
+                )
+            })?;
+            for f in scene.frames.iter_mut() {
+                if let Some(p) = &mut f.world_from_camera {
+                    p.0.translation.vector /= s.alpha;
+                }
+            }
+            let pts: Vec<[f32; 3]> = sparse.points.iter().map(|p| p.map(|v| (v / s.alpha) as f32)).collect();
+            rec.cloud(&paths::sparse(&scene.name), &PointCloud::from_positions(pts), 0.01)?;
+            scale = Some(s);
         }
         t_poses += t.elapsed().as_secs_f64();
         rec.scene_root(&scene.name)?;
@@ -339,6 +394,8 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             fused_points: fused.len(),
             planes: set.planes.len(),
             proposals3d: set.proposals3d.len(),
+            scale,
+            loader_notes,
             warnings,
         });
     }

@@ -435,6 +435,7 @@ pub fn to_scene(synth: &SynthScene) -> Scene {
         classes: classes.clone(),
         ground_truth: Some(GroundTruth { objects: gt_objects(synth, &classes), boxes_per_frame }),
         sparse: None,
+        source_dir: None,
     }
 }
 

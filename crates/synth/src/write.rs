@@ -7,6 +7,7 @@
 //! <out>/GMU_Kitchens/gmu_scene_00k/Annotations/rgb_<N>.xml   PASCAL VOC boxes of the 11 products
 //! <out>/GMU_Kitchens/gmu_scene_00k/sparse/0/{cameras,images,points3D}.txt
 //!                                      COLMAP text model at an unknown scale and frame
+//! <out>/GMU_Kitchens/gmu-kitchens_info/scene_pose_info/calib_color.yaml  colour intrinsics
 //! <out>/GMU_Kitchens/gmu-kitchens_info/scene_annotation/objects3D/gmu_scene_00k/object<ID>.ply
 //!                                      3D segments, in the COLMAP model's frame
 //! <out>/truth/gmu_scene_00k/poses.txt        metric world_from_camera: name qw qx qy qz tx ty tz
@@ -147,9 +148,14 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
     for d in [&img_dir, &depth_dir, &ann_dir, &sparse_dir, &truth_dir, &mask_dir] {
         mkdir(d)?;
     }
+    // The colour calibration, in the iai_kinect2 spelling the Kinect v2 tools write.
+    let info = out.join("GMU_Kitchens/gmu-kitchens_info/scene_pose_info");
+    mkdir(&info)?;
+    let k = &synth.intrinsics;
+    countertop_datasets::calib::write_opencv(&info.join("calib_color.yaml"), k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+        .map_err(|e| io_err(&info, e))?;
     let mut rng = ChaCha8Rng::seed_from_u64(synth.seed ^ 0x5FA7_5EED);
     let sim = Similarity::random(&mut rng);
-    let k = &synth.intrinsics;
 
     // Sparse points: exact surface points seen through random pixels of every few frames
     // (not the glass: SIFT finds little on it), later observed in every frame that sees them.

@@ -1,0 +1,263 @@
+//! COLMAP sparse models, text format (COLMAP 3.8): `cameras.txt`, `images.txt`,
+//! `points3D.txt`. Poses are `cam_from_world` with Hamilton quaternions; ids are neither
+//! ordered nor contiguous; `#` starts a comment.
+
+use crate::{DatasetError, read_text};
+use countertop_core::{Distortion, Intrinsics, Pose};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// A camera of `cameras.txt`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    /// The model's name (`PINHOLE`, `OPENCV`, ...).
+    pub model: String,
+    /// Intrinsics in countertop's convention (COLMAP's principal point is half a pixel off).
+    pub intrinsics: Intrinsics,
+}
+
+/// An image of `images.txt`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Image {
+    /// `cam_from_world`, in the model's (unknown) scale.
+    pub cam_from_world: Pose,
+    /// The camera's id.
+    pub camera_id: i64,
+    /// The image file name.
+    pub name: String,
+    /// 2D points: pixel (COLMAP's convention, which is countertop's) and 3D point id (-1 none).
+    pub points2d: Vec<([f64; 2], i64)>,
+}
+
+/// A point of `points3D.txt`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point3d {
+    /// Position in the model's frame.
+    pub xyz: [f64; 3],
+    /// Colour.
+    pub rgb: [u8; 3],
+}
+
+/// A sparse model.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Model {
+    /// Cameras by id.
+    pub cameras: BTreeMap<i64, Camera>,
+    /// Images by id.
+    pub images: BTreeMap<i64, Image>,
+    /// Points by id.
+    pub points: BTreeMap<i64, Point3d>,
+}
+
+fn data_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    text.lines().enumerate().map(|(i, l)| (i + 1, l.trim())).filter(|(_, l)| !l.starts_with('#'))
+}
+
+fn parse<T: std::str::FromStr>(path: &Path, line: usize, field: &str, s: Option<&str>) -> Result<T, DatasetError> {
+    let s = s.ok_or_else(|| DatasetError::format(path, Some(line), format!("missing field {field}")))?;
+    s.parse().map_err(|_| DatasetError::format(path, Some(line), format!("field {field}: {s:?} is not a valid number")))
+}
+
+/// The number of parameters of each COLMAP camera model, and the model's name.
+pub fn model_params(model: &str) -> Option<usize> {
+    Some(match model {
+        "SIMPLE_PINHOLE" => 3,
+        "PINHOLE" => 4,
+        "SIMPLE_RADIAL" => 4,
+        "RADIAL" => 5,
+        "OPENCV" => 8,
+        "OPENCV_FISHEYE" => 8,
+        "FULL_OPENCV" => 12,
+        "FOV" => 5,
+        "SIMPLE_RADIAL_FISHEYE" => 4,
+        "RADIAL_FISHEYE" => 5,
+        "THIN_PRISM_FISHEYE" => 12,
+        _ => return None,
+    })
+}
+
+fn intrinsics(model: &str, w: u32, h: u32, p: &[f64]) -> Intrinsics {
+    // COLMAP puts pixel centres at +0.5; countertop's intrinsics keep OpenCV's convention.
+    let k = |fx: f64, fy: f64, cx: f64, cy: f64, d: Distortion| Intrinsics {
+        width: w,
+        height: h,
+        fx,
+        fy,
+        cx: cx - 0.5,
+        cy: cy - 0.5,
+        distortion: d,
+    };
+    match model {
+        "SIMPLE_PINHOLE" => k(p[0], p[0], p[1], p[2], Distortion::None),
+        "PINHOLE" => k(p[0], p[1], p[2], p[3], Distortion::None),
+        "SIMPLE_RADIAL" => k(p[0], p[0], p[1], p[2], Distortion::Radial { k1: p[3], k2: 0.0 }),
+        "RADIAL" => k(p[0], p[0], p[1], p[2], Distortion::Radial { k1: p[3], k2: p[4] }),
+        "OPENCV" => {
+            k(p[0], p[1], p[2], p[3], Distortion::BrownConrady { k1: p[4], k2: p[5], p1: p[6], p2: p[7], k3: 0.0 })
+        }
+        "SIMPLE_RADIAL_FISHEYE" | "RADIAL_FISHEYE" | "FOV" => {
+            k(p[0], p[0], p[1], p[2], Distortion::Other { name: model.into(), params: p[3..].to_vec() })
+        }
+        _ => k(p[0], p[1], p[2], p[3], Distortion::Other { name: model.into(), params: p[4..].to_vec() }),
+    }
+}
+
+/// Read `cameras.txt`.
+pub fn read_cameras(path: &Path) -> Result<BTreeMap<i64, Camera>, DatasetError> {
+    let text = read_text(path)?;
+    let mut out = BTreeMap::new();
+    for (n, line) in data_lines(&text).filter(|(_, l)| !l.is_empty()) {
+        let mut f = line.split_whitespace();
+        let id: i64 = parse(path, n, "CAMERA_ID", f.next())?;
+        let model = f.next().ok_or_else(|| DatasetError::format(path, Some(n), "missing field MODEL"))?.to_string();
+        let w: u32 = parse(path, n, "WIDTH", f.next())?;
+        let h: u32 = parse(path, n, "HEIGHT", f.next())?;
+        let params: Vec<f64> = f.map(|s| parse(path, n, "PARAMS", Some(s))).collect::<Result<_, _>>()?;
+        let Some(np) = model_params(&model) else {
+            return Err(DatasetError::format(path, Some(n), format!("unknown camera model {model:?}")));
+        };
+        if params.len() != np {
+            return Err(DatasetError::format(
+                path,
+                Some(n),
+                format!("camera model {model} takes {np} parameters, found {}", params.len()),
+            ));
+        }
+        out.insert(id, Camera { intrinsics: intrinsics(&model, w, h, &params), model });
+    }
+    Ok(out)
+}
+
+/// Read `images.txt` (two lines per image; the second may be empty).
+pub fn read_images(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError> {
+    let text = read_text(path)?;
+    let mut out = BTreeMap::new();
+    let mut lines = data_lines(&text);
+    while let Some((n, line)) = lines.next() {
+        if line.is_empty() {
+            continue;
+        }
+        let mut f = line.split_whitespace();
+        let id: i64 = parse(path, n, "IMAGE_ID", f.next())?;
+        let mut v = [0.0f64; 7];
+        for (k, name) in ["QW", "QX", "QY", "QZ", "TX", "TY", "TZ"].iter().enumerate() {
+            v[k] = parse(path, n, name, f.next())?;
+        }
+        let camera_id: i64 = parse(path, n, "CAMERA_ID", f.next())?;
+        let name = f.next().ok_or_else(|| DatasetError::format(path, Some(n), "missing field NAME"))?.to_string();
+        let qn = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]).sqrt();
+        if !(qn > 0.5 && qn < 1.5) {
+            return Err(DatasetError::format(path, Some(n), format!("quaternion of norm {qn} is not a rotation")));
+        }
+        let (n2, pts_line) = lines.next().unwrap_or((n + 1, ""));
+        let vals: Vec<&str> = pts_line.split_whitespace().collect();
+        if vals.len() % 3 != 0 {
+            return Err(DatasetError::format(path, Some(n2), "POINTS2D must come in triples X Y POINT3D_ID"));
+        }
+        let mut points2d = Vec::with_capacity(vals.len() / 3);
+        for t in vals.chunks(3) {
+            let x: f64 = parse(path, n2, "X", Some(t[0]))?;
+            let y: f64 = parse(path, n2, "Y", Some(t[1]))?;
+            let pid: i64 = parse(path, n2, "POINT3D_ID", Some(t[2]))?;
+            points2d.push(([x, y], pid));
+        }
+        let cam_from_world = Pose::from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]);
+        out.insert(id, Image { cam_from_world, camera_id, name, points2d });
+    }
+    Ok(out)
+}
+
+/// Read `points3D.txt`.
+pub fn read_points(path: &Path) -> Result<BTreeMap<i64, Point3d>, DatasetError> {
+    let text = read_text(path)?;
+    let mut out = BTreeMap::new();
+    for (n, line) in data_lines(&text).filter(|(_, l)| !l.is_empty()) {
+        let mut f = line.split_whitespace();
+        let id: i64 = parse(path, n, "POINT3D_ID", f.next())?;
+        let x: f64 = parse(path, n, "X", f.next())?;
+        let y: f64 = parse(path, n, "Y", f.next())?;
+        let z: f64 = parse(path, n, "Z", f.next())?;
+        let r: u8 = parse(path, n, "R", f.next())?;
+        let g: u8 = parse(path, n, "G", f.next())?;
+        let b: u8 = parse(path, n, "B", f.next())?;
+        out.insert(id, Point3d { xyz: [x, y, z], rgb: [r, g, b] });
+    }
+    Ok(out)
+}
+
+/// Read a text model from its folder (e.g. `sparse/0`).
+pub fn read_text_model(dir: &Path) -> Result<Model, DatasetError> {
+    for f in ["cameras.txt", "images.txt", "points3D.txt"] {
+        if !dir.join(f).is_file() {
+            return Err(DatasetError::Missing { path: dir.join(f), what: "a COLMAP text model file".into() });
+        }
+    }
+    let model = Model {
+        cameras: read_cameras(&dir.join("cameras.txt"))?,
+        images: read_images(&dir.join("images.txt"))?,
+        points: read_points(&dir.join("points3D.txt"))?,
+    };
+    for (id, im) in &model.images {
+        if !model.cameras.contains_key(&im.camera_id) {
+            return Err(DatasetError::format(
+                &dir.join("images.txt"),
+                None,
+                format!("image {id} ({}) refers to camera {}, which cameras.txt does not have", im.name, im.camera_id),
+            ));
+        }
+    }
+    Ok(model)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, cams: &str, imgs: &str, pts: &str) {
+        std::fs::write(dir.join("cameras.txt"), cams).unwrap();
+        std::fs::write(dir.join("images.txt"), imgs).unwrap();
+        std::fs::write(dir.join("points3D.txt"), pts).unwrap();
+    }
+
+    #[test]
+    fn reads_a_small_model_with_unordered_ids() {
+        let d = tempfile::tempdir().unwrap();
+        write(
+            d.path(),
+            "# c\n7 PINHOLE 640 480 500 510 320 240\n3 SIMPLE_RADIAL 100 50 80 50 25 0.01\n",
+            "# i\n12 1 0 0 0 0.1 0.2 0.3 7 a.png\n10.5 20.5 4 1 2 -1\n5 1 0 0 0 0 0 0 3 b.png\n\n",
+            "4 1.0 2.0 3.0 255 0 10 0.5 12 0\n",
+        );
+        let m = read_text_model(d.path()).unwrap();
+        assert_eq!(m.cameras[&7].intrinsics.cx, 319.5);
+        assert_eq!(m.cameras[&3].intrinsics.distortion, Distortion::Radial { k1: 0.01, k2: 0.0 });
+        assert_eq!(m.images[&12].points2d, vec![([10.5, 20.5], 4), ([1.0, 2.0], -1)]);
+        assert!(m.images[&5].points2d.is_empty());
+        assert_eq!(m.points[&4].rgb, [255, 0, 10]);
+    }
+
+    #[test]
+    fn malformed_models_name_file_line_and_problem() {
+        let d = tempfile::tempdir().unwrap();
+        let ok_c = "1 PINHOLE 640 480 500 500 320 240\n";
+        let ok_i = "1 1 0 0 0 0 0 0 1 a.png\n\n";
+        let ok_p = "1 0 0 0 1 2 3 0.1\n";
+        let cases = [
+            ("1 PINHOLE 640 480 500 500 320\n", ok_i, ok_p, "cameras.txt", "takes 4 parameters"),
+            ("1 WEIRD 640 480 1\n", ok_i, ok_p, "cameras.txt", "unknown camera model"),
+            (ok_c, "1 1 0 0 0 0 0 0 2 a.png\n\n", ok_p, "images.txt", "camera 2"),
+            (ok_c, "1 1 0 0 0 0 0 x 1 a.png\n\n", ok_p, "line 1", "TZ"),
+            (ok_c, "1 1 0 0 0 0 0 0 1 a.png\n1.0 2.0\n", ok_p, "line 2", "triples"),
+            (ok_c, "1 0 0 0 0 0 0 0 1 a.png\n\n", ok_p, "images.txt", "not a rotation"),
+            (ok_c, ok_i, "1 0 0\n", "points3D.txt", "missing field Z"),
+            (ok_c, ok_i, "1 0 0 0 300 2 3 0.1\n", "points3D.txt", "field R"),
+        ];
+        for (c, i, p, file, msg) in cases {
+            write(d.path(), c, i, p);
+            let e = read_text_model(d.path()).unwrap_err().to_string();
+            assert!(e.contains(file) && e.contains(msg), "{e}");
+        }
+        std::fs::remove_file(d.path().join("points3D.txt")).unwrap();
+        assert!(read_text_model(d.path()).unwrap_err().to_string().contains("missing"));
+    }
+}
