@@ -80,7 +80,7 @@ fn a_user_registered_clusterer_is_used_by_name() {
             .unwrap();
     let resolved = std::fs::read_to_string(out.dir.join("config.toml")).unwrap();
     assert!(resolved.contains("grid_cells"), "{resolved}");
-    assert!(out.results["scenes"][0]["proposals3d"].as_u64().unwrap() > 0);
+    assert!(out.results["scenes"][0]["proposals3d"]["multi_view"].as_u64().unwrap() > 0);
 
     // Its parameters are checked like a built-in's.
     let err = run(

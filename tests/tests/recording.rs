@@ -17,8 +17,13 @@ fn a_small_recording_verifies_and_has_the_documented_entity_tree() {
     rec.labelled_points(&paths::planes("scene a"), &cloud.positions_m, &vec![Some(1); 5000], 0.01).unwrap();
     rec.labelled_points(&paths::gt_segment("scene a", "red_bull_0"), &cloud.positions_m[..10], &[None; 10], 0.01)
         .unwrap();
-    rec.cuboids(&paths::proposals3d("scene a"), &[Cuboid::new([0.0; 3], [1.0; 3])], &["p0".into()], colors::PROPOSAL)
-        .unwrap();
+    rec.cuboids(
+        &paths::proposals3d("scene a", "multi_view"),
+        &[Cuboid::new([0.0; 3], [1.0; 3])],
+        &["p0".into()],
+        colors::PROPOSAL,
+    )
+    .unwrap();
     let k = Intrinsics::pinhole(32, 24, 30.0, 30.0, 15.5, 11.5);
     let poses = [Pose::identity(), Pose::look_at([1.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0])];
     rec.camera_path(&paths::path("scene a"), &poses).unwrap();
@@ -32,7 +37,13 @@ fn a_small_recording_verifies_and_has_the_documented_entity_tree() {
         rec.depth(&paths::depth("scene a"), &d).unwrap();
         rec.boxes2d(&paths::gt_boxes("scene a"), &[Box2::new(1.0, 1.0, 5.0, 5.0)], &["red_bull".into()], colors::GT)
             .unwrap();
-        rec.boxes2d(&paths::proposals2d("scene a"), &[Box2::new(1.0, 1.0, 6.0, 5.0)], &[], colors::CORRECT).unwrap();
+        rec.boxes2d(
+            &paths::proposals2d("scene a", "multi_view"),
+            &[Box2::new(1.0, 1.0, 6.0, 5.0)],
+            &[],
+            colors::CORRECT,
+        )
+        .unwrap();
     }
     rec.reset_time();
     for s in 50..=100 {

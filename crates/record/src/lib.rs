@@ -12,14 +12,14 @@
 //! | `world/{scene}/sparse` | the sparse SfM points, scaled to metres | `Points3D` |
 //! | `world/{scene}/planes` | plane inliers, one colour per plane | `Points3D` |
 //! | `world/{scene}/clusters/{setting}` | clusters per removal level and radius | `Points3D` |
-//! | `world/{scene}/proposals3d` | 3D proposal cuboids | `Boxes3D` |
+//! | `world/{scene}/proposals3d/{method}` | 3D proposal cuboids | `Boxes3D` |
 //! | `world/{scene}/path` | the camera path | `LineStrips3D` |
 //! | `world/{scene}/cameras/{frame}` | a frustum per frame (static) | `Transform3D` + `Pinhole` |
 //! | `world/{scene}/camera` | the current camera (on timeline `frame`) | `Transform3D` + `Pinhole` |
 //! | `world/{scene}/camera/rgb` | its colour image | `Image` |
 //! | `world/{scene}/camera/depth` | its depth image (metres) | `DepthImage` |
 //! | `world/{scene}/camera/gt_boxes` | ground-truth boxes | `Boxes2D` |
-//! | `world/{scene}/camera/proposals` | 2D proposals | `Boxes2D` |
+//! | `world/{scene}/camera/proposals/{method}` | 2D proposals (best per object) | `Boxes2D` |
 //! | `plots/{plot}/{series}` | curves (recall vs IoU, losses) | `Scalars` + `SeriesLines` |
 //! | `figures/{name}` | the run's PNG plots | `EncodedImage` |
 //! | `summary` | the run's `results.md` | `TextDocument` |
@@ -104,9 +104,9 @@ pub mod paths {
     pub fn clusters(scene: &str, setting: &str) -> String {
         format!("{}/clusters/{}", self::scene(scene), part(setting))
     }
-    /// 3D proposals.
-    pub fn proposals3d(scene: &str) -> String {
-        format!("{}/proposals3d", self::scene(scene))
+    /// 3D proposals of one method.
+    pub fn proposals3d(scene: &str, method: &str) -> String {
+        format!("{}/proposals3d/{}", self::scene(scene), part(method))
     }
     /// Camera path.
     pub fn path(scene: &str) -> String {
@@ -132,9 +132,9 @@ pub mod paths {
     pub fn gt_boxes(scene: &str) -> String {
         format!("{}/gt_boxes", camera(scene))
     }
-    /// 2D proposals over the image.
-    pub fn proposals2d(scene: &str) -> String {
-        format!("{}/proposals", camera(scene))
+    /// 2D proposals of one method over the image.
+    pub fn proposals2d(scene: &str, method: &str) -> String {
+        format!("{}/proposals/{}", camera(scene), part(method))
     }
     /// One series of a plot.
     pub fn plot(plot: &str, series: &str) -> String {

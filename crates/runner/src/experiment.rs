@@ -4,11 +4,12 @@ use crate::config::{DatasetSection, ExperimentFile, LoadError, load_experiment};
 use crate::rundir::{RunDir, write_file};
 use crate::{paper, plot};
 use anyhow::{Context as _, Result};
+use countertop_core::GtBox;
 use countertop_core::{BIGBIRD_OBJECTS, PointCloud, Pose, Scene};
 use countertop_pipeline::eval::{RecallAccumulator, RecallReport};
 use countertop_pipeline::fusion::{FusionParams, fuse};
 use countertop_record::{Recorder, colors, paths, timeline};
-use countertop_traits::{Context, ProposalInput, Registry};
+use countertop_traits::{Context, ProposalGenerator, ProposalInput, Registry};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -51,7 +52,8 @@ struct SceneSummary {
     objects: usize,
     fused_points: usize,
     planes: usize,
-    proposals3d: usize,
+    /// 3D proposals per method.
+    proposals3d: BTreeMap<String, usize>,
     /// SfM scale estimate, for pose sources at an unknown scale.
     scale: Option<countertop_pipeline::scale::ScaleEstimate>,
     /// What the dataset loader found (file variants, calibration).
@@ -143,6 +145,58 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<(V
     }
 }
 
+/// One proposal method of the experiment.
+struct Method {
+    /// Its name in results (`name`, or the kind).
+    name: String,
+    plugin: Box<dyn ProposalGenerator>,
+    resolved: toml::Table,
+}
+
+/// `[proposals]` is one method, or `[[proposals]]` several, each with an optional `name`.
+fn build_methods(registry: &Registry, value: &toml::Value) -> Result<Vec<Method>, countertop_traits::ConfigError> {
+    use countertop_traits::ConfigError;
+    let tables: Vec<(String, &toml::Value)> = match value {
+        toml::Value::Array(a) if !a.is_empty() => {
+            a.iter().enumerate().map(|(i, v)| (format!("proposals[{i}]"), v)).collect()
+        }
+        toml::Value::Array(_) => {
+            return Err(ConfigError::Invalid {
+                field: "proposals".into(),
+                value: "[]".into(),
+                expected: "a [proposals] table or at least one [[proposals]] table".into(),
+            });
+        }
+        v => vec![("proposals".to_string(), v)],
+    };
+    let mut out: Vec<Method> = Vec::new();
+    for (section, v) in tables {
+        let mut t = v.as_table().cloned().unwrap_or_default();
+        let name = match t.remove("name") {
+            Some(toml::Value::String(n)) if !n.is_empty() => Some(n),
+            None => None,
+            Some(other) => {
+                return Err(ConfigError::Invalid {
+                    field: format!("{section}.name"),
+                    value: other.to_string(),
+                    expected: "a non-empty string naming the method in results".into(),
+                });
+            }
+        };
+        let built = registry.proposal_generators.build(&section, &toml::Value::Table(t))?;
+        let name = name.unwrap_or_else(|| built.plugin.name().to_string());
+        if out.iter().any(|m| m.name == name) {
+            return Err(ConfigError::Invalid {
+                field: format!("{section}.name"),
+                value: format!("{name:?}"),
+                expected: "a name no other method of this experiment has".into(),
+            });
+        }
+        out.push(Method { name, plugin: built.plugin, resolved: built.resolved });
+    }
+    Ok(out)
+}
+
 /// Which frames to log images for: at most `max` spread evenly.
 fn logged_frames(n: usize, max: usize) -> Vec<usize> {
     if max == 0 || n == 0 {
@@ -163,13 +217,24 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     let poses = registry.pose_sources.build("poses", &file.poses).map_err(cfg_err)?;
     let planes = registry.plane_detectors.build("planes", &file.planes).map_err(cfg_err)?;
     let clusterer = registry.clusterers.build("clusterer", &file.clusterer).map_err(cfg_err)?;
-    let generator = registry.proposal_generators.build("proposals", &file.proposals).map_err(cfg_err)?;
+    let methods = build_methods(registry, &file.proposals).map_err(cfg_err)?;
 
     let mut resolved = toml::Table::try_from(&file).context("serialising the resolved configuration")?;
     resolved.insert("poses".into(), toml::Value::Table(poses.resolved.clone()));
     resolved.insert("planes".into(), toml::Value::Table(planes.resolved.clone()));
     resolved.insert("clusterer".into(), toml::Value::Table(clusterer.resolved.clone()));
-    resolved.insert("proposals".into(), toml::Value::Table(generator.resolved.clone()));
+    let resolved_methods: Vec<toml::Value> = methods
+        .iter()
+        .map(|m| {
+            let mut t = m.resolved.clone();
+            t.insert("name".into(), toml::Value::String(m.name.clone()));
+            toml::Value::Table(t)
+        })
+        .collect();
+    resolved.insert(
+        "proposals".into(),
+        if file.proposals.is_array() { toml::Value::Array(resolved_methods) } else { resolved_methods[0].clone() },
+    );
 
     // 2. The run directory.
     let name = file.experiment.name.clone();
@@ -216,10 +281,10 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         max_depth_m: file.fusion.max_depth_m as f32,
         pixel_stride: file.fusion.pixel_stride as u32,
     };
-    let method = generator.plugin.name().to_string();
-    let mut acc = RecallAccumulator::default();
+    let mut accs: Vec<RecallAccumulator> = vec![RecallAccumulator::default(); methods.len()];
     let mut summaries = Vec::new();
-    let (mut t_poses, mut t_fusion, mut t_props) = (0.0, 0.0, 0.0);
+    let (mut t_poses, mut t_fusion) = (0.0, 0.0);
+    let mut t_props: BTreeMap<String, f64> = BTreeMap::new();
     for (si, scene) in scenes.iter_mut().enumerate() {
         let mut warnings = Vec::new();
         // Poses.
@@ -291,32 +356,62 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 )?;
             }
         }
-        // Proposals.
-        let t = Instant::now();
-        let pb = bar(1, format!("proposals for {}", scene.name), opts.quiet);
-        let set = generator
-            .plugin
-            .propose(
-                &ProposalInput {
-                    scene,
-                    fused_in_world: Some(&fused),
-                    plane_detector: planes.plugin.as_ref(),
-                    clusterer: clusterer.plugin.as_ref(),
-                },
-                &Context { seed: stage_seed(file.experiment.seed, "proposals", si) },
-            )
-            .with_context(|| format!("scene {}: proposal generator `{}`", scene.name, generator.plugin.name()))?;
-        pb.finish_and_clear();
-        t_props += t.elapsed().as_secs_f64();
-        if set.per_frame.len() != scene.frames.len() {
-            anyhow::bail!(
-                "proposal generator `{}` returned {} frames of proposals for {} frames",
-                generator.plugin.name(),
-                set.per_frame.len(),
-                scene.frames.len()
-            );
+        // Ground truth per frame: evaluated objects, visible enough.
+        let gt_per_frame: Vec<Vec<GtBox>> = (0..scene.frames.len())
+            .map(|fi| {
+                scene
+                    .ground_truth
+                    .as_ref()
+                    .and_then(|g| g.boxes_per_frame.get(fi))
+                    .map(|b| {
+                        b.iter()
+                            .filter(|g| {
+                                g.visible_fraction.unwrap_or(1.0) as f64 >= file.evaluation.min_visible_fraction
+                            })
+                            .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated))
+                            .cloned()
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            })
+            .collect();
+        // Proposals, method by method.
+        let mut sets = Vec::with_capacity(methods.len());
+        for (mi, m) in methods.iter().enumerate() {
+            let t = Instant::now();
+            let pb = bar(1, format!("{} on {}", m.name, scene.name), opts.quiet);
+            let set = m
+                .plugin
+                .propose(
+                    &ProposalInput {
+                        scene,
+                        fused_in_world: Some(&fused),
+                        plane_detector: planes.plugin.as_ref(),
+                        clusterer: clusterer.plugin.as_ref(),
+                    },
+                    &Context { seed: stage_seed(file.experiment.seed, "proposals", si) },
+                )
+                .with_context(|| format!("scene {}: proposal generator `{}`", scene.name, m.name))?;
+            pb.finish_and_clear();
+            *t_props.entry(m.name.clone()).or_insert(0.0) += t.elapsed().as_secs_f64();
+            if set.per_frame.len() != scene.frames.len() {
+                anyhow::bail!(
+                    "proposal generator `{}` returned {} frames of proposals for {} frames",
+                    m.name,
+                    set.per_frame.len(),
+                    scene.frames.len()
+                );
+            }
+            for (fi, gt) in gt_per_frame.iter().enumerate() {
+                accs[mi].add_frame(&scene.classes, gt, &set.per_frame[fi]);
+            }
+            let cuboids: Vec<_> = set.proposals3d.iter().map(|p| p.cuboid).collect();
+            if !cuboids.is_empty() {
+                rec.cuboids(&paths::proposals3d(&scene.name, &m.name), &cuboids, &[], colors::PROPOSAL)?;
+            }
+            sets.push(set);
         }
-        if !set.planes.is_empty() {
+        if let Some(set) = sets.iter().find(|s| !s.planes.is_empty()) {
             // Only the inliers, a colour per plane, so the rest of the cloud stays visible.
             let (mut pos, mut labels) = (Vec::new(), Vec::new());
             for (k, p) in set.planes.iter().enumerate() {
@@ -329,28 +424,11 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             }
             rec.labelled_points(&paths::planes(&scene.name), &pos, &labels, 0.004)?;
         }
-        let cuboids: Vec<_> = set.proposals3d.iter().map(|p| p.cuboid).collect();
-        rec.cuboids(&paths::proposals3d(&scene.name), &cuboids, &[], colors::PROPOSAL)?;
-        // Evaluation and per-frame logging.
-        let logged = logged_frames(scene.frames.len(), file.recording.max_frames_logged as usize);
-        for (fi, frame) in scene.frames.iter().enumerate() {
-            let gt: Vec<_> = scene
-                .ground_truth
-                .as_ref()
-                .and_then(|g| g.boxes_per_frame.get(fi))
-                .map(|b| {
-                    b.iter()
-                        .filter(|g| g.visible_fraction.unwrap_or(1.0) as f64 >= file.evaluation.min_visible_fraction)
-                        .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated))
-                        .cloned()
-                        .collect()
-                })
-                .unwrap_or_default();
-            acc.add_frame(&scene.classes, &gt, &set.per_frame[fi]);
-            if !logged.contains(&fi) {
-                continue;
-            }
+        // A few frames: images, ground truth, and per method the best proposal per object.
+        for fi in logged_frames(scene.frames.len(), file.recording.max_frames_logged as usize) {
+            let frame = &scene.frames[fi];
             let Some(pose) = &frame.world_from_camera else { continue };
+            let gt = &gt_per_frame[fi];
             rec.set_frame(fi);
             let images = frame.load()?;
             rec.camera(&paths::camera(&scene.name), &frame.intrinsics, pose)?;
@@ -363,24 +441,26 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 &labels,
                 colors::GT,
             )?;
-            // For clarity (as the paper's figures) only the best proposal per object is drawn.
-            let best: Vec<_> = gt
-                .iter()
-                .filter_map(|g| {
-                    set.per_frame[fi]
-                        .iter()
-                        .map(|p| (g.bbox.iou(&p.bbox), p.bbox))
-                        .max_by(|a, b| a.0.total_cmp(&b.0))
-                        .filter(|(iou, _)| *iou >= 0.5)
-                })
-                .collect();
-            let blabels: Vec<String> = best.iter().map(|(iou, _)| format!("IoU {iou:.2}")).collect();
-            rec.boxes2d(
-                &paths::proposals2d(&scene.name),
-                &best.iter().map(|b| b.1).collect::<Vec<_>>(),
-                &blabels,
-                colors::CORRECT,
-            )?;
+            for (m, set) in methods.iter().zip(&sets) {
+                // For clarity, as in the paper's figures, only the best proposal per object.
+                let best: Vec<_> = gt
+                    .iter()
+                    .filter_map(|g| {
+                        set.per_frame[fi]
+                            .iter()
+                            .map(|p| (g.bbox.iou(&p.bbox), p.bbox))
+                            .max_by(|a, b| a.0.total_cmp(&b.0))
+                            .filter(|(iou, _)| *iou >= 0.5)
+                    })
+                    .collect();
+                let blabels: Vec<String> = best.iter().map(|(iou, _)| format!("IoU {iou:.2}")).collect();
+                rec.boxes2d(
+                    &paths::proposals2d(&scene.name, &m.name),
+                    &best.iter().map(|b| b.1).collect::<Vec<_>>(),
+                    &blabels,
+                    colors::CORRECT,
+                )?;
+            }
         }
         rec.reset_time();
         for w in &warnings {
@@ -392,8 +472,8 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             registered_frames: registered.len(),
             objects: scene.ground_truth.as_ref().map_or(0, |g| g.objects.len()),
             fused_points: fused.len(),
-            planes: set.planes.len(),
-            proposals3d: set.proposals3d.len(),
+            planes: sets.iter().map(|s| s.planes.len()).max().unwrap_or(0),
+            proposals3d: methods.iter().zip(&sets).map(|(m, s)| (m.name.clone(), s.proposals3d.len())).collect(),
             scale,
             loader_notes,
             warnings,
@@ -401,16 +481,20 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     }
     timings.insert("poses".into(), t_poses);
     timings.insert("fusion".into(), t_fusion);
-    timings.insert("proposals".into(), t_props);
+    for (m, t) in t_props {
+        timings.insert(format!("proposals_{m}"), t);
+    }
 
     // 4. Results.
-    let report = acc.report();
-    for (iou, r) in &report.recall_vs_iou {
-        rec.scalar(&paths::plot(RECALL_PLOT, &method), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
-    }
-    rec.series_name(&paths::plot(RECALL_PLOT, &method), &method)?;
     let mut proposals = BTreeMap::new();
-    proposals.insert(method.clone(), report);
+    for (m, acc) in methods.iter().zip(&accs) {
+        let report = acc.report();
+        for (iou, r) in &report.recall_vs_iou {
+            rec.scalar(&paths::plot(RECALL_PLOT, &m.name), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
+        }
+        rec.series_name(&paths::plot(RECALL_PLOT, &m.name), &m.name)?;
+        proposals.insert(m.name.clone(), report);
+    }
     let png = dir.file(&format!("{RECALL_PLOT}.png"));
     plot::recall_vs_iou(
         &png,
@@ -456,7 +540,13 @@ fn results_markdown(r: &Results) -> String {
     for sc in &r.scenes {
         s += &format!(
             "| {} | {} | {} | {} | {} | {} | {} |\n",
-            sc.name, sc.objects, sc.frames, sc.registered_frames, sc.fused_points, sc.planes, sc.proposals3d
+            sc.name,
+            sc.objects,
+            sc.frames,
+            sc.registered_frames,
+            sc.fused_points,
+            sc.planes,
+            sc.proposals3d.iter().map(|(m, n)| format!("{m}: {n}")).collect::<Vec<_>>().join(", ")
         );
     }
     s += "\n## Proposal recall at IoU 0.5, % (the paper's Table 2)\n\n| method |";
