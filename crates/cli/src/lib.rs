@@ -1,4 +1,4 @@
-//! The `countertop` command line, as a library so that a user's own `main` can register
+//! The `countertop` command line (`run`, `synth`, `inspect`, `propose`, `bench`), as a library so that a user's own `main` can register
 //! plugins and then offer the very same commands:
 //!
 //! ```no_run
@@ -65,6 +65,38 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Output directory (must not exist or be empty).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+    },
+    /// Single-view 3D proposals for one RGB-D pair of your own: its cloud, planes (Hough),
+    /// mean-shift clusters, cuboids, boxes. Writes proposals.json and proposals.png (the best
+    /// boxes drawn) into --out.
+    #[command(
+        after_help = "Example:\n  countertop propose --color rgb_1.png --depth depth_1.png --depth-units-per-m 1000 \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props"
+    )]
+    Propose {
+        /// Colour image (PNG or JPEG).
+        #[arg(long)]
+        color: PathBuf,
+        /// 16-bit depth PNG registered to the colour image.
+        #[arg(long)]
+        depth: PathBuf,
+        /// Depth units per metre (1000 for millimetres, 5000 for TUM).
+        #[arg(long, default_value_t = 1000.0)]
+        depth_units_per_m: f32,
+        /// Colour intrinsics `fx,fy,cx,cy` in pixels (OpenCV convention).
+        #[arg(long, value_name = "FX,FY,CX,CY")]
+        intrinsics: String,
+        /// Mean-shift radii in metres, comma separated.
+        #[arg(long, default_value = "0.03,0.05,0.08")]
+        radii_m: String,
+        /// At most this many proposals.
+        #[arg(long, default_value_t = 3000)]
+        max_proposals: u64,
+        /// Boxes drawn in proposals.png (largest clusters first).
+        #[arg(long, default_value_t = 30)]
+        draw: usize,
+        /// Output directory (created).
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
     },
@@ -136,6 +168,9 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         }
         Command::Synth { preset, seed, out } => synth(&preset, seed, &out),
         Command::Inspect { path, json } => inspect(&path, json),
+        Command::Propose { color, depth, depth_units_per_m, intrinsics, radii_m, max_proposals, draw, out } => {
+            propose(registry, &color, &depth, depth_units_per_m, &intrinsics, &radii_m, max_proposals, draw, &out)
+        }
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
     }
 }
@@ -257,6 +292,113 @@ fn record_synth(scenes: &[countertop_synth::SynthScene], path: &Path) -> Result<
     }
     rec.flush()?;
     Ok(())
+}
+
+fn parse_list(arg: &str, what: &str, n: Option<usize>) -> Result<Vec<f64>> {
+    let v: Vec<f64> = arg
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("{what} {arg:?}: expected comma-separated numbers"))?;
+    if let Some(n) = n {
+        if v.len() != n {
+            bail!("{what} {arg:?}: expected {n} numbers, found {}", v.len());
+        }
+    }
+    if v.is_empty() || v.iter().any(|x| !x.is_finite() || *x <= 0.0) {
+        bail!("{what} {arg:?}: expected positive numbers");
+    }
+    Ok(v)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn propose(
+    registry: &Registry,
+    color: &Path,
+    depth: &Path,
+    depth_units_per_m: f32,
+    intrinsics: &str,
+    radii_m: &str,
+    max_proposals: u64,
+    draw: usize,
+    out: &Path,
+) -> Result<()> {
+    use countertop_core::{Frame, FrameSource, Intrinsics, Scene};
+    if !(depth_units_per_m > 0.0) {
+        bail!("--depth-units-per-m {depth_units_per_m}: expected a positive number");
+    }
+    let k = parse_list(intrinsics, "--intrinsics", Some(4))?;
+    let radii = parse_list(radii_m, "--radii-m", None)?;
+    let (w, h) = countertop_core::Rgb8Image::read(color).map(|c| (c.width, c.height))?;
+    let frame = Frame {
+        name: color.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into()),
+        intrinsics: Intrinsics::pinhole(w, h, k[0], k[1], k[2], k[3]),
+        world_from_camera: Some(countertop_core::Pose::identity()),
+        source: FrameSource::Files { color_path: color.to_owned(), depth_path: depth.to_owned(), depth_units_per_m },
+    };
+    let images = frame.load().with_context(|| format!("reading {} and {}", color.display(), depth.display()))?;
+    let scene = Scene {
+        name: "propose".into(),
+        frames: vec![frame],
+        classes: countertop_core::ClassSet::default(),
+        ground_truth: None,
+        sparse: None,
+        source_dir: None,
+    };
+    let table = |s: &str| -> Result<toml::Value> { Ok(toml::Value::Table(toml::from_str(s)?)) };
+    let planes = registry.plane_detectors.build("planes", &table("kind = \"hough\"")?)?;
+    let clusterer = registry.clusterers.build("clusterer", &table("kind = \"mean_shift\"")?)?;
+    let radii_toml = radii.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", ");
+    let generator = registry.proposal_generators.build(
+        "proposals",
+        &table(&format!("kind = \"single_view\"\nradii_m = [{radii_toml}]\nmax_per_frame = {max_proposals}"))?,
+    )?;
+    let input = countertop_traits::ProposalInput {
+        scene: &scene,
+        fused_in_world: None,
+        plane_detector: planes.plugin.as_ref(),
+        clusterer: clusterer.plugin.as_ref(),
+    };
+    let set = generator.plugin.propose(&input, &countertop_traits::Context { seed: 0 })?;
+    let props = set.per_frame.into_iter().next().unwrap_or_default();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let json = serde_json::json!({
+        "color": color.display().to_string(),
+        "depth": depth.display().to_string(),
+        "pixel_convention": "(0, 0) is the top-left corner of the top-left pixel; boxes are [min, max)",
+        "proposals": props.iter().map(|p| serde_json::json!({"bbox": p.bbox, "score": p.score})).collect::<Vec<_>>(),
+    });
+    std::fs::write(out.join("proposals.json"), serde_json::to_string_pretty(&json)?)
+        .with_context(|| format!("writing {}", out.join("proposals.json").display()))?;
+    let mut img = images.color.clone();
+    for (n, p) in props.iter().take(draw).enumerate() {
+        draw_box(&mut img, &p.bbox, countertop_record::palette(n));
+    }
+    img.write(&out.join("proposals.png"))?;
+    println!(
+        "{} proposals written to {} ({} drawn in proposals.png)",
+        props.len(),
+        out.display(),
+        draw.min(props.len())
+    );
+    Ok(())
+}
+
+/// Draw a 2-pixel rectangle outline (no crate needed for four lines).
+fn draw_box(img: &mut countertop_core::Rgb8Image, b: &countertop_core::Box2, rgb: [u8; 3]) {
+    let Some(b) = b.clip(img.width, img.height) else { return };
+    let (x0, y0) = (b.min_x as u32, b.min_y as u32);
+    let (x1, y1) = ((b.max_x as u32).saturating_sub(1), (b.max_y as u32).saturating_sub(1));
+    for t in 0..2u32 {
+        for x in x0..=x1 {
+            img.put(x, (y0 + t).min(y1), rgb);
+            img.put(x, y1.saturating_sub(t).max(y0), rgb);
+        }
+        for y in y0..=y1 {
+            img.put((x0 + t).min(x1), y, rgb);
+            img.put(x1.saturating_sub(t).max(x0), y, rgb);
+        }
+    }
 }
 
 fn bench_render(frames: usize) -> Result<()> {

@@ -290,3 +290,42 @@ fn synth_is_byte_identical_for_a_seed_and_differs_for_another() {
     let img = |f: &[(String, Vec<u8>)]| f.iter().find(|(n, _)| n.ends_with("Images/rgb_1.png")).unwrap().1.clone();
     assert_ne!(img(&fa), img(&fc), "another seed gives another scene");
 }
+
+#[test]
+fn propose_on_a_users_rgbd_pair() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("data");
+    let o = countertop().args(["synth", "--preset", "tiny", "--out"]).arg(&data).output().unwrap();
+    assert!(o.status.success());
+    let scene = data.join("GMU_Kitchens/gmu_scene_001");
+    let out = tmp.path().join("props");
+    let args = |intr: &str, depth: &Path| {
+        let mut c = countertop();
+        c.arg("propose").arg("--color").arg(scene.join("Images/rgb_6.png")).arg("--depth").arg(depth);
+        c.args(["--depth-units-per-m", "1000", "--intrinsics", intr, "--out"]).arg(&out);
+        c.output().unwrap()
+    };
+    // The tiny preset's camera: Kinect v2 colour scaled to 240x135.
+    let o = args("131.0,131.4,119.5,66.6", &scene.join("Depths/depth_6.png"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("proposals.json")).unwrap()).unwrap();
+    let props = j["proposals"].as_array().unwrap();
+    assert!(!props.is_empty());
+    for p in props {
+        let b = &p["bbox"];
+        assert!(b["min_x"].as_f64().unwrap() >= 0.0 && b["max_x"].as_f64().unwrap() <= 240.0);
+    }
+    assert!(out.join("proposals.png").is_file());
+    let o = args("131.0,131.4", &scene.join("Depths/depth_6.png"));
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--intrinsics"));
+    let o = args("131.0,131.4,119.5,66.6", &scene.join("Depths/missing.png"));
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("missing.png"));
+    // A colour image given as depth is refused with what was expected.
+    let o = args("131.0,131.4,119.5,66.6", &scene.join("Images/rgb_6.png"));
+    assert!(
+        !o.status.success() && String::from_utf8_lossy(&o.stderr).contains("16-bit"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
