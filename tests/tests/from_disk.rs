@@ -52,3 +52,28 @@ fn gmu_layout_colmap_poses_and_scale_estimation() {
     .unwrap_err();
     assert!(format!("{err:#}").contains("points3D.txt"), "{err:#}");
 }
+
+/// Boxes made from 3D segments with a depth test agree with the renderer's boxes (of visible
+/// pixels) on objects that are at least half visible.
+#[test]
+fn boxes_from_3d_segments_agree_with_rendered_boxes() {
+    // The small preset's resolution (the figure is for it), on a short path.
+    let mut scenes = countertop_synth::generate(countertop_synth::Preset::Small, 2);
+    scenes[0].poses.truncate(20);
+    let scene = countertop_synth::to_scene(&scenes[0]);
+    let gt = scene.ground_truth.as_ref().unwrap();
+    let params = countertop_pipeline::annotate::AnnotateParams { depth_tolerance_m: 0.03, min_visible_points: 10 };
+    let made = countertop_pipeline::annotate::boxes_from_segments(&scene.frames, &gt.objects, &params).unwrap();
+    let mut ious = Vec::new();
+    for (f, rendered) in gt.boxes_per_frame.iter().enumerate() {
+        for r in rendered.iter().filter(|r| r.visible_fraction.unwrap_or(0.0) >= 0.5) {
+            let iou = made[f].iter().find(|m| m.instance == r.instance).map_or(0.0, |m| m.bbox.iou(&r.bbox));
+            ious.push(iou);
+        }
+    }
+    assert!(ious.len() > 30, "{} boxes", ious.len());
+    let mean = ious.iter().sum::<f32>() / ious.len() as f32;
+    let worst = ious.iter().cloned().fold(1.0f32, f32::min);
+    eprintln!("boxes from 3D segments vs rendered: mean IoU {mean:.3} over {} boxes, worst {worst:.3}", ious.len());
+    assert!(mean >= 0.9, "mean IoU {mean} over {} boxes", ious.len());
+}

@@ -131,6 +131,13 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 8)]
         frames: usize,
     },
+    /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
+    /// beside back-projection alone (the floor any fusion pays).
+    Fusion {
+        /// Frames fused.
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+    },
 }
 
 /// Parse the process arguments and run, with `registry` providing the plugin kinds. Errors go
@@ -172,6 +179,7 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             propose(registry, &color, &depth, depth_units_per_m, &intrinsics, &radii_m, max_proposals, draw, &out)
         }
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
+        Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
     }
 }
 
@@ -399,6 +407,40 @@ fn draw_box(img: &mut countertop_core::Rgb8Image, b: &countertop_core::Box2, rgb
             img.put(x1.saturating_sub(t).max(x0), y, rgb);
         }
     }
+}
+
+fn bench_fusion(frames: usize) -> Result<()> {
+    use countertop_pipeline::fusion::{FusionParams, for_each_point, fuse};
+    let mut synth = countertop_synth::generate(countertop_synth::Preset::Small, 0).remove(0);
+    synth.poses.truncate(frames.max(1));
+    eprintln!("rendering {} frames of {} ...", synth.poses.len(), synth.name);
+    let scene = countertop_synth::to_scene(&synth);
+    let n = scene.frames.len() as f64;
+    println!("Dense fusion of {} frames at 640x360 ({}), frames per second", scene.frames.len(), scene.name);
+    println!("| variant | fps | points out | vs back-projection only |");
+    println!("|---|---|---|---|");
+    let p1 = FusionParams { voxel_size_m: 0.01, max_depth_m: 4.0, pixel_stride: 1 };
+    let t = std::time::Instant::now();
+    let mut count = 0usize;
+    for f in &scene.frames {
+        let (Some(pose), Ok(img)) = (&f.world_from_camera, f.load()) else { continue };
+        for_each_point(&img.color, &img.depth, &f.intrinsics, pose, &p1, |p, _| {
+            count += std::hint::black_box(p[0]).is_finite() as usize;
+        });
+    }
+    let base = n / t.elapsed().as_secs_f64();
+    println!("| back-projection only | {base:.1} | {count} | 1.00x |");
+    for (name, p) in [
+        ("voxel 1 cm, every pixel", p1),
+        ("voxel 1 cm, every 2nd pixel", FusionParams { pixel_stride: 2, ..p1 }),
+        ("voxel 2 cm, every pixel", FusionParams { voxel_size_m: 0.02, ..p1 }),
+    ] {
+        let t = std::time::Instant::now();
+        let (cloud, _) = fuse(&scene.frames, &p, |_| {})?;
+        let fps = n / t.elapsed().as_secs_f64();
+        println!("| {name} | {fps:.1} | {} | {:.2}x |", cloud.len(), fps / base);
+    }
+    Ok(())
 }
 
 fn bench_render(frames: usize) -> Result<()> {

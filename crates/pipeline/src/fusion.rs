@@ -1,7 +1,9 @@
 //! Dense fusion of registered depth maps.
 
 use countertop_core::{CoreError, DepthImage, Frame, Intrinsics, PointCloud, Pose, Rgb8Image};
-use std::collections::HashMap;
+// FxHash: voxel keys are small integer triples; SipHash's DoS resistance buys nothing here and
+// costs a third of fusion time.
+use rustc_hash::FxHashMap as HashMap;
 
 /// Fusion parameters.
 #[derive(Debug, Clone, Copy)]
@@ -32,7 +34,7 @@ struct Acc {
 impl VoxelGrid {
     /// An empty grid.
     pub fn new(voxel_size_m: f32) -> Self {
-        Self { voxel_size_m, cells: HashMap::new() }
+        Self { voxel_size_m, cells: HashMap::default() }
     }
 
     /// Add one point with its colour.

@@ -7,6 +7,7 @@
 //!   so occluded points do not widen the box.
 //! * [`eval`]: recall of ground-truth boxes by proposals, per class and against IoU.
 
+pub mod annotate;
 pub mod eval;
 pub mod fusion;
 pub mod projection;
