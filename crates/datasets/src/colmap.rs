@@ -261,3 +261,274 @@ mod tests {
         assert!(read_text_model(d.path()).unwrap_err().to_string().contains("missing"));
     }
 }
+
+/// Little-endian reader over a whole file that names the file and the field on failure and
+/// never sizes an allocation by a count it has not yet verified against the bytes left.
+struct Bin<'a> {
+    path: &'a Path,
+    data: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Bin<'a> {
+    fn take(&mut self, n: usize, field: &str) -> Result<&'a [u8], DatasetError> {
+        if self.data.len() - self.pos < n {
+            return Err(DatasetError::format(
+                self.path,
+                None,
+                format!(
+                    "truncated at byte {} reading {field}: {n} bytes needed, {} left",
+                    self.pos,
+                    self.data.len() - self.pos
+                ),
+            ));
+        }
+        let s = &self.data[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+    fn u64(&mut self, f: &str) -> Result<u64, DatasetError> {
+        Ok(u64::from_le_bytes(self.take(8, f)?.try_into().unwrap_or([0; 8])))
+    }
+    fn i64(&mut self, f: &str) -> Result<i64, DatasetError> {
+        Ok(i64::from_le_bytes(self.take(8, f)?.try_into().unwrap_or([0; 8])))
+    }
+    fn i32(&mut self, f: &str) -> Result<i32, DatasetError> {
+        Ok(i32::from_le_bytes(self.take(4, f)?.try_into().unwrap_or([0; 4])))
+    }
+    fn f64(&mut self, f: &str) -> Result<f64, DatasetError> {
+        Ok(f64::from_le_bytes(self.take(8, f)?.try_into().unwrap_or([0; 8])))
+    }
+    fn u8(&mut self, f: &str) -> Result<u8, DatasetError> {
+        Ok(self.take(1, f)?[0])
+    }
+    /// A count of records of at least `min_record` bytes each, checked against what is left.
+    fn count(&mut self, f: &str, min_record: usize) -> Result<usize, DatasetError> {
+        let n = self.u64(f)?;
+        let left = (self.data.len() - self.pos) as u64;
+        if n.saturating_mul(min_record as u64) > left {
+            return Err(DatasetError::format(
+                self.path,
+                None,
+                format!("{f} = {n}, but only {left} bytes follow (at least {min_record} per record)"),
+            ));
+        }
+        Ok(n as usize)
+    }
+    fn done(&self) -> Result<(), DatasetError> {
+        if self.pos != self.data.len() {
+            return Err(DatasetError::format(
+                self.path,
+                None,
+                format!("{} bytes left over after the last record", self.data.len() - self.pos),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>, DatasetError> {
+    std::fs::read(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })
+}
+
+/// COLMAP's camera model ids.
+pub const MODEL_NAMES: [&str; 11] = [
+    "SIMPLE_PINHOLE",
+    "PINHOLE",
+    "SIMPLE_RADIAL",
+    "RADIAL",
+    "OPENCV",
+    "OPENCV_FISHEYE",
+    "FULL_OPENCV",
+    "FOV",
+    "SIMPLE_RADIAL_FISHEYE",
+    "RADIAL_FISHEYE",
+    "THIN_PRISM_FISHEYE",
+];
+
+/// Read `cameras.bin`.
+pub fn read_cameras_bin(path: &Path) -> Result<BTreeMap<i64, Camera>, DatasetError> {
+    let data = read_bytes(path)?;
+    let mut b = Bin { path, data: &data, pos: 0 };
+    let n = b.count("number of cameras", 24)?;
+    let mut out = BTreeMap::new();
+    for _ in 0..n {
+        let id = b.i32("camera_id")? as i64;
+        let model_id = b.i32("model_id")?;
+        let model = MODEL_NAMES
+            .get(model_id as usize)
+            .ok_or_else(|| DatasetError::format(path, None, format!("camera {id}: unknown model id {model_id}")))?;
+        let w = b.u64("width")?;
+        let h = b.u64("height")?;
+        let np = model_params(model).unwrap_or(0);
+        let params: Vec<f64> = (0..np).map(|_| b.f64("params")).collect::<Result<_, _>>()?;
+        if w == 0 || h == 0 || w > u32::MAX as u64 || h > u32::MAX as u64 {
+            return Err(DatasetError::format(path, None, format!("camera {id}: size {w}x{h} is not plausible")));
+        }
+        out.insert(id, Camera { intrinsics: intrinsics(model, w as u32, h as u32, &params), model: model.to_string() });
+    }
+    b.done()?;
+    Ok(out)
+}
+
+/// Read `images.bin`.
+pub fn read_images_bin(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError> {
+    let data = read_bytes(path)?;
+    let mut b = Bin { path, data: &data, pos: 0 };
+    let n = b.count("number of images", 73)?;
+    let mut out = BTreeMap::new();
+    for _ in 0..n {
+        let id = b.i32("image_id")? as i64;
+        let mut v = [0f64; 7];
+        for (k, f) in ["qw", "qx", "qy", "qz", "tx", "ty", "tz"].iter().enumerate() {
+            v[k] = b.f64(f)?;
+        }
+        let camera_id = b.i32("camera_id")? as i64;
+        let mut name = Vec::new();
+        loop {
+            let c = b.u8("name")?;
+            if c == 0 {
+                break;
+            }
+            name.push(c);
+        }
+        let name = String::from_utf8(name)
+            .map_err(|_| DatasetError::format(path, None, format!("image {id}: name is not UTF-8")))?;
+        let n2d = b.count(&format!("image {id} ({name}): number of 2D points"), 24)?;
+        let mut points2d = Vec::with_capacity(n2d);
+        for _ in 0..n2d {
+            let x = b.f64("x")?;
+            let y = b.f64("y")?;
+            let pid = b.i64("point3d_id")?;
+            points2d.push(([x, y], pid));
+        }
+        let qn = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]).sqrt();
+        if !(qn > 0.5 && qn < 1.5) {
+            return Err(DatasetError::format(
+                path,
+                None,
+                format!("image {id} ({name}): quaternion of norm {qn} is not a rotation"),
+            ));
+        }
+        let cam_from_world = Pose::from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]);
+        out.insert(id, Image { cam_from_world, camera_id, name, points2d });
+    }
+    b.done()?;
+    Ok(out)
+}
+
+/// Read `points3D.bin`.
+pub fn read_points_bin(path: &Path) -> Result<BTreeMap<i64, Point3d>, DatasetError> {
+    let data = read_bytes(path)?;
+    let mut b = Bin { path, data: &data, pos: 0 };
+    let n = b.count("number of points", 43)?;
+    let mut out = BTreeMap::new();
+    for _ in 0..n {
+        let id = b.u64("point3d_id")? as i64;
+        let xyz = [b.f64("x")?, b.f64("y")?, b.f64("z")?];
+        let rgb = [b.u8("r")?, b.u8("g")?, b.u8("b")?];
+        let _error = b.f64("error")?;
+        let track = b.count(&format!("point {id}: track length"), 8)?;
+        b.take(track * 8, "track")?;
+        out.insert(id, Point3d { xyz, rgb });
+    }
+    b.done()?;
+    Ok(out)
+}
+
+/// Read a model from its folder in whichever format is there (binary preferred, as COLMAP
+/// writes it by default), and say which.
+pub fn read_model(dir: &Path) -> Result<(Model, &'static str), DatasetError> {
+    if dir.join("cameras.bin").is_file() {
+        let model = Model {
+            cameras: read_cameras_bin(&dir.join("cameras.bin"))?,
+            images: read_images_bin(&dir.join("images.bin"))?,
+            points: read_points_bin(&dir.join("points3D.bin"))?,
+        };
+        return Ok((model, "binary"));
+    }
+    Ok((read_text_model(dir)?, "text"))
+}
+
+#[cfg(test)]
+mod bin_tests {
+    use super::*;
+
+    fn cameras_bin(n_claimed: u64) -> Vec<u8> {
+        let mut v = n_claimed.to_le_bytes().to_vec();
+        v.extend(1i32.to_le_bytes());
+        v.extend(1i32.to_le_bytes()); // PINHOLE
+        v.extend(640u64.to_le_bytes());
+        v.extend(480u64.to_le_bytes());
+        for p in [500.0f64, 510.0, 320.0, 240.0] {
+            v.extend(p.to_le_bytes());
+        }
+        v
+    }
+
+    fn images_bin() -> Vec<u8> {
+        let mut v = 1u64.to_le_bytes().to_vec();
+        v.extend(3i32.to_le_bytes());
+        for x in [1.0f64, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0] {
+            v.extend(x.to_le_bytes());
+        }
+        v.extend(1i32.to_le_bytes());
+        v.extend(b"rgb_1.png\0");
+        v.extend(1u64.to_le_bytes());
+        v.extend(10.5f64.to_le_bytes());
+        v.extend(20.5f64.to_le_bytes());
+        v.extend(7i64.to_le_bytes());
+        v
+    }
+
+    fn points_bin() -> Vec<u8> {
+        let mut v = 1u64.to_le_bytes().to_vec();
+        v.extend(7u64.to_le_bytes());
+        for x in [1.0f64, 2.0, 3.0] {
+            v.extend(x.to_le_bytes());
+        }
+        v.extend([10u8, 20, 30]);
+        v.extend(0.5f64.to_le_bytes());
+        v.extend(1u64.to_le_bytes());
+        v.extend(3i32.to_le_bytes());
+        v.extend(0i32.to_le_bytes());
+        v
+    }
+
+    #[test]
+    fn reads_binary_models_and_refuses_broken_ones() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("cameras.bin"), cameras_bin(1)).unwrap();
+        std::fs::write(d.path().join("images.bin"), images_bin()).unwrap();
+        std::fs::write(d.path().join("points3D.bin"), points_bin()).unwrap();
+        let (m, format) = read_model(d.path()).unwrap();
+        assert_eq!(format, "binary");
+        assert_eq!(m.cameras[&1].intrinsics.fy, 510.0);
+        assert_eq!(m.images[&3].name, "rgb_1.png");
+        assert_eq!(m.images[&3].points2d, vec![([10.5, 20.5], 7)]);
+        assert_eq!(m.points[&7].rgb, [10, 20, 30]);
+
+        // A header claiming billions of cameras is refused before any allocation.
+        std::fs::write(d.path().join("cameras.bin"), cameras_bin(4_000_000_000)).unwrap();
+        let e = read_model(d.path()).unwrap_err().to_string();
+        assert!(e.contains("cameras.bin") && e.contains("4000000000"), "{e}");
+        // Truncated files name the field.
+        let mut c = cameras_bin(1);
+        c.truncate(c.len() - 4);
+        std::fs::write(d.path().join("cameras.bin"), c).unwrap();
+        let e = read_model(d.path()).unwrap_err().to_string();
+        assert!(e.contains("number of cameras") || e.contains("params"), "{e}");
+        std::fs::write(d.path().join("cameras.bin"), cameras_bin(1)).unwrap();
+        let mut i = images_bin();
+        i.truncate(60);
+        std::fs::write(d.path().join("images.bin"), i).unwrap();
+        let e = read_model(d.path()).unwrap_err().to_string();
+        assert!(e.contains("images.bin"), "{e}");
+        let mut p = points_bin();
+        p.push(0);
+        std::fs::write(d.path().join("images.bin"), images_bin()).unwrap();
+        std::fs::write(d.path().join("points3D.bin"), p).unwrap();
+        let e = read_model(d.path()).unwrap_err().to_string();
+        assert!(e.contains("left over"), "{e}");
+    }
+}

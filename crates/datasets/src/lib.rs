@@ -3,8 +3,7 @@
 //! Every reader names the file, the line or field, and what was expected when the input is
 //! wrong, and never trusts a count in a header to size an allocation.
 //!
-//! * [`colmap`]: COLMAP sparse models in the text format (`cameras.txt`, `images.txt`,
-//!   `points3D.txt`).
+//! * [`colmap`]: COLMAP sparse models, binary and text (`cameras`, `images`, `points3D`).
 //! * [`voc`]: PASCAL VOC XML boxes.
 //! * [`calib`]: Kinect colour calibration (`calib_color.yaml`).
 //! * [`gmu`]: GMU Kitchens scenes (`gmu_scene_00k/Images`, `Depths`, `Annotations`).

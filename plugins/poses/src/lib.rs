@@ -78,7 +78,7 @@ pub fn register(registry: &mut Registry) {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ColmapModelParams {
-    /// The text model's folder, relative to the scene's folder (or absolute).
+    /// The model's folder (binary or text), relative to the scene's folder (or absolute).
     #[serde(default = "default_model_path")]
     pub path: String,
     /// Fail when fewer than this fraction of frames are in the model (`[0, 1]`).
@@ -90,7 +90,8 @@ fn default_model_path() -> String {
     "sparse/0".into()
 }
 
-/// Poses from a COLMAP sparse model on disk (text format), at the model's unknown scale.
+/// Poses from a COLMAP sparse model on disk (binary or text format), at the model's unknown
+/// scale.
 /// Images are matched to frames by file stem (`rgb_12.png` to frame `rgb_12`).
 #[derive(Debug, Clone)]
 pub struct ColmapModel {
@@ -108,7 +109,7 @@ impl PoseSource for ColmapModel {
             (Some(s), false) => s.join(dir),
             _ => dir.to_path_buf(),
         };
-        let model = countertop_datasets::colmap::read_text_model(&dir)
+        let (model, _format) = countertop_datasets::colmap::read_model(&dir)
             .map_err(|e| PluginError::External { plugin: self.name().into(), message: e.to_string() })?;
         let by_stem: std::collections::HashMap<String, &countertop_datasets::colmap::Image> = model
             .images
