@@ -2,6 +2,8 @@
 # Installs what countertop's tests and recordings need on a fresh machine. Idempotent.
 #  - the Rerun CLI of the same version as our `rerun` crate (0.36.3), from PyPI's rerun-sdk,
 #    used by the tests (`rerun rrd verify`) and to look at recordings (`rerun run.rrd`);
+#  - COLMAP (Debian's `colmap`, CPU): the COLMAP pose source and the tests of our COLMAP
+#    readers against files the real binary writes;
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
 set -euo pipefail
 RERUN_VERSION=0.36.3
@@ -9,6 +11,17 @@ RERUN_VERSION=0.36.3
 if ! command -v cargo >/dev/null 2>&1; then
     echo "setup: cargo not found; install Rust (https://rustup.rs), rustc >= 1.95" >&2
     exit 1
+fi
+
+if ! command -v colmap >/dev/null 2>&1; then
+    echo "setup: installing colmap (Debian package)"
+    if [ "$(id -u)" -eq 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo"; else
+        echo "setup: colmap is missing and this user cannot install Debian packages; install the 'colmap' package" >&2
+        exit 1
+    fi
+    export DEBIAN_FRONTEND=noninteractive
+    $SUDO apt-get update -qq
+    $SUDO apt-get install -y -qq --no-install-recommends colmap >/dev/null
 fi
 
 have_rerun() {
@@ -29,4 +42,4 @@ fi
 have_rerun || { echo "setup: the rerun CLI $RERUN_VERSION is not on PATH after installing rerun-sdk" >&2; exit 1; }
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
-echo "setup: $(rerun --version | head -n 1), $(cargo --version)"
+echo "setup: $(rerun --version | head -n 1 | cut -d' ' -f1-2), $(colmap help 2>/dev/null | head -n 1 | cut -d' ' -f1-2), $(cargo --version)"
