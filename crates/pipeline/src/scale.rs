@@ -71,3 +71,61 @@ pub fn estimate_scale(
     let iqr = percentile(&ratios, 0.75) - percentile(&ratios, 0.25);
     Ok(Some(ScaleEstimate { alpha, ratios: ratios.len(), frames: used_frames, relative_iqr: iqr / alpha }))
 }
+
+/// The similarity `dst ~ s R src + t` that best fits point pairs in the least-squares sense
+/// (Umeyama 1991). Returns `(s, R as row-major 3x3, t)`; `None` for fewer than 3 pairs or
+/// degenerate geometry.
+pub fn umeyama(src: &[[f64; 3]], dst: &[[f64; 3]]) -> Option<(f64, [[f64; 3]; 3], [f64; 3])> {
+    use nalgebra::{Matrix3, Vector3};
+    let n = src.len().min(dst.len());
+    if n < 3 {
+        return None;
+    }
+    let v = |p: &[f64; 3]| Vector3::new(p[0], p[1], p[2]);
+    let mu_s = src[..n].iter().map(v).sum::<Vector3<f64>>() / n as f64;
+    let mu_d = dst[..n].iter().map(v).sum::<Vector3<f64>>() / n as f64;
+    let mut cov = Matrix3::zeros();
+    let mut var_s = 0.0;
+    for (a, b) in src[..n].iter().zip(&dst[..n]) {
+        let (da, db) = (v(a) - mu_s, v(b) - mu_d);
+        cov += db * da.transpose();
+        var_s += da.norm_squared();
+    }
+    cov /= n as f64;
+    var_s /= n as f64;
+    if var_s < 1e-18 {
+        return None;
+    }
+    let svd = cov.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let mut d = Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = u * d * vt;
+    let s = (svd.singular_values.component_mul(&d.diagonal())).sum() / var_s;
+    let t = mu_d - s * r * mu_s;
+    let rows =
+        [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]];
+    Some((s, rows, [t.x, t.y, t.z]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn umeyama_recovers_a_known_similarity() {
+        let src: Vec<[f64; 3]> = (0..10).map(|i| [i as f64, (i * i) as f64 * 0.1, (i as f64).sin()]).collect();
+        let (s, c, sn) = (2.5f64, 0.6f64.cos(), 0.6f64.sin());
+        let dst: Vec<[f64; 3]> = src
+            .iter()
+            .map(|p| [s * (c * p[0] - sn * p[1]) + 1.0, s * (sn * p[0] + c * p[1]) - 2.0, s * p[2] + 0.5])
+            .collect();
+        let (s2, r, t) = umeyama(&src, &dst).unwrap();
+        assert!((s2 - s).abs() < 1e-9, "{s2}");
+        assert!((r[0][0] - c).abs() < 1e-9 && (r[1][0] - sn).abs() < 1e-9);
+        assert!((t[0] - 1.0).abs() < 1e-9 && (t[1] + 2.0).abs() < 1e-9 && (t[2] - 0.5).abs() < 1e-9);
+        assert!(umeyama(&src[..2], &dst[..2]).is_none());
+    }
+}
