@@ -104,7 +104,8 @@ impl Preset {
         [("tiny", Preset::Tiny), ("small", Preset::Small), ("paper", Preset::Paper)];
 }
 
-fn room_box(min: [f32; 3], max: [f32; 3], color: [u8; 3], checker_m: f32) -> Placed {
+/// A plain axis-aligned box from two corners (room surfaces, backdrops, tables).
+pub fn room_box(min: [f32; 3], max: [f32; 3], color: [u8; 3], checker_m: f32) -> Placed {
     Placed {
         shape: Shape::Box { size_m: [max[0] - min[0], max[1] - min[1], max[2] - min[2]] },
         base_m: [0.5 * (min[0] + max[0]), 0.5 * (min[1] + max[1]), min[2]],

@@ -9,9 +9,9 @@
 //! <out>/backgrounds/kitchen_<NNN>.png                kitchens without the 11 products
 //! ```
 
-use crate::library::{Shape, library};
+use crate::library::library;
 use crate::render::render_frame;
-use crate::scene::{Placed, Preset, SynthScene, generate_scene_with};
+use crate::scene::{Placed, Preset, SynthScene, generate_scene_with, room_box};
 use crate::write::{mkdir, write};
 use countertop_core::camera::KINECT_V2_COLOR_1080P;
 use countertop_core::{Intrinsics, Pose};
@@ -42,21 +42,10 @@ pub fn background_dimensions(preset: Preset) -> (usize, u32, u32) {
 pub const ELEVATIONS_DEG: [f64; 5] = [5.0, 22.0, 40.0, 58.0, 75.0];
 
 fn backdrop() -> Vec<Placed> {
-    let plain = |min: [f32; 3], max: [f32; 3], c: [u8; 3]| Placed {
-        shape: Shape::Box { size_m: [max[0] - min[0], max[1] - min[1], max[2] - min[2]] },
-        base_m: [0.5 * (min[0] + max[0]), 0.5 * (min[1] + max[1]), min[2]],
-        yaw: 0.0,
-        base: c,
-        band: c,
-        bands: 0,
-        checker_m: 0.0,
-        transparent: false,
-        kind: None,
-    };
     // A uniform floor and a backdrop behind the turntable, as in BigBird's capture rig.
     vec![
-        plain([-5.0, -5.0, -0.02], [5.0, 5.0, 0.0], [235, 235, 235]),
-        plain([-5.0, 1.2, 0.0], [5.0, 1.3, 5.0], [215, 215, 220]),
+        room_box([-5.0, -5.0, -0.02], [5.0, 5.0, 0.0], [235, 235, 235], 0.0),
+        room_box([-5.0, 1.2, 0.0], [5.0, 1.3, 5.0], [215, 215, 220], 0.0),
     ]
 }
 

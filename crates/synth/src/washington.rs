@@ -15,7 +15,7 @@
 
 use crate::library::{ObjectKind, Shape};
 use crate::render::render_frame;
-use crate::scene::{Placed, Preset, SynthScene, frame_boxes};
+use crate::scene::{Placed, Preset, SynthScene, frame_boxes, room_box};
 use crate::write::{mkdir, write};
 use countertop_core::{ClassSet, Intrinsics, ObjectClass, Pose};
 use rand::{Rng, SeedableRng};
@@ -81,20 +81,6 @@ pub fn washington_intrinsics() -> Intrinsics {
     Intrinsics::pinhole(640, 480, 525.0, 525.0, 319.5, 239.5)
 }
 
-fn plain(min: [f32; 3], max: [f32; 3], c: [u8; 3], checker_m: f32) -> Placed {
-    Placed {
-        shape: Shape::Box { size_m: [max[0] - min[0], max[1] - min[1], max[2] - min[2]] },
-        base_m: [0.5 * (min[0] + max[0]), 0.5 * (min[1] + max[1]), min[2]],
-        yaw: 0.0,
-        base: c,
-        band: c,
-        bands: 0,
-        checker_m,
-        transparent: false,
-        kind: None,
-    }
-}
-
 /// One easy scene: a table with 3 to 6 objects, the camera circling part of it.
 pub fn generate_easy(index: usize, seed: u64, frames: usize) -> SynthScene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x3A5B_0000);
@@ -102,9 +88,9 @@ pub fn generate_easy(index: usize, seed: u64, frames: usize) -> SynthScene {
     let top = rng.random_range(0.7..0.78f32);
     let (tx, ty) = (rng.random_range(0.5..0.7f32), rng.random_range(0.35..0.5f32));
     let room = vec![
-        plain([-4.0, -4.0, -0.05], [4.0, 4.0, 0.0], [150, 140, 120], 0.4),
-        plain([-4.0, 2.5, 0.0], [4.0, 2.6, 2.5], [210, 210, 200], 0.25),
-        plain([-tx, -ty, 0.0], [tx, ty, top], [140, 100, 60], 0.0),
+        room_box([-4.0, -4.0, -0.05], [4.0, 4.0, 0.0], [150, 140, 120], 0.4),
+        room_box([-4.0, 2.5, 0.0], [4.0, 2.6, 2.5], [210, 210, 200], 0.25),
+        room_box([-tx, -ty, 0.0], [tx, ty, top], [140, 100, 60], 0.0),
     ];
     let n = rng.random_range(3..=6usize);
     let mut objects: Vec<Placed> = Vec::new();

@@ -113,36 +113,9 @@ impl PoseSource for ColmapModel {
         };
         let (model, _format) = countertop_datasets::colmap::read_model(&dir)
             .map_err(|e| PluginError::External { plugin: self.name().into(), message: e.to_string() })?;
-        let by_stem: std::collections::HashMap<String, &countertop_datasets::colmap::Image> = model
-            .images
-            .values()
-            .map(|im| (im.name.rsplit_once('.').map_or(im.name.as_str(), |x| x.0).to_string(), im))
-            .collect();
-        let mut index = std::collections::HashMap::new();
-        let mut points = Vec::new();
-        for (id, p) in &model.points {
-            index.insert(*id, points.len() as u32);
-            points.push(p.xyz);
-        }
-        let mut poses = Vec::with_capacity(scene.frames.len());
-        let mut observations = Vec::with_capacity(scene.frames.len());
-        for f in &scene.frames {
-            match by_stem.get(&f.name) {
-                Some(im) => {
-                    poses.push(Some(im.cam_from_world.inverse()));
-                    observations.push(
-                        im.points2d
-                            .iter()
-                            .filter_map(|(uv, pid)| index.get(pid).map(|&k| (k, [uv[0] as f32, uv[1] as f32])))
-                            .collect(),
-                    );
-                }
-                None => {
-                    poses.push(None);
-                    observations.push(Vec::new());
-                }
-            }
-        }
+        let stem = |name: &str| name.rsplit_once('.').map_or(name, |x| x.0).to_string();
+        let keys: Vec<String> = scene.frames.iter().map(|f| f.name.clone()).collect();
+        let (poses, sparse) = poses_from_model(&model, &keys, |im| stem(&im.name));
         let registered = poses.iter().flatten().count();
         if (registered as f64) < self.params.min_registered_fraction * scene.frames.len() as f64 {
             return Err(PluginError::bad_input(
@@ -156,8 +129,45 @@ impl PoseSource for ColmapModel {
                 ),
             ));
         }
-        Ok(PoseEstimate { world_from_camera: poses, sparse: Some(SparseModel { points, observations }), metric: false })
+        Ok(PoseEstimate { world_from_camera: poses, sparse: Some(sparse), metric: false })
     }
+}
+
+/// `world_from_camera` per frame (frames keyed by `keys`, images by `key_of`) and the sparse
+/// model with each frame's observations of it.
+fn poses_from_model(
+    model: &countertop_datasets::colmap::Model,
+    keys: &[String],
+    key_of: impl Fn(&countertop_datasets::colmap::Image) -> String,
+) -> (Vec<Option<countertop_core::Pose>>, SparseModel) {
+    let by_key: std::collections::HashMap<String, &countertop_datasets::colmap::Image> =
+        model.images.values().map(|im| (key_of(im), im)).collect();
+    let mut index = std::collections::HashMap::new();
+    let mut points = Vec::with_capacity(model.points.len());
+    for (id, p) in &model.points {
+        index.insert(*id, points.len() as u32);
+        points.push(p.xyz);
+    }
+    let mut poses = Vec::with_capacity(keys.len());
+    let mut observations = Vec::with_capacity(keys.len());
+    for k in keys {
+        match by_key.get(k) {
+            Some(im) => {
+                poses.push(Some(im.cam_from_world.inverse()));
+                observations.push(
+                    im.points2d
+                        .iter()
+                        .filter_map(|(uv, pid)| index.get(pid).map(|&i| (i, [uv[0] as f32, uv[1] as f32])))
+                        .collect(),
+                );
+            }
+            None => {
+                poses.push(None);
+                observations.push(Vec::new());
+            }
+        }
+    }
+    (poses, SparseModel { points, observations })
 }
 
 /// Register `colmap_model` (called by [`register`]).
@@ -328,33 +338,7 @@ impl PoseSource for ColmapRun {
                 work.display()
             ))
         })?;
-        let by_name: std::collections::HashMap<&str, &countertop_datasets::colmap::Image> =
-            model.images.values().map(|im| (im.name.as_str(), im)).collect();
-        let mut index = std::collections::HashMap::new();
-        let mut points = Vec::new();
-        for (id, p) in &model.points {
-            index.insert(*id, points.len() as u32);
-            points.push(p.xyz);
-        }
-        let mut poses = Vec::new();
-        let mut observations = Vec::new();
-        for name in &names {
-            match by_name.get(name.as_str()) {
-                Some(im) => {
-                    poses.push(Some(im.cam_from_world.inverse()));
-                    observations.push(
-                        im.points2d
-                            .iter()
-                            .filter_map(|(uv, pid)| index.get(pid).map(|&k| (k, [uv[0] as f32, uv[1] as f32])))
-                            .collect(),
-                    );
-                }
-                None => {
-                    poses.push(None);
-                    observations.push(Vec::new());
-                }
-            }
-        }
+        let (poses, sparse) = poses_from_model(&model, &names, |im| im.name.clone());
         let registered = poses.iter().flatten().count();
         if (registered as f64) < self.params.min_registered_fraction * scene.frames.len() as f64 {
             return Err(PluginError::bad_input(
@@ -368,7 +352,7 @@ impl PoseSource for ColmapRun {
                 ),
             ));
         }
-        Ok(PoseEstimate { world_from_camera: poses, sparse: Some(SparseModel { points, observations }), metric: false })
+        Ok(PoseEstimate { world_from_camera: poses, sparse: Some(sparse), metric: false })
     }
 }
 
