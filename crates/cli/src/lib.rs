@@ -332,7 +332,7 @@ fn propose(
     out: &Path,
 ) -> Result<()> {
     use countertop_core::{Frame, FrameSource, Intrinsics, Scene};
-    if !(depth_units_per_m > 0.0) {
+    if depth_units_per_m.is_nan() || depth_units_per_m <= 0.0 {
         bail!("--depth-units-per-m {depth_units_per_m}: expected a positive number");
     }
     let k = parse_list(intrinsics, "--intrinsics", Some(4))?;

@@ -84,7 +84,8 @@ pub struct Intrinsics {
     pub distortion: Distortion,
 }
 
-/// Kinect v2 colour camera at 1920x1080 (GMU Kitchens' `calib_color.yaml`).
+/// Kinect v2 colour camera at 1920x1080 (GMU Kitchens' `calib_color.yaml`, digits as given).
+#[allow(clippy::excessive_precision)]
 pub const KINECT_V2_COLOR_1080P: Intrinsics = Intrinsics {
     width: 1920,
     height: 1080,

@@ -94,7 +94,10 @@ fn bar(len: u64, msg: String, quiet: bool) -> ProgressBar {
 }
 
 /// Load the dataset of an experiment, with notes on what the loaders found per scene.
-fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<(Vec<String>, Vec<String>)>)> {
+/// Per scene: what the loader found, and its warnings.
+type LoadNotes = (Vec<String>, Vec<String>);
+
+fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<LoadNotes>)> {
     match &file.dataset {
         DatasetSection::GmuKitchens { path, scenes, max_scenes, max_frames } => {
             let mut dirs = countertop_datasets::gmu::scene_dirs(path)?;

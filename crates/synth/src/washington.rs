@@ -154,6 +154,9 @@ fn label_of(scene: &SynthScene, instance: u32) -> u32 {
     CATEGORIES.iter().find(|(n, _)| *n == name).map_or(BACKGROUND_LABEL, |(_, l)| *l)
 }
 
+/// A voxel's position sum, colour sum, count and votes per label.
+type VoxelVotes = ([f64; 3], [u64; 3], u32, [u32; 11]);
+
 /// Write the easy scenes of a preset. Returns the number of scenes.
 pub fn write_easy_scenes(preset: Preset, seed: u64, out: &Path, mut progress: impl FnMut()) -> io::Result<usize> {
     let (count, frames) = easy_dimensions(preset);
@@ -171,7 +174,7 @@ pub fn write_easy_scenes(preset: Preset, seed: u64, out: &Path, mut progress: im
             Shape::Cylinder { .. } => [0.0, 0.0],
         };
         // Voxel grid (1 cm) with colour and label votes.
-        let mut grid: HashMap<[i32; 3], ([f64; 3], [u64; 3], u32, [u32; 11])> = HashMap::new();
+        let mut grid: HashMap<[i32; 3], VoxelVotes> = HashMap::new();
         let mut poses = String::new();
         let mut boxes_json = Vec::new();
         for (f, pose) in scene.poses.iter().enumerate() {
