@@ -7,11 +7,14 @@
 //! * [`voc`]: PASCAL VOC XML boxes.
 //! * [`calib`]: Kinect colour calibration (`calib_color.yaml`).
 //! * [`gmu`]: GMU Kitchens scenes (`gmu_scene_00k/Images`, `Depths`, `Annotations`).
+//! * [`ply`]: PLY point clouds, ASCII and binary little-endian.
 
 pub mod calib;
 pub mod colmap;
 pub mod gmu;
+pub mod ply;
 pub mod voc;
+pub mod washington;
 
 use std::path::{Path, PathBuf};
 

@@ -68,6 +68,21 @@ pub enum DatasetSection {
         #[serde(default)]
         max_frames: Option<u64>,
     },
+    /// Washington RGB-D Scenes v2 on disk (a download, or `countertop synth` output); boxes
+    /// are made from the labelled 3D points with a depth test, as v2 ships none.
+    WashingtonV2 {
+        /// The folder holding `rgbd-scenes-v2/` (or that folder itself).
+        path: std::path::PathBuf,
+        /// Scene folder names to use (all `scene_*` when absent).
+        #[serde(default)]
+        scenes: Option<Vec<String>>,
+        /// Use only the first this many scenes (all when absent).
+        #[serde(default)]
+        max_scenes: Option<u64>,
+        /// Use only the first this many frames of each scene (all when absent).
+        #[serde(default)]
+        max_frames: Option<u64>,
+    },
     /// A dataset in the GMU Kitchens layout on disk (a download, or `countertop synth` output).
     GmuKitchens {
         /// The folder holding `GMU_Kitchens/` (or that folder itself); relative paths are
@@ -258,7 +273,8 @@ impl ExperimentFile {
         }
         match &self.dataset {
             DatasetSection::Builtin { max_scenes, max_frames, .. }
-            | DatasetSection::GmuKitchens { max_scenes, max_frames, .. } => {
+            | DatasetSection::GmuKitchens { max_scenes, max_frames, .. }
+            | DatasetSection::WashingtonV2 { max_scenes, max_frames, .. } => {
                 if let Some(n) = max_scenes {
                     check::at_least("dataset.max_scenes", *n, 1)?;
                 }

@@ -99,6 +99,37 @@ type LoadNotes = (Vec<String>, Vec<String>);
 
 fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<LoadNotes>)> {
     match &file.dataset {
+        DatasetSection::WashingtonV2 { path, scenes, max_scenes, max_frames } => {
+            let mut names = countertop_datasets::washington::scene_names(path)?;
+            if let Some(want) = scenes {
+                for n in want {
+                    if !names.contains(n) {
+                        anyhow::bail!("dataset.scenes: {n:?} is not a scene under {}", path.display());
+                    }
+                }
+                names.retain(|n| want.contains(n));
+            }
+            if let Some(n) = max_scenes {
+                names.truncate(*n as usize);
+            }
+            let params =
+                countertop_pipeline::annotate::AnnotateParams { depth_tolerance_m: 0.03, min_visible_points: 30 };
+            let mut out = Vec::new();
+            for n in &names {
+                let mut scene = countertop_datasets::washington::load_scene(path, n, max_frames.map(|m| m as usize))?;
+                if let Some(gt) = &mut scene.ground_truth {
+                    gt.boxes_per_frame =
+                        countertop_pipeline::annotate::boxes_from_segments(&scene.frames, &gt.objects, &params)?;
+                }
+                out.push(scene);
+            }
+            let notes =
+                vec![
+                    (vec!["boxes projected from the labelled 3D points (depth test 3 cm)".to_string()], Vec::new());
+                    out.len()
+                ];
+            Ok((out, notes))
+        }
         DatasetSection::GmuKitchens { path, scenes, max_scenes, max_frames } => {
             let mut dirs = countertop_datasets::gmu::scene_dirs(path)?;
             if let Some(names) = scenes {

@@ -1,0 +1,173 @@
+//! Washington RGB-D Scenes v2:
+//!
+//! ```text
+//! rgbd-scenes-v2/imgs/scene_XX/NNNNN-color.png, NNNNN-depth.png   640x480, from 00000, depth mm
+//! rgbd-scenes-v2/pc/XX.ply     fused cloud: x y z diffuse_red diffuse_green diffuse_blue
+//! rgbd-scenes-v2/pc/XX.label   the point count, then one label per point
+//! rgbd-scenes-v2/pc/XX.pose    one line per frame: qw qx qy qz tx ty tz (camera to world)
+//! ```
+//!
+//! v2 ships no 2D boxes: the labelled points are the 3D segments, each label's points split
+//! into instances by connectivity (two bowls are two objects), and boxes are made by
+//! projecting them (`countertop_pipeline::annotate`). Labels: bowl 1, cap 2, cereal_box 3,
+//! coffee_mug 4, coffee_table 5, office_chair 6, soda_can 7, sofa 8, table 9, background 10.
+
+use crate::{DatasetError, ply, read_text};
+use countertop_core::{ClassSet, Frame, FrameSource, GroundTruth, GtObject, Intrinsics, ObjectClass, Pose, Scene};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// The evaluated categories and their labels.
+pub const CATEGORIES: [(&str, u32); 5] =
+    [("bowl", 1), ("cap", 2), ("cereal_box", 3), ("coffee_mug", 4), ("soda_can", 7)];
+
+/// The `rgbd-scenes-v2` folder under `path` (or `path` itself).
+pub fn root(path: &Path) -> PathBuf {
+    if path.join("rgbd-scenes-v2").is_dir() { path.join("rgbd-scenes-v2") } else { path.to_path_buf() }
+}
+
+/// Scene folder names (`scene_01`, ...), sorted.
+pub fn scene_names(path: &Path) -> Result<Vec<String>, DatasetError> {
+    let imgs = root(path).join("imgs");
+    let rd = std::fs::read_dir(&imgs).map_err(|e| DatasetError::Io { path: imgs.clone(), message: e.to_string() })?;
+    let mut names: Vec<String> = rd
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("scene_"))
+        .collect();
+    names.sort();
+    Ok(names)
+}
+
+/// Points of one label split into connected pieces (2 cm links, on a voxel grid).
+fn instances(points: &[[f32; 3]]) -> Vec<Vec<[f32; 3]>> {
+    let cell = 0.02f32;
+    let key = |p: &[f32; 3]| p.map(|v| (v / cell).floor() as i32);
+    let mut cells: HashMap<[i32; 3], Vec<usize>> = HashMap::new();
+    for (i, p) in points.iter().enumerate() {
+        cells.entry(key(p)).or_default().push(i);
+    }
+    let mut keys: Vec<[i32; 3]> = cells.keys().copied().collect();
+    keys.sort_unstable();
+    let mut seen: HashMap<[i32; 3], bool> = keys.iter().map(|k| (*k, false)).collect();
+    let mut out = Vec::new();
+    for start in keys {
+        if seen[&start] {
+            continue;
+        }
+        seen.insert(start, true);
+        let mut stack = vec![start];
+        let mut comp = Vec::new();
+        while let Some(c) = stack.pop() {
+            comp.extend(cells[&c].iter().map(|&i| points[i]));
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let nb = [c[0] + dx, c[1] + dy, c[2] + dz];
+                        if let Some(s) = seen.get_mut(&nb) {
+                            if !*s {
+                                *s = true;
+                                stack.push(nb);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out.push(comp);
+    }
+    out
+}
+
+/// Load one scene (`scene_01`), with the dataset's poses on the frames and the labelled
+/// points as ground-truth objects (boxes are left to be projected).
+pub fn load_scene(path: &Path, name: &str, max_frames: Option<usize>) -> Result<Scene, DatasetError> {
+    let root = root(path);
+    let dir = root.join("imgs").join(name);
+    let number = name.trim_start_matches("scene_");
+    let pose_path = root.join("pc").join(format!("{number}.pose"));
+    let text = read_text(&pose_path)?;
+    let mut poses = Vec::new();
+    for (n, l) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let v: Vec<f64> =
+            l.split_whitespace().map(|x| x.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| {
+                DatasetError::format(&pose_path, Some(n + 1), "expected `qw qx qy qz tx ty tz` numbers")
+            })?;
+        if v.len() != 7 {
+            return Err(DatasetError::format(
+                &pose_path,
+                Some(n + 1),
+                format!("{} values, expected 7 (qw qx qy qz tx ty tz)", v.len()),
+            ));
+        }
+        poses.push(Pose::from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]));
+    }
+    let k = Intrinsics::pinhole(640, 480, 525.0, 525.0, 319.5, 239.5);
+    let mut frames = Vec::new();
+    for (i, pose) in poses.iter().enumerate() {
+        if max_frames.is_some_and(|m| frames.len() >= m) {
+            break;
+        }
+        let color_path = dir.join(format!("{i:05}-color.png"));
+        let depth_path = dir.join(format!("{i:05}-depth.png"));
+        if !color_path.is_file() || !depth_path.is_file() {
+            return Err(DatasetError::Missing {
+                path: color_path,
+                what: format!("frame {i} of {} in {} (colour and depth)", poses.len(), pose_path.display()),
+            });
+        }
+        frames.push(Frame {
+            name: format!("{i:05}"),
+            intrinsics: k.clone(),
+            world_from_camera: Some(*pose),
+            source: FrameSource::Files { color_path, depth_path, depth_units_per_m: 1000.0 },
+        });
+    }
+    // The labelled cloud: objects of the five categories, split into instances.
+    let cloud = ply::read(&root.join("pc").join(format!("{number}.ply")))?;
+    let label_path = root.join("pc").join(format!("{number}.label"));
+    let text = read_text(&label_path)?;
+    let mut it = text.split_whitespace();
+    let n: usize = it
+        .next()
+        .and_then(|x| x.parse().ok())
+        .ok_or_else(|| DatasetError::format(&label_path, Some(1), "expected the point count"))?;
+    if n != cloud.positions.len() {
+        return Err(DatasetError::format(
+            &label_path,
+            Some(1),
+            format!("{n} labels for a cloud of {} points", cloud.positions.len()),
+        ));
+    }
+    let labels: Vec<u32> = it
+        .map(|x| x.parse::<u32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| DatasetError::format(&label_path, None, "a label is not an integer"))?;
+    if labels.len() != n {
+        return Err(DatasetError::format(&label_path, None, format!("{} labels after a count of {n}", labels.len())));
+    }
+    let mut classes = ClassSet::default();
+    let mut by_label: BTreeMap<u32, Vec<[f32; 3]>> = BTreeMap::new();
+    for (p, l) in cloud.positions.iter().zip(&labels) {
+        by_label.entry(*l).or_default().push(*p);
+    }
+    let mut objects = Vec::new();
+    for (cat, label) in CATEGORIES {
+        let id = classes.add(ObjectClass { name: cat.to_string(), evaluated: true, transparent: false });
+        for inst in instances(by_label.get(&label).map_or(&[][..], |v| v.as_slice())) {
+            if inst.len() >= 30 {
+                objects.push(GtObject { instance: objects.len() as u32, class: id, segment_in_world_m: inst });
+            }
+        }
+    }
+    let boxes_per_frame = vec![Vec::new(); frames.len()];
+    Ok(Scene {
+        name: name.to_string(),
+        frames,
+        classes,
+        ground_truth: Some(GroundTruth { objects, boxes_per_frame }),
+        sparse: None,
+        source_dir: Some(dir),
+    })
+}
