@@ -131,6 +131,17 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 8)]
         frames: usize,
     },
+    /// Our mean shift against scikit-learn's `MeanShift(bin_seeding=True)` on the same cloud
+    /// (a `small` kitchen, planes removed): time ratio and agreement of the labels (adjusted
+    /// Rand index). Needs `python3` with scikit-learn (`pip install scikit-learn`).
+    Meanshift {
+        /// Points clustered (a uniform subsample of the cloud).
+        #[arg(long, default_value_t = 20000)]
+        points: usize,
+        /// Bandwidth in metres.
+        #[arg(long, default_value_t = 0.05)]
+        bandwidth_m: f64,
+    },
     /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
     /// beside back-projection alone (the floor any fusion pays).
     Fusion {
@@ -180,6 +191,9 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         }
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
+        Command::Bench { what: BenchCommand::Meanshift { points, bandwidth_m } } => {
+            bench_meanshift(registry, points, bandwidth_m)
+        }
     }
 }
 
@@ -443,6 +457,81 @@ fn bench_fusion(frames: usize) -> Result<()> {
     Ok(())
 }
 
+/// Adjusted Rand index of two labelings (Hubert and Arabie), 1 for identical partitions.
+pub fn adjusted_rand_index(a: &[i64], b: &[i64]) -> f64 {
+    use std::collections::HashMap;
+    let n = a.len().min(b.len()) as f64;
+    let c2 = |x: f64| x * (x - 1.0) / 2.0;
+    let mut table: HashMap<(i64, i64), f64> = HashMap::new();
+    let (mut ra, mut rb): (HashMap<i64, f64>, HashMap<i64, f64>) = (HashMap::new(), HashMap::new());
+    for (x, y) in a.iter().zip(b) {
+        *table.entry((*x, *y)).or_default() += 1.0;
+        *ra.entry(*x).or_default() += 1.0;
+        *rb.entry(*y).or_default() += 1.0;
+    }
+    let sum_ij: f64 = table.values().map(|&v| c2(v)).sum();
+    let (sa, sb): (f64, f64) = (ra.values().map(|&v| c2(v)).sum(), rb.values().map(|&v| c2(v)).sum());
+    let expected = sa * sb / c2(n);
+    let max = 0.5 * (sa + sb);
+    if (max - expected).abs() < 1e-12 { 1.0 } else { (sum_ij - expected) / (max - expected) }
+}
+
+fn bench_meanshift(registry: &Registry, points: usize, bandwidth_m: f64) -> Result<()> {
+    use countertop_pipeline::fusion::{FusionParams, fuse};
+    let mut synth = countertop_synth::generate(countertop_synth::Preset::Small, 0).remove(0);
+    synth.poses.truncate(30);
+    eprintln!("rendering and fusing {} frames of {} ...", synth.poses.len(), synth.name);
+    let scene = countertop_synth::to_scene(&synth);
+    let (cloud, _) =
+        fuse(&scene.frames, &FusionParams { voxel_size_m: 0.01, max_depth_m: 4.0, pixel_stride: 2 }, |_| {})?;
+    let table = |s: &str| -> Result<toml::Value> { Ok(toml::Value::Table(toml::from_str(s)?)) };
+    let planes = registry.plane_detectors.build("planes", &table("kind = \"hough\"")?)?;
+    let found = planes.plugin.detect(&cloud, &countertop_traits::Context { seed: 0 })?;
+    let kept = countertop_pipeline::proposals::removal_level(cloud.len(), &found, 0.5);
+    let step = (kept.len() as f64 / points.max(1) as f64).max(1.0);
+    let idx: Vec<u32> = (0..kept.len().min(points)).map(|k| kept[(k as f64 * step) as usize]).collect();
+    let sub = cloud.select(&idx)?;
+    let n = sub.len();
+    let ms =
+        registry.clusterers.build("clusterer", &table("kind = \"mean_shift\"\nmin_bin_freq = 1\nmin_points = 1")?)?;
+    let t = std::time::Instant::now();
+    let ours = ms.plugin.cluster(&sub, bandwidth_m as f32, &countertop_traits::Context { seed: 0 })?;
+    let ours_s = t.elapsed().as_secs_f64();
+    let ours: Vec<i64> = ours.iter().map(|l| l.map_or(-1, |v| v as i64)).collect();
+    // scikit-learn on the same points, in the same run.
+    let csv = std::env::temp_dir().join(format!("countertop-meanshift-{}.txt", std::process::id()));
+    let text: String = sub.positions_m.iter().map(|p| format!("{} {} {}\n", p[0], p[1], p[2])).collect();
+    std::fs::write(&csv, text)?;
+    let script = format!(
+        "import json, time, numpy as np\nfrom sklearn.cluster import MeanShift\nX = np.loadtxt({:?})\nt = time.perf_counter()\nm = MeanShift(bandwidth={bandwidth_m}, bin_seeding=True, min_bin_freq=1, cluster_all=True, n_jobs=-1).fit(X)\nprint(json.dumps({{'seconds': time.perf_counter() - t, 'labels': m.labels_.tolist()}}))\n",
+        csv.display().to_string()
+    );
+    let out = std::process::Command::new("python3").arg("-c").arg(&script).output().context("running python3")?;
+    let _ = std::fs::remove_file(&csv);
+    if !out.status.success() {
+        bail!("scikit-learn run failed (pip install scikit-learn):\n{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).context("reading scikit-learn's output")?;
+    let sk_s = v["seconds"].as_f64().unwrap_or(f64::NAN);
+    let sk: Vec<i64> =
+        v["labels"].as_array().map(|a| a.iter().filter_map(|x| x.as_i64()).collect()).unwrap_or_default();
+    let k = |l: &[i64]| l.iter().collect::<std::collections::BTreeSet<_>>().len();
+    println!(
+        "Mean shift, flat kernel, bin seeding, bandwidth {bandwidth_m} m, on {n} points of {} (largest half of the planes removed)",
+        scene.name
+    );
+    println!("| implementation | seconds | clusters | speed-up | adjusted Rand index |");
+    println!("|---|---|---|---|---|");
+    println!("| scikit-learn MeanShift (n_jobs=-1) | {sk_s:.2} | {} | 1.00x | 1 |", k(&sk));
+    println!(
+        "| countertop mean_shift | {ours_s:.2} | {} | {:.1}x | {:.4} |",
+        k(&ours),
+        sk_s / ours_s,
+        adjusted_rand_index(&ours, &sk)
+    );
+    Ok(())
+}
+
 fn bench_render(frames: usize) -> Result<()> {
     use countertop_synth::{Preset, generate, render_frame};
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
@@ -510,4 +599,16 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
         return Ok(());
     }
     bail!("{}: no such file or directory", path.display())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::adjusted_rand_index;
+
+    #[test]
+    fn adjusted_rand_index_matches_hand_computed_values() {
+        assert_eq!(adjusted_rand_index(&[0, 0, 1, 1], &[5, 5, 7, 7]), 1.0);
+        // Contingency of ones: sum 0, row and column sums 2 each, expected 2*2/6.
+        assert!((adjusted_rand_index(&[0, 0, 1, 1], &[0, 1, 0, 1]) + 0.5).abs() < 1e-12);
+    }
 }

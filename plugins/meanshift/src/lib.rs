@@ -132,8 +132,9 @@ impl MeanShift {
                 (n > 0).then_some((c, n))
             })
             .collect();
-        // Strongest first; ties broken by position so the order never depends on threads.
-        converged.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal)));
+        // Strongest first; ties broken by position, descending, as scikit-learn sorts its
+        // (intensity, centre) pairs: the order never depends on threads, and the result matches.
+        converged.sort_by(|a, b| b.1.cmp(&a.1).then(b.0.partial_cmp(&a.0).unwrap_or(std::cmp::Ordering::Equal)));
         let mut kept: Vec<([f32; 3], usize)> = Vec::new();
         for (c, n) in converged {
             let near = kept.iter().any(|(k, _)| (0..3).map(|i| (k[i] - c[i]).powi(2)).sum::<f32>() < r2);
