@@ -146,6 +146,9 @@ pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
             ));
         }
     }
+    if let Some(i) = positions.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+        return Err(DatasetError::format(path, None, format!("vertex {i} has a coordinate that is not a finite number")));
+    }
     if positions.len() != count {
         return Err(DatasetError::format(
             path,
@@ -184,6 +187,8 @@ mod tests {
         assert!(read(&p).unwrap_err().to_string().contains("claims 3"));
         std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n").unwrap();
         assert!(read(&p).unwrap_err().to_string().contains("lack x, y or z"));
+        std::fs::write(&p, "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 nan 3\n").unwrap();
+        assert!(read(&p).unwrap_err().to_string().contains("vertex 0"));
         std::fs::write(&p, "nope").unwrap();
         assert!(read(&p).unwrap_err().to_string().contains("end_header"));
     }

@@ -420,6 +420,7 @@ pub fn to_scene(synth: &SynthScene) -> Scene {
     let classes = class_set(&synth.library);
     let mut frames = Vec::with_capacity(synth.poses.len());
     let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
+    // The sink never fails (Infallible), so the result carries nothing.
     let _ = render_frames::<std::convert::Infallible>(synth, |f, r, boxes| {
         boxes_per_frame.push(boxes);
         frames.push(Frame {

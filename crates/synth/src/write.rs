@@ -160,8 +160,7 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
     // Sparse points: exact surface points seen through random pixels of every few frames
     // (not the glass: SIFT finds little on it), later observed in every frame that sees them.
     let mut points: Vec<[f32; 3]> = Vec::new();
-    for (f, pose) in synth.poses.iter().enumerate().step_by(SPARSE_FRAME_STRIDE) {
-        let _ = f;
+    for pose in synth.poses.iter().step_by(SPARSE_FRAME_STRIDE) {
         for _ in 0..SPARSE_PER_FRAME {
             let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
             if let Some((p, false)) = surface_at(synth, k, pose, i, j) {
