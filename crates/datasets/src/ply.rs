@@ -147,7 +147,11 @@ pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
         }
     }
     if let Some(i) = positions.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
-        return Err(DatasetError::format(path, None, format!("vertex {i} has a coordinate that is not a finite number")));
+        return Err(DatasetError::format(
+            path,
+            None,
+            format!("vertex {i} has a coordinate that is not a finite number"),
+        ));
     }
     if positions.len() != count {
         return Err(DatasetError::format(

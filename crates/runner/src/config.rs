@@ -61,6 +61,10 @@ pub enum DatasetSection {
     Builtin {
         /// `tiny` (tests), `small` (the demo) or `paper` (Table 1's frame counts at 1920x1080).
         preset: Preset,
+        /// `kitchens` (the GMU-like scenes) or `easy` (Washington-like: one table, 3 to 6
+        /// objects of five categories, 640x480).
+        #[serde(default)]
+        set: BuiltinSet,
         /// Use only the first this many scenes (all when absent).
         #[serde(default)]
         max_scenes: Option<u64>,
@@ -98,6 +102,17 @@ pub enum DatasetSection {
         #[serde(default)]
         max_frames: Option<u64>,
     },
+}
+
+/// Which built-in scenes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BuiltinSet {
+    /// The kitchens.
+    #[default]
+    Kitchens,
+    /// The easy table-top scenes.
+    Easy,
 }
 
 /// `[fusion]`.

@@ -152,8 +152,18 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<Lo
             }
             Ok((out, notes))
         }
-        DatasetSection::Builtin { preset, max_scenes, max_frames } => {
-            let mut synth = countertop_synth::generate(*preset, file.experiment.seed);
+        DatasetSection::Builtin { preset, set, max_scenes, max_frames } => {
+            let seed = file.experiment.seed;
+            let easy = *set == crate::config::BuiltinSet::Easy;
+            let mut synth = if easy {
+                // The same seeds as `countertop synth` writes them with.
+                let (n, frames) = countertop_synth::washington::easy_dimensions(*preset);
+                (0..n)
+                    .map(|k| countertop_synth::washington::generate_easy(k, seed.wrapping_add(500 + k as u64), frames))
+                    .collect()
+            } else {
+                countertop_synth::generate(*preset, seed)
+            };
             if let Some(n) = max_scenes {
                 synth.truncate(*n as usize);
             }
@@ -167,7 +177,14 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<Lo
             let scenes = synth
                 .iter()
                 .map(|s| {
-                    let scene = countertop_synth::to_scene(s);
+                    let scene = if easy {
+                        countertop_synth::scene::to_scene_with_classes(
+                            s,
+                            countertop_synth::washington::washington_classes(),
+                        )
+                    } else {
+                        countertop_synth::to_scene(s)
+                    };
                     pb.inc(s.poses.len() as u64);
                     scene
                 })
@@ -609,7 +626,18 @@ fn results_markdown(r: &Results) -> String {
             s += " ~3000 |\n";
         }
     }
-    s += "\n– : no ground-truth box of that object in these scenes.\n\n## Timings (s)\n\n";
+    s += "\n– : no ground-truth box of that object in these scenes.\n\n";
+    s += "## Recall / proposals per frame (the paper's Table 3)\n\n| method | recall at IoU 0.5, % | proposals per frame |\n|---|---|---|\n";
+    for (method, rep) in &r.proposals {
+        s += &format!(
+            "| {method} (ours) | {} | {:.0} |\n",
+            pct(rep.recall_at_05.get("avg").copied()),
+            rep.proposals_per_frame
+        );
+    }
+    s +=
+        "| single_view on WRGB-D Scenes (paper) | 89.3 | 17 |\n| single_view on the kitchens (paper) | 62.4 | 2989 |\n";
+    s += "\n## Timings (s)\n\n";
     for (k, v) in &r.timings_secs {
         s += &format!("- {k}: {v:.2}\n");
     }

@@ -398,12 +398,20 @@ pub fn gt_objects(synth: &SynthScene, classes: &ClassSet) -> Vec<GtObject> {
 /// Render every frame in order, handing each render and its ground-truth boxes to `sink`.
 pub fn render_frames<E>(
     synth: &SynthScene,
+    sink: impl FnMut(usize, crate::Render, Vec<GtBox>) -> Result<(), E>,
+) -> Result<(), E> {
+    render_frames_with_classes(synth, &class_set(&synth.library), sink)
+}
+
+/// [`render_frames`] with the class set given.
+pub fn render_frames_with_classes<E>(
+    synth: &SynthScene,
+    classes: &ClassSet,
     mut sink: impl FnMut(usize, crate::Render, Vec<GtBox>) -> Result<(), E>,
 ) -> Result<(), E> {
-    let classes = class_set(&synth.library);
     for (f, pose) in synth.poses.iter().enumerate() {
         let r = render_frame(synth, &synth.intrinsics, pose, f);
-        let boxes = frame_boxes(synth, &classes, &r);
+        let boxes = frame_boxes(synth, classes, &r);
         sink(f, r, boxes)?;
     }
     Ok(())
@@ -417,11 +425,15 @@ pub fn frame_name(f: usize) -> String {
 /// Render every frame and build the scene model with its ground truth: 3D segments, and per
 /// frame the box of each object's visible pixels and its visible fraction.
 pub fn to_scene(synth: &SynthScene) -> Scene {
-    let classes = class_set(&synth.library);
+    to_scene_with_classes(synth, class_set(&synth.library))
+}
+
+/// [`to_scene`] with the class set given (the easy scenes have their own five categories).
+pub fn to_scene_with_classes(synth: &SynthScene, classes: ClassSet) -> Scene {
     let mut frames = Vec::with_capacity(synth.poses.len());
     let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
     // The sink never fails (Infallible), so the result carries nothing.
-    let _ = render_frames::<std::convert::Infallible>(synth, |f, r, boxes| {
+    let _ = render_frames_with_classes::<std::convert::Infallible>(synth, &classes, |f, r, boxes| {
         boxes_per_frame.push(boxes);
         frames.push(Frame {
             name: frame_name(f),
