@@ -93,6 +93,28 @@ fn bar(len: u64, msg: String, quiet: bool) -> ProgressBar {
     pb
 }
 
+/// Keep the scenes named in `dataset.scenes` (each must exist) and at most `max_scenes`.
+fn select_scenes<T, N: AsRef<str>>(
+    mut all: Vec<T>,
+    wanted: &Option<Vec<String>>,
+    max_scenes: Option<u64>,
+    root: &Path,
+    name: impl Fn(&T) -> N,
+) -> Result<Vec<T>> {
+    if let Some(want) = wanted {
+        for w in want {
+            if !all.iter().any(|t| name(t).as_ref() == w) {
+                anyhow::bail!("dataset.scenes: {w:?} is not a scene under {}", root.display());
+            }
+        }
+        all.retain(|t| want.iter().any(|w| name(t).as_ref() == w));
+    }
+    if let Some(n) = max_scenes {
+        all.truncate(n as usize);
+    }
+    Ok(all)
+}
+
 /// Load the dataset of an experiment, with notes on what the loaders found per scene.
 /// Per scene: what the loader found, and its warnings.
 type LoadNotes = (Vec<String>, Vec<String>);
@@ -100,18 +122,10 @@ type LoadNotes = (Vec<String>, Vec<String>);
 fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<LoadNotes>)> {
     match &file.dataset {
         DatasetSection::WashingtonV2 { path, scenes, max_scenes, max_frames } => {
-            let mut names = countertop_datasets::washington::scene_names(path)?;
-            if let Some(want) = scenes {
-                for n in want {
-                    if !names.contains(n) {
-                        anyhow::bail!("dataset.scenes: {n:?} is not a scene under {}", path.display());
-                    }
-                }
-                names.retain(|n| want.contains(n));
-            }
-            if let Some(n) = max_scenes {
-                names.truncate(*n as usize);
-            }
+            let names =
+                select_scenes(countertop_datasets::washington::scene_names(path)?, scenes, *max_scenes, path, |n| {
+                    n.clone()
+                })?;
             let params =
                 countertop_pipeline::annotate::AnnotateParams { depth_tolerance_m: 0.03, min_visible_points: 30 };
             let mut out = Vec::new();
@@ -131,18 +145,9 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<Lo
             Ok((out, notes))
         }
         DatasetSection::GmuKitchens { path, scenes, max_scenes, max_frames } => {
-            let mut dirs = countertop_datasets::gmu::scene_dirs(path)?;
-            if let Some(names) = scenes {
-                for n in names {
-                    if !dirs.iter().any(|d| d.file_name().is_some_and(|f| f.to_string_lossy() == *n)) {
-                        anyhow::bail!("dataset.scenes: {n:?} is not a scene folder under {}", path.display());
-                    }
-                }
-                dirs.retain(|d| d.file_name().is_some_and(|f| names.iter().any(|n| f.to_string_lossy() == *n)));
-            }
-            if let Some(n) = max_scenes {
-                dirs.truncate(*n as usize);
-            }
+            let dirs = select_scenes(countertop_datasets::gmu::scene_dirs(path)?, scenes, *max_scenes, path, |d| {
+                d.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()
+            })?;
             let mut out = Vec::new();
             let mut notes = Vec::new();
             for d in dirs {
