@@ -10,6 +10,14 @@ pub struct ProposalOrigin {
     pub planes_removed_fraction: f32,
     /// The clusterer's radius (bandwidth), metres.
     pub radius_m: f32,
+    /// How many clusters of that clustering it joins: 1 for a cluster as the clusterer made
+    /// it, more for a group made by hierarchical grouping of adjacent clusters.
+    #[serde(default = "one")]
+    pub clusters: u32,
+}
+
+fn one() -> u32 {
+    1
 }
 
 /// A 3D object proposal: a cuboid and the cloud points inside it.

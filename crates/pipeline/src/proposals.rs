@@ -22,6 +22,28 @@ pub struct ClusterProposalParams {
     pub cuboid_min_fraction: f32,
     /// Proposals whose cuboids overlap an earlier one by more than this 3D IoU are dropped.
     pub duplicate_iou: f32,
+    /// Hierarchical grouping of adjacent clusters (beyond the paper; `None` = off).
+    pub grouping: Option<GroupingParams>,
+    /// Linking distances (metres) at which each removal level's connected components are
+    /// proposals too (beyond the paper; empty = off): an object that plane removal leaves
+    /// standing apart is found whole, whatever the clusterer's bandwidth does to it.
+    pub component_links_m: Vec<f32>,
+}
+
+/// Hierarchical grouping of the clusters of one clustering, in the manner of Selective
+/// Search but in 3D: clusters closer than `adjacency_m` are neighbours; the most similar
+/// neighbouring pair (size + fill + colour, each in `[0, 1]`) is joined, again and again,
+/// and every group made on the way is a proposal. It mends what one bandwidth cannot: a tall
+/// bottle that mean shift at 5 cm cuts into pieces, and at 8 cm joins to its neighbour, is
+/// one of the groups of its 5 cm pieces.
+#[derive(Debug, Clone, Copy)]
+pub struct GroupingParams {
+    /// Clusters with points closer than this are neighbours (metres).
+    pub adjacency_m: f32,
+    /// Groups whose bounding box would exceed this edge are not formed (metres).
+    pub max_extent_m: f32,
+    /// Weight of colour similarity (histogram intersection; 0 ignores colour).
+    pub colour_weight: f32,
 }
 
 /// The point indices left after removing the largest `fraction` of `planes` (which are
@@ -121,6 +143,37 @@ pub fn cluster_proposals(
     for &fraction in &params.removal_fractions {
         let kept = removal_level(cloud.len(), planes, fraction);
         let level = cloud.select(&kept)?;
+        for &link_m in &params.component_links_m {
+            let labels = connected_components(&level, link_m);
+            let n = labels.iter().flatten().map(|&l| l as usize + 1).max().unwrap_or(0);
+            let mut members: Vec<Vec<u32>> = vec![Vec::new(); n];
+            for (i, l) in labels.iter().enumerate() {
+                if let Some(l) = l {
+                    members[*l as usize].push(kept[i]);
+                }
+            }
+            members.retain(|m| m.len() >= params.min_cluster_points && m.len() <= params.max_cluster_points);
+            let fitted: Vec<Option<(Cuboid, Vec<u32>)>> = members
+                .par_iter()
+                .map(|m| {
+                    let pts: Vec<[f32; 3]> = m.iter().map(|&i| cloud.positions_m[i as usize]).collect();
+                    let (cuboid, inside) = fit_cuboid(&pts, params.cuboid_min_fraction)?;
+                    Some((cuboid, inside.iter().map(|&k| m[k as usize]).collect()))
+                })
+                .collect();
+            for (cuboid, m) in fitted.into_iter().flatten() {
+                if cuboid.size_m().iter().any(|&e| e > params.max_extent_m)
+                    || out.iter().any(|p| p.cuboid.iou(&cuboid) > params.duplicate_iou)
+                {
+                    continue;
+                }
+                out.push(Proposal3d {
+                    cuboid,
+                    point_indices: m,
+                    origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m: link_m, clusters: 0 },
+                });
+            }
+        }
         for &radius_m in &params.radii_m {
             let labels = clusterer.cluster(&level, radius_m, ctx)?;
             if labels.len() != level.len() {
@@ -156,17 +209,380 @@ pub fn cluster_proposals(
                 out.push(Proposal3d {
                     cuboid,
                     point_indices: m,
-                    origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m },
+                    origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m, clusters: 1 },
                 });
+            }
+            if let Some(g) = &params.grouping {
+                let groups = group_clusters(cloud, &kept, &labels, params.max_cluster_points, g);
+                let fitted: Vec<Option<(Cuboid, Vec<u32>, u32)>> = groups
+                    .par_iter()
+                    .map(|(m, k)| {
+                        if m.len() < params.min_cluster_points {
+                            return None;
+                        }
+                        let pts: Vec<[f32; 3]> = m.iter().map(|&i| cloud.positions_m[i as usize]).collect();
+                        let (cuboid, inside) = fit_cuboid(&pts, params.cuboid_min_fraction)?;
+                        Some((cuboid, inside.iter().map(|&q| m[q as usize]).collect(), *k))
+                    })
+                    .collect();
+                for (cuboid, m, k) in fitted.into_iter().flatten() {
+                    if cuboid.size_m().iter().any(|&e| e > params.max_extent_m) {
+                        continue;
+                    }
+                    if out.iter().any(|p| p.cuboid.iou(&cuboid) > params.duplicate_iou) {
+                        continue;
+                    }
+                    out.push(Proposal3d {
+                        cuboid,
+                        point_indices: m,
+                        origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m, clusters: k },
+                    });
+                }
             }
         }
     }
     Ok(out)
 }
 
+/// Objectness of a 3D proposal's points for ranking under a budget: the point count,
+/// discounted when the points are nearly flat (their smallest principal standard deviation
+/// below `thickness_m`), because flat fragments are the pieces of walls, counter fronts and
+/// shelf edges that plane removal leaves, while objects seen from any side have depth.
+pub fn objectness(points: impl Iterator<Item = [f32; 3]>, thickness_m: f32) -> f32 {
+    let pts: Vec<nalgebra::Vector3<f64>> =
+        points.map(|p| nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+    if pts.len() < 4 {
+        return 0.0;
+    }
+    let n = pts.len() as f64;
+    let mean = pts.iter().sum::<nalgebra::Vector3<f64>>() / n;
+    let cov = pts.iter().map(|p| (p - mean) * (p - mean).transpose()).sum::<nalgebra::Matrix3<f64>>() / n;
+    let smallest = cov.symmetric_eigenvalues().min().max(0.0).sqrt() as f32;
+    n as f32 * (smallest / thickness_m.max(1e-6)).min(1.0)
+}
+
+/// Connected components of `cloud` where points closer than `link_m` are linked: a label per
+/// point (components numbered from 0 in order of their first point). Union-find over a hash
+/// grid of cells of edge `link_m`, so only points in neighbouring cells are compared.
+pub fn connected_components(cloud: &PointCloud, link_m: f32) -> Vec<Option<u32>> {
+    use rustc_hash::FxHashMap;
+    let n = cloud.len();
+    if n == 0 || !(link_m > 0.0) {
+        return vec![None; n];
+    }
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(parent: &mut [u32], mut i: u32) -> u32 {
+        while parent[i as usize] != i {
+            parent[i as usize] = parent[parent[i as usize] as usize];
+            i = parent[i as usize];
+        }
+        i
+    }
+    let cell = |p: &[f32; 3]| -> [i32; 3] { p.map(|v| (v / link_m).floor() as i32) };
+    let mut cells: FxHashMap<[i32; 3], Vec<u32>> = FxHashMap::default();
+    for (i, p) in cloud.positions_m.iter().enumerate() {
+        cells.entry(cell(p)).or_default().push(i as u32);
+    }
+    let d2 = link_m * link_m;
+    for (c, ps) in &cells {
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    // Each unordered pair of cells once.
+                    if (dx, dy, dz) < (0, 0, 0) {
+                        continue;
+                    }
+                    let Some(other) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else { continue };
+                    for &a in ps {
+                        let pa = cloud.positions_m[a as usize];
+                        for &b in other {
+                            if (dx, dy, dz) == (0, 0, 0) && b <= a {
+                                continue;
+                            }
+                            let pb = cloud.positions_m[b as usize];
+                            if (0..3).map(|k| (pa[k] - pb[k]).powi(2)).sum::<f32>() < d2 {
+                                let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                                if ra != rb {
+                                    parent[ra.max(rb) as usize] = ra.min(rb);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut ids: FxHashMap<u32, u32> = FxHashMap::default();
+    (0..n as u32)
+        .map(|i| {
+            let r = find(&mut parent, i);
+            let next = ids.len() as u32;
+            Some(*ids.entry(r).or_insert(next))
+        })
+        .collect()
+}
+
+/// A region of the grouping: its points (indices into the cloud), bounding box and colour
+/// histogram (8 bins per RGB channel, counts).
+struct Region {
+    points: Vec<u32>,
+    min: [f32; 3],
+    max: [f32; 3],
+    hist: [f32; 24],
+    clusters: u32,
+    alive: bool,
+}
+
+impl Region {
+    fn volume(min: &[f32; 3], max: &[f32; 3]) -> f32 {
+        (0..3).map(|k| (max[k] - min[k]).max(0.01)).product()
+    }
+}
+
+/// The groups made by hierarchical grouping of the clusters in `labels` (one label per
+/// index of `kept`, which indexes `cloud`): `(points, number of clusters joined)` for every
+/// group of two or more clusters, in the order they were formed.
+///
+/// Written here rather than taken from a crate: the region-adjacency grouping of Selective
+/// Search exists only for 2D images.
+pub fn group_clusters(
+    cloud: &PointCloud,
+    kept: &[u32],
+    labels: &[Option<u32>],
+    max_points: usize,
+    params: &GroupingParams,
+) -> Vec<(Vec<u32>, u32)> {
+    use rustc_hash::{FxHashMap, FxHashSet};
+    use std::cmp::Ordering;
+    use std::collections::BinaryHeap;
+
+    let n_clusters = labels.iter().flatten().map(|&l| l as usize + 1).max().unwrap_or(0);
+    if n_clusters < 2 || params.adjacency_m <= 0.0 {
+        return Vec::new();
+    }
+    let mut regions: Vec<Region> = (0..n_clusters)
+        .map(|_| Region {
+            points: Vec::new(),
+            min: [f32::INFINITY; 3],
+            max: [f32::NEG_INFINITY; 3],
+            hist: [0.0; 24],
+            clusters: 1,
+            alive: true,
+        })
+        .collect();
+    let cell = |p: &[f32; 3]| -> [i32; 3] { p.map(|v| (v / params.adjacency_m).floor() as i32) };
+    // Points by cell of edge `adjacency_m`: two points closer than that are in the same or
+    // adjacent cells.
+    let mut cells: FxHashMap<[i32; 3], Vec<(u32, [f32; 3])>> = FxHashMap::default();
+    for (i, l) in labels.iter().enumerate() {
+        let Some(l) = *l else { continue };
+        let idx = kept[i];
+        let p = cloud.positions_m[idx as usize];
+        let r = &mut regions[l as usize];
+        r.points.push(idx);
+        for k in 0..3 {
+            r.min[k] = r.min[k].min(p[k]);
+            r.max[k] = r.max[k].max(p[k]);
+        }
+        if let Some(c) = cloud.colors.as_ref().and_then(|c| c.get(idx as usize)) {
+            for k in 0..3 {
+                r.hist[k * 8 + (c[k] / 32) as usize] += 1.0;
+            }
+        }
+        cells.entry(cell(&p)).or_default().push((l, p));
+    }
+    for r in regions.iter_mut() {
+        if r.points.len() > max_points {
+            r.alive = false;
+        }
+    }
+    // Neighbouring clusters: a point of one closer than `adjacency_m` to a point of the other.
+    let d2 = params.adjacency_m * params.adjacency_m;
+    let mut neighbours: Vec<FxHashSet<u32>> = vec![FxHashSet::default(); n_clusters];
+    for (c, ps) in &cells {
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(other) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else { continue };
+                    for &(a, pa) in ps {
+                        for &(b, pb) in other {
+                            if a != b
+                                && regions[a as usize].alive
+                                && regions[b as usize].alive
+                                && (0..3).map(|k| (pa[k] - pb[k]).powi(2)).sum::<f32>() < d2
+                            {
+                                neighbours[a as usize].insert(b);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let total = labels.iter().flatten().count().max(1) as f32;
+    let similarity = |a: &Region, b: &Region| -> Option<f32> {
+        let min: [f32; 3] = std::array::from_fn(|k| a.min[k].min(b.min[k]));
+        let max: [f32; 3] = std::array::from_fn(|k| a.max[k].max(b.max[k]));
+        if (0..3).any(|k| max[k] - min[k] > params.max_extent_m) {
+            return None;
+        }
+        let size = 1.0 - (a.points.len() + b.points.len()) as f32 / total;
+        let fill =
+            ((Region::volume(&a.min, &a.max) + Region::volume(&b.min, &b.max)) / Region::volume(&min, &max)).min(1.0);
+        let (na, nb) = (a.points.len().max(1) as f32, b.points.len().max(1) as f32);
+        let has_colour = a.hist.iter().any(|&v| v > 0.0) && b.hist.iter().any(|&v| v > 0.0);
+        let colour =
+            if has_colour { (0..24).map(|k| (a.hist[k] / na).min(b.hist[k] / nb)).sum::<f32>() / 3.0 } else { 0.0 };
+        Some(size + fill + params.colour_weight * colour)
+    };
+    #[derive(PartialEq)]
+    struct Pair(f32, u32, u32);
+    impl Eq for Pair {}
+    impl PartialOrd for Pair {
+        fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+            Some(self.cmp(other))
+        }
+    }
+    impl Ord for Pair {
+        // Most similar first; ties by the smaller ids, so the order is deterministic.
+        fn cmp(&self, other: &Self) -> Ordering {
+            self.0.total_cmp(&other.0).then_with(|| (other.1, other.2).cmp(&(self.1, self.2)))
+        }
+    }
+    let mut heap = BinaryHeap::new();
+    for (a, ns) in neighbours.iter().enumerate() {
+        for &b in ns {
+            if (a as u32) < b {
+                if let Some(s) = similarity(&regions[a], &regions[b as usize]) {
+                    heap.push(Pair(s, a as u32, b));
+                }
+            }
+        }
+    }
+    let mut out = Vec::new();
+    while let Some(Pair(_, a, b)) = heap.pop() {
+        if !regions[a as usize].alive || !regions[b as usize].alive {
+            continue;
+        }
+        let (ra, rb) = (&regions[a as usize], &regions[b as usize]);
+        if ra.points.len() + rb.points.len() > max_points {
+            continue;
+        }
+        let mut points = Vec::with_capacity(ra.points.len() + rb.points.len());
+        points.extend_from_slice(&ra.points);
+        points.extend_from_slice(&rb.points);
+        let joined = Region {
+            min: std::array::from_fn(|k| ra.min[k].min(rb.min[k])),
+            max: std::array::from_fn(|k| ra.max[k].max(rb.max[k])),
+            hist: std::array::from_fn(|k| ra.hist[k] + rb.hist[k]),
+            clusters: ra.clusters + rb.clusters,
+            points,
+            alive: true,
+        };
+        regions[a as usize].alive = false;
+        regions[b as usize].alive = false;
+        regions[a as usize].points = Vec::new();
+        regions[b as usize].points = Vec::new();
+        let id = regions.len() as u32;
+        let mut ns: Vec<u32> = neighbours[a as usize]
+            .union(&neighbours[b as usize])
+            .copied()
+            .filter(|&c| c != a && c != b && regions[c as usize].alive)
+            .collect();
+        ns.sort_unstable();
+        out.push((joined.points.clone(), joined.clusters));
+        regions.push(joined);
+        neighbours.push(ns.iter().copied().collect());
+        for &c in &ns {
+            neighbours[c as usize].insert(id);
+            if let Some(s) = similarity(&regions[c as usize], &regions[id as usize]) {
+                heap.push(Pair(s, c, id));
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grouping_joins_the_pieces_of_one_object_first() {
+        // A 6 x 6 x 20 cm column on a 1 cm lattice cut into a lower and an upper piece
+        // (labels 0 and 1), a cube 5 cm to its side (label 2, touching nothing), and a cube
+        // touching the column's top from the side with other colours (label 3).
+        let mut pts = Vec::new();
+        let mut labels = Vec::new();
+        let mut colors = Vec::new();
+        for i in 0..6 {
+            for j in 0..6 {
+                for k in 0..20 {
+                    pts.push([i as f32 * 0.01, j as f32 * 0.01, k as f32 * 0.01]);
+                    labels.push(Some(if k < 10 { 0 } else { 1 }));
+                    colors.push([200, 40, 40]);
+                }
+            }
+        }
+        for i in 0..4 {
+            for j in 0..4 {
+                for k in 0..4 {
+                    pts.push([0.10 + i as f32 * 0.01, j as f32 * 0.01, k as f32 * 0.01]);
+                    labels.push(Some(2));
+                    colors.push([40, 200, 40]);
+                    pts.push([0.06 + i as f32 * 0.01, j as f32 * 0.01, 0.16 + k as f32 * 0.01]);
+                    labels.push(Some(3));
+                    colors.push([40, 40, 200]);
+                }
+            }
+        }
+        let n = pts.len();
+        let mut cloud = PointCloud::from_positions(pts);
+        cloud.colors = Some(colors);
+        let kept: Vec<u32> = (0..n as u32).collect();
+        let params = GroupingParams { adjacency_m: 0.012, max_extent_m: 0.6, colour_weight: 1.0 };
+        let groups = group_clusters(&cloud, &kept, &labels, usize::MAX, &params);
+        // First the column's two pieces; then the column with the touching cube; never the
+        // lone cube.
+        assert_eq!(groups.len(), 2, "{:?}", groups.iter().map(|g| g.0.len()).collect::<Vec<_>>());
+        assert_eq!(groups[0].0.len(), 720);
+        assert_eq!(groups[0].1, 2);
+        assert_eq!(groups[1].0.len(), 784);
+        assert!(groups.iter().all(|(g, _)| g.iter().all(|&i| labels[i as usize] != Some(2))));
+        // Deterministic, and off without neighbours.
+        assert_eq!(groups, group_clusters(&cloud, &kept, &labels, usize::MAX, &params));
+        let far = GroupingParams { adjacency_m: 0.005, ..params };
+        assert!(group_clusters(&cloud, &kept, &labels, usize::MAX, &far).is_empty());
+    }
+
+    #[test]
+    fn objectness_discounts_flat_fragments() {
+        // 216 points in a 6 cm cube against 216 in a flat 15 x 15 cm patch.
+        let cube: Vec<[f32; 3]> =
+            (0..216).map(|q| [(q % 6) as f32 * 0.01, (q / 6 % 6) as f32 * 0.01, (q / 36) as f32 * 0.01]).collect();
+        let flat: Vec<[f32; 3]> = (0..216).map(|q| [(q % 15) as f32 * 0.01, (q / 15) as f32 * 0.01, 0.0]).collect();
+        // The cube's smallest standard deviation is 1.7 cm: not discounted.
+        assert!((objectness(cube.iter().copied(), 0.01) - 216.0).abs() < 1e-3);
+        assert!(objectness(flat.iter().copied(), 0.01) < 1.0);
+        assert_eq!(objectness([[0.0; 3]; 3].into_iter(), 0.01), 0.0);
+    }
+
+    #[test]
+    fn connected_components_split_at_the_link_distance() {
+        // Two rows of points 1 cm apart, 3 cm between the rows' ends, and one lone point.
+        let mut pts: Vec<[f32; 3]> = (0..10).map(|i| [i as f32 * 0.01, 0.0, 0.0]).collect();
+        pts.extend((0..10).map(|i| [0.12 + i as f32 * 0.01, 0.0, 0.0]));
+        pts.push([1.0, 1.0, 1.0]);
+        let cloud = PointCloud::from_positions(pts);
+        let l = connected_components(&cloud, 0.015);
+        assert!(l[..10].iter().all(|&v| v == Some(0)), "{l:?}");
+        assert!(l[10..20].iter().all(|&v| v == Some(1)), "{l:?}");
+        assert_eq!(l[20], Some(2));
+        // At 4 cm the rows join.
+        let l = connected_components(&cloud, 0.04);
+        assert!(l[..20].iter().all(|&v| v == Some(0)), "{l:?}");
+        assert!(connected_components(&PointCloud::default(), 0.01).is_empty());
+    }
 
     #[test]
     fn cuboid_fit_ignores_sparse_outliers() {

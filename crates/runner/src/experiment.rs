@@ -338,6 +338,10 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         pixel_stride: file.fusion.pixel_stride as u32,
     };
     let mut accs: Vec<RecallAccumulator> = vec![RecallAccumulator::default(); methods.len()];
+    // One row per evaluated ground-truth box and method: which boxes each method misses.
+    let mut matches_csv = String::from(
+        "scene,frame,method,class,instance,visible_fraction,gt_width_px,gt_height_px,best_iou,best_proposal3d\n",
+    );
     let mut summaries = Vec::new();
     let (mut t_poses, mut t_fusion) = (0.0, 0.0);
     let mut t_props: BTreeMap<String, f64> = BTreeMap::new();
@@ -460,6 +464,23 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             }
             for (fi, gt) in gt_per_frame.iter().enumerate() {
                 accs[mi].add_frame(&scene.classes, gt, &set.per_frame[fi]);
+                for g in gt {
+                    let best =
+                        set.per_frame[fi].iter().max_by(|a, b| g.bbox.iou(&a.bbox).total_cmp(&g.bbox.iou(&b.bbox)));
+                    matches_csv += &format!(
+                        "{},{},{},{},{},{},{:.1},{:.1},{:.4},{}\n",
+                        scene.name,
+                        scene.frames[fi].name,
+                        m.name,
+                        scene.classes.short_name(g.class),
+                        g.instance,
+                        g.visible_fraction.map_or_else(String::new, |v| format!("{v:.3}")),
+                        g.bbox.width(),
+                        g.bbox.height(),
+                        best.map_or(0.0, |b| g.bbox.iou(&b.bbox)),
+                        best.and_then(|b| b.proposal3d).map_or_else(String::new, |k| k.to_string()),
+                    );
+                }
             }
             let cuboids: Vec<_> = set.proposals3d.iter().map(|p| p.cuboid).collect();
             if !cuboids.is_empty() {
@@ -569,6 +590,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         timings_secs: timings,
     };
     let json = serde_json::to_value(&results)?;
+    write_file(&dir.file("gt_matches.csv"), matches_csv.as_bytes())?;
     write_file(&dir.file("results.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
     let md = results_markdown(&results);
     write_file(&dir.file("results.md"), md.as_bytes())?;

@@ -8,7 +8,7 @@
 use countertop_core::{Frame, PointCloud, Pose, Proposal2d};
 use countertop_pipeline::fusion::{FusionParams, frame_cloud};
 use countertop_pipeline::projection::visible_box;
-use countertop_pipeline::proposals::{ClusterProposalParams, cluster_proposals};
+use countertop_pipeline::proposals::{ClusterProposalParams, GroupingParams, cluster_proposals, objectness};
 use countertop_traits::{
     ConfigError, Context, PluginError, ProposalGenerator, ProposalInput, ProposalSet, Registry, check, factory,
 };
@@ -50,6 +50,30 @@ pub struct Proposals3dParams {
     /// A proposal needs this many visible points to give a box in a frame (>= 1).
     #[serde(default = "d_min_visible")]
     pub min_visible_points: u64,
+    /// Linking distances (metres) at which every removal level's connected components are
+    /// proposals too (beyond the paper; empty = the paper's pipeline): objects that stand
+    /// apart once the planes are gone are found whole, whatever mean shift's bandwidth.
+    #[serde(default)]
+    pub component_links_m: Vec<f64>,
+    /// Hierarchical grouping of adjacent clusters (beyond the paper): every group of
+    /// neighbouring clusters of one clustering, joined most-similar first, is a proposal too.
+    #[serde(default)]
+    pub grouping: bool,
+    /// Grouping: clusters with points closer than this are neighbours (metres, > 0).
+    #[serde(default = "d_adjacency")]
+    pub grouping_adjacency_m: f64,
+    /// Grouping: weight of colour similarity against size and fill (>= 0).
+    #[serde(default = "d_colour_weight")]
+    pub grouping_colour_weight: f64,
+    /// How 2D proposals are ranked when the budget cuts: `points` (larger clusters first) or
+    /// `objectness` (point count discounted for nearly flat clusters, see
+    /// `ranking_thickness_m`).
+    #[serde(default)]
+    pub ranking: Ranking,
+    /// `objectness` ranking: clusters thinner than this (smallest principal standard
+    /// deviation, metres) are discounted in proportion.
+    #[serde(default = "d_thickness")]
+    pub ranking_thickness_m: f64,
     /// Single-view only: voxel size of each frame's own cloud (metres).
     #[serde(default = "d_voxel")]
     pub frame_voxel_size_m: f64,
@@ -88,6 +112,26 @@ fn d_tol() -> f64 {
 fn d_min_visible() -> u64 {
     10
 }
+/// How 2D proposals are ranked under the budget.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ranking {
+    /// Larger clusters first.
+    #[default]
+    Points,
+    /// Point count discounted for nearly flat clusters.
+    Objectness,
+}
+
+fn d_thickness() -> f64 {
+    0.01
+}
+fn d_adjacency() -> f64 {
+    0.015
+}
+fn d_colour_weight() -> f64 {
+    1.0
+}
 fn d_voxel() -> f64 {
     0.01
 }
@@ -113,6 +157,12 @@ impl Proposals3dParams {
         check::at_least(&format!("{s}.max_per_frame"), self.max_per_frame, 1)?;
         check::positive(&format!("{s}.depth_tolerance_m"), self.depth_tolerance_m)?;
         check::at_least(&format!("{s}.min_visible_points"), self.min_visible_points, 1)?;
+        for (i, r) in self.component_links_m.iter().enumerate() {
+            check::positive(&format!("{s}.component_links_m[{i}]"), *r)?;
+        }
+        check::positive(&format!("{s}.grouping_adjacency_m"), self.grouping_adjacency_m)?;
+        check::in_range(&format!("{s}.grouping_colour_weight"), self.grouping_colour_weight, 0.0, 100.0)?;
+        check::positive(&format!("{s}.ranking_thickness_m"), self.ranking_thickness_m)?;
         check::positive(&format!("{s}.frame_voxel_size_m"), self.frame_voxel_size_m)?;
         check::positive(&format!("{s}.max_depth_m"), self.max_depth_m)
     }
@@ -126,6 +176,12 @@ impl Proposals3dParams {
             max_extent_m: self.max_extent_m as f32,
             cuboid_min_fraction: self.cuboid_min_fraction as f32,
             duplicate_iou: self.duplicate_iou as f32,
+            component_links_m: self.component_links_m.iter().map(|&r| r as f32).collect(),
+            grouping: self.grouping.then_some(GroupingParams {
+                adjacency_m: self.grouping_adjacency_m as f32,
+                max_extent_m: self.max_extent_m as f32,
+                colour_weight: self.grouping_colour_weight as f32,
+            }),
         }
     }
 }
@@ -151,6 +207,13 @@ fn project_into(
 ) -> Result<Vec<Proposal2d>, PluginError> {
     let images = frame.load()?;
     let camera_from_world = world_from_camera.inverse();
+    let score = |p: &countertop_core::Proposal3d| match params.ranking {
+        Ranking::Points => p.point_indices.len() as f32,
+        Ranking::Objectness => objectness(
+            p.point_indices.iter().map(|&i| cloud.positions_m[i as usize]),
+            params.ranking_thickness_m as f32,
+        ),
+    };
     let mut out: Vec<Proposal2d> = proposals
         .iter()
         .enumerate()
@@ -163,7 +226,7 @@ fn project_into(
                 params.depth_tolerance_m as f32,
                 params.min_visible_points as usize,
             )?;
-            Some(Proposal2d { bbox: b, score: p.point_indices.len() as f32, proposal3d: Some(k as u32) })
+            Some(Proposal2d { bbox: b, score: score(p), proposal3d: Some(k as u32) })
         })
         .collect();
     out.sort_by(|a, b| b.score.total_cmp(&a.score));
