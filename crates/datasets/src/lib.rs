@@ -8,10 +8,13 @@
 //! * [`calib`]: Kinect colour calibration (`calib_color.yaml`).
 //! * [`gmu`]: GMU Kitchens scenes (`gmu_scene_00k/Images`, `Depths`, `Annotations`).
 //! * [`ply`]: PLY point clouds, ASCII and binary little-endian.
+//! * [`mat`]: MATLAB v5 MAT-files (numeric, char, cell and struct arrays, compressed or not).
+//! * [`washington`]: Washington RGB-D Scenes (v2 scenes, v1 boxes).
 
 pub mod calib;
 pub mod colmap;
 pub mod gmu;
+pub mod mat;
 pub mod ply;
 pub mod voc;
 pub mod washington;
