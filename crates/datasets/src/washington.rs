@@ -11,9 +11,16 @@
 //! into instances by connectivity (two bowls are two objects), and boxes are made by
 //! projecting them (`countertop_pipeline::annotate`). Labels: bowl 1, cap 2, cereal_box 3,
 //! coffee_mug 4, coffee_table 5, office_chair 6, soda_can 7, sofa 8, table 9, background 10.
+//!
+//! Washington RGB-D Scenes v1 ships 2D boxes: `rgbd-scenes/<scene>/<scene>_<seq>.mat`, variable
+//! `bboxes`, a cell per frame of structs (`category`, `instance`, `top`, `bottom`, `left`,
+//! `right`, 1-based pixels); [`read_v1_boxes`] reads them.
 
+use crate::mat::{self, MatArray, MatScalar};
 use crate::{DatasetError, ply, read_text};
-use countertop_core::{ClassSet, Frame, FrameSource, GroundTruth, GtObject, Intrinsics, ObjectClass, Pose, Scene};
+use countertop_core::{
+    Box2, ClassSet, Frame, FrameSource, GroundTruth, GtObject, Intrinsics, ObjectClass, Pose, Scene,
+};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -170,4 +177,65 @@ pub fn load_scene(path: &Path, name: &str, max_frames: Option<usize>) -> Result<
         sparse: None,
         source_dir: Some(dir),
     })
+}
+
+/// A box of Washington RGB-D Scenes v1.
+#[derive(Debug, Clone, PartialEq)]
+pub struct V1Box {
+    /// `category` (`bowl`, `cap`, `cereal_box`, `coffee_mug`, `soda_can`, ...).
+    pub category: String,
+    /// `instance` (which object of the category).
+    pub instance: u32,
+    /// From the 1-based inclusive `left, top, right, bottom`.
+    pub bbox: Box2,
+}
+
+/// Read a v1 box file (`<scene>_<seq>.mat`, variable `bboxes`): per frame (in file order,
+/// frame `i` is image `<scene>_<seq>_<i+1>.png`), its boxes.
+pub fn read_v1_boxes(path: &Path) -> Result<Vec<Vec<V1Box>>, DatasetError> {
+    let file = mat::read(path)?;
+    let v = file.require(path, "bboxes")?;
+    let MatArray::Cell { items, .. } = v else {
+        return Err(DatasetError::format(
+            path,
+            None,
+            format!("`bboxes` is a {}, expected a cell per frame", v.describe()),
+        ));
+    };
+    items
+        .iter()
+        .enumerate()
+        .map(|(i, e)| {
+            let recs =
+                mat::records(e).map_err(|m| DatasetError::format(path, None, format!("bboxes{{{}}}: {m}", i + 1)))?;
+            recs.iter()
+                .enumerate()
+                .map(|(j, r)| {
+                    let at =
+                        |m: String| DatasetError::format(path, None, format!("bboxes{{{}}}({}): {m}", i + 1, j + 1));
+                    let num = |f: &str| {
+                        r.get(f).and_then(MatScalar::num).filter(|v| v.is_finite()).ok_or_else(|| {
+                            at(format!(
+                                "field `{f}` missing or not a number (fields: {:?})",
+                                r.keys().collect::<Vec<_>>()
+                            ))
+                        })
+                    };
+                    let category = r
+                        .get("category")
+                        .and_then(MatScalar::text)
+                        .map(|s| s.trim().to_string())
+                        .filter(|s| !s.is_empty())
+                        .ok_or_else(|| at("field `category` missing or not text".into()))?;
+                    let instance = num("instance")?;
+                    if instance < 0.0 || instance.fract() != 0.0 || instance > f64::from(u32::MAX) {
+                        return Err(at(format!("instance {instance} is not a non-negative integer")));
+                    }
+                    let (top, bottom, left, right) = (num("top")?, num("bottom")?, num("left")?, num("right")?);
+                    let bbox = Box2::from_one_based_inclusive(left as f32, top as f32, right as f32, bottom as f32);
+                    Ok(V1Box { category, instance: instance as u32, bbox })
+                })
+                .collect()
+        })
+        .collect()
 }

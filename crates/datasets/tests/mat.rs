@@ -220,3 +220,22 @@ fn corrupt_compressed_data_is_an_error() {
     let e = mat::parse(Path::new("z.mat"), &f).expect_err("corrupt").to_string();
     assert!(e.contains("z.mat"), "{e}");
 }
+
+#[test]
+fn washington_v1_boxes() {
+    use countertop_core::Box2;
+    use countertop_datasets::washington;
+    let b = washington::read_v1_boxes(&fixture("table_1.mat")).expect("read");
+    assert_eq!(b.iter().map(Vec::len).collect::<Vec<_>>(), vec![2, 0, 1]);
+    assert_eq!(b[0][0].category, "bowl");
+    assert_eq!(b[0][0].instance, 2);
+    // top 100, bottom 150, left 200, right 260 (1-based inclusive).
+    assert_eq!(b[0][0].bbox, Box2::new(199.0, 99.0, 260.0, 150.0));
+    assert_eq!(b[0][1].category, "soda_can");
+    assert_eq!(b[2][0].category, "cap");
+    assert_eq!(b[2][0].instance, 4);
+    assert_eq!(b[2][0].bbox, Box2::from_one_based_inclusive(3.0, 1.0, 4.0, 2.0));
+    // The GMU box file has no `instance`: a clear error naming the file and the field.
+    let e = washington::read_v1_boxes(&fixture("gmu_boxes.mat")).expect_err("no instance").to_string();
+    assert!(e.contains("gmu_boxes.mat") && e.contains("instance"), "{e}");
+}
