@@ -57,8 +57,31 @@ pub fn read(path: &Path) -> Result<ColorCalib, DatasetError> {
             .transpose()
     };
     let size = match (num("width")?, num("height")?) {
-        (Some(w), Some(h)) if w > 0.0 && h > 0.0 => Some((w as u32, h as u32)),
+        (Some(w), Some(h)) => {
+            let ok = |v: f64| (1.0..=1e6).contains(&v) && v.fract() == 0.0;
+            if !ok(w) || !ok(h) {
+                return Err(DatasetError::format(
+                    path,
+                    None,
+                    format!("image size {w}x{h} is not a plausible pixel size"),
+                ));
+            }
+            Some((w as u32, h as u32))
+        }
         _ => None,
+    };
+    let check = |c: ColorCalib| -> Result<ColorCalib, DatasetError> {
+        if !(c.fx.is_finite() && c.fy.is_finite() && c.fx > 0.0 && c.fy > 0.0 && c.cx.is_finite() && c.cy.is_finite()) {
+            return Err(DatasetError::format(
+                path,
+                None,
+                format!(
+                    "fx {} fy {} cx {} cy {}: expected positive finite focal lengths and a finite centre",
+                    c.fx, c.fy, c.cx, c.cy
+                ),
+            ));
+        }
+        Ok(c)
     };
     for key in ["cameraMatrix", "camera_matrix"] {
         let Some(start) = text.find(&format!("{key}:")) else { continue };
@@ -66,7 +89,10 @@ pub fn read(path: &Path) -> Result<ColorCalib, DatasetError> {
         let data = block
             .find("data:")
             .map(|i| &block[i + 5..])
-            .and_then(|d| d.find('[').zip(d.find(']')).map(|(a, b)| &d[a + 1..b]))
+            .and_then(|d| {
+                let a = d.find('[')?;
+                d[a + 1..].find(']').map(|b| &d[a + 1..a + 1 + b])
+            })
             .ok_or_else(|| DatasetError::format(path, None, format!("`{key}` has no `data: [...]`")))?;
         let v: Vec<f64> = data.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| {
             DatasetError::format(path, None, format!("`{key}.data` holds something that is not a number"))
@@ -78,11 +104,11 @@ pub fn read(path: &Path) -> Result<ColorCalib, DatasetError> {
                 format!("`{key}.data` has {} values, expected 9 (a 3x3 matrix)", v.len()),
             ));
         }
-        return Ok(ColorCalib { fx: v[0], fy: v[4], cx: v[2], cy: v[5], size, variant: CalibVariant::OpenCvMatrix });
+        return check(ColorCalib { fx: v[0], fy: v[4], cx: v[2], cy: v[5], size, variant: CalibVariant::OpenCvMatrix });
     }
     match (num("fx")?, num("fy")?, num("cx")?, num("cy")?) {
         (Some(fx), Some(fy), Some(cx), Some(cy)) => {
-            Ok(ColorCalib { fx, fy, cx, cy, size, variant: CalibVariant::PlainKeys })
+            check(ColorCalib { fx, fy, cx, cy, size, variant: CalibVariant::PlainKeys })
         }
         _ => Err(DatasetError::format(
             path,

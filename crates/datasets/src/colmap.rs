@@ -151,7 +151,7 @@ pub fn read_images(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError> {
         }
         let (n2, pts_line) = lines.next().unwrap_or((n + 1, ""));
         let vals: Vec<&str> = pts_line.split_whitespace().collect();
-        if vals.len() % 3 != 0 {
+        if !vals.len().is_multiple_of(3) {
             return Err(DatasetError::format(path, Some(n2), "POINTS2D must come in triples X Y POINT3D_ID"));
         }
         let mut points2d = Vec::with_capacity(vals.len() / 3);

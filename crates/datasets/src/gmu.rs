@@ -116,6 +116,12 @@ pub fn load_scene(
         return Err(DatasetError::Missing { path: images_dir, what: "colour images rgb_<N>.png".into() });
     }
     if let Some(m) = max_frames {
+        if m == 0 {
+            return Err(DatasetError::Missing {
+                path: images_dir,
+                what: "at least one frame (max_frames is 0)".into(),
+            });
+        }
         images.truncate(m);
     }
     let (w, h) = image::image_dimensions(&images[0].1).map_err(|e| DatasetError::Format {
@@ -574,12 +580,9 @@ fn class_of(
     if let Some(id) = classes.id_of(&b.category) {
         return id;
     }
-    if let Some(name) =
-        b.label.and_then(|l| usize::try_from(l).ok()).and_then(|l| BIGBIRD_OBJECTS.get(l.wrapping_sub(1)))
-    {
-        if let Some(id) = classes.id_of(name) {
-            return id;
-        }
+    let by_label = b.label.and_then(|l| usize::try_from(l).ok()).and_then(|l| BIGBIRD_OBJECTS.get(l.wrapping_sub(1)));
+    if let Some(id) = by_label.and_then(|name| classes.id_of(name)) {
+        return id;
     }
     notes
         .warnings

@@ -99,6 +99,7 @@ impl MatNumbers {
     }
 
     /// The values as `f64` (64-bit integers beyond 2^53 are rounded).
+    #[allow(clippy::unnecessary_cast)]
     pub fn to_f64(&self) -> Vec<f64> {
         each_numbers!(self, v => v.iter().map(|x| *x as f64).collect())
     }
@@ -492,7 +493,7 @@ impl<'a> Cursor<'a> {
         let data = &self.bytes[start..start + n];
         let mut end = start + n;
         if w0 != MI_COMPRESSED {
-            end = (end + 7) / 8 * 8;
+            end = end.div_ceil(8) * 8;
         }
         self.pos = end.min(self.bytes.len());
         Ok((w0, data))
@@ -644,14 +645,14 @@ fn decode_chars(ty: u32, d: &[u8]) -> Result<Vec<char>, String> {
         MI_UTF8 => Ok(std::str::from_utf8(d).map_err(|e| format!("char data is not UTF-8: {e}"))?.chars().collect()),
         MI_INT8 | MI_UINT8 => Ok(d.iter().map(|b| char::from(*b)).collect()),
         MI_UINT16 | MI_UTF16 | MI_INT16 => {
-            if d.len() % 2 != 0 {
+            if !d.len().is_multiple_of(2) {
                 return Err(format!("UTF-16 char data of {} bytes (odd)", d.len()));
             }
             let units = d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]));
             Ok(char::decode_utf16(units).map(|r| r.unwrap_or(char::REPLACEMENT_CHARACTER)).collect())
         }
         MI_UTF32 | MI_UINT32 | MI_INT32 => {
-            if d.len() % 4 != 0 {
+            if !d.len().is_multiple_of(4) {
                 return Err(format!("UTF-32 char data of {} bytes (not a multiple of 4)", d.len()));
             }
             Ok(d.chunks_exact(4)
@@ -679,7 +680,7 @@ fn raw_values(ty: u32, d: &[u8]) -> Result<Vec<Raw>, String> {
         MI_DOUBLE | MI_INT64 | MI_UINT64 => 8,
         other => return Err(format!("element type {other} is not numeric")),
     };
-    if d.len() % size != 0 {
+    if !d.len().is_multiple_of(size) {
         return Err(format!("{} bytes of type {ty}, not a multiple of {size}", d.len()));
     }
     Ok(d.chunks_exact(size)

@@ -48,6 +48,9 @@ pub fn read(path: &Path) -> Result<Vec<VocObject>, DatasetError> {
                 DatasetError::format(path, line_of(bb), format!("object {name:?}: <{tag}> is {t:?}, expected a number"))
             })?;
         }
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(DatasetError::format(path, line_of(bb), format!("object {name:?}: box {v:?} is not finite")));
+        }
         if v[2] < v[0] || v[3] < v[1] {
             return Err(DatasetError::format(path, line_of(bb), format!("object {name:?}: box {v:?} has max < min")));
         }

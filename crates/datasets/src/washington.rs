@@ -72,11 +72,11 @@ fn instances(points: &[[f32; 3]]) -> Vec<Vec<[f32; 3]>> {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
                         let nb = [c[0] + dx, c[1] + dy, c[2] + dz];
-                        if let Some(s) = seen.get_mut(&nb) {
-                            if !*s {
-                                *s = true;
-                                stack.push(nb);
-                            }
+                        if let Some(s) = seen.get_mut(&nb)
+                            && !*s
+                        {
+                            *s = true;
+                            stack.push(nb);
                         }
                     }
                 }
