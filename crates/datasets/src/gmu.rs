@@ -359,6 +359,10 @@ pub fn authors_project(r_w2c: &[[f64; 3]; 3], t_w2c: &[f64; 3], k: &Intrinsics, 
     (c[2] > 1e-9).then(|| [-c[0] * k.fx / c[2] + k.cx, c[1] * k.fy / c[2] + k.cy])
 }
 
+/// Scale magnitudes of scenes 1-9 seen in third-party code (FORMATS.md), used when there is no
+/// `scales.txt` (the notes say so).
+pub const THIRD_PARTY_SCALES: [f64; 9] = [6.238, 2.6919, 6.9887, 6.1620, 6.1817, 7.7468, 5.8562, 6.1502, 5.9528];
+
 /// The scene number `k` of a `gmu_scene_00k` folder name.
 pub fn scene_number(name: &str) -> Option<u32> {
     name.strip_prefix("gmu_scene_")?.parse().ok()
@@ -491,7 +495,7 @@ fn apply_authors_files(
     };
     let poses = read_poses(&pose_path)?;
     let scale_path = first_file(&[root.join("scales.txt"), info.join("scales.txt")]);
-    let scale = match &scale_path {
+    let mut scale = match &scale_path {
         Some(p) => read_scale(p, k)?,
         None => None,
     };
@@ -502,7 +506,18 @@ fn apply_authors_files(
             p.display(),
             if s < 0.0 { "negative" } else { "positive" }
         )),
-        _ => notes.found.push("no scale for this scene (scales.txt): poses are in SfM units, not metres".into()),
+        _ => match THIRD_PARTY_SCALES.get((k as usize).wrapping_sub(1)) {
+            Some(&s) => {
+                notes.found.push(format!(
+                    "no scale for scene {k} in scales.txt (file {}): used {s}, the magnitude seen in third-party code; poses in metres",
+                    scale_path.as_ref().map_or("absent".to_string(), |p| p.display().to_string())
+                ));
+                scale = Some(s);
+            }
+            None => notes.found.push(format!(
+                "no scale for scene {k} (no scales.txt line, no published value): poses are in SfM units, not metres"
+            )),
+        },
     }
     let index: HashMap<u64, usize> = numbers.iter().enumerate().map(|(i, n)| (*n, i)).collect();
     let (mut posed, mut unmatched, mut other_handed) = (0, 0, 0);

@@ -213,10 +213,11 @@ fn load_scene_uses_pose_box_and_scale_files() {
 #[test]
 fn load_scene_shifted_layout_without_scale_and_voc_preferred() {
     let tmp = tempfile::tempdir().expect("tmp");
-    let scene_dir = scene_folder(tmp.path(), "gmu_scene_002");
+    // Scene 12: no scales.txt and no published scale.
+    let scene_dir = scene_folder(tmp.path(), "gmu_scene_012");
     let info = tmp.path().join("GMU_Kitchens/gmu-kitchens_info");
-    copy("gmu_pose_4fields.mat", &info.join("scene_pose_info/gmu_scene_002_reconstruct_info_frame_sort.mat"));
-    copy("gmu_boxes.mat", &info.join("scene_annotation/bboxes/scene_2_annotated_bboxes.mat"));
+    copy("gmu_pose_4fields.mat", &info.join("scene_pose_info/gmu_scene_012_reconstruct_info_frame_sort.mat"));
+    copy("gmu_boxes.mat", &info.join("scene_annotation/bboxes/scene_12_annotated_bboxes.mat"));
     std::fs::create_dir_all(scene_dir.join("Annotations")).expect("mkdir");
     std::fs::write(
         scene_dir.join("Annotations/rgb_3.xml"),
@@ -244,4 +245,19 @@ fn load_scene_without_mat_files_keeps_frames_unposed() {
     assert!(scene.frames.iter().all(|f| f.world_from_camera.is_none()));
     assert!(scene.ground_truth.is_none());
     assert!(format!("{notes:?}").contains("no pose file"));
+}
+
+#[test]
+fn load_scene_without_scales_txt_uses_the_published_scale() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene_dir = scene_folder(tmp.path(), "gmu_scene_002");
+    let info = tmp.path().join("GMU_Kitchens/gmu-kitchens_info");
+    copy("gmu_pose_unnamed.mat", &info.join("scene_pose_info/scene_2_reconstruct_info_frame_sort.mat"));
+    let (scene, notes) = gmu::load_scene(tmp.path(), &scene_dir, None).expect("load");
+    let all = format!("{notes:?}");
+    assert!(all.contains("used 2.6919") && all.contains("by shape"), "{all}");
+    let e = expected_entries();
+    let want = gmu::pose_from_authors(e[1].r_w2c, e[1].t_w2c, Some(2.6919)).0;
+    let got = pose_of(&scene, "rgb_1").expect("posed");
+    assert!((got.0.to_homogeneous() - want.0.to_homogeneous()).abs().max() < 1e-9);
 }

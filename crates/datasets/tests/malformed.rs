@@ -455,6 +455,21 @@ fn gmu_pose_and_box_files_with_missing_or_wrong_fields() {
     };
     std::fs::write(&b, one_box(&full())).expect("w");
     assert_eq!(gmu::read_boxes(&b).expect("good")[0].len(), 1);
+    // One struct per frame whose fields hold a value per box (category a cell of strings).
+    let mut cats = text("red_bull");
+    cats.extend(text("hunts_sauce"));
+    let per_field = vec![
+        ("category", matrix(1, &[1, 2], "", &cats)),
+        ("top", doubles(&[1, 2], &[1.0, 5.0])),
+        ("left", doubles(&[1, 2], &[2.0, 6.0])),
+        ("bottom", doubles(&[1, 2], &[3.0, 7.0])),
+        ("right", doubles(&[1, 2], &[4.0, 8.0])),
+    ];
+    std::fs::write(&b, one_box(&per_field)).expect("w");
+    let got = gmu::read_boxes(&b).expect("vector fields");
+    assert_eq!(got[0].len(), 2);
+    assert_eq!(got[0][1].category, "hunts_sauce");
+    assert_eq!(got[0][1].bbox, countertop_core::Box2::from_one_based_inclusive(6.0, 5.0, 8.0, 7.0));
     for (what, fields) in [
         ("no bottom", full().into_iter().filter(|(n, _)| *n != "bottom").collect::<Vec<_>>()),
         ("no category, no label", full().into_iter().filter(|(n, _)| *n != "category" && *n != "label").collect()),
