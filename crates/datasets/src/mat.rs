@@ -706,6 +706,15 @@ fn raw_values(ty: u32, d: &[u8]) -> Result<Vec<Raw>, String> {
 /// The stored values converted to the array's class (MATLAB may store a double array as
 /// small integers to save space).
 fn numbers(class: u32, ty: u32, d: &[u8]) -> Result<MatNumbers, String> {
+    // The common cases, stored as their class: no intermediate copy.
+    if class == 6 && ty == MI_DOUBLE && d.len().is_multiple_of(8) {
+        return Ok(MatNumbers::F64(
+            d.chunks_exact(8).map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]])).collect(),
+        ));
+    }
+    if class == 7 && ty == MI_SINGLE && d.len().is_multiple_of(4) {
+        return Ok(MatNumbers::F32(d.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()));
+    }
     let raw = raw_values(ty, d)?;
     macro_rules! ints {
         ($variant:ident, $t:ty) => {
