@@ -299,7 +299,7 @@ fn variable_boundaries(b: &[u8]) -> Vec<usize> {
 #[test]
 fn mat_files_truncated_everywhere() {
     let d = tempfile::tempdir().expect("tmp");
-    for name in ["basic.mat", "basic_z.mat"] {
+    for name in ["basic.mat", "basic_z.mat", "random.mat"] {
         let bytes = std::fs::read(fixture(name)).expect("fixture");
         let full = mat::parse(Path::new(name), &bytes).expect("full").variables.len();
         let bounds = variable_boundaries(&bytes);

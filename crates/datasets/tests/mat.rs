@@ -239,3 +239,76 @@ fn washington_v1_boxes() {
     let e = washington::read_v1_boxes(&fixture("gmu_boxes.mat")).expect_err("no instance").to_string();
     assert!(e.contains("gmu_boxes.mat") && e.contains("instance"), "{e}");
 }
+
+/// One line per array, as the fixture script prints what scipy's `loadmat` read:
+/// `path \t class \t dims [\t payload]`.
+fn flatten(path: &str, v: &MatArray, out: &mut Vec<String>) {
+    let dims: Vec<String> = v.dims().iter().map(|d| d.to_string()).collect();
+    let dims = dims.join("x");
+    match v {
+        MatArray::Struct { fields, elements, .. } => {
+            out.push(format!("{path}\tstruct\t{dims}\t{}", fields.join(",")));
+            for (i, e) in elements.iter().enumerate() {
+                for (f, x) in fields.iter().zip(e) {
+                    flatten(&format!("{path}({}).{f}", i + 1), x, out);
+                }
+            }
+        }
+        MatArray::Cell { items, .. } => {
+            out.push(format!("{path}\tcell\t{dims}"));
+            for (i, x) in items.iter().enumerate() {
+                flatten(&format!("{path}{{{}}}", i + 1), x, out);
+            }
+        }
+        MatArray::Char { chars, .. } => {
+            let s: String = chars.iter().collect();
+            let hex: String = s.as_bytes().iter().map(|b| format!("{b:02x}")).collect();
+            out.push(format!("{path}\tchar\t{dims}\t{hex}"));
+        }
+        MatArray::Numeric { real, .. } => {
+            let vals: Vec<String> = match real {
+                MatNumbers::F64(v) => v.iter().map(|x| format!("{x:e}")).collect(),
+                MatNumbers::F32(v) => v.iter().map(|x| format!("{:e}", f64::from(*x))).collect(),
+                MatNumbers::I8(v) => v.iter().map(|x| x.to_string()).collect(),
+                MatNumbers::U8(v) => v.iter().map(|x| x.to_string()).collect(),
+                MatNumbers::I16(v) => v.iter().map(|x| x.to_string()).collect(),
+                MatNumbers::U16(v) => v.iter().map(|x| x.to_string()).collect(),
+                MatNumbers::I32(v) => v.iter().map(|x| x.to_string()).collect(),
+                MatNumbers::U32(v) => v.iter().map(|x| x.to_string()).collect(),
+                MatNumbers::I64(v) => v.iter().map(|x| x.to_string()).collect(),
+                MatNumbers::U64(v) => v.iter().map(|x| x.to_string()).collect(),
+            };
+            out.push(format!("{path}\t{}\t{dims}\t{}", real.class_name(), vals.join(",")));
+        }
+        MatArray::Unsupported { class, .. } => out.push(format!("{path}\t{class}\t{dims}")),
+    }
+}
+
+#[test]
+fn agrees_with_scipy_loadmat_on_random_nested_values() {
+    let f = mat::read(&fixture("random.mat")).expect("read");
+    let want = std::fs::read_to_string(fixture("random.txt")).expect("expected");
+    let mut got = Vec::new();
+    for (name, v) in &f.variables {
+        flatten(name, v, &mut got);
+    }
+    let want: Vec<&str> = want.lines().collect();
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(&want) {
+        let (g, w): (Vec<&str>, Vec<&str>) = (g.split('\t').collect(), w.split('\t').collect());
+        assert_eq!(g[..3], w[..3], "{g:?} vs {w:?}");
+        let floats = |s: &str| -> Vec<f64> {
+            s.split(',').filter(|x| !x.is_empty()).map(|x| x.parse().expect("float")).collect()
+        };
+        match g[1] {
+            // Bit-exact: Python's repr and Rust's `{:e}` both round-trip.
+            "double" | "single" => assert_eq!(floats(g[3]), floats(w[3]), "{}", g[0]),
+            _ => assert_eq!(g.get(3), w.get(3), "{}", g[0]),
+        }
+    }
+    // The fixture exercises every kind.
+    let kinds: std::collections::BTreeSet<&str> = want.iter().filter_map(|l| l.split('\t').nth(1)).collect();
+    for k in ["struct", "cell", "char", "double", "single", "uint8", "int64"] {
+        assert!(kinds.contains(k), "random.txt has no {k}: {kinds:?}");
+    }
+}
