@@ -27,6 +27,15 @@ fn offsets(len: usize) -> Vec<usize> {
     v
 }
 
+/// Fewer offsets, for MAT-file readers whose parsing is cut at every offset in memory:
+/// around the header's end and 48 spread over the file.
+fn few_offsets(len: usize) -> Vec<usize> {
+    let mut v: Vec<usize> = (0..48).map(|k| k * len / 48).chain(120..140.min(len)).collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
 fn names_file<T: std::fmt::Debug>(r: &Result<T, DatasetError>, file: &str) -> bool {
     matches!(r, Err(e) if e.to_string().contains(file))
 }
@@ -41,10 +50,21 @@ fn truncations<T: std::fmt::Debug>(
     strict: bool,
     read: impl Fn(&Path) -> Result<T, DatasetError>,
 ) -> usize {
+    truncations_at(dir, file, bytes, strict, &offsets(bytes.len()), read)
+}
+
+fn truncations_at<T: std::fmt::Debug>(
+    dir: &Path,
+    file: &str,
+    bytes: &[u8],
+    strict: bool,
+    cuts: &[usize],
+    read: impl Fn(&Path) -> Result<T, DatasetError>,
+) -> usize {
     let path = dir.join(file);
     let stem = Path::new(file).file_name().and_then(|f| f.to_str()).unwrap_or(file).to_string();
     let mut failed = 0;
-    for at in offsets(bytes.len()) {
+    for &at in cuts {
         std::fs::write(&path, &bytes[..at]).expect("write");
         let r = read(&path);
         if r.is_err() {
@@ -315,16 +335,25 @@ fn mat_files_truncated_everywhere() {
         }
     }
     // Files with one variable: every cut fails for the readers that need it.
-    truncations(
-        d.path(),
-        "table_1.mat",
-        &std::fs::read(fixture("table_1.mat")).expect("f"),
-        true,
-        washington::read_v1_boxes,
-    );
-    truncations(d.path(), "gmu_boxes.mat", &std::fs::read(fixture("gmu_boxes.mat")).expect("f"), true, gmu::read_boxes);
+    let bytes = |f: &str| std::fs::read(fixture(f)).expect("fixture");
+    let b = bytes("table_1.mat");
+    truncations_at(d.path(), "table_1.mat", &b, true, &few_offsets(b.len()), washington::read_v1_boxes);
+    let b = bytes("gmu_boxes.mat");
+    truncations_at(d.path(), "gmu_boxes.mat", &b, true, &few_offsets(b.len()), gmu::read_boxes);
     for f in ["gmu_pose_5fields.mat", "gmu_pose_4fields.mat", "gmu_pose_unnamed.mat"] {
-        truncations(d.path(), f, &std::fs::read(fixture(f)).expect("f"), true, gmu::read_poses);
+        let b = bytes(f);
+        truncations_at(d.path(), f, &b, true, &few_offsets(b.len()), gmu::read_poses);
+    }
+    // In memory, at every offset: a single-variable file cut anywhere but at the header's end
+    // fails, naming the file.
+    for f in ["table_1.mat", "gmu_boxes.mat", "gmu_pose_5fields.mat", "gmu_pose_4fields.mat", "gmu_pose_unnamed.mat"] {
+        let b = bytes(f);
+        for at in 0..b.len() {
+            match mat::parse(Path::new(f), &b[..at]) {
+                Ok(m) => assert!(at == 128 && m.variables.is_empty(), "{f} cut at {at}"),
+                Err(e) => assert!(e.to_string().contains(f), "{e}"),
+            }
+        }
     }
 }
 
@@ -333,7 +362,7 @@ fn element(ty: u32, data: &[u8]) -> Vec<u8> {
     let mut e = ty.to_le_bytes().to_vec();
     e.extend_from_slice(&(data.len() as u32).to_le_bytes());
     e.extend_from_slice(data);
-    while e.len() % 8 != 0 {
+    while !e.len().is_multiple_of(8) {
         e.push(0);
     }
     e
