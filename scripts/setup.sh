@@ -4,6 +4,8 @@
 #    used by the tests (`rerun rrd verify`) and to look at recordings (`rerun run.rrd`);
 #  - COLMAP (Debian's `colmap`, CPU): the COLMAP pose source and the tests of our COLMAP
 #    readers against files the real binary writes;
+#  - numpy and pycocotools (PyPI): countertop-detect's tests check AP against pycocotools and
+#    a port of py-faster-rcnn's voc_eval;
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
 set -euo pipefail
 RERUN_VERSION=0.36.3
@@ -40,6 +42,14 @@ if ! have_rerun; then
     done
 fi
 have_rerun || { echo "setup: the rerun CLI $RERUN_VERSION is not on PATH after installing rerun-sdk" >&2; exit 1; }
+if ! python3 -c "import numpy, pycocotools.cocoeval" >/dev/null 2>&1; then
+    echo "setup: installing numpy and pycocotools (reference AP for countertop-detect's tests)"
+    python3 -m pip install --quiet --disable-pip-version-check numpy pycocotools
+fi
+python3 -c "import numpy, pycocotools.cocoeval" >/dev/null 2>&1 || {
+    echo "setup: python3 cannot import numpy and pycocotools after installing them" >&2
+    exit 1
+}
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
 echo "setup: $(rerun --version | head -n 1 | cut -d' ' -f1-2), $(colmap help 2>/dev/null | head -n 1 | cut -d' ' -f1-2), $(cargo --version)"
