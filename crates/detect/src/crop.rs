@@ -9,7 +9,7 @@ use countertop_core::{Box2, Rgb8Image};
 /// returned unchanged; [`crate::DetectParams`] refuses such settings.
 pub fn context_box(bbox: &Box2, context_px: f32, input_size: u32) -> Box2 {
     let s = input_size as f32;
-    if !(context_px > 0.0) || 2.0 * context_px >= s {
+    if context_px.is_nan() || context_px <= 0.0 || 2.0 * context_px >= s {
         return *bbox;
     }
     let scale = s / (s - 2.0 * context_px);
@@ -55,6 +55,7 @@ pub fn crop_with_context(image: &Rgb8Image, bbox: &Box2, context_px: f32, input_
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
 

@@ -60,7 +60,7 @@ impl DetectParams {
     /// Check the ranges; the error names the field.
     pub fn check(&self) -> Result<(), DetectError> {
         let bad = |f: &str, e: &str| Err(DetectError::Input(format!("detect.{f}: expected {e}")));
-        if !(self.context_px >= 0.0) {
+        if self.context_px.is_nan() || self.context_px < 0.0 {
             return bad("context_px", &format!("a number >= 0, found {}", self.context_px));
         }
         if self.input_size == 0 || 2.0 * self.context_px >= self.input_size as f32 {
@@ -146,6 +146,7 @@ pub fn detect_frame(
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
     use countertop_core::{Box2, ClassSet};

@@ -3,7 +3,7 @@
 //! * [`ap`]: average precision as PASCAL VOC (2007 11-point, 2010+ area) and COCO (101-point at
 //!   one IoU) compute it, the paper's background AP and its mAP over objects and background;
 //!   checked against pycocotools and a port of py-faster-rcnn's `voc_eval` in `tests/`.
-//! * [`nms`]: greedy per-class non-maximum suppression (R-CNN uses IoU 0.3).
+//! * [`mod@nms`]: greedy per-class non-maximum suppression (R-CNN uses IoU 0.3).
 //! * [`detect`]: score a frame's 2D proposals with a [`countertop_traits::Classifier`], crops
 //!   with R-CNN's context, per-class NMS.
 //! * [`training`]: the paper's training sets (Turntable, Turntable Background, Scene Folds).

@@ -45,6 +45,7 @@ pub fn nms(detections: &[Detection], iou_threshold: f32) -> Vec<Detection> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
 

@@ -95,6 +95,7 @@ fn parse_pbm(bytes: &[u8]) -> Result<Mask, String> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
 

@@ -664,7 +664,11 @@ pub fn scene_folds(
             ),
         );
     }
-    if params.input_size == 0 || !(params.context_px >= 0.0) || 2.0 * params.context_px >= params.input_size as f32 {
+    if params.input_size == 0
+        || params.context_px.is_nan()
+        || params.context_px < 0.0
+        || 2.0 * params.context_px >= params.input_size as f32
+    {
         return bad(
             "context_px",
             format!("expected 0 <= 2 context_px < input_size, found {} and {}", params.context_px, params.input_size),
@@ -761,6 +765,7 @@ pub fn scene_folds(
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
 

@@ -3,6 +3,8 @@
 //! (`use_07_metric` True and False), via `tests/reference_ap.py`. Needs `python3` with numpy
 //! and pycocotools (`scripts/setup.sh` installs them); without them the test fails.
 
+#![allow(clippy::unwrap_used)] // tests may unwrap
+
 use countertop_core::Box2;
 use countertop_detect::{ApMethod, Detection, GtBox2, class_ap};
 use rand::{Rng, SeedableRng};
