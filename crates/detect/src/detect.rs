@@ -4,6 +4,7 @@
 use crate::ap::BackgroundScore;
 use crate::crop::crop_with_context;
 use crate::nms::nms;
+use crate::training::limit_side;
 use crate::{DetectError, Detection};
 use countertop_core::{Proposal2d, Rgb8Image};
 use countertop_traits::Classifier;
@@ -29,6 +30,10 @@ pub struct DetectParams {
     /// Keep only detections scoring above this (before NMS); `None` keeps all.
     #[serde(default)]
     pub score_threshold: Option<f32>,
+    /// Crops with a longer side are scaled down to it before scoring (pixels, `>= 1`; the
+    /// training builders' `patch_max_side`, so that training and test patches are made alike).
+    #[serde(default = "default_patch_max_side")]
+    pub patch_max_side: u32,
 }
 
 fn default_context_px() -> f32 {
@@ -43,6 +48,9 @@ fn default_batch_size() -> usize {
 fn default_nms_iou() -> f32 {
     0.3
 }
+fn default_patch_max_side() -> u32 {
+    256
+}
 
 impl Default for DetectParams {
     fn default() -> Self {
@@ -52,6 +60,7 @@ impl Default for DetectParams {
             batch_size: default_batch_size(),
             nms_iou: default_nms_iou(),
             score_threshold: None,
+            patch_max_side: default_patch_max_side(),
         }
     }
 }
@@ -65,6 +74,9 @@ impl DetectParams {
         }
         if self.input_size == 0 || 2.0 * self.context_px >= self.input_size as f32 {
             return bad("input_size", &format!("more than 2 * context_px, found {}", self.input_size));
+        }
+        if self.patch_max_side == 0 {
+            return bad("patch_max_side", "at least 1, found 0");
         }
         if self.batch_size == 0 {
             return bad("batch_size", "at least 1, found 0");
@@ -101,13 +113,23 @@ pub fn detect_frame(
     params.check()?;
     let mut candidates = Vec::new();
     let mut background = Vec::new();
-    let crops: Vec<(usize, Rgb8Image)> = proposals
-        .iter()
-        .enumerate()
-        .filter_map(|(k, p)| crop_with_context(image, &p.bbox, params.context_px, params.input_size).map(|c| (k, c)))
-        .collect();
-    for chunk in crops.chunks(params.batch_size) {
-        let patches: Vec<Rgb8Image> = chunk.iter().map(|(_, c)| c.clone()).collect();
+    // Crop one batch at a time: a frame has thousands of proposals.
+    let mut pending = proposals.iter().enumerate();
+    loop {
+        let mut chunk: Vec<usize> = Vec::with_capacity(params.batch_size);
+        let mut patches: Vec<Rgb8Image> = Vec::with_capacity(params.batch_size);
+        for (k, p) in pending.by_ref() {
+            if let Some(c) = crop_with_context(image, &p.bbox, params.context_px, params.input_size) {
+                chunk.push(k);
+                patches.push(limit_side(c, params.patch_max_side));
+                if patches.len() == params.batch_size {
+                    break;
+                }
+            }
+        }
+        if patches.is_empty() {
+            break;
+        }
         let scores = classifier.score(&patches)?;
         if scores.len() != patches.len() {
             return Err(DetectError::Input(format!(
@@ -117,7 +139,7 @@ pub fn detect_frame(
                 patches.len()
             )));
         }
-        for ((k, _), s) in chunk.iter().zip(&scores) {
+        for (&k, s) in chunk.iter().zip(&scores) {
             if s.len() != num_classes + 1 {
                 return Err(DetectError::Input(format!(
                     "classifier {}: returned {} scores for a patch, expected {} ({} classes + background)",
@@ -133,7 +155,7 @@ pub fn detect_frame(
                     classifier.name()
                 )));
             }
-            let bbox = proposals[*k].bbox;
+            let bbox = proposals[k].bbox;
             background.push(BackgroundScore { frame, bbox, score: s[num_classes] });
             for (class, &score) in s[..num_classes].iter().enumerate() {
                 if params.score_threshold.is_none_or(|t| score > t) {
@@ -193,8 +215,14 @@ mod tests {
         let proposals = [p(10.0, 30.0, 1.0), p(14.0, 34.0, 1.0), p(60.0, 80.0, 1.0), p(200.0, 220.0, 1.0)];
         let clf = ColourClassifier { calls: Mutex::new(Vec::new()) };
         // Context 0 so crops are the boxes; threshold 0.5 keeps only the dominant colour.
-        let params =
-            DetectParams { context_px: 0.0, input_size: 227, batch_size: 2, nms_iou: 0.3, score_threshold: Some(0.5) };
+        let params = DetectParams {
+            context_px: 0.0,
+            input_size: 227,
+            batch_size: 2,
+            nms_iou: 0.3,
+            score_threshold: Some(0.5),
+            patch_max_side: 256,
+        };
         let out = detect_frame(7, &img, &proposals, &clf, 2, &params).unwrap();
         let calls = clf.calls.lock().unwrap().clone();
         assert_eq!(calls, vec![vec![(20, 20), (20, 20)], vec![(20, 20)]]);
@@ -217,6 +245,17 @@ mod tests {
         let last = clf.calls.lock().unwrap().last().unwrap().clone();
         // 20 * 227/195 = 23.28 around centre 20: [8.36, 31.64), whole pixels 8..32: 24 wide.
         assert_eq!(last, vec![(24, 24)]);
+        // Crops longer than patch_max_side are scaled down: 24 -> 12.
+        detect_frame(
+            0,
+            &img,
+            &proposals[..1],
+            &clf,
+            2,
+            &DetectParams { context_px: 16.0, patch_max_side: 12, ..params },
+        )
+        .unwrap();
+        assert_eq!(clf.calls.lock().unwrap().last().unwrap().clone(), vec![(12, 12)]);
     }
 
     #[test]

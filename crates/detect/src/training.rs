@@ -342,7 +342,7 @@ fn crop_around(rng: &mut ChaCha8Rng, bbox: &Box2, scale: [f32; 2], width: u32, h
 }
 
 /// Scale down so that the longer side is at most `max_side`.
-fn limit_side(img: Rgb8Image, max_side: u32) -> Rgb8Image {
+pub(crate) fn limit_side(img: Rgb8Image, max_side: u32) -> Rgb8Image {
     let long = img.width.max(img.height);
     if long <= max_side {
         return img;
