@@ -177,7 +177,8 @@ pub fn segment(data: &[u8], width: u32, height: u32, channels: usize, params: &F
         }
         s.sqrt()
     };
-    let mut edges: Vec<(f32, u32, u32)> = Vec::with_capacity(n * if params.connectivity == Connectivity::Four { 2 } else { 4 });
+    let mut edges: Vec<(f32, u32, u32)> =
+        Vec::with_capacity(n * if params.connectivity == Connectivity::Four { 2 } else { 4 });
     for y in 0..h {
         for x in 0..w {
             let p = y * w + x;

@@ -105,7 +105,8 @@ fn push_binned(g: &Plane, out: &mut Vec<Vec<u8>>) {
             .iter()
             .map(|&x| {
                 // A constant map (range 0) has no contrast: OpenCV's 0/0 saturates to 0.
-                let byte = if range > 0.0 { (255.0 * (x - mn) / range).round_ties_even().clamp(0.0, 255.0) } else { 0.0 };
+                let byte =
+                    if range > 0.0 { (255.0 * (x - mn) / range).round_ties_even().clamp(0.0, 255.0) } else { 0.0 };
                 (byte / 25.6) as u8
             })
             .collect();
