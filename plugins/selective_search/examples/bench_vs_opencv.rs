@@ -1,0 +1,271 @@
+//! Selective search, ours against OpenCV's (`cv2.ximgproc.segmentation`, fast mode), on the
+//! same images in the same run: time per image, time ratio, number of proposals, and the
+//! recall of the ground-truth object boxes at IoU 0.5 and 0.7.
+//!
+//! ```text
+//! pip install opencv-contrib-python-headless
+//! cargo run -p countertop-plugin-selective-search --release --example bench_vs_opencv -- \
+//!     [--frames 6] [--seed 1] [--scene 0] [--width 640 --height 360] [--budget 3000] [IMAGES...]
+//! ```
+//!
+//! Without image paths, frames of a generated kitchen (countertop-synth, the `small` preset's
+//! 640x360) are used, with their ground-truth boxes; with paths (PNG/JPEG), recall is not
+//! reported. Both run on one thread (`cv2.setNumThreads(1)`; ours per image is sequential);
+//! OpenCV's time covers `setBaseImage`, `switchToSelectiveSearchFast` (its colour
+//! conversions) and `process`, ours the whole `selective_search` call. `PYTHON` names the
+//! interpreter (default `python3`).
+
+use countertop_core::{Box2, Rgb8Image};
+use countertop_plugin_selective_search::{SelectiveSearchParams, selective_search};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+const SCRIPT: &str = r#"
+import json, sys, time
+try:
+    import cv2
+    seg = cv2.ximgproc.segmentation
+except (ImportError, AttributeError) as e:
+    sys.exit("needs opencv-contrib-python-headless (pip install opencv-contrib-python-headless): %s" % e)
+cv2.setNumThreads(1)
+print(json.dumps({"version": cv2.__version__}), flush=True)
+for path in sys.argv[1:]:
+    img = cv2.imread(path, cv2.IMREAD_COLOR)
+    if img is None:
+        sys.exit("cannot read " + path)
+    ss = seg.createSelectiveSearchSegmentation()
+    t0 = time.perf_counter()
+    ss.setBaseImage(img)
+    ss.switchToSelectiveSearchFast()
+    rects = ss.process()
+    dt = time.perf_counter() - t0
+    print(json.dumps({"path": path, "seconds": dt, "rects": [[int(v) for v in r] for r in rects]}), flush=True)
+"#;
+
+struct Args {
+    frames: usize,
+    seed: u64,
+    scene: usize,
+    width: u32,
+    height: u32,
+    budget: u64,
+    images: Vec<PathBuf>,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut a = Args { frames: 6, seed: 1, scene: 0, width: 640, height: 360, budget: 3000, images: Vec::new() };
+    let mut it = std::env::args().skip(1);
+    while let Some(arg) = it.next() {
+        let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
+        match arg.as_str() {
+            "--frames" => a.frames = value("--frames")?.parse().map_err(|e| format!("--frames: {e}"))?,
+            "--seed" => a.seed = value("--seed")?.parse().map_err(|e| format!("--seed: {e}"))?,
+            "--scene" => a.scene = value("--scene")?.parse().map_err(|e| format!("--scene: {e}"))?,
+            "--width" => a.width = value("--width")?.parse().map_err(|e| format!("--width: {e}"))?,
+            "--height" => a.height = value("--height")?.parse().map_err(|e| format!("--height: {e}"))?,
+            "--budget" => a.budget = value("--budget")?.parse().map_err(|e| format!("--budget: {e}"))?,
+            "-h" | "--help" => {
+                return Err("usage: bench_vs_opencv [--frames N] [--seed S] [--scene K] [--width W --height H] \
+                            [--budget B] [IMAGES...]"
+                    .into());
+            }
+            other if other.starts_with("--") => return Err(format!("unknown option {other}")),
+            path => a.images.push(PathBuf::from(path)),
+        }
+    }
+    Ok(a)
+}
+
+/// Jaccard index of the two sets of exact boxes (1: the same boxes, in any order).
+fn same_boxes(a: &[Box2], b: &[Box2]) -> f64 {
+    let key = |x: &Box2| [x.min_x.to_bits(), x.min_y.to_bits(), x.max_x.to_bits(), x.max_y.to_bits()];
+    let sa: std::collections::HashSet<_> = a.iter().map(key).collect();
+    let sb: std::collections::HashSet<_> = b.iter().map(key).collect();
+    let union = sa.union(&sb).count();
+    if union == 0 { 1.0 } else { sa.intersection(&sb).count() as f64 / union as f64 }
+}
+
+/// Fraction of `gt` boxes with a proposal of IoU at least `t`; `None` without ground truth.
+fn recall(props: &[Box2], gt: &[Box2], t: f32) -> Option<(usize, usize)> {
+    if gt.is_empty() {
+        return None;
+    }
+    Some((gt.iter().filter(|g| props.iter().any(|p| p.iou(g) >= t)).count(), gt.len()))
+}
+
+struct Row {
+    name: String,
+    ours_s: f64,
+    cv_s: f64,
+    ours: Vec<Box2>,
+    cv: Vec<Box2>,
+    gt: Vec<Box2>,
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("bench_vs_opencv: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<(), String> {
+    let args = parse_args()?;
+    // The images and their ground truth.
+    let mut inputs: Vec<(String, Rgb8Image, Vec<Box2>)> = Vec::new();
+    if args.images.is_empty() {
+        let synth = countertop_synth::scene::generate_scene_with(
+            args.scene,
+            args.seed.wrapping_add(args.scene as u64),
+            args.frames,
+            args.width,
+            args.height,
+            true,
+        );
+        let scene = countertop_synth::to_scene(&synth);
+        let gt = scene.ground_truth.as_ref().map(|g| g.boxes_per_frame.clone()).unwrap_or_default();
+        for (f, frame) in scene.frames.iter().enumerate() {
+            let images = frame.load().map_err(|e| format!("frame {}: {e}", frame.name))?;
+            let boxes = gt.get(f).map(|b| b.iter().map(|g| g.bbox).collect()).unwrap_or_default();
+            inputs.push((frame.name.clone(), images.color.clone(), boxes));
+        }
+    } else {
+        for p in &args.images {
+            let img = Rgb8Image::read(p).map_err(|e| format!("{}: {e}", p.display()))?;
+            inputs.push((p.display().to_string(), img, Vec::new()));
+        }
+    }
+    if inputs.is_empty() {
+        return Err("no images".into());
+    }
+    // Everything goes to OpenCV as PNG files (lossless, so both see the same pixels).
+    let dir = std::env::temp_dir().join(format!("countertop_ss_bench_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let mut paths = Vec::new();
+    for (k, (_, img, _)) in inputs.iter().enumerate() {
+        let p = dir.join(format!("{k:04}.png"));
+        img.write(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+        paths.push(p);
+    }
+
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let child = Command::new(&python)
+        .arg("-c")
+        .arg(SCRIPT)
+        .args(&paths)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| format!("cannot run {python}: {e}"))?;
+    let out = child.wait_with_output().map_err(|e| format!("{python}: {e}"))?;
+    let _ = std::fs::remove_dir_all(&dir);
+    if !out.status.success() {
+        return Err(format!("the OpenCV script failed ({})", out.status));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let mut lines = text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).map_err(|e| format!("{e}: {l}")));
+    let version = lines.next().ok_or("no output from the OpenCV script")??;
+    let mut cv: Vec<(f64, Vec<Box2>)> = Vec::new();
+    for line in lines {
+        let v = line?;
+        let secs = v["seconds"].as_f64().ok_or("missing seconds")?;
+        let rects = v["rects"].as_array().ok_or("missing rects")?;
+        let boxes = rects
+            .iter()
+            .filter_map(|r| {
+                let r: Vec<f32> = r.as_array()?.iter().filter_map(|x| x.as_f64().map(|x| x as f32)).collect();
+                // cv::Rect (x, y, w, h) from boundingRect: columns x..x+w-1, so [x, x + w).
+                (r.len() == 4).then(|| Box2::new(r[0], r[1], r[0] + r[2], r[1] + r[3]))
+            })
+            .collect();
+        cv.push((secs, boxes));
+    }
+    if cv.len() != inputs.len() {
+        return Err(format!("OpenCV answered for {} of {} images", cv.len(), inputs.len()));
+    }
+
+    let params = SelectiveSearchParams { budget_per_frame: args.budget, ..Default::default() };
+    let mut rows = Vec::new();
+    for (k, ((name, img, gt), (cv_s, cv_boxes))) in inputs.into_iter().zip(cv).enumerate() {
+        let t0 = Instant::now();
+        let props = selective_search(&img, &params, args.seed.wrapping_add(k as u64));
+        let ours_s = t0.elapsed().as_secs_f64();
+        rows.push(Row { name, ours_s, cv_s, ours: props.iter().map(|p| p.bbox).collect(), cv: cv_boxes, gt });
+    }
+
+    let (w, h) = rows.first().map_or((0, 0), |_| (args.width, args.height));
+    println!(
+        "Selective search, fast mode: ours (countertop-plugin-selective-search, budget {}) vs OpenCV {} \
+         (cv2.ximgproc, all boxes); one thread each{}",
+        args.budget,
+        version["version"].as_str().unwrap_or("?"),
+        if args.images.is_empty() { format!("; synth kitchen {} at {w}x{h}", args.scene) } else { String::new() }
+    );
+    let _ = std::io::stdout().flush();
+    println!(
+        "| image | GT | ours s | OpenCV s | ours/OpenCV | ours # | OpenCV # | ours R@0.5 | OpenCV R@0.5 | ours R@0.7 | OpenCV R@0.7 | same boxes |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let show = |r: Option<(usize, usize)>| r.map_or("-".to_string(), |(a, b)| format!("{:.3}", a as f64 / b as f64));
+    let mut tot = [0f64; 2];
+    let mut counts = [0usize; 2];
+    let mut hits = [[0usize; 2]; 2];
+    let mut gts = 0usize;
+    let mut jaccard = 0f64;
+    for r in &rows {
+        let (o5, c5) = (recall(&r.ours, &r.gt, 0.5), recall(&r.cv, &r.gt, 0.5));
+        let (o7, c7) = (recall(&r.ours, &r.gt, 0.7), recall(&r.cv, &r.gt, 0.7));
+        println!(
+            "| {} | {} | {:.3} | {:.3} | {:.2} | {} | {} | {} | {} | {} | {} | {:.3} |",
+            r.name,
+            r.gt.len(),
+            r.ours_s,
+            r.cv_s,
+            r.ours_s / r.cv_s,
+            r.ours.len(),
+            r.cv.len(),
+            show(o5),
+            show(c5),
+            show(o7),
+            show(c7),
+            same_boxes(&r.ours, &r.cv)
+        );
+        jaccard += same_boxes(&r.ours, &r.cv);
+        tot[0] += r.ours_s;
+        tot[1] += r.cv_s;
+        counts[0] += r.ours.len();
+        counts[1] += r.cv.len();
+        for (i, v) in [o5, o7].iter().enumerate() {
+            hits[0][i] += v.map_or(0, |x| x.0);
+        }
+        for (i, v) in [c5, c7].iter().enumerate() {
+            hits[1][i] += v.map_or(0, |x| x.0);
+        }
+        gts += r.gt.len();
+    }
+    let n = rows.len() as f64;
+    let pooled = |x: usize| if gts == 0 { "-".to_string() } else { format!("{:.3}", x as f64 / gts as f64) };
+    println!(
+        "| **all {} images** | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.0} | {} | {} | {} | {} | {:.3} |",
+        rows.len(),
+        gts,
+        tot[0] / n,
+        tot[1] / n,
+        tot[0] / tot[1],
+        counts[0] as f64 / n,
+        counts[1] as f64 / n,
+        pooled(hits[0][0]),
+        pooled(hits[1][0]),
+        pooled(hits[0][1]),
+        pooled(hits[1][1]),
+        jaccard / n
+    );
+    println!(
+        "(time, # and same boxes are means per image; recall is pooled over all ground-truth boxes; same boxes: \
+         Jaccard index of the two sets of exact boxes)"
+    );
+    Ok(())
+}
