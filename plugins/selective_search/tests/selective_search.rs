@@ -341,3 +341,25 @@ fn generator_gives_one_list_per_frame_deterministically() {
     };
     assert_eq!(boxes(&set), boxes(&again));
 }
+
+#[test]
+fn colour_conversions_match_opencv() {
+    use countertop_plugin_selective_search::color::{rgb_to_hsv, rgb_to_lab};
+    let text = include_str!("fixtures/opencv_colors.txt");
+    let (mut n, mut lab_off) = (0, 0);
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let v: Vec<u8> = line.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        let rgb = [v[0], v[1], v[2]];
+        assert_eq!(rgb_to_hsv(rgb), [v[3], v[4], v[5]], "HSV of {rgb:?}");
+        let lab = rgb_to_lab(rgb);
+        for c in 0..3 {
+            let d = (i32::from(lab[c]) - i32::from(v[6 + c])).abs();
+            assert!(d <= 1, "Lab of {rgb:?}: {lab:?} vs OpenCV {:?}", &v[6..9]);
+            lab_off += usize::from(d > 0);
+        }
+        n += 1;
+    }
+    assert_eq!(n, 11 * 11 * 11);
+    // OpenCV's tables are made in soft-float; ours in f64: off by one in a handful at most.
+    assert!(lab_off <= 3 * n / 1000, "{lab_off} Lab values of {n} colours differ");
+}
