@@ -363,3 +363,65 @@ fn colour_conversions_match_opencv() {
     // OpenCV's tables are made in soft-float; ours in f64: off by one in a handful at most.
     assert!(lab_off <= 3 * n / 1000, "{lab_off} Lab values of {n} colours differ");
 }
+
+/// The OpenCV reference of `fixtures/opencv_selective_search.txt`, per image: segmentations
+/// `(space, k, boxes)` and the selective-search boxes.
+type Reference = Vec<(String, Vec<(String, f32, Vec<[u32; 5]>)>, Vec<[u32; 4]>)>;
+
+fn opencv_reference() -> Reference {
+    let text = include_str!("fixtures/opencv_selective_search.txt");
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    let mut out: Reference = Vec::new();
+    while let Some(head) = lines.next() {
+        let f: Vec<&str> = head.split_whitespace().collect();
+        let nums = |l: &str| l.split_whitespace().map(|x| x.parse::<u32>().unwrap()).collect::<Vec<_>>();
+        if out.last().is_none_or(|(n, _, _)| n != f[1]) {
+            out.push((f[1].to_string(), Vec::new(), Vec::new()));
+        }
+        let entry = out.last_mut().unwrap();
+        if f[0] == "seg" {
+            let n: usize = f[4].parse().unwrap();
+            let boxes = (0..n).map(|_| nums(lines.next().unwrap()).try_into().unwrap()).collect();
+            entry.1.push((f[2].to_string(), f[3].parse().unwrap(), boxes));
+        } else {
+            let n: usize = f[2].parse().unwrap();
+            entry.2 = (0..n).map(|_| nums(lines.next().unwrap()).try_into().unwrap()).collect();
+        }
+    }
+    out
+}
+
+fn fixture_image(name: &str) -> Rgb8Image {
+    Rgb8Image::read(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)).unwrap()
+}
+
+#[test]
+fn segmentations_of_hsv_and_lab_match_opencv_exactly() {
+    use countertop_plugin_selective_search::color::{convert, rgb_to_hsv, rgb_to_lab};
+    let reference = opencv_reference();
+    assert_eq!(reference.len(), 2);
+    for (name, segs, _) in &reference {
+        let img = fixture_image(name);
+        assert_eq!(segs.len(), 6);
+        for (space, k, expected) in segs {
+            let conv = convert(&img.data, if space == "HSV" { rgb_to_hsv } else { rgb_to_lab });
+            let seg = segment(&conv, img.width, img.height, 3, &FhParams { k: *k, ..FH });
+            assert_eq!(&segment_boxes(&seg), expected, "{name} {space} k={k}");
+        }
+    }
+}
+
+#[test]
+fn selective_search_boxes_agree_with_opencv() {
+    for (name, _, expected) in opencv_reference() {
+        let img = fixture_image(&name);
+        let ours = selective_search(&img, &SelectiveSearchParams::default(), 1);
+        let key = |b: &Box2| [b.min_x as u32, b.min_y as u32, b.max_x as u32, b.max_y as u32];
+        let ours: std::collections::HashSet<[u32; 4]> = ours.iter().map(|p| key(&p.bbox)).collect();
+        let theirs: std::collections::HashSet<[u32; 4]> = expected.iter().copied().collect();
+        let jaccard = ours.intersection(&theirs).count() as f64 / ours.union(&theirs).count() as f64;
+        // Measured: 0.990 (287 vs 284 boxes) on the kitchen, 1.000 on the three objects; the
+        // rest is texture (OpenCV's warpAffine rounding) and ties in the merge order.
+        assert!(jaccard >= 0.97, "{name}: ours {} OpenCV {} boxes, Jaccard {jaccard}", ours.len(), theirs.len());
+    }
+}
