@@ -156,8 +156,8 @@ mod tests {
         let p = Plane { w: 5, h: 4, v: (0..20).map(|i| 2.0 * (i % 5) as f32).collect() };
         let gx = scharr(&p, true);
         let gy = scharr(&p, false);
-        assert_eq!(gx.v[1 * 5 + 2], 64.0);
-        assert_eq!(gy.v[1 * 5 + 2], 0.0);
+        assert_eq!(gx.v[5 + 2], 64.0);
+        assert_eq!(gy.v[5 + 2], 0.0);
         // Reflect-101 at the left border: f(-1) = f(1), so d/dx = 0 there.
         assert_eq!(gx.v[5], 0.0);
     }

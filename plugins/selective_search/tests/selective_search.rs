@@ -1,5 +1,6 @@
 //! Behaviour of the segmentation, the grouping and the generator on images whose answer is
-//! known by construction.
+//! known by construction, and agreement with OpenCV's on recorded reference output.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use countertop_core::{
     Box2, ClassSet, DepthImage, Frame, FrameImages, FrameSource, Intrinsics, PointCloud, Rgb8Image, Scene,
