@@ -279,6 +279,11 @@ fn resolved_params_carry_the_modes_default_ks() {
     let (single, _) = build("kind = \"selective_search\"\nmode = \"single\"").unwrap();
     let ks = single.resolved["selective_search"]["ks"].as_array().unwrap().clone();
     assert_eq!(ks, vec![toml::Value::Float(200.0)]);
+    // The paper's fast-mode k values, written as integers.
+    let (paper, _) = build("kind = \"selective_search\"\nks = [50, 100]\nresize_to_height = 240").unwrap();
+    let t = &paper.resolved["selective_search"];
+    assert_eq!(t["ks"].as_array().unwrap(), &vec![toml::Value::Float(50.0), toml::Value::Float(100.0)]);
+    assert_eq!(t["resize_to_height"].as_integer(), Some(240));
 }
 
 struct NoPlanes;
