@@ -46,9 +46,11 @@ fn rotation(cx: f64, cy: f64, angle_deg: f64) -> [f64; 6] {
     [alpha, beta, (1.0 - alpha) * cx - beta * cy, -beta, alpha, beta * cx + (1.0 - alpha) * cy]
 }
 
-/// `cv::warpAffine(src, dst, m, (out_w, out_h))` with bilinear interpolation (sub-pixel
-/// positions quantised to 1/32 as OpenCV's `INTER_BITS`) and a constant 0 border; `round`
-/// rounds the output as an 8-bit destination does.
+/// `cv::warpAffine(src, dst, m, (out_w, out_h))` with bilinear interpolation and a constant
+/// 0 border; `round` rounds the output as an 8-bit destination does. Source positions are
+/// not quantised: OpenCV 5's `warpAffine` interpolates at the exact position (checked against
+/// `cv2.warpAffine` 5.1: identical 8-bit output, float output within 2e-4), where 4.x used
+/// 1/32-pixel fixed point.
 fn warp_affine(src: &Plane, m: &[f64; 6], out_w: usize, out_h: usize, round: bool) -> Plane {
     // Invert the forward map (OpenCV maps each destination pixel back into the source).
     let det = m[0] * m[4] - m[1] * m[3];
@@ -58,21 +60,22 @@ fn warp_affine(src: &Plane, m: &[f64; 6], out_w: usize, out_h: usize, round: boo
     let b1 = -a11 * m[2] - a12 * m[5];
     let b2 = -a21 * m[2] - a22 * m[5];
     let (w, h) = (src.w as i64, src.h as i64);
-    let tap = |x: i64, y: i64| if x >= 0 && y >= 0 && x < w && y < h { src.v[(y * w + x) as usize] } else { 0.0 };
+    let tap = |x: i64, y: i64| {
+        if x >= 0 && y >= 0 && x < w && y < h { f64::from(src.v[(y * w + x) as usize]) } else { 0.0 }
+    };
     let mut v = vec![0f32; out_w * out_h];
     for y in 0..out_h {
         for x in 0..out_w {
             let sx = a11 * x as f64 + a12 * y as f64 + b1;
             let sy = a21 * x as f64 + a22 * y as f64 + b2;
-            let qx = (sx * 32.0).round() as i64;
-            let qy = (sy * 32.0).round() as i64;
-            let (ix, iy) = (qx.div_euclid(32), qy.div_euclid(32));
-            let (fx, fy) = (qx.rem_euclid(32) as f32 / 32.0, qy.rem_euclid(32) as f32 / 32.0);
+            let (fx0, fy0) = (sx.floor(), sy.floor());
+            let (ix, iy) = (fx0 as i64, fy0 as i64);
+            let (fx, fy) = (sx - fx0, sy - fy0);
             let val = tap(ix, iy) * (1.0 - fx) * (1.0 - fy)
                 + tap(ix + 1, iy) * fx * (1.0 - fy)
                 + tap(ix, iy + 1) * (1.0 - fx) * fy
                 + tap(ix + 1, iy + 1) * fx * fy;
-            v[y * out_w + x] = if round { val.round().clamp(0.0, 255.0) } else { val };
+            v[y * out_w + x] = if round { val.round_ties_even().clamp(0.0, 255.0) as f32 } else { val as f32 };
         }
     }
     Plane { w: out_w, h: out_h, v }

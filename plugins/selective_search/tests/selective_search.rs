@@ -426,8 +426,9 @@ fn selective_search_boxes_agree_with_opencv() {
         let ours: std::collections::HashSet<[u32; 4]> = ours.iter().map(|p| key(&p.bbox)).collect();
         let theirs: std::collections::HashSet<[u32; 4]> = expected.iter().copied().collect();
         let jaccard = ours.intersection(&theirs).count() as f64 / ours.union(&theirs).count() as f64;
-        // Measured: 0.990 (287 vs 284 boxes) on the kitchen, 1.000 on the three objects; the
-        // rest is texture (OpenCV's warpAffine rounding) and ties in the merge order.
-        assert!(jaccard >= 0.97, "{name}: ours {} OpenCV {} boxes, Jaccard {jaccard}", ours.len(), theirs.len());
+        // The same set of boxes as OpenCV's (order differs: the ranking's random numbers are
+        // ours). On larger frames, rare ties in the merge order can still differ (the bench
+        // measures a box-set Jaccard of 0.97 to 1 per 640x360 kitchen frame).
+        assert!(jaccard == 1.0, "{name}: ours {} OpenCV {} boxes, Jaccard {jaccard}", ours.len(), theirs.len());
     }
 }
