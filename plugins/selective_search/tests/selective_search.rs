@@ -427,8 +427,8 @@ fn selective_search_boxes_agree_with_opencv() {
         let theirs: std::collections::HashSet<[u32; 4]> = expected.iter().copied().collect();
         let jaccard = ours.intersection(&theirs).count() as f64 / ours.union(&theirs).count() as f64;
         // The same set of boxes as OpenCV's (order differs: the ranking's random numbers are
-        // ours). On larger frames, rare ties in the merge order can still differ (the bench
-        // measures a box-set Jaccard of 0.97 to 1 per 640x360 kitchen frame).
+        // ours). On larger frames a rare near-tie in the merge order can still differ (the
+        // bench measures a box-set Jaccard of 0.97 to 1 per 640x360 kitchen frame, most 1).
         assert!(jaccard == 1.0, "{name}: ours {} OpenCV {} boxes, Jaccard {jaccard}", ours.len(), theirs.len());
     }
 }
