@@ -5,7 +5,8 @@
 //! ```text
 //! pip install opencv-contrib-python-headless
 //! cargo run -p countertop-plugin-selective-search --release --example bench_vs_opencv -- \
-//!     [--frames 6] [--seed 1] [--scene 0] [--width 640 --height 360] [--budget 3000] [IMAGES...]
+//!     [--frames 6] [--seed 1] [--scene 0] [--width 640 --height 360] [--budget 3000] \
+//!     [--resize-to-height H] [IMAGES...]
 //! ```
 //!
 //! Without image paths, frames of a generated kitchen (countertop-synth, the `small` preset's
@@ -51,11 +52,21 @@ struct Args {
     width: u32,
     height: u32,
     budget: u64,
+    resize_to_height: Option<u64>,
     images: Vec<PathBuf>,
 }
 
 fn parse_args() -> Result<Args, String> {
-    let mut a = Args { frames: 6, seed: 1, scene: 0, width: 640, height: 360, budget: 3000, images: Vec::new() };
+    let mut a = Args {
+        frames: 6,
+        seed: 1,
+        scene: 0,
+        width: 640,
+        height: 360,
+        budget: 3000,
+        resize_to_height: None,
+        images: Vec::new(),
+    };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         let mut value = |name: &str| it.next().ok_or_else(|| format!("{name} needs a value"));
@@ -66,9 +77,13 @@ fn parse_args() -> Result<Args, String> {
             "--width" => a.width = value("--width")?.parse().map_err(|e| format!("--width: {e}"))?,
             "--height" => a.height = value("--height")?.parse().map_err(|e| format!("--height: {e}"))?,
             "--budget" => a.budget = value("--budget")?.parse().map_err(|e| format!("--budget: {e}"))?,
+            "--resize-to-height" => {
+                a.resize_to_height =
+                    Some(value("--resize-to-height")?.parse().map_err(|e| format!("--resize-to-height: {e}"))?)
+            }
             "-h" | "--help" => {
                 return Err("usage: bench_vs_opencv [--frames N] [--seed S] [--scene K] [--width W --height H] \
-                            [--budget B] [IMAGES...]"
+                            [--budget B] [--resize-to-height H] [IMAGES...]"
                     .into());
             }
             other if other.starts_with("--") => return Err(format!("unknown option {other}")),
@@ -187,7 +202,11 @@ fn run() -> Result<(), String> {
         return Err(format!("OpenCV answered for {} of {} images", cv.len(), inputs.len()));
     }
 
-    let params = SelectiveSearchParams { budget_per_frame: args.budget, ..Default::default() };
+    let params = SelectiveSearchParams {
+        budget_per_frame: args.budget,
+        resize_to_height: args.resize_to_height,
+        ..Default::default()
+    };
     let mut rows = Vec::new();
     for (k, ((name, img, gt), (cv_s, cv_boxes))) in inputs.into_iter().zip(cv).enumerate() {
         let t0 = Instant::now();
@@ -198,9 +217,10 @@ fn run() -> Result<(), String> {
 
     let (w, h) = rows.first().map_or((0, 0), |_| (args.width, args.height));
     println!(
-        "Selective search, fast mode: ours (countertop-plugin-selective-search, budget {}) vs OpenCV {} \
-         (cv2.ximgproc, all boxes); one thread each{}",
+        "Selective search, fast mode: ours (countertop-plugin-selective-search, budget {}{}) vs OpenCV {} \
+         (cv2.ximgproc, all boxes, full resolution); one thread each{}",
         args.budget,
+        args.resize_to_height.map_or(String::new(), |h| format!(", resized to height {h}")),
         version["version"].as_str().unwrap_or("?"),
         if args.images.is_empty() { format!("; synth kitchen {} at {w}x{h}", args.scene) } else { String::new() }
     );
