@@ -43,5 +43,6 @@ pub fn builtin_registry() -> Registry {
     countertop_plugin_meanshift::register(&mut r);
     countertop_plugin_hough::register(&mut r);
     countertop_plugin_proposals3d::register(&mut r);
+    countertop_plugin_selective_search::register(&mut r);
     r
 }
