@@ -136,6 +136,14 @@ pub mod paths {
     pub fn proposals2d(scene: &str, method: &str) -> String {
         format!("{}/proposals/{}", camera(scene), part(method))
     }
+    /// Detections of one baseline over the image (correct in green, false in red).
+    pub fn detections(scene: &str, baseline: &str) -> String {
+        format!("{}/detections/{}", camera(scene), part(baseline))
+    }
+    /// Training patches of one baseline and class (over the `step` timeline).
+    pub fn training_patch(baseline: &str, class: &str) -> String {
+        format!("training/{}/{}", part(baseline), part(class))
+    }
     /// One series of a plot.
     pub fn plot(plot: &str, series: &str) -> String {
         format!("plots/{}/{}", part(plot), part(series))
@@ -293,6 +301,11 @@ impl Recorder {
     /// Set the current frame index (timeline `frame`) for what follows on this thread.
     pub fn set_frame(&self, index: usize) {
         self.rec.set_time_sequence(timeline::FRAME, index as i64);
+    }
+
+    /// Set the `step` timeline (training iterations, patch numbers) for what follows.
+    pub fn set_step(&self, step: i64) {
+        self.rec.set_time_sequence(timeline::STEP, step);
     }
 
     /// Clear the timelines: what follows is logged at no particular time.

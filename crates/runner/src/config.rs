@@ -31,6 +31,9 @@ pub struct ExperimentFile {
     /// `[recording]`: what goes into `run.rrd`.
     #[serde(default)]
     pub recording: RecordingSection,
+    /// `[detection]`: classifiers and average precision (optional).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detection: Option<crate::detection::DetectionSection>,
 }
 
 fn default_poses() -> toml::Value {
@@ -247,16 +250,45 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), LoadErro
         Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
         Err(_) => toml::Value::String(raw.trim().to_string()),
     };
-    let mut t = table;
-    for (i, p) in parts.iter().enumerate() {
-        if i + 1 == parts.len() {
-            t.insert((*p).to_string(), value);
-            return Ok(());
-        }
-        let entry = t.entry((*p).to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        t = entry.as_table_mut().ok_or_else(|| err(&format!("`{}` is not a table", parts[..=i].join("."))))?;
+    set_path(table, &parts, 0, &value).map_err(|m| err(&m))
+}
+
+/// Set `parts[i..]` below `table` to `value`. A numeric part indexes an array of tables
+/// (`detection.baseline.0.folds`), `*` stands for every element.
+fn set_path(table: &mut toml::Table, parts: &[&str], i: usize, value: &toml::Value) -> Result<(), String> {
+    let p = parts[i];
+    if i + 1 == parts.len() {
+        table.insert(p.to_string(), value.clone());
+        return Ok(());
     }
-    Ok(())
+    let entry = table.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let shown = |k: usize| parts[..=k].join(".");
+    match entry {
+        toml::Value::Table(t) => set_path(t, parts, i + 1, value),
+        toml::Value::Array(items) => {
+            let next = parts[i + 1];
+            if i + 2 == parts.len() {
+                return Err(format!("`{}` is an array: name a field of its elements", shown(i + 1)));
+            }
+            let picked: Vec<usize> = if next == "*" {
+                (0..items.len()).collect()
+            } else {
+                let k: usize = next.parse().map_err(|_| {
+                    format!("`{}` is an array: expected an index (0, 1, ...) or `*` after it, found `{next}`", shown(i))
+                })?;
+                if k >= items.len() {
+                    return Err(format!("`{}` has {} elements, index {k} is out of range", shown(i), items.len()));
+                }
+                vec![k]
+            };
+            for k in picked {
+                let t = items[k].as_table_mut().ok_or_else(|| format!("`{}` is not a table", shown(i + 1)))?;
+                set_path(t, parts, i + 2, value)?;
+            }
+            Ok(())
+        }
+        _ => Err(format!("`{}` is not a table", shown(i))),
+    }
 }
 
 /// Read an experiment file, apply overrides, and check every typed section (plugins are
@@ -322,5 +354,23 @@ mod tests {
         assert_eq!(t["experiment"]["seed"].as_integer(), Some(4));
         assert!(apply_override(&mut t, "noequals").is_err());
         assert!(apply_override(&mut t, "experiment.seed.x=1").is_err());
+    }
+
+    #[test]
+    fn overrides_reach_into_arrays_of_tables() {
+        let mut t: toml::Table =
+            toml::from_str("[[detection.baseline]]\nname = \"a\"\n[[detection.baseline]]\nname = \"b\"\n").unwrap();
+        apply_override(&mut t, "detection.baseline.1.folds=2").unwrap();
+        assert_eq!(t["detection"]["baseline"][1]["folds"].as_integer(), Some(2));
+        assert!(t["detection"]["baseline"][0].get("folds").is_none());
+        apply_override(&mut t, "detection.baseline.*.classifier.iterations=5").unwrap();
+        for k in 0..2 {
+            assert_eq!(t["detection"]["baseline"][k]["classifier"]["iterations"].as_integer(), Some(5));
+        }
+        let e = apply_override(&mut t, "detection.baseline.2.folds=2").unwrap_err().to_string();
+        assert!(e.contains("has 2 elements"), "{e}");
+        let e = apply_override(&mut t, "detection.baseline.x.folds=2").unwrap_err().to_string();
+        assert!(e.contains("expected an index"), "{e}");
+        assert!(apply_override(&mut t, "detection.baseline.0=2").is_err());
     }
 }

@@ -70,6 +70,8 @@ struct Results {
     dataset: serde_json::Value,
     scenes: Vec<SceneSummary>,
     proposals: BTreeMap<String, RecallReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    detection: Option<BTreeMap<String, crate::detection::BaselineResult>>,
     timings_secs: BTreeMap<String, f64>,
 }
 
@@ -82,7 +84,7 @@ fn stage_seed(seed: u64, stage: &str, scene: usize) -> u64 {
     h ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (scene as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
 }
 
-fn bar(len: u64, msg: String, quiet: bool) -> ProgressBar {
+pub(crate) fn bar(len: u64, msg: String, quiet: bool) -> ProgressBar {
     if quiet {
         return ProgressBar::hidden();
     }
@@ -201,6 +203,23 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<Lo
     }
 }
 
+/// A few training patches per class into the recording, under `training/<baseline>/<class>`.
+fn log_training_patches(rec: &Recorder, baseline: &str, set: &countertop_detect::TrainingSet) -> Result<()> {
+    let mut shown: BTreeMap<usize, usize> = BTreeMap::new();
+    for p in &set.patches {
+        let n = shown.entry(p.label).or_insert(0);
+        if *n >= 4 {
+            continue;
+        }
+        let class = set.counts.per_class.get(p.label).map_or_else(|| p.label.to_string(), |c| c.name.clone());
+        rec.set_step(*n as i64);
+        rec.rgb(&paths::training_patch(baseline, &class), &p.image)?;
+        *n += 1;
+    }
+    rec.reset_time();
+    Ok(())
+}
+
 /// One proposal method of the experiment.
 struct Method {
     /// Its name in results (`name`, or the kind).
@@ -274,6 +293,28 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     let planes = registry.plane_detectors.build("planes", &file.planes).map_err(cfg_err)?;
     let clusterer = registry.clusterers.build("clusterer", &file.clusterer).map_err(cfg_err)?;
     let methods = build_methods(registry, &file.proposals).map_err(cfg_err)?;
+    // The detection stage scores one method's proposals.
+    let detection_method = match &file.detection {
+        None => None,
+        Some(d) => {
+            d.validate(registry).map_err(cfg_err)?;
+            let pick = match &d.proposals {
+                Some(name) => methods.iter().position(|m| &m.name == name).ok_or_else(|| {
+                    cfg_err(countertop_traits::ConfigError::Invalid {
+                        field: "detection.proposals".into(),
+                        value: format!("\"{name}\""),
+                        expected: format!(
+                            "the name of a proposal method of this experiment ({})",
+                            methods.iter().map(|m| m.name.as_str()).collect::<Vec<_>>().join(", ")
+                        ),
+                    })
+                })?,
+                None => methods.iter().position(|m| m.name.starts_with("multi_view")).unwrap_or(0),
+            };
+            Some(pick)
+        }
+    };
+    let mut detection_proposals: Vec<Vec<Vec<countertop_core::Proposal2d>>> = Vec::new();
 
     let mut resolved = toml::Table::try_from(&file).context("serialising the resolved configuration")?;
     resolved.insert("poses".into(), toml::Value::Table(poses.resolved.clone()));
@@ -539,6 +580,9 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 )?;
             }
         }
+        if let Some(k) = detection_method {
+            detection_proposals.push(std::mem::take(&mut sets[k].per_frame));
+        }
         rec.reset_time();
         for w in &warnings {
             rec.warning(&format!("{}: {w}", scene.name))?;
@@ -562,7 +606,41 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         timings.insert(format!("proposals_{m}"), t);
     }
 
-    // 4. Results.
+    // 4. Detection.
+    let detection = match (&file.detection, detection_method) {
+        (Some(section), Some(_)) => {
+            let t = Instant::now();
+            let builtin = match &file.dataset {
+                DatasetSection::Builtin { preset, .. } => Some((*preset, file.experiment.seed)),
+                _ => None,
+            };
+            let scratch = dir.file("scratch");
+            let input = crate::detection::DetectionInput {
+                scenes: &scenes,
+                proposals: &detection_proposals,
+                min_visible_fraction: file.evaluation.min_visible_fraction,
+                builtin,
+                scratch: scratch.clone(),
+                quiet: opts.quiet,
+            };
+            let result = crate::detection::run_detection(
+                registry,
+                section,
+                &input,
+                stage_seed(file.experiment.seed, "detection", 0),
+                |name, set| {
+                    let _ = log_training_patches(&rec, name, set);
+                },
+            );
+            crate::detection::clean_scratch(&scratch);
+            let _ = std::fs::remove_dir(&scratch);
+            timings.insert("detection".into(), t.elapsed().as_secs_f64());
+            Some(result?)
+        }
+        _ => None,
+    };
+
+    // 5. Results.
     let mut proposals = BTreeMap::new();
     for (m, acc) in methods.iter().zip(&accs) {
         let report = acc.report();
@@ -587,6 +665,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         dataset: serde_json::to_value(&file.dataset)?,
         scenes: summaries,
         proposals,
+        detection,
         timings_secs: timings,
     };
     let json = serde_json::to_value(&results)?;
@@ -664,6 +743,36 @@ fn results_markdown(r: &Results) -> String {
     }
     s +=
         "| single_view on WRGB-D Scenes (paper) | 89.3 | 17 |\n| single_view on the kitchens (paper) | 62.4 | 2989 |\n";
+    if let Some(det) = &r.detection {
+        s += "\n## Average precision, % (the paper's Table 4)\n\n| baseline |";
+        for n in paper::SHORT_NAMES {
+            s += &format!(" {n} |");
+        }
+        s += " background | mAP | classifier | frames scored |\n|---|";
+        s += &"---|".repeat(15);
+        s += "\n";
+        for (name, b) in det {
+            s += &format!("| {name} (ours) |");
+            for class in BIGBIRD_OBJECTS {
+                s += &format!(" {} |", pct(b.ap.get(class).copied()));
+            }
+            s += &format!(
+                " {} | {} | {} | {} |\n",
+                pct(b.ap.get("background").copied()),
+                pct(b.map),
+                b.classifier,
+                b.test_frames
+            );
+            if let Some(row) = paper::table4_row(name) {
+                s += &format!("| {name} (paper) |");
+                for v in row {
+                    s += &format!(" {v:.1} |");
+                }
+                s += " | |\n";
+            }
+        }
+        s += "\nmAP is the mean over the objects and the background class, as the paper computes it.\n";
+    }
     s += "\n## Timings (s)\n\n";
     for (k, v) in &r.timings_secs {
         s += &format!("- {k}: {v:.2}\n");

@@ -18,6 +18,7 @@
 //! run never looks finished.
 
 pub mod config;
+pub mod detection;
 pub mod experiment;
 pub mod paper;
 pub mod plot;

@@ -17,3 +17,17 @@ pub use countertop_core::BIGBIRD_SHORT_NAMES as SHORT_NAMES;
 pub fn table2_row(method: &str) -> Option<&'static [f64; 13]> {
     TABLE2.iter().find(|(m, _)| *m == method).map(|(_, r)| r)
 }
+
+/// Table 4: average precision (%) per object in [`countertop_core::BIGBIRD_OBJECTS`] order,
+/// then the background class and the mAP over those 12 values.
+pub const TABLE4: [(&str, [f64; 13]); 4] = [
+    ("turntable", [1.0, 25.7, 8.6, 2.8, 17.2, 21.2, 24.0, 7.6, 40.1, 1.2, 2.6, 89.5, 20.1]),
+    ("turntable_background", [0.1, 33.0, 15.9, 17.9, 18.0, 19.9, 26.0, 10.8, 32.5, 3.2, 3.3, 89.5, 22.5]),
+    ("hmp_scene_folds", [0.0, 26.8, 22.8, 13.2, 2.7, 33.7, 17.2, 4.1, 14.3, 11.5, 8.0, 86.5, 20.1]),
+    ("cnn_scene_folds", [3.5, 48.8, 50.0, 27.6, 27.9, 52.4, 48.1, 18.8, 53.6, 46.9, 32.7, 90.6, 41.7]),
+];
+
+/// The paper's Table 4 row for a baseline, if it has one.
+pub fn table4_row(baseline: &str) -> Option<&'static [f64; 13]> {
+    TABLE4.iter().find(|(m, _)| *m == baseline).map(|(_, r)| r)
+}

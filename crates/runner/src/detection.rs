@@ -1,0 +1,426 @@
+//! The detection stage (the paper's section 5): classifiers trained under one of the four
+//! regimes score the 2D proposals of the test frames; per-class NMS; average precision.
+//!
+//! ```toml
+//! [detection]
+//! proposals = "multi_view"          # which [[proposals]] method's boxes are scored
+//! ap_method = "voc11"               # voc11 | area | coco101
+//! test_frame_step = 5               # score every 5th frame of a test scene
+//! max_proposals_per_frame = 300     # the best-ranked proposals of a frame
+//!
+//! [[detection.baseline]]
+//! name = "cnn_scene_folds"
+//! training = "scene_folds"          # turntable | turntable_background | scene_folds
+//! folds = "paper"                   # the authors' three folds, or a number of folds
+//! [detection.baseline.classifier]
+//! kind = "alexnet"
+//! ```
+//!
+//! Turntable data: `bigbird_path` and `backgrounds_path`, or for the built-in dataset the
+//! turntables and background kitchens of the same preset, generated into the run directory
+//! and removed once the classifiers are trained.
+
+use anyhow::{Context as _, Result, bail};
+use countertop_core::{ClassSet, ObjectClass, Proposal2d, Scene};
+use countertop_detect::training::{SceneFoldParams, TurntableBackgroundParams, TurntableParams};
+use countertop_detect::{ApMethod, ApReport, BackgroundScore, DetectParams, Detection, GtBox2};
+use countertop_traits::{Classifier, Context, Registry};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// `[detection]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectionSection {
+    /// Name of the proposal method whose boxes are scored (default: the first `multi_view`,
+    /// else the first method).
+    #[serde(default)]
+    pub proposals: Option<String>,
+    /// How AP is computed: `voc11` (VOC2007 11-point), `area` (VOC2010+), `coco101`.
+    #[serde(default = "d_ap")]
+    pub ap_method: ApMethod,
+    /// Per-class non-maximum suppression at this IoU (the paper: 0.3).
+    #[serde(default = "d_nms")]
+    pub nms_iou: f64,
+    /// Context around a proposal, in pixels of a 227-pixel input (R-CNN: 16).
+    #[serde(default = "d_context")]
+    pub context_px: f64,
+    /// Score every this many frames of a test scene (>= 1).
+    #[serde(default = "d_one")]
+    pub test_frame_step: u64,
+    /// Score at most this many proposals of a frame, best-ranked first (>= 1).
+    #[serde(default = "d_max_props")]
+    pub max_proposals_per_frame: u64,
+    /// BigBird-layout folder with one folder per object (Turntable regimes).
+    #[serde(default)]
+    pub bigbird_path: Option<PathBuf>,
+    /// Folder of background images without the objects (Turntable regimes).
+    #[serde(default)]
+    pub backgrounds_path: Option<PathBuf>,
+    /// Built-in dataset: the preset of the generated turntables and backgrounds (default: the
+    /// dataset's own; `tiny` makes a quick check quicker).
+    #[serde(default)]
+    pub turntable_preset: Option<countertop_synth::Preset>,
+    /// `[[detection.baseline]]`: one per classifier and training regime.
+    pub baseline: Vec<BaselineSection>,
+}
+
+fn d_ap() -> ApMethod {
+    ApMethod::Voc11
+}
+fn d_nms() -> f64 {
+    0.3
+}
+fn d_context() -> f64 {
+    16.0
+}
+fn d_one() -> u64 {
+    1
+}
+fn d_max_props() -> u64 {
+    300
+}
+
+/// The training regimes of the paper's Table 4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Training {
+    /// Turntable images of each object plus background patches.
+    Turntable,
+    /// Turntable objects pasted on background patches, plus the Turntable set.
+    TurntableBackground,
+    /// Proposals of the training scenes, labelled as R-CNN does.
+    SceneFolds,
+}
+
+/// `folds`: `"paper"` (the authors' three folds over the nine kitchens) or a number of folds
+/// (scene `i` of the run is tested in fold `i mod n`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Folds {
+    /// A number of folds.
+    Count(u64),
+    /// `"paper"`.
+    Named(String),
+}
+
+impl Default for Folds {
+    fn default() -> Self {
+        Folds::Named("paper".into())
+    }
+}
+
+/// `[[detection.baseline]]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BaselineSection {
+    /// Name in results (`turntable`, `turntable_background`, `hmp_scene_folds`,
+    /// `cnn_scene_folds` for the paper's rows).
+    pub name: String,
+    /// The training regime.
+    pub training: Training,
+    /// Scene Folds only: which folds.
+    #[serde(default)]
+    pub folds: Folds,
+    /// Turntable settings (views, crops, background patches).
+    #[serde(default)]
+    pub turntable: TurntableParams,
+    /// Turntable Background settings.
+    #[serde(default)]
+    pub turntable_background: TurntableBackgroundParams,
+    /// Scene Folds settings (frame step, IoU thresholds, context).
+    #[serde(default)]
+    pub scene_folds: SceneFoldParams,
+    /// The classifier: `kind` plus its parameters.
+    pub classifier: toml::Value,
+}
+
+impl DetectionSection {
+    /// Check the values and that every classifier table builds.
+    pub fn validate(&self, registry: &Registry) -> Result<(), countertop_traits::ConfigError> {
+        use countertop_traits::check;
+        check::in_range("detection.nms_iou", self.nms_iou, 0.0, 1.0)?;
+        check::in_range("detection.context_px", self.context_px, 0.0, 100.0)?;
+        check::at_least("detection.test_frame_step", self.test_frame_step, 1)?;
+        check::at_least("detection.max_proposals_per_frame", self.max_proposals_per_frame, 1)?;
+        check::non_empty("detection.baseline", &self.baseline)?;
+        for (i, b) in self.baseline.iter().enumerate() {
+            if let Folds::Named(n) = &b.folds
+                && n != "paper"
+            {
+                return Err(countertop_traits::ConfigError::Invalid {
+                    field: format!("detection.baseline[{i}].folds"),
+                    value: format!("\"{n}\""),
+                    expected: "\"paper\" or a number of folds (>= 2)".into(),
+                });
+            }
+            if let Folds::Count(n) = b.folds {
+                check::at_least(&format!("detection.baseline[{i}].folds"), n, 2)?;
+            }
+            registry.classifiers.build(&format!("detection.baseline[{i}].classifier"), &b.classifier)?;
+        }
+        Ok(())
+    }
+}
+
+/// One baseline's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct BaselineResult {
+    /// AP per object class (by name) and `background`, fractions in `[0, 1]`.
+    pub ap: BTreeMap<String, f64>,
+    /// The paper's mAP: the mean over the objects and the background.
+    pub map: Option<f64>,
+    /// The mean over the objects only.
+    pub map_objects: Option<f64>,
+    /// The classifier kind.
+    pub classifier: String,
+    /// The training regime.
+    pub training: Training,
+    /// Patches per class of each training set (one per fold for Scene Folds).
+    pub training_counts: Vec<countertop_detect::training::TrainingCounts>,
+    /// Frames scored.
+    pub test_frames: usize,
+    /// Seconds training (all folds).
+    pub train_seconds: f64,
+    /// Seconds scoring test frames.
+    pub test_seconds: f64,
+    /// The full AP report (counts per class).
+    pub report: ApReport,
+}
+
+/// The objects evaluated, as the classifiers' classes (`0..n`; `n` is background).
+pub fn evaluated_classes(scene: &Scene) -> ClassSet {
+    let mut set = ClassSet::default();
+    for id in scene.classes.evaluated() {
+        if let Some(c) = scene.classes.get(id) {
+            set.add(ObjectClass { ..c.clone() });
+        }
+    }
+    set
+}
+
+/// Everything the stage needs from the run.
+pub struct DetectionInput<'a> {
+    /// The scenes with poses and ground truth.
+    pub scenes: &'a [Scene],
+    /// Per scene, per frame, the chosen method's 2D proposals.
+    pub proposals: &'a [Vec<Vec<Proposal2d>>],
+    /// Minimum visible fraction of a ground-truth box to be counted.
+    pub min_visible_fraction: f64,
+    /// The built-in preset, when the dataset is built in (turntables are generated from it).
+    pub builtin: Option<(countertop_synth::Preset, u64)>,
+    /// Scratch space in the run directory.
+    pub scratch: PathBuf,
+    /// Hide progress bars.
+    pub quiet: bool,
+}
+
+/// Which scenes (indices into the run's scenes) each fold trains and tests on.
+fn folds(scenes: &[Scene], spec: &Folds) -> Result<Vec<(Vec<usize>, Vec<usize>)>> {
+    match spec {
+        Folds::Count(n) => {
+            let n = *n as usize;
+            if scenes.len() < n {
+                bail!("detection: {n} folds need at least {n} scenes, the run has {}", scenes.len());
+            }
+            Ok((0..n)
+                .map(|f| {
+                    let test: Vec<usize> = (0..scenes.len()).filter(|i| i % n == f).collect();
+                    let train: Vec<usize> = (0..scenes.len()).filter(|i| i % n != f).collect();
+                    (train, test)
+                })
+                .collect())
+        }
+        Folds::Named(_) => {
+            let number = |s: &Scene| countertop_datasets::gmu::scene_number(&s.name);
+            let by_number: BTreeMap<u32, usize> =
+                scenes.iter().enumerate().filter_map(|(i, s)| number(s).map(|k| (k, i))).collect();
+            let mut out = Vec::new();
+            for f in countertop_detect::paper_folds() {
+                let pick = |ks: &[usize]| -> Result<Vec<usize>> {
+                    ks.iter()
+                        .map(|&k| {
+                            by_number.get(&(k as u32)).copied().ok_or_else(|| {
+                                anyhow::anyhow!(
+                                    "detection: folds = \"paper\" needs the nine kitchens gmu_scene_001..009; scene {k} \
+                                     is not in this run (scenes: {}); use folds = <number> instead",
+                                    scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
+                                )
+                            })
+                        })
+                        .collect()
+                };
+                out.push((pick(&f.train)?, pick(&f.test)?));
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// Turntable and background folders: the configured ones, or generated for a built-in run.
+fn turntable_data(section: &DetectionSection, input: &DetectionInput<'_>) -> Result<(PathBuf, PathBuf)> {
+    match (&section.bigbird_path, &section.backgrounds_path, input.builtin) {
+        (Some(b), Some(g), _) => Ok((b.clone(), g.clone())),
+        (None, None, Some((dataset_preset, seed))) => {
+            let preset = section.turntable_preset.unwrap_or(dataset_preset);
+            let dir = input.scratch.join("turntables");
+            let bigbird = dir.join("BigBird");
+            if !bigbird.is_dir() {
+                std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+                countertop_synth::turntable::write_turntables(preset, &dir, || ())
+                    .with_context(|| format!("{}: writing the built-in turntables", dir.display()))?;
+                countertop_synth::turntable::write_backgrounds(preset, seed, &dir, || ())
+                    .with_context(|| format!("{}: writing the built-in backgrounds", dir.display()))?;
+            }
+            Ok((bigbird, dir.join("backgrounds")))
+        }
+        _ => bail!(
+            "detection: the Turntable regimes need both detection.bigbird_path (a BigBird folder) and \
+             detection.backgrounds_path (background images), or the built-in dataset"
+        ),
+    }
+}
+
+/// Train and test every baseline.
+pub fn run_detection(
+    registry: &Registry,
+    section: &DetectionSection,
+    input: &DetectionInput<'_>,
+    seed: u64,
+    mut on_patches: impl FnMut(&str, &countertop_detect::TrainingSet),
+) -> Result<BTreeMap<String, BaselineResult>> {
+    let Some(first) = input.scenes.first() else { bail!("detection: the run has no scenes") };
+    let classes = evaluated_classes(first);
+    let n = classes.len();
+    let params = DetectParams {
+        context_px: section.context_px as f32,
+        nms_iou: section.nms_iou as f32,
+        ..DetectParams::default()
+    };
+    // Ground truth of every test frame, frames numbered across scenes.
+    let frame_ids: Vec<Vec<Option<usize>>> = {
+        let mut next = 0;
+        input
+            .scenes
+            .iter()
+            .map(|s| {
+                (0..s.frames.len())
+                    .map(|fi| {
+                        (fi as u64 % section.test_frame_step == 0).then(|| {
+                            next += 1;
+                            next - 1
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    };
+    let mut gts: Vec<GtBox2> = Vec::new();
+    for (si, s) in input.scenes.iter().enumerate() {
+        let Some(gt) = &s.ground_truth else { continue };
+        for (fi, boxes) in gt.boxes_per_frame.iter().enumerate() {
+            let Some(id) = frame_ids[si].get(fi).copied().flatten() else { continue };
+            for b in boxes {
+                let Some(class) = s.classes.get(b.class) else { continue };
+                let Some(c) = classes.id_of(&class.name) else { continue };
+                let difficult = (b.visible_fraction.unwrap_or(1.0) as f64) < input.min_visible_fraction;
+                gts.push(GtBox2 { frame: id, class: c.0 as usize, bbox: b.bbox, difficult });
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    for (bi, b) in section.baseline.iter().enumerate() {
+        let field = format!("detection.baseline[{bi}].classifier");
+        // (classifier, scenes it tests on) per fold.
+        let plan: Vec<(Vec<usize>, Vec<usize>)> = match b.training {
+            Training::SceneFolds => folds(input.scenes, &b.folds)?,
+            _ => vec![(Vec::new(), (0..input.scenes.len()).collect())],
+        };
+        let (mut dets, mut background) = (Vec::<Detection>::new(), Vec::<BackgroundScore>::new());
+        let (mut train_s, mut test_s, mut test_frames) = (0.0, 0.0, 0usize);
+        let mut counts = Vec::new();
+        let mut kind = String::new();
+        for (fold, (train, test)) in plan.iter().enumerate() {
+            let fold_seed = seed ^ ((bi as u64 + 1) << 32) ^ fold as u64;
+            let t = Instant::now();
+            let set = match b.training {
+                Training::Turntable => {
+                    let (bb, bg) = turntable_data(section, input)?;
+                    countertop_detect::turntable(&bb, &classes, &bg, &b.turntable, fold_seed)?
+                }
+                Training::TurntableBackground => {
+                    let (bb, bg) = turntable_data(section, input)?;
+                    countertop_detect::turntable_background(&bb, &classes, &bg, &b.turntable_background, fold_seed)?
+                }
+                Training::SceneFolds => {
+                    let scenes: Vec<(&Scene, &[Vec<Proposal2d>])> =
+                        train.iter().map(|&i| (&input.scenes[i], input.proposals[i].as_slice())).collect();
+                    countertop_detect::scene_folds(&scenes, &classes, &b.scene_folds, fold_seed)?
+                }
+            };
+            on_patches(&b.name, &set);
+            let mut built = registry.classifiers.build(&field, &b.classifier)?;
+            kind = built.plugin.name().to_string();
+            let classifier: &mut dyn Classifier = built.plugin.as_mut();
+            classifier
+                .fit(&classes, &set.patches, &Context { seed: fold_seed })
+                .with_context(|| format!("detection baseline `{}` (fold {}): training `{kind}`", b.name, fold + 1))?;
+            counts.push(set.counts);
+            drop(set.patches);
+            train_s += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let todo: Vec<(usize, usize, usize)> = test
+                .iter()
+                .flat_map(|&si| frame_ids[si].iter().enumerate().filter_map(move |(fi, id)| id.map(|id| (si, fi, id))))
+                .collect();
+            let pb = crate::experiment::bar(todo.len() as u64, format!("{}: scoring", b.name), input.quiet);
+            for (si, fi, id) in todo {
+                let frame = &input.scenes[si].frames[fi];
+                let images = frame.load()?;
+                let props = &input.proposals[si][fi];
+                let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
+                let fd = countertop_detect::detect_frame(id, &images.color, props, &*classifier, n, &params)
+                    .with_context(|| format!("detection baseline `{}`: frame {}", b.name, frame.name))?;
+                dets.extend(fd.detections);
+                background.extend(fd.background);
+                test_frames += 1;
+                pb.inc(1);
+            }
+            pb.finish_and_clear();
+            test_s += t.elapsed().as_secs_f64();
+        }
+        let report = countertop_detect::evaluate(&dets, &gts, Some(&background), n, section.ap_method, 0.5);
+        let mut ap = BTreeMap::new();
+        for c in &report.classes {
+            if let Some(v) = c.ap {
+                ap.insert(classes.name(countertop_core::ClassId(c.class as u16)), v);
+            }
+        }
+        if let Some(v) = report.background.and_then(|b| b.ap) {
+            ap.insert("background".to_string(), v);
+        }
+        out.insert(
+            b.name.clone(),
+            BaselineResult {
+                ap,
+                map: report.map,
+                map_objects: report.map_objects,
+                classifier: kind,
+                training: b.training,
+                training_counts: counts,
+                test_frames,
+                train_seconds: train_s,
+                test_seconds: test_s,
+                report,
+            },
+        );
+    }
+    Ok(out)
+}
+
+/// Remove the generated turntables (they can be made again from the preset).
+pub fn clean_scratch(scratch: &Path) {
+    let _ = std::fs::remove_dir_all(scratch.join("turntables"));
+}
