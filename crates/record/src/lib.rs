@@ -100,6 +100,10 @@ pub mod paths {
     pub fn planes(scene: &str) -> String {
         format!("{}/planes", self::scene(scene))
     }
+    /// The points left at one plane-removal level (e.g. `removed_33`).
+    pub fn level(scene: &str, level: &str) -> String {
+        format!("{}/levels/{}", self::scene(scene), part(level))
+    }
     /// Clusters of one pipeline setting (e.g. `removed_33_r0.04`).
     pub fn clusters(scene: &str, setting: &str) -> String {
         format!("{}/clusters/{}", self::scene(scene), part(setting))

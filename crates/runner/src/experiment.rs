@@ -203,6 +203,54 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<Lo
     }
 }
 
+/// Every plane-removal level (the points left) and, per pipeline setting (level and radius,
+/// or level and link distance for connected components), the clusters that became 3D
+/// proposals, a colour each. Each entity holds at most 60k points (evenly thinned).
+fn log_levels_and_clusters(
+    rec: &Recorder,
+    scene: &str,
+    fused: &PointCloud,
+    set: &countertop_traits::ProposalSet,
+) -> Result<()> {
+    const MAX: usize = 60_000;
+    let thin = |n: usize| (n / MAX).max(1);
+    let mut fractions: Vec<f32> = set.proposals3d.iter().map(|p| p.origin.planes_removed_fraction).collect();
+    fractions.sort_by(|a, b| b.total_cmp(a));
+    fractions.dedup();
+    for f in &fractions {
+        let kept = countertop_pipeline::proposals::removal_level(fused.len(), &set.planes, *f);
+        let step = thin(kept.len());
+        let idx: Vec<u32> = kept.iter().step_by(step).copied().collect();
+        let level = fused.select(&idx)?;
+        rec.cloud(&paths::level(scene, &format!("removed_{:.0}", f * 100.0)), &level, 0.004)?;
+    }
+    let mut settings: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for (k, p) in set.proposals3d.iter().enumerate() {
+        let o = &p.origin;
+        let name = if o.clusters == 0 {
+            format!("removed_{:.0}_links_{:.3}", o.planes_removed_fraction * 100.0, o.radius_m)
+        } else {
+            format!("removed_{:.0}_r{:.3}", o.planes_removed_fraction * 100.0, o.radius_m)
+        };
+        settings.entry(name).or_default().push(k);
+    }
+    for (name, ks) in settings {
+        let total: usize = ks.iter().map(|&k| set.proposals3d[k].point_indices.len()).sum();
+        let step = thin(total);
+        let (mut pos, mut labels) = (Vec::new(), Vec::new());
+        for (c, &k) in ks.iter().enumerate() {
+            for &i in set.proposals3d[k].point_indices.iter().step_by(step) {
+                if let Some(q) = fused.positions_m.get(i as usize) {
+                    pos.push(*q);
+                    labels.push(Some(c as u32));
+                }
+            }
+        }
+        rec.labelled_points(&paths::clusters(scene, &name), &pos, &labels, 0.004)?;
+    }
+    Ok(())
+}
+
 /// A few training patches per class into the recording, under `training/<baseline>/<class>`.
 fn log_training_patches(rec: &Recorder, baseline: &str, set: &countertop_detect::TrainingSet) -> Result<()> {
     let mut shown: BTreeMap<usize, usize> = BTreeMap::new();
@@ -541,6 +589,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 }
             }
             rec.labelled_points(&paths::planes(&scene.name), &pos, &labels, 0.004)?;
+            log_levels_and_clusters(&rec, &scene.name, &fused, set)?;
         }
         // A few frames: images, ground truth, and per method the best proposal per object.
         for fi in logged_frames(scene.frames.len(), file.recording.max_frames_logged as usize) {
