@@ -21,10 +21,13 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
     experiment_files(&countertop_tests::workspace().join("experiments"), &mut files);
     files.sort();
     assert!(files.iter().any(|f| f.ends_with("smoke.toml")), "{files:?}");
-    let shrink =
-        vec!["dataset.preset=tiny".to_string(), "dataset.max_scenes=1".to_string(), "dataset.max_frames=4".to_string()];
     for f in &files {
         load_experiment(f, &[]).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        // `[[dataset]]` (several datasets) is shrunk element by element.
+        let raw: toml::Table = toml::from_str(&std::fs::read_to_string(f).unwrap()).unwrap();
+        let d = if raw.get("dataset").is_some_and(|d| d.is_array()) { "dataset.*" } else { "dataset" };
+        let shrink: Vec<String> =
+            ["preset=tiny", "max_scenes=1", "max_frames=4"].iter().map(|s| format!("{d}.{s}")).collect();
         let tmp = tempfile::tempdir().unwrap();
         let out = run(
             &builtin_registry(),

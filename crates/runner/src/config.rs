@@ -11,8 +11,8 @@ use std::path::Path;
 pub struct ExperimentFile {
     /// `[experiment]`: name, description, seed.
     pub experiment: ExperimentSection,
-    /// `[dataset]`: where the scenes come from.
-    pub dataset: DatasetSection,
+    /// `[dataset]` (or `[[dataset]]`, several datasets in one run): where the scenes come from.
+    pub dataset: Datasets,
     /// `[poses]`: the pose source (`kind` plus its parameters). Default `kind = "dataset"`.
     #[serde(default = "default_poses")]
     pub poses: toml::Value,
@@ -54,6 +54,69 @@ pub struct ExperimentSection {
     /// Seed of every random choice (dataset generation, sampling in plugins).
     #[serde(default)]
     pub seed: u64,
+}
+
+/// One `[dataset]`, or several as `[[dataset]]`: each dataset's scenes are evaluated apart,
+/// and with several datasets a method's results are named `{method}_{dataset}` (the dataset's
+/// name is its `set` for the built-in data, else its `kind`, numbered where two are alike).
+#[derive(Debug, Clone)]
+pub struct Datasets(pub Vec<DatasetSection>);
+
+impl Datasets {
+    /// A name per dataset (see the type's docs).
+    pub fn names(&self) -> Vec<String> {
+        let base: Vec<String> = self
+            .0
+            .iter()
+            .map(|d| match d {
+                DatasetSection::Builtin { set, .. } => match set {
+                    BuiltinSet::Kitchens => "kitchens".to_string(),
+                    BuiltinSet::Easy => "easy".to_string(),
+                },
+                other => serde_json::to_value(other)
+                    .ok()
+                    .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
+                    .unwrap_or_else(|| "dataset".into()),
+            })
+            .collect();
+        base.iter()
+            .enumerate()
+            .map(|(i, b)| {
+                if base.iter().filter(|x| *x == b).count() > 1 { format!("{b}{}", i + 1) } else { b.clone() }
+            })
+            .collect()
+    }
+}
+
+impl Serialize for Datasets {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self.0.as_slice() {
+            [one] => one.serialize(s),
+            many => many.serialize(s),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Datasets {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        match toml::Value::deserialize(d)? {
+            toml::Value::Array(items) => {
+                if items.is_empty() {
+                    return Err(D::Error::custom("[[dataset]] is empty: expected at least one dataset"));
+                }
+                items
+                    .into_iter()
+                    .enumerate()
+                    .map(|(i, it)| {
+                        DatasetSection::deserialize(it).map_err(|e| D::Error::custom(format!("[[dataset]] number {}: {e}", i + 1)))
+                    })
+                    .collect::<Result<Vec<_>, _>>()
+                    .map(Datasets)
+            }
+            other => DatasetSection::deserialize(other).map(|d| Datasets(vec![d])).map_err(D::Error::custom),
+        }
+    }
 }
 
 /// `[dataset]`, chosen by `kind`.
@@ -318,7 +381,8 @@ impl ExperimentFile {
                 expected: "a non-empty name of letters, digits, `_` and `-`".into(),
             });
         }
-        match &self.dataset {
+        for dataset in &self.dataset.0 {
+        match dataset {
             DatasetSection::Builtin { max_scenes, max_frames, .. }
             | DatasetSection::GmuKitchens { max_scenes, max_frames, .. }
             | DatasetSection::WashingtonV2 { max_scenes, max_frames, .. } => {
@@ -329,6 +393,7 @@ impl ExperimentFile {
                     check::at_least("dataset.max_frames", *n, 1)?;
                 }
             }
+        }
         }
         check::positive("fusion.voxel_size_m", self.fusion.voxel_size_m)?;
         check::positive("fusion.max_depth_m", self.fusion.max_depth_m)?;

@@ -1,6 +1,6 @@
 //! Running an experiment: dataset, poses, fusion, proposals, evaluation, recording, results.
 
-use crate::config::{DatasetSection, ExperimentFile, LoadError, load_experiment};
+use crate::config::{DatasetSection, LoadError, load_experiment};
 use crate::rundir::{RunDir, write_file};
 use crate::{paper, plot};
 use anyhow::{Context as _, Result};
@@ -121,8 +121,8 @@ fn select_scenes<T, N: AsRef<str>>(
 /// Per scene: what the loader found, and its warnings.
 type LoadNotes = (Vec<String>, Vec<String>);
 
-fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<LoadNotes>)> {
-    match &file.dataset {
+fn load_dataset(dataset: &DatasetSection, seed: u64, quiet: bool) -> Result<(Vec<Scene>, Vec<LoadNotes>)> {
+    match dataset {
         DatasetSection::WashingtonV2 { path, scenes, max_scenes, max_frames } => {
             let names =
                 select_scenes(countertop_datasets::washington::scene_names(path)?, scenes, *max_scenes, path, |n| {
@@ -160,7 +160,6 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<Lo
             Ok((out, notes))
         }
         DatasetSection::Builtin { preset, set, max_scenes, max_frames } => {
-            let seed = file.experiment.seed;
             let easy = *set == crate::config::BuiltinSet::Easy;
             let mut synth = if easy {
                 // The same seeds as `countertop synth` writes them with.
@@ -410,7 +409,25 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     // 3. The data, then the recording (its layout has a tab per scene).
     let mut timings = BTreeMap::new();
     let t = Instant::now();
-    let (mut scenes, load_notes) = load_scenes(&file, opts.quiet).context("loading the dataset")?;
+    let dataset_names = file.dataset.names();
+    let (mut scenes, mut load_notes, mut scene_dataset) = (Vec::new(), Vec::new(), Vec::new());
+    for (di, d) in file.dataset.0.iter().enumerate() {
+        let (mut s, n) = load_dataset(d, file.experiment.seed, opts.quiet)
+            .with_context(|| format!("loading the dataset `{}`", dataset_names[di]))?;
+        for sc in s.iter_mut() {
+            if scenes.iter().any(|o: &Scene| o.name == sc.name) {
+                sc.name = format!("{}_{}", dataset_names[di], sc.name);
+            }
+        }
+        scene_dataset.extend(std::iter::repeat_n(di, s.len()));
+        scenes.extend(s);
+        load_notes.extend(n);
+    }
+    let n_datasets = dataset_names.len();
+    // Results are per method and dataset: `{method}` alone with one dataset.
+    let result_name = |mi: usize, di: usize| -> String {
+        if n_datasets == 1 { methods[mi].name.clone() } else { format!("{}_{}", methods[mi].name, dataset_names[di]) }
+    };
     timings.insert("dataset".to_string(), t.elapsed().as_secs_f64());
     let recording_id = format!("{name}-seed{}", file.experiment.seed);
     let scene_names: Vec<String> = scenes.iter().map(|s| s.name.clone()).collect();
@@ -426,7 +443,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         max_depth_m: file.fusion.max_depth_m as f32,
         pixel_stride: file.fusion.pixel_stride as u32,
     };
-    let mut accs: Vec<RecallAccumulator> = vec![RecallAccumulator::default(); methods.len()];
+    let mut accs: Vec<RecallAccumulator> = vec![RecallAccumulator::default(); methods.len() * n_datasets];
     // One row per evaluated ground-truth box and method: which boxes each method misses.
     let mut matches_csv = String::from(
         "scene,frame,method,class,instance,visible_fraction,gt_width_px,gt_height_px,best_iou,best_proposal3d\n",
@@ -552,7 +569,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 );
             }
             for (fi, gt) in gt_per_frame.iter().enumerate() {
-                accs[mi].add_frame(&scene.classes, gt, &set.per_frame[fi]);
+                accs[mi * n_datasets + scene_dataset[si]].add_frame(&scene.classes, gt, &set.per_frame[fi]);
                 for g in gt {
                     let best =
                         set.per_frame[fi].iter().max_by(|a, b| g.bbox.iou(&a.bbox).total_cmp(&g.bbox.iou(&b.bbox)));
@@ -560,7 +577,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                         "{},{},{},{},{},{},{:.1},{:.1},{:.4},{}\n",
                         scene.name,
                         scene.frames[fi].name,
-                        m.name,
+                        result_name(mi, scene_dataset[si]),
                         scene.classes.short_name(g.class),
                         g.instance,
                         g.visible_fraction.map_or_else(String::new, |v| format!("{v:.3}")),
@@ -659,8 +676,11 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     let detection = match (&file.detection, detection_method) {
         (Some(section), Some(_)) => {
             let t = Instant::now();
-            let builtin = match &file.dataset {
-                DatasetSection::Builtin { preset, .. } => Some((*preset, file.experiment.seed)),
+            if n_datasets > 1 {
+                anyhow::bail!("[detection] works on one dataset; this experiment has {n_datasets} ([[dataset]])");
+            }
+            let builtin = match file.dataset.0.first() {
+                Some(DatasetSection::Builtin { preset, .. }) => Some((*preset, file.experiment.seed)),
                 _ => None,
             };
             let scratch = dir.file("scratch");
@@ -691,13 +711,14 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
 
     // 5. Results.
     let mut proposals = BTreeMap::new();
-    for (m, acc) in methods.iter().zip(&accs) {
+    for (k, acc) in accs.iter().enumerate() {
+        let name = result_name(k / n_datasets, k % n_datasets);
         let report = acc.report();
         for (iou, r) in &report.recall_vs_iou {
-            rec.scalar(&paths::plot(RECALL_PLOT, &m.name), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
+            rec.scalar(&paths::plot(RECALL_PLOT, &name), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
         }
-        rec.series_name(&paths::plot(RECALL_PLOT, &m.name), &m.name)?;
-        proposals.insert(m.name.clone(), report);
+        rec.series_name(&paths::plot(RECALL_PLOT, &name), &name)?;
+        proposals.insert(name, report);
     }
     let png = dir.file(&format!("{RECALL_PLOT}.png"));
     plot::recall_vs_iou(
@@ -734,13 +755,17 @@ fn pct(v: Option<f64>) -> String {
 }
 
 fn results_markdown(r: &Results) -> String {
-    let dataset = r
-        .dataset
-        .as_object()
-        .map(|o| {
-            o.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
-        })
-        .unwrap_or_default();
+    let show = |d: &serde_json::Value| {
+        d.as_object()
+            .map(|o| {
+                o.iter().filter(|(_, v)| !v.is_null()).map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
+            })
+            .unwrap_or_default()
+    };
+    let dataset = match r.dataset.as_array() {
+        Some(many) => many.iter().map(|d| format!("({})", show(d))).collect::<Vec<_>>().join("; "),
+        None => show(&r.dataset),
+    };
     let mut s = format!("# {}\n\n{}\n\nSeed {}. Dataset: {dataset}.\n\n", r.experiment, r.description, r.seed);
     s += "## Scenes (the paper's Table 1)\n\n| scene | objects | frames | registered | 3D points | planes | 3D proposals |\n|---|---|---|---|---|---|---|\n";
     for sc in &r.scenes {
