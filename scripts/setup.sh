@@ -4,6 +4,7 @@
 #    used by the tests (`rerun rrd verify`) and to look at recordings (`rerun run.rrd`);
 #  - COLMAP (Debian's `colmap`, CPU): the COLMAP pose source and the tests of our COLMAP
 #    readers against files the real binary writes;
+#  - scikit-learn (PyPI), the reference the HMP plugin's linear SVM solver is tested against;
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
 set -euo pipefail
 RERUN_VERSION=0.36.3
@@ -40,6 +41,11 @@ if ! have_rerun; then
     done
 fi
 have_rerun || { echo "setup: the rerun CLI $RERUN_VERSION is not on PATH after installing rerun-sdk" >&2; exit 1; }
+if ! python3 -c "import sklearn" >/dev/null 2>&1; then
+    echo "setup: installing scikit-learn (reference for the hmp_svm plugin's SVM tests)"
+    python3 -m pip install --quiet --disable-pip-version-check scikit-learn
+fi
+python3 -c "import sklearn" >/dev/null 2>&1 || { echo "setup: python3 cannot import sklearn after installing scikit-learn" >&2; exit 1; }
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
 echo "setup: $(rerun --version | head -n 1 | cut -d' ' -f1-2), $(colmap help 2>/dev/null | head -n 1 | cut -d' ' -f1-2), $(cargo --version)"
