@@ -173,12 +173,12 @@ fn main() {
     let t = Instant::now();
     let mut rng = Rng::seeded(2);
     let labels: Vec<usize> = (0..max_n).map(|i| i % 4).collect();
-    let planes: Vec<_> = labels
-        .iter()
-        .map(|&l| prepare(&texture(l, &mut rng), size as usize).unwrap_or_else(|e| panic!("{e}")))
-        .collect();
-    let x = hmp.features_all(&planes);
-    drop(planes);
+    let mut x = Vec::with_capacity(max_n * dim);
+    for chunk in labels.chunks(1000) {
+        let images: Vec<Rgb8Image> = chunk.iter().map(|&l| texture(l, &mut rng)).collect();
+        let refs: Vec<&Rgb8Image> = images.iter().collect();
+        x.extend(hmp.features_of_images(&refs).unwrap_or_else(|e| panic!("{e:?}")));
+    }
     println!(
         "\n{max_n} training patches of 4 classes, features (patch {size}, dim {dim}) in {:.1} s",
         t.elapsed().as_secs_f64()

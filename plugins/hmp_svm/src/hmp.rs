@@ -370,6 +370,22 @@ impl Hmp {
         let rows: Vec<Vec<f32>> = planes.par_iter().map(|p| self.features(p)).collect();
         rows.concat()
     }
+
+    /// Features of many images, each resized and split only while its features are computed
+    /// (so memory holds features, not planes), in parallel. Fails with the index of the first
+    /// patch that cannot be prepared.
+    pub fn features_of_images(&self, images: &[&Rgb8Image]) -> Result<Vec<f32>, (usize, String)> {
+        let rows: Vec<Result<Vec<f32>, (usize, String)>> = images
+            .par_iter()
+            .enumerate()
+            .map(|(i, im)| prepare(im, self.config.patch_size).map(|p| self.features(&p)).map_err(|e| (i, e)))
+            .collect();
+        let mut out = Vec::with_capacity(images.len() * self.config.feature_dim());
+        for r in rows {
+            out.extend(r?);
+        }
+        Ok(out)
+    }
 }
 
 #[cfg(test)]

@@ -139,8 +139,11 @@ fn d_dictionary_images() -> u32 {
 fn d_solver() -> Solver {
     Solver::Auto
 }
+/// linfa-svm's dense-kernel SMO took 55 s for 1000 patches and 240 s for 2000 (4 classes,
+/// 6300-dim HMP features, 2 threads), DCD 1.4 s and 2.3 s (`examples/bench_hmp.rs`): linfa
+/// only for small sets.
 fn d_auto_threshold() -> u64 {
-    2000
+    500
 }
 fn d_loss() -> Loss {
     Loss::Hinge
@@ -350,14 +353,27 @@ impl Classifier for HmpSvm {
                 ),
             ));
         }
+        if let Some((i, p)) = patches.iter().enumerate().find(|(_, p)| p.image.width == 0 || p.image.height == 0) {
+            return Err(PluginError::bad_input(
+                NAME,
+                format!("patch {i}: an empty {}x{} patch", p.image.width, p.image.height),
+            ));
+        }
         let seed = rng::mix(ctx.seed, self.params.seed);
         let t0 = Instant::now();
-        let planes = self.prepare_all(&patches.iter().map(|p| &p.image).collect::<Vec<_>>())?;
+        // Dictionaries from a seeded subset of the patches; only those are kept as planes.
+        let mut order: Vec<usize> = (0..patches.len()).collect();
+        rng::Rng::seeded(rng::mix(seed, 3)).shuffle(&mut order);
+        order.truncate(self.config.dictionary_images);
+        order.sort_unstable();
+        let planes = self.prepare_all(&order.iter().map(|&i| &patches[i].image).collect::<Vec<_>>())?;
         let hmp = Hmp::learn(self.config.clone(), &planes, rng::mix(seed, 1))
             .map_err(|e| PluginError::bad_input(NAME, format!("dictionary learning: {e}")))?;
-        let t1 = Instant::now();
-        let x = hmp.features_all(&planes);
         drop(planes);
+        let t1 = Instant::now();
+        let x = hmp
+            .features_of_images(&patches.iter().map(|p| &p.image).collect::<Vec<_>>())
+            .map_err(|(i, e)| PluginError::bad_input(NAME, format!("patch {i}: {e}")))?;
         let t2 = Instant::now();
         let labels: Vec<usize> = patches.iter().map(|p| p.label).collect();
         let use_linfa = self.uses_linfa(patches.len());
@@ -391,8 +407,10 @@ impl Classifier for HmpSvm {
             .fitted
             .as_ref()
             .ok_or_else(|| PluginError::bad_input(NAME, "score called before fit: train the classifier first"))?;
-        let planes = self.prepare_all(&patches.iter().collect::<Vec<_>>())?;
-        let x = f.hmp.features_all(&planes);
+        let x = f
+            .hmp
+            .features_of_images(&patches.iter().collect::<Vec<_>>())
+            .map_err(|(i, e)| PluginError::bad_input(NAME, format!("patch {i}: {e}")))?;
         let dim = self.config.feature_dim();
         Ok((0..patches.len())
             .map(|i| f.models.iter().map(|m| m.decision(&x[i * dim..(i + 1) * dim]) as f32).collect())

@@ -25,6 +25,9 @@ pub struct Dictionary {
 
 impl Dictionary {
     /// A dictionary from column-major atoms (normalised here; a zero atom stays zero).
+    ///
+    /// # Panics
+    /// When `data.len() != dim * atoms` (a programming error, not an input error).
     pub fn new(dim: usize, atoms: usize, mut data: Vec<f64>) -> Self {
         assert_eq!(data.len(), dim * atoms, "dictionary data must hold dim * atoms values");
         for k in 0..atoms {

@@ -50,7 +50,7 @@ pub struct LinearModel {
 impl LinearModel {
     /// The decision value of `x`.
     pub fn decision(&self, x: &[f32]) -> f64 {
-        self.w.iter().zip(x).map(|(w, &v)| w * v as f64).sum::<f64>() + self.b
+        dot(&self.w, x) + self.b
     }
 }
 
@@ -78,8 +78,17 @@ pub struct DcdOutcome {
     pub converged: bool,
 }
 
+/// `w . x` in f64 with eight partial sums, so that the compiler can vectorise the reduction.
 fn dot(w: &[f64], x: &[f32]) -> f64 {
-    w.iter().zip(x).map(|(a, &b)| a * b as f64).sum()
+    let mut acc = [0.0f64; 8];
+    let (wc, xc) = (w.chunks_exact(8), x.chunks_exact(8));
+    let tail: f64 = wc.remainder().iter().zip(xc.remainder()).map(|(a, &b)| a * b as f64).sum();
+    for (a, b) in wc.zip(xc) {
+        for k in 0..8 {
+            acc[k] += a[k] * b[k] as f64;
+        }
+    }
+    acc.iter().sum::<f64>() + tail
 }
 
 /// Dual coordinate descent for the L2-regularised L1- or L2-loss linear SVM with a bias
