@@ -169,6 +169,7 @@ fn l1_signal(planes: &Planes, ch: Channel, p: usize, y: usize, x: usize, out: &m
 
 /// Layer-2 input at pooled position `(y, x)`: the `p x p` neighbourhood of pooled codes
 /// (`map` is `side x side x atoms`), divided by `max(norm, floor)`.
+#[allow(clippy::too_many_arguments)]
 fn l2_signal(map: &[f64], side: usize, atoms: usize, p: usize, floor: f64, y: usize, x: usize, out: &mut [f64]) {
     let mut k = 0;
     for dy in 0..p {
@@ -389,6 +390,7 @@ impl Hmp {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -157,6 +157,7 @@ pub fn ksvd(signals: &[f64], dim: usize, n: usize, opts: &KsvdOptions) -> Result
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -189,6 +189,7 @@ pub fn batch_omp_all(dict: &Dictionary, alpha0s: &[f64], n: usize, sparsity: usi
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::rng::{Rng, normal};

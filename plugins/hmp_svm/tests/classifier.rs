@@ -1,4 +1,5 @@
 //! The whole classifier on synthetic textures, its contract, and DCD against scikit-learn.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use countertop_core::{ClassSet, ObjectClass, Rgb8Image};
 use countertop_plugin_hmp_svm::rng::{Rng, normal};
