@@ -6,6 +6,7 @@
 #    readers against files the real binary writes;
 #  - numpy and pycocotools (PyPI): countertop-detect's tests check AP against pycocotools and
 #    a port of py-faster-rcnn's voc_eval;
+#  - scikit-learn (PyPI), the reference the HMP plugin's linear SVM solver is tested against;
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
 set -euo pipefail
 RERUN_VERSION=0.36.3
@@ -50,6 +51,11 @@ python3 -c "import numpy, pycocotools.cocoeval" >/dev/null 2>&1 || {
     echo "setup: python3 cannot import numpy and pycocotools after installing them" >&2
     exit 1
 }
+if ! python3 -c "import sklearn" >/dev/null 2>&1; then
+    echo "setup: installing scikit-learn (reference for the hmp_svm plugin's SVM tests)"
+    python3 -m pip install --quiet --disable-pip-version-check scikit-learn
+fi
+python3 -c "import sklearn" >/dev/null 2>&1 || { echo "setup: python3 cannot import sklearn after installing scikit-learn" >&2; exit 1; }
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
 echo "setup: $(rerun --version | head -n 1 | cut -d' ' -f1-2), $(colmap help 2>/dev/null | head -n 1 | cut -d' ' -f1-2), $(cargo --version)"
