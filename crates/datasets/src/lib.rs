@@ -8,11 +8,20 @@
 //! * [`calib`]: Kinect colour calibration (`calib_color.yaml`).
 //! * [`gmu`]: GMU Kitchens scenes (`gmu_scene_00k/Images`, `Depths`, `Annotations`).
 //! * [`ply`]: PLY point clouds, ASCII and binary little-endian.
+//! * [`tum`]: TUM RGB-D sequences (`rgb.txt`, `depth.txt`, `groundtruth.txt`), associated by
+//!   timestamp.
+//! * [`redwood`]: Redwood / Open3D RGB-D folders and `trajectory.log` files.
+//! * [`bigbird`]: BigBird turntable objects (views, PBM masks; HDF5 depth with `--features hdf5`).
 
+pub mod bigbird;
+#[cfg(feature = "hdf5")]
+mod bigbird_h5;
 pub mod calib;
 pub mod colmap;
 pub mod gmu;
 pub mod ply;
+pub mod redwood;
+pub mod tum;
 pub mod voc;
 pub mod washington;
 
