@@ -1,7 +1,8 @@
 //! Pose sources. `dataset`: the poses the dataset ships (the built-in benchmark's true
 //! poses, GMU Kitchens' pose files, Washington's `.pose` files), metric. `colmap_model`: a
 //! COLMAP sparse model on disk, at an unknown scale (the runner estimates it). `colmap_run`:
-//! runs the real COLMAP binary on the frames.
+//! runs the real COLMAP binary on the frames. `trajectory`: a trajectory file on disk (TUM
+//! `timestamp tx ty tz qx qy qz qw`, or a Redwood / Open3D `.log`), metric.
 
 use countertop_core::{Scene, SparseModel};
 use countertop_traits::{ConfigError, Context, PluginError, PoseEstimate, PoseSource, Registry, factory};
@@ -70,6 +71,7 @@ impl PoseSource for DatasetPoses {
 pub fn register(registry: &mut Registry) {
     register_colmap(registry);
     register_colmap_run(registry);
+    register_trajectory(registry);
     registry.pose_sources.register(
         "dataset",
         factory(|section, p: DatasetPosesParams| Ok(Box::new(DatasetPoses::new(section, p)?) as Box<dyn PoseSource>)),
@@ -376,4 +378,313 @@ fn register_colmap_run(registry: &mut Registry) {
             Ok(Box::new(ColmapRun { params: p }) as Box<dyn PoseSource>)
         }),
     );
+}
+
+/// The format of a `trajectory` file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrajectoryFormat {
+    /// `redwood_log` for a `.log` file, else `tum`.
+    #[default]
+    Auto,
+    /// TUM: `timestamp tx ty tz qx qy qz qw` per line, camera to world.
+    Tum,
+    /// Redwood / Open3D `.log`: blocks of `i j k` and a 4x4 camera-to-world matrix.
+    RedwoodLog,
+}
+
+/// How `trajectory` poses are matched to frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrajectoryMatch {
+    /// `timestamp` for TUM files, `index` for `.log` files.
+    #[default]
+    Auto,
+    /// The pose nearest in time to the frame's timestamp (its name, or its colour file's
+    /// stem, as a number of seconds), within `max_time_difference_s`, each pose used once
+    /// (TUM's `associate.py`). TUM files only.
+    Timestamp,
+    /// Pose `i` to frame `i`: by the block's first id for `.log`, by line order for TUM.
+    Index,
+}
+
+/// Parameters of `kind = "trajectory"`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectoryParams {
+    /// The trajectory file, relative to the scene's folder (or absolute).
+    pub path: String,
+    /// `auto`, `tum` or `redwood_log`.
+    #[serde(default)]
+    pub format: TrajectoryFormat,
+    /// `auto`, `timestamp` or `index`.
+    #[serde(default, rename = "match")]
+    pub match_frames: TrajectoryMatch,
+    /// Largest frame–pose timestamp difference, seconds (> 0; TUM's default 0.02).
+    #[serde(default = "default_max_time_difference")]
+    pub max_time_difference_s: f64,
+    /// Fail when fewer than this fraction of frames get a pose (`[0, 1]`).
+    #[serde(default = "default_min_registered")]
+    pub min_registered_fraction: f64,
+}
+
+fn default_max_time_difference() -> f64 {
+    countertop_datasets::tum::DEFAULT_MAX_TIME_DIFFERENCE_S
+}
+
+/// Poses from a trajectory file: TUM or Redwood `.log`, camera to world, metric.
+#[derive(Debug, Clone)]
+pub struct Trajectory {
+    params: TrajectoryParams,
+}
+
+impl Trajectory {
+    /// Check parameters and build.
+    pub fn new(section: &str, params: TrajectoryParams) -> Result<Self, ConfigError> {
+        if params.path.is_empty() {
+            return Err(ConfigError::Invalid {
+                field: format!("{section}.path"),
+                value: "\"\"".into(),
+                expected: "a TUM trajectory or a .log file".into(),
+            });
+        }
+        countertop_traits::check::positive(&format!("{section}.max_time_difference_s"), params.max_time_difference_s)?;
+        countertop_traits::check::in_range(
+            &format!("{section}.min_registered_fraction"),
+            params.min_registered_fraction,
+            0.0,
+            1.0,
+        )?;
+        if params.match_frames == TrajectoryMatch::Timestamp && params.resolved_format() == TrajectoryFormat::RedwoodLog
+        {
+            return Err(ConfigError::Invalid {
+                field: format!("{section}.match"),
+                value: "\"timestamp\"".into(),
+                expected: "\"index\" or \"auto\": a .log trajectory has no timestamps".into(),
+            });
+        }
+        Ok(Self { params })
+    }
+}
+
+impl TrajectoryParams {
+    /// The format, `auto` resolved by the file's extension.
+    pub fn resolved_format(&self) -> TrajectoryFormat {
+        match self.format {
+            TrajectoryFormat::Auto if self.path.to_ascii_lowercase().ends_with(".log") => TrajectoryFormat::RedwoodLog,
+            TrajectoryFormat::Auto => TrajectoryFormat::Tum,
+            f => f,
+        }
+    }
+}
+
+/// A frame's timestamp: its name as a number, else its colour file's stem.
+fn frame_timestamp(frame: &countertop_core::Frame) -> Option<f64> {
+    let parse = |s: &str| s.parse::<f64>().ok().filter(|v| v.is_finite());
+    parse(&frame.name).or_else(|| match &frame.source {
+        countertop_core::FrameSource::Files { color_path, .. } => {
+            color_path.file_stem().and_then(|s| parse(&s.to_string_lossy()))
+        }
+        countertop_core::FrameSource::InMemory(_) => None,
+    })
+}
+
+impl PoseSource for Trajectory {
+    fn name(&self) -> &str {
+        "trajectory"
+    }
+
+    fn estimate(&self, scene: &Scene, _ctx: &Context) -> Result<PoseEstimate, PluginError> {
+        if scene.frames.is_empty() {
+            return Err(PluginError::bad_input(self.name(), format!("scene {} has no frames", scene.name)));
+        }
+        let path = std::path::Path::new(&self.params.path);
+        let path = match (&scene.source_dir, path.is_absolute()) {
+            (Some(s), false) => s.join(path),
+            _ => path.to_path_buf(),
+        };
+        let external = |e: countertop_datasets::DatasetError| PluginError::External {
+            plugin: "trajectory".into(),
+            message: e.to_string(),
+        };
+        let n = scene.frames.len();
+        let (poses, how) = match self.params.resolved_format() {
+            TrajectoryFormat::RedwoodLog | TrajectoryFormat::Auto => {
+                let entries = countertop_datasets::redwood::read_log(&path).map_err(external)?;
+                let (poses, _) = countertop_datasets::redwood::poses_by_index(&path, &entries, n).map_err(external)?;
+                (poses, "by the blocks' frame ids".to_string())
+            }
+            TrajectoryFormat::Tum => {
+                let traj = countertop_datasets::tum::read_trajectory(&path).map_err(external)?;
+                if self.params.match_frames == TrajectoryMatch::Index {
+                    let poses = (0..n).map(|i| traj.get(i).map(|p| p.world_from_camera)).collect();
+                    (poses, "by line order".to_string())
+                } else {
+                    let mut times = Vec::with_capacity(n);
+                    for f in &scene.frames {
+                        times.push(frame_timestamp(f).ok_or_else(|| {
+                            PluginError::bad_input(
+                                self.name(),
+                                format!(
+                                    "scene {}: frame {:?} has no timestamp (its name or colour file's stem is not a number); use match = \"index\"",
+                                    scene.name, f.name
+                                ),
+                            )
+                        })?);
+                    }
+                    let pose_times: Vec<f64> = traj.iter().map(|p| p.timestamp).collect();
+                    let mut poses = vec![None; n];
+                    for (f, p) in
+                        countertop_datasets::tum::associate(&times, &pose_times, self.params.max_time_difference_s)
+                    {
+                        poses[f] = Some(traj[p].world_from_camera);
+                    }
+                    (poses, format!("by timestamp within {} s", self.params.max_time_difference_s))
+                }
+            }
+        };
+        let registered = poses.iter().flatten().count();
+        if (registered as f64) < self.params.min_registered_fraction * n as f64 || registered == 0 {
+            return Err(PluginError::bad_input(
+                self.name(),
+                format!(
+                    "{}: {registered} of {n} frames of scene {} matched a pose ({how}; {} unmatched; min_registered_fraction = {})",
+                    path.display(),
+                    scene.name,
+                    n - registered,
+                    self.params.min_registered_fraction
+                ),
+            ));
+        }
+        Ok(PoseEstimate { world_from_camera: poses, sparse: None, metric: true })
+    }
+}
+
+/// Register `trajectory` (called by [`register`]).
+fn register_trajectory(registry: &mut Registry) {
+    registry.pose_sources.register(
+        "trajectory",
+        factory(|section, p: TrajectoryParams| Ok(Box::new(Trajectory::new(section, p)?) as Box<dyn PoseSource>)),
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use countertop_core::{ClassSet, Frame, FrameSource, Intrinsics, Pose};
+    use std::path::Path;
+
+    fn scene(dir: &Path, names: &[&str]) -> Scene {
+        let frames = names
+            .iter()
+            .map(|n| Frame {
+                name: n.to_string(),
+                intrinsics: Intrinsics::pinhole(32, 24, 30.0, 30.0, 15.5, 11.5),
+                world_from_camera: None,
+                source: FrameSource::Files {
+                    color_path: dir.join(format!("rgb/{n}.png")),
+                    depth_path: dir.join(format!("depth/{n}.png")),
+                    depth_units_per_m: 5000.0,
+                },
+            })
+            .collect();
+        Scene {
+            name: "s".into(),
+            frames,
+            classes: ClassSet::default(),
+            ground_truth: None,
+            sparse: None,
+            source_dir: Some(dir.to_path_buf()),
+        }
+    }
+
+    fn build(params: toml::Value) -> Result<Box<dyn PoseSource>, ConfigError> {
+        let mut r = Registry::default();
+        register(&mut r);
+        r.pose_sources.build("poses", &params).map(|b| b.plugin)
+    }
+
+    fn table(s: &str) -> toml::Value {
+        toml::Value::Table(toml::from_str(s).unwrap())
+    }
+
+    #[test]
+    fn tum_poses_match_frames_by_timestamp() {
+        let tmp = tempfile::tempdir().unwrap();
+        std::fs::write(
+            tmp.path().join("traj.txt"),
+            "# t tx ty tz qx qy qz qw\n1.000 1 0 0 0 0 0 1\n1.033 2 0 0 0 0 1 0\n5.0 9 9 9 0 0 0 1\n",
+        )
+        .unwrap();
+        let s = scene(tmp.path(), &["1.001", "1.04", "2.00"]);
+        let p = build(table("kind = \"trajectory\"\npath = \"traj.txt\"\nmin_registered_fraction = 0.6")).unwrap();
+        let e = p.estimate(&s, &Context { seed: 0 }).unwrap();
+        assert!(e.metric && e.sparse.is_none());
+        assert_eq!(e.world_from_camera[0].unwrap().center(), [1.0, 0.0, 0.0]);
+        // qz = 1 (xyzw order): 180 degrees about z.
+        let p1 = e.world_from_camera[1].unwrap();
+        assert_eq!(p1.center(), [2.0, 0.0, 0.0]);
+        let x = p1.transform_point([1.0, 0.0, 0.0]);
+        assert!((x[0] - 1.0).abs() < 1e-12 && x[1].abs() < 1e-12, "{x:?}");
+        assert!(e.world_from_camera[2].is_none());
+        // Requiring every frame: an error counting the unmatched one.
+        let p = build(table("kind = \"trajectory\"\npath = \"traj.txt\"\nmin_registered_fraction = 1.0")).unwrap();
+        let err = p.estimate(&s, &Context { seed: 0 }).unwrap_err().to_string();
+        assert!(err.contains("2 of 3 frames") && err.contains("1 unmatched") && err.contains("traj.txt"), "{err}");
+        // A tighter window keeps 1.001 (0.001 s from 1.000) and loses 1.04 (0.007 s from 1.033).
+        let p = build(table(
+            "kind = \"trajectory\"\npath = \"traj.txt\"\nmax_time_difference_s = 0.005\nmin_registered_fraction = 0.3",
+        ))
+        .unwrap();
+        let e = p.estimate(&s, &Context { seed: 0 }).unwrap();
+        let matched: Vec<bool> = e.world_from_camera.iter().map(|p| p.is_some()).collect();
+        assert_eq!(matched, [true, false, false]);
+    }
+
+    #[test]
+    fn log_poses_match_frames_by_index() {
+        let tmp = tempfile::tempdir().unwrap();
+        let poses = [Pose::identity(), Pose::look_at([1.0, 2.0, 3.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0])];
+        countertop_datasets::redwood::write_log(&tmp.path().join("trajectory.log"), &poses).unwrap();
+        let s = scene(tmp.path(), &["000000", "000001", "000002"]);
+        let p = build(table("kind = \"trajectory\"\npath = \"trajectory.log\"")).unwrap();
+        let e = p.estimate(&s, &Context { seed: 0 }).unwrap();
+        assert_eq!(e.world_from_camera[0], Some(Pose::identity()));
+        let c = e.world_from_camera[1].unwrap().center();
+        assert!((c[0] - 1.0).abs() < 1e-12 && (c[2] - 3.0).abs() < 1e-12);
+        assert!(e.world_from_camera[2].is_none());
+        // TUM by index: line order.
+        std::fs::write(tmp.path().join("t.txt"), "0 1 1 1 0 0 0 1\n").unwrap();
+        let p =
+            build(table("kind = \"trajectory\"\npath = \"t.txt\"\nmatch = \"index\"\nmin_registered_fraction = 0.2"))
+                .unwrap();
+        let e = p.estimate(&scene(tmp.path(), &["a", "b"]), &Context { seed: 0 }).unwrap();
+        assert_eq!(e.world_from_camera[0].unwrap().center(), [1.0, 1.0, 1.0]);
+        assert!(e.world_from_camera[1].is_none());
+    }
+
+    #[test]
+    fn bad_parameters_and_files_are_refused() {
+        let e =
+            build(table("kind = \"trajectory\"\npath = \"a.log\"\nmatch = \"timestamp\"")).err().unwrap().to_string();
+        assert!(e.contains("poses.match") && e.contains("no timestamps"), "{e}");
+        let e = build(table("kind = \"trajectory\"\npath = \"a.txt\"\nmax_time_difference_s = 0"))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("poses.max_time_difference_s"), "{e}");
+        let e = build(table("kind = \"trajectory\"\npath = \"a.txt\"\nformat = \"kitti\"")).err().unwrap().to_string();
+        assert!(e.contains("format") && e.contains("kitti"), "{e}");
+        let e = build(table("kind = \"trajectory\"\npath = \"a.txt\"\nfoo = 1")).err().unwrap().to_string();
+        assert!(e.contains("foo"), "{e}");
+        let tmp = tempfile::tempdir().unwrap();
+        std::fs::write(tmp.path().join("t.txt"), "0 1 1 1 0 0 0\n").unwrap();
+        let p = build(table("kind = \"trajectory\"\npath = \"t.txt\"")).unwrap();
+        let e = p.estimate(&scene(tmp.path(), &["0"]), &Context { seed: 0 }).unwrap_err().to_string();
+        assert!(e.contains("t.txt line 1") && e.contains("7 fields"), "{e}");
+        // Frames without timestamps.
+        std::fs::write(tmp.path().join("t.txt"), "0 1 1 1 0 0 0 1\n").unwrap();
+        let e = p.estimate(&scene(tmp.path(), &["rgb_1"]), &Context { seed: 0 }).unwrap_err().to_string();
+        assert!(e.contains("rgb_1") && e.contains("no timestamp"), "{e}");
+    }
 }
