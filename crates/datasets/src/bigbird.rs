@@ -17,9 +17,11 @@
 //! to the colour image, so [`countertop_core::Frame::load`] cannot read it; use
 //! [`View::depth`].
 
-use crate::gmu::LoadNotes;
 use crate::DatasetError;
-use countertop_core::{Box2, ClassSet, DepthImage, Frame, FrameSource, GroundTruth, GtBox, Intrinsics, ObjectClass, Scene};
+use crate::gmu::LoadNotes;
+use countertop_core::{
+    Box2, ClassSet, DepthImage, Frame, FrameSource, GroundTruth, GtBox, Intrinsics, ObjectClass, Scene,
+};
 use std::path::{Path, PathBuf};
 
 /// BigBird depth `.h5` files: units per metre (100 micrometre units).
@@ -137,7 +139,7 @@ pub struct Mask {
 impl Mask {
     /// Whether pixel `(i, j)` is on the object (`false` outside the image).
     pub fn get(&self, i: u32, j: u32) -> bool {
-        i < self.width && j < self.height && self.object[(j * self.width + i) as usize]
+        i < self.width && j < self.height && self.object[j as usize * self.width as usize + i as usize]
     }
 
     /// Number of object pixels.
@@ -150,7 +152,7 @@ impl Mask {
         let (mut i0, mut j0, mut i1, mut j1) = (u32::MAX, u32::MAX, 0, 0);
         for j in 0..self.height {
             for i in 0..self.width {
-                if self.object[(j * self.width + i) as usize] {
+                if self.object[j as usize * self.width as usize + i as usize] {
                     i0 = i0.min(i);
                     j0 = j0.min(j);
                     i1 = i1.max(i);
@@ -226,7 +228,9 @@ pub fn read_pbm(path: &Path) -> Result<Mask, DatasetError> {
     // P1: one character per pixel at least.
     let have = bytes.len().saturating_sub(pos) as u64;
     if have < pixels {
-        return Err(err(format!("P1 header says {width}x{height} ({pixels} pixels), the file has {have} bytes after it")));
+        return Err(err(format!(
+            "P1 header says {width}x{height} ({pixels} pixels), the file has {have} bytes after it"
+        )));
     }
     let mut object = Vec::with_capacity(pixels as usize);
     let mut comment = false;
@@ -268,7 +272,12 @@ pub fn read_depth_h5(path: &Path) -> Result<DepthImage, DatasetError> {
 
 /// The colour camera `NP{camera}` from `calibration.h5` (`NP{c}_rgb_K`) at the given image size.
 #[cfg(not(feature = "hdf5"))]
-pub fn read_rgb_intrinsics(calibration: &Path, _camera: u8, _width: u32, _height: u32) -> Result<Intrinsics, DatasetError> {
+pub fn read_rgb_intrinsics(
+    calibration: &Path,
+    _camera: u8,
+    _width: u32,
+    _height: u32,
+) -> Result<Intrinsics, DatasetError> {
     Err(needs_hdf5(calibration, "calibration"))
 }
 
@@ -318,7 +327,11 @@ pub fn load_object(path: &Path, object: &str, opts: &BigBirdOptions) -> Result<(
                     notes.found.push(format!(
                         "NP{}: intrinsics assume a 40 degree horizontal field of view at {w}x{h} ({})",
                         v.camera,
-                        if calibration.is_file() { "calibration.h5 needs --features hdf5" } else { "no calibration.h5" }
+                        if calibration.is_file() {
+                            "calibration.h5 needs --features hdf5"
+                        } else {
+                            "no calibration.h5"
+                        }
                     ));
                     let f = 0.5 * w as f64 / 20f64.to_radians().tan();
                     Intrinsics::pinhole(w, h, f, f, (w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0)
@@ -404,7 +417,9 @@ mod tests {
         std::fs::create_dir_all(dir.join("masks")).unwrap();
         for c in [1, 2] {
             for a in [0, 3, 117] {
-                image::RgbImage::from_pixel(32, 24, image::Rgb([200, 0, 0])).save(dir.join(format!("NP{c}_{a}.jpg"))).unwrap();
+                image::RgbImage::from_pixel(32, 24, image::Rgb([200, 0, 0]))
+                    .save(dir.join(format!("NP{c}_{a}.jpg")))
+                    .unwrap();
                 if (c, a) != (2, 117) {
                     let b = (a / 3 + c as u32, 2, a / 3 + c as u32 + 9, 20);
                     std::fs::write(dir.join(format!("masks/NP{c}_{a}_mask.pbm")), p4(32, 24, b)).unwrap();

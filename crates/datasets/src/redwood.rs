@@ -90,7 +90,8 @@ pub fn read_log(path: &Path) -> Result<Vec<LogEntry>, DatasetError> {
                 m[r][c] = number(path, *line, &format!("matrix row {} column {}", r + 1, c + 1), f[c])?;
             }
         }
-        let bottom_ok = m[3][0].abs() < 1e-6 && m[3][1].abs() < 1e-6 && m[3][2].abs() < 1e-6 && (m[3][3] - 1.0).abs() < 1e-6;
+        let bottom_ok =
+            m[3][0].abs() < 1e-6 && m[3][1].abs() < 1e-6 && m[3][2].abs() < 1e-6 && (m[3][3] - 1.0).abs() < 1e-6;
         if !bottom_ok {
             return Err(DatasetError::format(
                 path,
@@ -220,8 +221,10 @@ pub struct RedwoodOptions {
 pub fn load_sequence(dir: &Path, opts: &RedwoodOptions) -> Result<(Scene, LoadNotes), DatasetError> {
     let mut notes = LoadNotes::default();
     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let cdir = color_dir(dir)
-        .ok_or_else(|| DatasetError::Missing { path: dir.join("image"), what: "colour images (image/ or color/)".into() })?;
+    let cdir = color_dir(dir).ok_or_else(|| DatasetError::Missing {
+        path: dir.join("image"),
+        what: "colour images (image/ or color/)".into(),
+    })?;
     let ddir = dir.join("depth");
     if !ddir.is_dir() {
         return Err(DatasetError::Missing { path: ddir, what: "16-bit depth PNGs".into() });
@@ -244,9 +247,16 @@ pub fn load_sequence(dir: &Path, opts: &RedwoodOptions) -> Result<(Scene, LoadNo
             let entries = read_log(t)?;
             let (poses, outside) = poses_by_index(t, &entries, colors.len())?;
             let n = poses.iter().flatten().count();
-            notes.found.push(format!("{}: {} blocks, {n} of {} frames have a pose", t.display(), entries.len(), colors.len()));
+            notes.found.push(format!(
+                "{}: {} blocks, {n} of {} frames have a pose",
+                t.display(),
+                entries.len(),
+                colors.len()
+            ));
             if outside > 0 {
-                notes.warnings.push(format!("{}: {outside} blocks name frames this sequence does not have", t.display()));
+                notes
+                    .warnings
+                    .push(format!("{}: {outside} blocks name frames this sequence does not have", t.display()));
             }
             poses
         }
@@ -309,7 +319,9 @@ mod tests {
         std::fs::create_dir_all(dir.join("image")).unwrap();
         std::fs::create_dir_all(dir.join("depth")).unwrap();
         for i in 0..n {
-            image::RgbImage::from_pixel(32, 24, image::Rgb([1, 2, 3])).save(dir.join(format!("image/{i:06}.png"))).unwrap();
+            image::RgbImage::from_pixel(32, 24, image::Rgb([1, 2, 3]))
+                .save(dir.join(format!("image/{i:06}.png")))
+                .unwrap();
             image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(32, 24, image::Luma([1500]))
                 .save(dir.join(format!("depth/{i:06}.png")))
                 .unwrap();

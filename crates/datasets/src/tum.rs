@@ -111,7 +111,11 @@ pub fn read_file_list(path: &Path) -> Result<Vec<TimedFile>, DatasetError> {
     let mut out = Vec::new();
     for (line, f) in data_lines(&text) {
         if f.len() != 2 {
-            return Err(DatasetError::format(path, Some(line), format!("{} fields, expected 2 (timestamp filename)", f.len())));
+            return Err(DatasetError::format(
+                path,
+                Some(line),
+                format!("{} fields, expected 2 (timestamp filename)", f.len()),
+            ));
         }
         out.push(TimedFile { timestamp: number(path, line, "timestamp", f[0])?, path: dir.join(f[1]) });
     }
@@ -227,7 +231,7 @@ pub fn sequence_dirs(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
 pub fn load_sequence(dir: &Path, opts: &TumOptions) -> Result<(Scene, LoadNotes), DatasetError> {
     let mut notes = LoadNotes::default();
     let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    if !(opts.max_time_difference_s > 0.0) {
+    if opts.max_time_difference_s.is_nan() || opts.max_time_difference_s <= 0.0 {
         return Err(DatasetError::Format {
             path: dir.to_owned(),
             line: None,
@@ -305,8 +309,9 @@ pub fn load_sequence(dir: &Path, opts: &TumOptions) -> Result<(Scene, LoadNotes)
             let fr = freiburg_of(&name).ok_or_else(|| DatasetError::Format {
                 path: dir.to_owned(),
                 line: None,
-                message: "the folder name does not say the sensor (rgbd_dataset_freiburg<1|2|3>_...): give the intrinsics"
-                    .into(),
+                message:
+                    "the folder name does not say the sensor (rgbd_dataset_freiburg<1|2|3>_...): give the intrinsics"
+                        .into(),
             })?;
             notes.found.push(format!("intrinsics: TUM's Freiburg {fr} defaults (from the folder name)"));
             freiburg_intrinsics(fr).ok_or_else(|| DatasetError::format(dir, None, "no Freiburg intrinsics"))?
