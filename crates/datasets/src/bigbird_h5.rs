@@ -122,4 +122,20 @@ mod tests {
         let e = read_rgb_intrinsics(&dir.join("calibration.h5"), 1, 32, 24).unwrap_err().to_string();
         assert!(e.contains("NP1_rgb_K"), "{e}");
     }
+
+    /// Files written by h5py 3.16 (libhdf5 2.0): depth gzip-compressed in 6x8 chunks, as
+    /// `crates/datasets/tests/fixtures/bigbird_h5py` was made (depth[r, c] = (16 r + c) * 100,
+    /// depth[0, 0] = 0; NP2_rgb_K = [20.5 0 7.25; 0 21 5.5; 0 0 1]).
+    #[test]
+    fn reads_files_written_by_h5py() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bigbird_h5py");
+        let (scene, _) = load_object(&root, "red_bull", &BigBirdOptions::default()).unwrap();
+        assert_eq!(scene.frames[0].intrinsics, Intrinsics::pinhole(16, 12, 20.5, 21.0, 7.25, 5.5));
+        let v = &views(&root.join("red_bull")).unwrap()[0];
+        let d = v.depth().unwrap();
+        assert_eq!((d.width, d.height), (16, 12));
+        assert_eq!(d.depth_m[0], 0.0);
+        assert!((d.depth_m[16 + 2] - 0.18).abs() < 1e-6);
+        assert!((d.depth_m[11 * 16 + 15] - 1.91).abs() < 1e-6);
+    }
 }
