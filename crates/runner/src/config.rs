@@ -102,6 +102,109 @@ pub enum DatasetSection {
         #[serde(default)]
         max_frames: Option<u64>,
     },
+    /// TUM RGB-D sequences on disk: colour, depth and ground truth associated by timestamp.
+    TumRgbd {
+        /// A sequence folder (holding `rgb.txt`) or a folder of them.
+        path: std::path::PathBuf,
+        /// Sequence folder names to use (all when absent).
+        #[serde(default)]
+        scenes: Option<Vec<String>>,
+        /// Use only the first this many sequences (all when absent).
+        #[serde(default)]
+        max_scenes: Option<u64>,
+        /// Use only the first this many frames of each sequence (all when absent).
+        #[serde(default)]
+        max_frames: Option<u64>,
+        /// Largest colour–depth and colour–pose timestamp difference, seconds (> 0).
+        #[serde(default = "d_max_time_difference")]
+        max_time_difference_s: f64,
+        /// The colour camera; absent: TUM's Freiburg 1/2/3 defaults, from the folder name.
+        #[serde(default)]
+        intrinsics: Option<IntrinsicsSection>,
+    },
+    /// Redwood / Open3D RGB-D folders (`image/` or `color/`, and `depth/`, in name order).
+    Redwood {
+        /// A sequence folder or a folder of them.
+        path: std::path::PathBuf,
+        /// The `.log` trajectory (camera to world, frames by index), relative to each
+        /// sequence folder (or absolute); absent: the sequence's `trajectory.log` when there
+        /// is one, else no poses.
+        #[serde(default)]
+        trajectory: Option<std::path::PathBuf>,
+        /// Sequence folder names to use (all when absent).
+        #[serde(default)]
+        scenes: Option<Vec<String>>,
+        /// Use only the first this many sequences (all when absent).
+        #[serde(default)]
+        max_scenes: Option<u64>,
+        /// Use only the first this many frames of each sequence (all when absent).
+        #[serde(default)]
+        max_frames: Option<u64>,
+        /// The colour camera; absent: PrimeSense's 525 525 319.5 239.5 at 640x480.
+        #[serde(default)]
+        intrinsics: Option<IntrinsicsSection>,
+    },
+    /// BigBird turntable objects: one scene per object, its views as frames, ground-truth
+    /// boxes from the masks.
+    Bigbird {
+        /// The folder holding `BigBird/` (or that folder itself).
+        path: std::path::PathBuf,
+        /// Object folder names to use (all when absent).
+        #[serde(default)]
+        objects: Option<Vec<String>>,
+        /// Use only the first this many objects (all when absent).
+        #[serde(default)]
+        max_scenes: Option<u64>,
+        /// Use only the first this many views of each object (all when absent).
+        #[serde(default)]
+        max_frames: Option<u64>,
+    },
+}
+
+fn d_max_time_difference() -> f64 {
+    0.02
+}
+
+/// A pinhole colour camera given in the configuration.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntrinsicsSection {
+    /// Width the values are for, pixels (scaled when the images differ).
+    pub width: u32,
+    /// Height the values are for, pixels.
+    pub height: u32,
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels (OpenCV convention).
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+impl IntrinsicsSection {
+    /// As core intrinsics (no distortion).
+    pub fn to_intrinsics(&self) -> countertop_core::Intrinsics {
+        countertop_core::Intrinsics::pinhole(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        check::at_least("dataset.intrinsics.width", self.width as u64, 1)?;
+        check::at_least("dataset.intrinsics.height", self.height as u64, 1)?;
+        check::positive("dataset.intrinsics.fx", self.fx)?;
+        check::positive("dataset.intrinsics.fy", self.fy)?;
+        for (f, v) in [("dataset.intrinsics.cx", self.cx), ("dataset.intrinsics.cy", self.cy)] {
+            if !v.is_finite() {
+                return Err(ConfigError::Invalid {
+                    field: f.into(),
+                    value: v.to_string(),
+                    expected: "a finite number".into(),
+                });
+            }
+        }
+        Ok(())
+    }
 }
 
 /// Which built-in scenes.
@@ -289,7 +392,10 @@ impl ExperimentFile {
         match &self.dataset {
             DatasetSection::Builtin { max_scenes, max_frames, .. }
             | DatasetSection::GmuKitchens { max_scenes, max_frames, .. }
-            | DatasetSection::WashingtonV2 { max_scenes, max_frames, .. } => {
+            | DatasetSection::WashingtonV2 { max_scenes, max_frames, .. }
+            | DatasetSection::TumRgbd { max_scenes, max_frames, .. }
+            | DatasetSection::Redwood { max_scenes, max_frames, .. }
+            | DatasetSection::Bigbird { max_scenes, max_frames, .. } => {
                 if let Some(n) = max_scenes {
                     check::at_least("dataset.max_scenes", *n, 1)?;
                 }
@@ -297,6 +403,14 @@ impl ExperimentFile {
                     check::at_least("dataset.max_frames", *n, 1)?;
                 }
             }
+        }
+        match &self.dataset {
+            DatasetSection::TumRgbd { max_time_difference_s, intrinsics, .. } => {
+                check::positive("dataset.max_time_difference_s", *max_time_difference_s)?;
+                intrinsics.as_ref().map_or(Ok(()), |k| k.validate())?;
+            }
+            DatasetSection::Redwood { intrinsics: Some(k), .. } => k.validate()?,
+            _ => {}
         }
         check::positive("fusion.voxel_size_m", self.fusion.voxel_size_m)?;
         check::positive("fusion.max_depth_m", self.fusion.max_depth_m)?;

@@ -115,6 +115,11 @@ fn select_scenes<T, N: AsRef<str>>(
     Ok(all)
 }
 
+/// A folder's name, for `dataset.scenes`.
+fn dir_name(d: &PathBuf) -> String {
+    d.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
 /// Load the dataset of an experiment, with notes on what the loaders found per scene.
 /// Per scene: what the loader found, and its warnings.
 type LoadNotes = (Vec<String>, Vec<String>);
@@ -154,6 +159,67 @@ fn load_scenes(file: &ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<Lo
                 let (scene, n) = countertop_datasets::gmu::load_scene(path, &d, max_frames.map(|m| m as usize))?;
                 out.push(scene);
                 notes.push((n.found, n.warnings));
+            }
+            Ok((out, notes))
+        }
+        DatasetSection::TumRgbd { path, scenes, max_scenes, max_frames, max_time_difference_s, intrinsics } => {
+            let dirs =
+                select_scenes(countertop_datasets::tum::sequence_dirs(path)?, scenes, *max_scenes, path, dir_name)?;
+            let opts = countertop_datasets::tum::TumOptions {
+                max_time_difference_s: *max_time_difference_s,
+                intrinsics: intrinsics.as_ref().map(|k| k.to_intrinsics()),
+                max_frames: max_frames.map(|m| m as usize),
+            };
+            let mut out = Vec::new();
+            let mut notes = Vec::new();
+            for d in dirs {
+                let (scene, n) = countertop_datasets::tum::load_sequence(&d, &opts)?;
+                out.push(scene);
+                notes.push((n.found, n.warnings));
+            }
+            Ok((out, notes))
+        }
+        DatasetSection::Redwood { path, trajectory, scenes, max_scenes, max_frames, intrinsics } => {
+            let dirs =
+                select_scenes(countertop_datasets::redwood::sequence_dirs(path)?, scenes, *max_scenes, path, dir_name)?;
+            let mut out = Vec::new();
+            let mut notes = Vec::new();
+            for d in dirs {
+                let trajectory = match trajectory {
+                    Some(t) => Some(d.join(t)),
+                    None => Some(d.join("trajectory.log")).filter(|t| t.is_file()),
+                };
+                let opts = countertop_datasets::redwood::RedwoodOptions {
+                    trajectory,
+                    intrinsics: intrinsics.as_ref().map(|k| k.to_intrinsics()),
+                    max_frames: max_frames.map(|m| m as usize),
+                };
+                let (scene, n) = countertop_datasets::redwood::load_sequence(&d, &opts)?;
+                out.push(scene);
+                notes.push((n.found, n.warnings));
+            }
+            Ok((out, notes))
+        }
+        DatasetSection::Bigbird { path, objects, max_scenes, max_frames } => {
+            let mut names = countertop_datasets::bigbird::object_names(path)?;
+            if let Some(want) = objects {
+                for w in want {
+                    if !names.contains(w) {
+                        anyhow::bail!("dataset.objects: {w:?} is not an object folder under {}", path.display());
+                    }
+                }
+                names.retain(|n| want.contains(n));
+            }
+            if let Some(n) = max_scenes {
+                names.truncate(*n as usize);
+            }
+            let opts = countertop_datasets::bigbird::BigBirdOptions { max_frames: max_frames.map(|m| m as usize) };
+            let mut out = Vec::new();
+            let mut notes = Vec::new();
+            for n in &names {
+                let (scene, notes_n) = countertop_datasets::bigbird::load_object(path, n, &opts)?;
+                out.push(scene);
+                notes.push((notes_n.found, notes_n.warnings));
             }
             Ok((out, notes))
         }
@@ -647,4 +713,147 @@ fn results_markdown(r: &Results) -> String {
         s += &format!("- {k}: {v:.2}\n");
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn experiment(dir: &Path, dataset: &str) -> std::result::Result<ExperimentFile, LoadError> {
+        let p = dir.join("e.toml");
+        let text = format!(
+            "[experiment]\nname = \"t\"\n[dataset]\n{dataset}\n[planes]\nkind = \"ransac\"\n[clusterer]\nkind = \"euclidean\"\n[proposals]\nkind = \"single_view\"\n"
+        );
+        std::fs::write(&p, text).unwrap();
+        load_experiment(&p, &[]).map(|(f, _)| f)
+    }
+
+    fn png(path: &Path, depth: bool) {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        if depth {
+            image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(32, 24, image::Luma([5000]))
+                .save(path)
+                .unwrap();
+        } else {
+            image::RgbImage::from_pixel(32, 24, image::Rgb([9, 9, 9])).save(path).unwrap();
+        }
+    }
+
+    #[test]
+    fn tum_redwood_and_bigbird_kinds_load_their_scenes() {
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path();
+        // Two TUM sequences of three frames, with ground truth.
+        for name in ["rgbd_dataset_freiburg1_xyz", "rgbd_dataset_freiburg3_office"] {
+            let d = root.join("tum").join(name);
+            let (mut rgb, mut depth, mut gt) = (String::new(), String::new(), String::from("# gt\n"));
+            for k in 0..3 {
+                let t = format!("{}.0{k}", 10 + k);
+                png(&d.join(format!("rgb/{t}.png")), false);
+                png(&d.join(format!("depth/{t}.png")), true);
+                rgb.push_str(&format!("{t} rgb/{t}.png\n"));
+                depth.push_str(&format!("{t} depth/{t}.png\n"));
+                gt.push_str(&format!("{t} {k} 0 0 0 0 0 1\n"));
+            }
+            std::fs::write(d.join("rgb.txt"), rgb).unwrap();
+            std::fs::write(d.join("depth.txt"), depth).unwrap();
+            std::fs::write(d.join("groundtruth.txt"), gt).unwrap();
+        }
+        let tum = format!("kind = \"tum_rgbd\"\npath = {:?}", root.join("tum").display().to_string());
+        let f =
+            experiment(root, &format!("{tum}\nscenes = [\"rgbd_dataset_freiburg3_office\"]\nmax_frames = 2")).unwrap();
+        let (scenes, notes) = load_scenes(&f, true).unwrap();
+        assert_eq!(scenes.len(), 1);
+        assert_eq!(scenes[0].name, "rgbd_dataset_freiburg3_office");
+        assert_eq!(scenes[0].frames.len(), 2);
+        assert_eq!(scenes[0].frames[1].world_from_camera.unwrap().center(), [1.0, 0.0, 0.0]);
+        // fr3 defaults scaled to 32x24.
+        assert!((scenes[0].frames[0].intrinsics.fx - 535.4 / 20.0).abs() < 1e-9);
+        assert!(notes[0].0.iter().any(|n| n.contains("Freiburg 3")));
+        let f = experiment(
+            root,
+            &format!("{tum}\nmax_scenes = 1\nintrinsics = {{ width = 32, height = 24, fx = 20.0, fy = 21.0, cx = 16.0, cy = 12.0 }}"),
+        )
+        .unwrap();
+        let (scenes, _) = load_scenes(&f, true).unwrap();
+        assert_eq!(scenes.len(), 1);
+        assert_eq!(scenes[0].frames.len(), 3);
+        assert_eq!(scenes[0].frames[0].intrinsics.fy, 21.0);
+
+        // Redwood: the sequence's trajectory.log is found without being named.
+        let rw = root.join("redwood/seq");
+        for i in 0..2 {
+            png(&rw.join(format!("color/{i:05}.jpg")), false);
+            png(&rw.join(format!("depth/{i:05}.png")), true);
+        }
+        countertop_datasets::redwood::write_log(
+            &rw.join("trajectory.log"),
+            &[Pose::identity(), Pose::from_quaternion_translation([1.0, 0.0, 0.0, 0.0], [0.0, 0.5, 0.0])],
+        )
+        .unwrap();
+        let f =
+            experiment(root, &format!("kind = \"redwood\"\npath = {:?}", root.join("redwood").display().to_string()))
+                .unwrap();
+        let (scenes, _) = load_scenes(&f, true).unwrap();
+        assert_eq!(scenes[0].frames.len(), 2);
+        assert_eq!(scenes[0].frames[1].world_from_camera.unwrap().center(), [0.0, 0.5, 0.0]);
+        let f = experiment(
+            root,
+            &format!("kind = \"redwood\"\npath = {:?}\ntrajectory = \"none.log\"", rw.display().to_string()),
+        )
+        .unwrap();
+        let e = format!("{:#}", load_scenes(&f, true).unwrap_err());
+        assert!(e.contains("none.log"), "{e}");
+
+        // BigBird: one scene per object, boxes from the masks.
+        for obj in ["red_bull", "pringles_bbq"] {
+            let d = root.join("BigBird").join(obj);
+            std::fs::create_dir_all(d.join("masks")).unwrap();
+            for a in [0, 3] {
+                image::RgbImage::new(32, 24).save(d.join(format!("NP1_{a}.jpg"))).unwrap();
+                std::fs::write(d.join(format!("masks/NP1_{a}_mask.pbm")), "P1\n2 2\n0 1\n0 0\n").unwrap();
+            }
+        }
+        let bb = format!("kind = \"bigbird\"\npath = {:?}", root.display().to_string());
+        let f = experiment(root, &format!("{bb}\nobjects = [\"red_bull\"]")).unwrap();
+        let (scenes, _) = load_scenes(&f, true).unwrap();
+        assert_eq!(scenes.len(), 1);
+        assert_eq!(scenes[0].frames.len(), 2);
+        let gt = scenes[0].ground_truth.as_ref().unwrap();
+        // The 2x2 mask's one object pixel is (1, 0); the mask is scaled to the 32x24 image.
+        assert_eq!(gt.boxes_per_frame[0][0].bbox, countertop_core::Box2::new(16.0, 0.0, 32.0, 12.0));
+        let f = experiment(root, &format!("{bb}\nobjects = [\"coke\"]")).unwrap();
+        let e = format!("{:#}", load_scenes(&f, true).unwrap_err());
+        assert!(e.contains("dataset.objects") && e.contains("coke"), "{e}");
+        let f = experiment(root, &format!("{bb}\nmax_scenes = 5")).unwrap();
+        assert_eq!(load_scenes(&f, true).unwrap().0.len(), 2);
+    }
+
+    #[test]
+    fn new_kinds_refuse_bad_keys_and_values() {
+        let tmp = tempfile::tempdir().unwrap();
+        let cases = [
+            ("kind = \"tum_rgbd\"\npath = \"x\"\nmax_time_difference = 0.1", "max_time_difference"),
+            ("kind = \"tum_rgbd\"\npath = \"x\"\nmax_time_difference_s = 0.0", "dataset.max_time_difference_s"),
+            (
+                "kind = \"tum_rgbd\"\npath = \"x\"\nintrinsics = { width = 0, height = 4, fx = 1.0, fy = 1.0, cx = 0.0, cy = 0.0 }",
+                "dataset.intrinsics.width",
+            ),
+            (
+                "kind = \"tum_rgbd\"\npath = \"x\"\nintrinsics = { width = 4, height = 4, fx = 1.0, fy = 1.0, cx = 0.0 }",
+                "cy",
+            ),
+            ("kind = \"redwood\"\npath = \"x\"\ntrajectry = \"t.log\"", "trajectry"),
+            ("kind = \"redwood\"\npath = \"x\"\nmax_frames = 0", "dataset.max_frames"),
+            ("kind = \"bigbird\"\npath = \"x\"\nscenes = [\"a\"]", "scenes"),
+            ("kind = \"bigbird\"\nobjects = [\"a\"]", "path"),
+        ];
+        for (dataset, what) in cases {
+            let e = experiment(tmp.path(), dataset).unwrap_err().to_string();
+            assert!(e.contains(what), "{dataset}: {e}");
+        }
+        let f = experiment(tmp.path(), "kind = \"tum_rgbd\"\npath = \"no/such/folder\"").unwrap();
+        let e = format!("{:#}", load_scenes(&f, true).unwrap_err());
+        assert!(e.contains("no/such/folder"), "{e}");
+    }
 }
