@@ -10,12 +10,21 @@
 //! * [`ply`]: PLY point clouds, ASCII and binary little-endian.
 //! * [`mat`]: MATLAB v5 MAT-files (numeric, char, cell and struct arrays, compressed or not).
 //! * [`washington`]: Washington RGB-D Scenes (v2 scenes, v1 boxes).
+//! * [`tum`]: TUM RGB-D sequences (`rgb.txt`, `depth.txt`, `groundtruth.txt`), associated by
+//!   timestamp.
+//! * [`redwood`]: Redwood / Open3D RGB-D folders and `trajectory.log` files.
+//! * [`bigbird`]: BigBird turntable objects (views, PBM masks; HDF5 depth with `--features hdf5`).
 
+pub mod bigbird;
+#[cfg(feature = "hdf5")]
+mod bigbird_h5;
 pub mod calib;
 pub mod colmap;
 pub mod gmu;
 pub mod mat;
 pub mod ply;
+pub mod redwood;
+pub mod tum;
 pub mod voc;
 pub mod washington;
 
