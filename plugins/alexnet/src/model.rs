@@ -1,0 +1,251 @@
+//! The networks: the full AlexNet of Krizhevsky et al. (2012) and a narrower variant for CPU
+//! training, built from the same layer types (grouped convolutions, LRN, overlapping max
+//! pooling, two dropout-regularised fully connected layers).
+
+use burn::module::{Module, Param};
+use burn::nn::conv::Conv2d;
+use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
+use burn::nn::{Linear, LocalResponseNorm, LocalResponseNormConfig, PaddingConfig2d};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Which network `arch` selects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Arch {
+    /// The full AlexNet: 227x227 input, conv 96-256-384-384-256, fc 4096-4096 (about 57 M
+    /// parameters with 11 outputs; 61 M with ImageNet's 1000).
+    Alexnet,
+    /// A narrower AlexNet for CPU training: 64x64 input, conv 48-64-96-96-64 (5x5 stride 2
+    /// first), fc 256-256; same layer types, LRN after conv1 and conv2, conv2/4/5 in two groups.
+    AlexnetSmall,
+}
+
+/// The numbers that define one architecture.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ArchSpec {
+    /// Square input side (pixels).
+    pub input: usize,
+    /// Output channels of conv1..conv5.
+    pub channels: [usize; 5],
+    /// conv1 kernel side, stride and padding.
+    pub conv1: (usize, usize, usize),
+    /// conv2 kernel side and padding (stride 1).
+    pub conv2: (usize, usize),
+    /// Width of fc6 and fc7.
+    pub fc: usize,
+}
+
+impl Arch {
+    /// The layer sizes of this architecture.
+    pub fn spec(self) -> ArchSpec {
+        match self {
+            // PAPER.md section 4: conv 96 11x11/4, LRN, pool 3/2; conv 256 5x5 pad 2 (2 groups),
+            // LRN, pool; conv 384 3x3; conv 384 3x3 (2 groups); conv 256 3x3 (2 groups); pool;
+            // fc 4096, dropout; fc 4096, dropout; fc classes.
+            Arch::Alexnet => ArchSpec { input: 227, channels: [96, 256, 384, 384, 256], conv1: (11, 4, 0), conv2: (5, 2), fc: 4096 },
+            Arch::AlexnetSmall => ArchSpec { input: 64, channels: [48, 64, 96, 96, 64], conv1: (5, 2, 2), conv2: (5, 2), fc: 256 },
+        }
+    }
+
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arch::Alexnet => "alexnet",
+            Arch::AlexnetSmall => "alexnet_small",
+        }
+    }
+}
+
+impl ArchSpec {
+    /// Side of the feature map that enters fc6 (after conv1, three 3/2 poolings).
+    pub fn final_side(&self) -> usize {
+        let (k, s, p) = self.conv1;
+        let pool = |n: usize| (n - 3) / 2 + 1;
+        let c1 = (self.input + 2 * p - k) / s + 1;
+        // conv2..conv5 keep the side (padding (k-1)/2).
+        pool(pool(pool(c1)))
+    }
+
+    /// Number of inputs of fc6.
+    pub fn fc6_inputs(&self) -> usize {
+        self.channels[4] * self.final_side() * self.final_side()
+    }
+}
+
+/// The AlexNet layer stack. Parameter names follow Caffe's `bvlc_alexnet`
+/// (`conv1`..`conv5`, `fc6`..`fc8`, each with `weight` and `bias`), which is what a
+/// safetensors/PyTorch import must use (see `pretrained`).
+#[derive(Module, Debug)]
+pub struct AlexNetModel {
+    /// conv1 (+ ReLU, LRN, pool).
+    pub conv1: Conv2d,
+    /// conv2, two groups (+ ReLU, LRN, pool).
+    pub conv2: Conv2d,
+    /// conv3 (+ ReLU).
+    pub conv3: Conv2d,
+    /// conv4, two groups (+ ReLU).
+    pub conv4: Conv2d,
+    /// conv5, two groups (+ ReLU, pool).
+    pub conv5: Conv2d,
+    /// fc6 (+ ReLU, dropout).
+    pub fc6: Linear,
+    /// fc7 (+ ReLU, dropout).
+    pub fc7: Linear,
+    /// fc8: the class scores (logits), classes + background.
+    pub fc8: Linear,
+    lrn: LocalResponseNorm,
+    pool: MaxPool2d,
+}
+
+/// AlexNet's LRN: `b_i = a_i / (k + alpha * sum_{j=i-n/2}^{i+n/2} a_j^2)^beta` with n = 5,
+/// alpha = 1e-4, beta = 0.75, k = 2 (Krizhevsky et al. 2012, section 3.3). burn's
+/// `LocalResponseNorm` divides alpha by the window size (PyTorch/Caffe convention) and
+/// zero-pads the channel ends, so the paper's alpha is passed multiplied by n.
+pub fn alexnet_lrn() -> LocalResponseNorm {
+    const N: usize = 5;
+    LocalResponseNormConfig::new(N).with_alpha(1e-4 * N as f64).with_beta(0.75).with_k(2.0).init()
+}
+
+/// A uniform He (Kaiming) initialisation from our own seeded generator, so that the initial
+/// weights depend only on the seed: burn's `Device::seed` is global to the process and parallel
+/// tests (or two classifiers) would race on it.
+fn he_uniform(rng: &mut ChaCha8Rng, shape: &[usize], fan_in: usize) -> Vec<f32> {
+    let n: usize = shape.iter().product();
+    let bound = (6.0 / fan_in as f64).sqrt() as f32;
+    (0..n).map(|_| rng.random_range(-bound..bound)).collect()
+}
+
+#[allow(clippy::too_many_arguments)] // one argument per conv hyper-parameter, named at the call sites
+fn conv(
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+    c_in: usize,
+    c_out: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    groups: usize,
+) -> Conv2d {
+    let shape = [c_out, c_in / groups, k, k];
+    let w = he_uniform(rng, &shape, c_in / groups * k * k);
+    Conv2d {
+        weight: Param::from_data(TensorData::new(w, shape), device),
+        bias: Some(Param::from_data(TensorData::new(vec![0.0f32; c_out], [c_out]), device)),
+        stride: [stride, stride],
+        kernel_size: [k, k],
+        dilation: [1, 1],
+        groups,
+        padding: PaddingConfig2d::Explicit(pad, pad, pad, pad),
+    }
+}
+
+fn linear(rng: &mut ChaCha8Rng, device: &Device, d_in: usize, d_out: usize) -> Linear {
+    // burn stores linear weights as [d_input, d_output].
+    let w = he_uniform(rng, &[d_in, d_out], d_in);
+    Linear {
+        weight: Param::from_data(TensorData::new(w, [d_in, d_out]), device),
+        bias: Some(Param::from_data(TensorData::new(vec![0.0f32; d_out], [d_out]), device)),
+    }
+}
+
+impl AlexNetModel {
+    /// A freshly initialised network with `outputs` scores (classes + background); the weights
+    /// depend only on `rng`'s state.
+    pub fn new(arch: Arch, outputs: usize, rng: &mut ChaCha8Rng, device: &Device) -> Self {
+        let s = arch.spec();
+        let c = s.channels;
+        let (k1, s1, p1) = s.conv1;
+        let (k2, p2) = s.conv2;
+        Self {
+            conv1: conv(rng, device, 3, c[0], k1, s1, p1, 1),
+            conv2: conv(rng, device, c[0], c[1], k2, 1, p2, 2),
+            conv3: conv(rng, device, c[1], c[2], 3, 1, 1, 1),
+            conv4: conv(rng, device, c[2], c[3], 3, 1, 1, 2),
+            conv5: conv(rng, device, c[3], c[4], 3, 1, 1, 2),
+            fc6: linear(rng, device, s.fc6_inputs(), s.fc),
+            fc7: linear(rng, device, s.fc, s.fc),
+            fc8: linear(rng, device, s.fc, outputs),
+            lrn: alexnet_lrn(),
+            pool: MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).init(),
+        }
+    }
+
+    /// Logits `[batch, outputs]` for a batch `[batch, 3, input, input]`. With `dropout` =
+    /// `Some((p, rng))` the fc6 and fc7 outputs are dropped with probability `p` (inverted
+    /// dropout, masks drawn from `rng`); `None` is evaluation.
+    pub fn forward(&self, x: Tensor<4>, dropout: Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
+        let x = self.pool.forward(self.lrn.forward(relu(self.conv1.forward(x))));
+        let x = self.pool.forward(self.lrn.forward(relu(self.conv2.forward(x))));
+        let x = relu(self.conv3.forward(x));
+        let x = relu(self.conv4.forward(x));
+        let x = self.pool.forward(relu(self.conv5.forward(x)));
+        let x: Tensor<2> = x.flatten(1, 3);
+        let mut dropout = dropout;
+        let x = drop(relu(self.fc6.forward(x)), &mut dropout);
+        let x = drop(relu(self.fc7.forward(x)), &mut dropout);
+        self.fc8.forward(x)
+    }
+}
+
+/// Inverted dropout with a mask from our own generator (burn's `Dropout` draws from the
+/// backend's process-global generator, which would make training depend on other threads and
+/// could not be resumed exactly from a checkpoint).
+fn drop(x: Tensor<2>, dropout: &mut Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
+    let Some((p, rng)) = dropout else { return x };
+    if *p <= 0.0 {
+        return x;
+    }
+    let [b, n] = x.dims();
+    let keep = 1.0 / (1.0 - *p) as f32;
+    let mask: Vec<f32> = (0..b * n).map(|_| if rng.random::<f64>() < *p { 0.0 } else { keep }).collect();
+    let mask = Tensor::<2>::from_data(TensorData::new(mask, [b, n]), &x.device());
+    x * mask
+}
+
+/// The parameter paths of the network, in layer order (`conv1.weight`, `conv1.bias`, ...).
+pub fn param_paths() -> Vec<String> {
+    ["conv1", "conv2", "conv3", "conv4", "conv5", "fc6", "fc7", "fc8"]
+        .iter()
+        .flat_map(|l| [format!("{l}.weight"), format!("{l}.bias")])
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spec_sizes_match_the_paper() {
+        let s = Arch::Alexnet.spec();
+        // 227 -> conv1 55 -> pool 27 -> pool 13 -> pool 6; 256 * 6 * 6 = 9216 inputs of fc6.
+        assert_eq!(s.final_side(), 6);
+        assert_eq!(s.fc6_inputs(), 9216);
+        // 64 -> 32 -> 15 -> 7 -> 3.
+        assert_eq!(Arch::AlexnetSmall.spec().final_side(), 3);
+    }
+
+    #[test]
+    fn lrn_equals_the_paper_formula() {
+        let device = Device::flex();
+        // One pixel, seven channels a = 10, 20, ..., 70.
+        let a: Vec<f32> = (1..=7).map(|i| 10.0 * i as f32).collect();
+        let x = Tensor::<4>::from_data(TensorData::new(a.clone(), [1, 7, 1, 1]), &device);
+        let y: Vec<f32> = alexnet_lrn().forward(x).into_data().try_to_vec().unwrap();
+        // By hand, channel 0: window {0, 1, 2}: 100 + 400 + 900 = 1400;
+        // 10 / (2 + 1e-4 * 1400)^0.75 = 10 / 2.14^0.75 = 5.651838.
+        assert!((y[0] - 5.651838).abs() < 1e-4, "{}", y[0]);
+        // Channel 3: window {1..5}: 400+900+1600+2500+3600 = 9000; 40 / 2.9^0.75 = 17.99954.
+        assert!((y[3] - 17.99954).abs() < 1e-3, "{}", y[3]);
+        for i in 0..7usize {
+            let lo = i.saturating_sub(2);
+            let hi = (i + 2).min(6);
+            let s: f64 = (lo..=hi).map(|j| (a[j] as f64).powi(2)).sum();
+            let want = a[i] as f64 / (2.0 + 1e-4 * s).powf(0.75);
+            assert!((y[i] as f64 - want).abs() < 1e-4 * want, "channel {i}: {} vs {want}", y[i]);
+        }
+    }
+}
