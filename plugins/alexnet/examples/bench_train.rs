@@ -35,7 +35,14 @@ fn burn_images_per_s(arch: Arch, batch: u64, iterations: u64) -> f64 {
     };
     let data = patches(24, arch.spec().input as u32);
     let run = |iters| {
-        let params = AlexNetParams { arch, batch_size: batch, iterations: iters, learning_rate: 0.001, progress: false, ..Default::default() };
+        let params = AlexNetParams {
+            arch,
+            batch_size: batch,
+            iterations: iters,
+            learning_rate: 0.001,
+            progress: false,
+            ..Default::default()
+        };
         let mut c = AlexNet::new("classifier", params).expect("valid parameters");
         let t = Instant::now();
         c.fit(&classes, &data, &Context { seed: 0 }).expect("training runs");

@@ -201,6 +201,7 @@ pub struct AlexNet {
     device: Device,
     trained: Option<Trained>,
     history: History,
+    resumed_from: Option<u64>,
 }
 
 /// What `state.json` of a checkpoint holds.
@@ -240,7 +241,11 @@ impl AlexNet {
         check::at_least(&f("checkpoint_every"), params.checkpoint_every, 1)?;
         for s in &params.pretrained_skip {
             if !layer_names().contains(&s.as_str()) {
-                return Err(invalid(f("pretrained_skip"), format!("\"{s}\""), "layer names among conv1..conv5, fc6, fc7, fc8"));
+                return Err(invalid(
+                    f("pretrained_skip"),
+                    format!("\"{s}\""),
+                    "layer names among conv1..conv5, fc6, fc7, fc8",
+                ));
             }
         }
         if let Some(p) = &params.pretrained {
@@ -263,7 +268,7 @@ impl AlexNet {
             }
             other => return Err(invalid(f("device"), format!("\"{other}\""), "\"cpu\" or \"cuda\"")),
         };
-        Ok(Self { params, device, trained: None, history: Arc::default() })
+        Ok(Self { params, device, trained: None, history: Arc::default(), resumed_from: None })
     }
 
     /// The parameters.
@@ -281,6 +286,12 @@ impl AlexNet {
     /// `dyn Classifier` (it is filled during `fit`).
     pub fn history_handle(&self) -> History {
         Arc::clone(&self.history)
+    }
+
+    /// The iteration the last `fit` resumed from (a matching checkpoint in `checkpoint_dir`),
+    /// `None` when it trained from the start.
+    pub fn resumed_from(&self) -> Option<u64> {
+        self.resumed_from
     }
 
     /// The trained network (on the training device), if `fit` has run.
@@ -355,7 +366,8 @@ impl AlexNet {
         optim: &ModuleOptimizer,
         state: &CheckpointState,
     ) -> Result<(), PluginError> {
-        let io = |what: &str, e: &dyn std::fmt::Display| self.ext(format!("cannot write {}: {e}", dir.join(what).display()));
+        let io =
+            |what: &str, e: &dyn std::fmt::Display| self.ext(format!("cannot write {}: {e}", dir.join(what).display()));
         std::fs::create_dir_all(dir).map_err(|e| io("", &e))?;
         // state.json goes last, through a rename: a checkpoint is only used when it exists.
         let _ = std::fs::remove_file(dir.join("state.json"));
@@ -397,7 +409,14 @@ impl AlexNet {
         let plane = 3 * side * side;
         let mut buf = vec![0f32; images.len() * plane];
         for (k, (img, w)) in images.iter().enumerate() {
-            data::sample_into(img, *w, side, mean, self.params.pixel_scale as f32, &mut buf[k * plane..(k + 1) * plane]);
+            data::sample_into(
+                img,
+                *w,
+                side,
+                mean,
+                self.params.pixel_scale as f32,
+                &mut buf[k * plane..(k + 1) * plane],
+            );
         }
         Tensor::<4>::from_data(TensorData::new(buf, [images.len(), 3, side, side]), device)
     }
@@ -463,6 +482,7 @@ impl Classifier for AlexNet {
             }
         }
         let mean = resumed_mean.unwrap_or(mean);
+        self.resumed_from = resumed_mean.map(|_| start);
         if start == 0
             && let Some(path) = &p.pretrained
         {
@@ -506,14 +526,20 @@ impl Classifier for AlexNet {
             }
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(p.learning_rate, model, grads);
-            let step = TrainStep { iteration: it + 1, loss: loss_value, accuracy: correct as f32 / labels.len() as f32 };
+            let step =
+                TrainStep { iteration: it + 1, loss: loss_value, accuracy: correct as f32 / labels.len() as f32 };
             history.push(step);
             bar.set_message(format!("loss {:.4} acc {:.3}", step.loss, step.accuracy));
             bar.inc(1);
             if let Some(dir) = &p.checkpoint_dir
                 && ((it + 1) % p.checkpoint_every == 0 || it + 1 == p.iterations)
             {
-                let state = CheckpointState { fingerprint: fingerprint.clone(), iteration: it + 1, mean, history: history.clone() };
+                let state = CheckpointState {
+                    fingerprint: fingerprint.clone(),
+                    iteration: it + 1,
+                    mean,
+                    history: history.clone(),
+                };
                 self.save_checkpoint(dir, &model, &optim, &state)?;
             }
         }
@@ -536,7 +562,8 @@ impl Classifier for AlexNet {
         let device = self.device.clone().inner();
         let mut out = Vec::with_capacity(patches.len());
         for chunk in patches.chunks(64) {
-            let items: Vec<(&Rgb8Image, data::Window)> = chunk.iter().map(|img| (img, data::Window::full(img))).collect();
+            let items: Vec<(&Rgb8Image, data::Window)> =
+                chunk.iter().map(|img| (img, data::Window::full(img))).collect();
             let x = self.batch_tensor(&items, t.mean, &device);
             let probs = softmax(model.forward(x, None), 1);
             let v: Vec<f32> = probs

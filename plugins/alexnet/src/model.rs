@@ -46,8 +46,12 @@ impl Arch {
             // PAPER.md section 4: conv 96 11x11/4, LRN, pool 3/2; conv 256 5x5 pad 2 (2 groups),
             // LRN, pool; conv 384 3x3; conv 384 3x3 (2 groups); conv 256 3x3 (2 groups); pool;
             // fc 4096, dropout; fc 4096, dropout; fc classes.
-            Arch::Alexnet => ArchSpec { input: 227, channels: [96, 256, 384, 384, 256], conv1: (11, 4, 0), conv2: (5, 2), fc: 4096 },
-            Arch::AlexnetSmall => ArchSpec { input: 64, channels: [48, 64, 96, 96, 64], conv1: (5, 2, 2), conv2: (5, 2), fc: 256 },
+            Arch::Alexnet => {
+                ArchSpec { input: 227, channels: [96, 256, 384, 384, 256], conv1: (11, 4, 0), conv2: (5, 2), fc: 4096 }
+            }
+            Arch::AlexnetSmall => {
+                ArchSpec { input: 64, channels: [48, 64, 96, 96, 64], conv1: (5, 2, 2), conv2: (5, 2), fc: 256 }
+            }
         }
     }
 

@@ -135,6 +135,9 @@ fn resumed_training_equals_uninterrupted_training() {
     let mut straight = AlexNet::new("classifier", params(8, &dir.path().join("straight"))).unwrap();
     straight.fit(&classes(2), &patches, &ctx()).unwrap();
 
+    assert_eq!(first.resumed_from(), None);
+    assert_eq!(resumed.resumed_from(), Some(4), "the second fit resumed from the checkpoint");
+    assert_eq!(straight.resumed_from(), None);
     let (wr, ws) = (weights(resumed.model().unwrap()), weights(straight.model().unwrap()));
     assert_eq!(wr, ws, "resumed weights differ from uninterrupted ones");
     let h = handle.lock().unwrap().clone();
@@ -148,6 +151,7 @@ fn resumed_training_equals_uninterrupted_training() {
     let other = synthetic_patches(2, 10);
     let mut fresh = AlexNet::new("classifier", params(8, &resumed_dir)).unwrap();
     fresh.fit(&classes(2), &other, &ctx()).unwrap();
+    assert_eq!(fresh.resumed_from(), None);
     let mut fresh_straight = AlexNet::new("classifier", params(8, &dir.path().join("other"))).unwrap();
     fresh_straight.fit(&classes(2), &other, &ctx()).unwrap();
     assert_eq!(weights(fresh.model().unwrap()), weights(fresh_straight.model().unwrap()));
@@ -235,7 +239,9 @@ fn write_safetensors(path: &Path, skip: &[&str]) -> Vec<(String, Vec<usize>, Vec
     }
     let views: Vec<(String, safetensors::tensor::TensorView<'_>)> = bytes
         .iter()
-        .map(|(n, s, b)| (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b).unwrap()))
+        .map(|(n, s, b)| {
+            (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b).unwrap())
+        })
         .collect();
     safetensors::serialize_to_file(views, None, path).unwrap();
     burn_values
@@ -302,11 +308,11 @@ fn invalid_params_are_errors_naming_the_field() {
     assert_eq!(bad(AlexNetParams { batch_size: 0, ..small(1) }).field(), "classifier.batch_size");
     assert_eq!(bad(AlexNetParams { checkpoint_every: 0, ..small(1) }).field(), "classifier.checkpoint_every");
     assert_eq!(bad(AlexNetParams { device: "tpu".into(), ..small(1) }).field(), "classifier.device");
-    assert_eq!(bad(AlexNetParams { pretrained_skip: vec!["fc9".into()], ..small(1) }).field(), "classifier.pretrained_skip");
     assert_eq!(
-        bad(AlexNetParams { pretrained: Some("w.bin".into()), ..small(1) }).field(),
-        "classifier.pretrained"
+        bad(AlexNetParams { pretrained_skip: vec!["fc9".into()], ..small(1) }).field(),
+        "classifier.pretrained_skip"
     );
+    assert_eq!(bad(AlexNetParams { pretrained: Some("w.bin".into()), ..small(1) }).field(), "classifier.pretrained");
     #[cfg(not(feature = "gpu"))]
     assert_eq!(bad(AlexNetParams { device: "cuda".into(), ..small(1) }).field(), "classifier.device");
 
@@ -318,7 +324,8 @@ fn invalid_params_are_errors_naming_the_field() {
     assert_eq!(e.field(), "classifier.learning_rat");
     let e = reg.classifiers.build("classifier", &table("kind = \"alexnet\"\narch = \"vgg\"")).err().unwrap();
     assert_eq!(e.field(), "classifier.arch");
-    let ok = reg.classifiers.build("classifier", &table("kind = \"alexnet\"\narch = \"alexnet\"\niterations = 5")).unwrap();
+    let ok =
+        reg.classifiers.build("classifier", &table("kind = \"alexnet\"\narch = \"alexnet\"\niterations = 5")).unwrap();
     assert_eq!(ok.plugin.name(), "alexnet");
     assert_eq!(ok.resolved["alexnet"].get("iterations").and_then(toml::Value::as_integer), Some(5));
 }
