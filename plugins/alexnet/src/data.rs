@@ -79,8 +79,8 @@ pub fn channel_mean<'a>(images: impl Iterator<Item = &'a Rgb8Image>) -> [f32; 3]
     let mut n = 0u64;
     for img in images {
         for px in img.data.chunks_exact(3) {
-            for c in 0..3 {
-                sum[c] += px[c] as f64;
+            for (s, &v) in sum.iter_mut().zip(px) {
+                *s += v as f64;
             }
         }
         n += img.data.len() as u64 / 3;
