@@ -26,8 +26,13 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
         // `[[dataset]]` (several datasets) is shrunk element by element.
         let raw: toml::Table = toml::from_str(&std::fs::read_to_string(f).unwrap()).unwrap();
         let d = if raw.get("dataset").is_some_and(|d| d.is_array()) { "dataset.*" } else { "dataset" };
-        let shrink: Vec<String> =
-            ["preset=tiny", "max_scenes=1", "max_frames=4"].iter().map(|s| format!("{d}.{s}")).collect();
+        // A file with a reduced schedule (`experiment.reduced`) runs that, as `--reduced` does.
+        let reduced = raw.get("experiment").and_then(|e| e.get("reduced")).is_some();
+        let shrink: Vec<String> = if reduced {
+            Vec::new()
+        } else {
+            ["preset=tiny", "max_scenes=1", "max_frames=4"].iter().map(|s| format!("{d}.{s}")).collect()
+        };
         let tmp = tempfile::tempdir().unwrap();
         let out = run(
             &builtin_registry(),
@@ -36,6 +41,7 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
                 overrides: shrink.clone(),
                 out: Some(tmp.path().join("run")),
                 quiet: true,
+                reduced,
                 ..Default::default()
             },
         )
@@ -44,5 +50,22 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
             assert!(out.dir.join(name).is_file(), "{}: {name} missing", f.display());
         }
         assert!(out.results["proposals"].as_object().is_some_and(|p| !p.is_empty()), "{}", f.display());
+        // Detection results: every baseline has AP per class in [0, 1], and the mAP is the
+        // mean of the objects' and the background's APs, as the paper computes it.
+        if raw.contains_key("detection") {
+            let det = out.results["detection"].as_object().unwrap_or_else(|| panic!("{}: no detection", f.display()));
+            assert_eq!(det.len(), raw["detection"]["baseline"].as_array().unwrap().len());
+            for (name, b) in det {
+                let ap = b["ap"].as_object().unwrap();
+                assert!(ap.contains_key("background"), "{name}: {ap:?}");
+                let vals: Vec<f64> = ap.values().map(|v| v.as_f64().unwrap()).collect();
+                assert!(vals.iter().all(|v| (0.0..=1.0).contains(v)), "{name}: {ap:?}");
+                let mean = vals.iter().sum::<f64>() / vals.len() as f64;
+                assert!((b["map"].as_f64().unwrap() - mean).abs() < 1e-9, "{name}: {b}");
+                assert!(b["test_frames"].as_u64().unwrap() > 0, "{name}");
+            }
+            let md = std::fs::read_to_string(out.dir.join("results.md")).unwrap();
+            assert!(md.contains("Table 4"), "{md}");
+        }
     }
 }

@@ -50,6 +50,10 @@ pub enum Command {
         /// No progress bars.
         #[arg(long, short)]
         quiet: bool,
+        /// The reduced schedule: apply the file's `experiment.reduced` overrides first (a
+        /// quick run of a long experiment, as CI runs it).
+        #[arg(long)]
+        reduced: bool,
     },
     /// Generate the built-in benchmark and write it to disk in the real datasets' layouts
     /// (GMU Kitchens: colour, millimetre depth, VOC boxes, a COLMAP model at unknown scale, 3D
@@ -170,8 +174,8 @@ pub fn main_with(registry: Registry) -> ExitCode {
 /// Run a parsed command.
 pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Run { experiment, set, out, quiet } => {
-            let opts = RunOptions { overrides: set, out, command_line: std::env::args().collect(), quiet };
+        Command::Run { experiment, set, out, quiet, reduced } => {
+            let opts = RunOptions { overrides: set, out, command_line: std::env::args().collect(), quiet, reduced };
             let out = run(registry, &experiment, &opts)?;
             println!("run written to {}", out.dir.display());
             if let Some(p) = out.results.get("proposals").and_then(|p| p.as_object()) {

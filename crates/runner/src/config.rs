@@ -54,6 +54,10 @@ pub struct ExperimentSection {
     /// Seed of every random choice (dataset generation, sampling in plugins).
     #[serde(default)]
     pub seed: u64,
+    /// The reduced schedule: `--set` overrides that `countertop run --reduced` applies first
+    /// (a quick run of a long experiment, as CI runs it).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reduced: Vec<String>,
 }
 
 /// One `[dataset]`, or several as `[[dataset]]`: each dataset's scenes are evaluated apart,
@@ -454,6 +458,24 @@ fn set_path(table: &mut toml::Table, parts: &[&str], i: usize, value: &toml::Val
         }
         _ => Err(format!("`{}` is not a table", shown(i))),
     }
+}
+
+/// The `experiment.reduced` overrides of an experiment file (empty when it has none).
+pub fn reduced_overrides(path: &Path) -> Result<Vec<String>, LoadError> {
+    let p = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io { path: p.clone(), source })?;
+    let table: toml::Table = toml::from_str(&text).map_err(|e| LoadError::Syntax { path: p.clone(), message: e.to_string() })?;
+    let Some(v) = table.get("experiment").and_then(|e| e.get("reduced")) else { return Ok(Vec::new()) };
+    v.as_array()
+        .and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect::<Option<Vec<_>>>())
+        .ok_or_else(|| LoadError::Config {
+            path: p,
+            error: ConfigError::Invalid {
+                field: "experiment.reduced".into(),
+                value: v.to_string(),
+                expected: "a list of KEY=VALUE strings, as --set takes them".into(),
+            },
+        })
 }
 
 /// Read an experiment file, apply overrides, and check every typed section (plugins are

@@ -27,6 +27,8 @@ pub struct RunOptions {
     pub command_line: Vec<String>,
     /// Hide progress bars.
     pub quiet: bool,
+    /// Apply the file's `experiment.reduced` overrides first (the reduced schedule).
+    pub reduced: bool,
 }
 
 /// What a finished run produced.
@@ -400,7 +402,9 @@ fn logged_frames(n: usize, max: usize) -> Vec<usize> {
 pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<RunOutput> {
     let started = Instant::now();
     // 1. Everything that can be wrong with the configuration is found before any output.
-    let (file, _raw) = load_experiment(experiment, &opts.overrides)?;
+    let mut overrides = if opts.reduced { crate::config::reduced_overrides(experiment)? } else { Vec::new() };
+    overrides.extend(opts.overrides.iter().cloned());
+    let (file, _raw) = load_experiment(experiment, &overrides)?;
     let cfg_err = |error| LoadError::Config { path: experiment.display().to_string(), error };
     let poses = registry.pose_sources.build("poses", &file.poses).map_err(cfg_err)?;
     let planes = registry.plane_detectors.build("planes", &file.planes).map_err(cfg_err)?;
@@ -454,7 +458,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     let header = format!(
         "# countertop resolved configuration\n# experiment file: {}\n# overrides: {:?}\n\n",
         experiment.display(),
-        opts.overrides
+        overrides
     );
     write_file(&dir.file("config.toml"), (header + &toml::to_string_pretty(&resolved)?).as_bytes())?;
     let env = serde_json::json!({
@@ -463,7 +467,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         "seed": file.experiment.seed,
         "command_line": opts.command_line,
         "experiment_file": experiment.display().to_string(),
-        "overrides": opts.overrides,
+        "overrides": overrides,
         "started_utc": stamp,
         "os": std::env::consts::OS,
         "arch": std::env::consts::ARCH,
