@@ -17,6 +17,7 @@ use countertop_traits::Registry;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+pub mod bench_proposals;
 pub mod dataset;
 
 /// countertop: a workbench for multi-view RGB-D object instance detection (GMU Kitchens).
@@ -142,6 +143,29 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 0.05)]
         bandwidth_m: f64,
     },
+    /// Each stage of the multi-view 3D proposals against a reference implementation, on one
+    /// `small` kitchen fused as in the experiment file, in the same run: mean shift vs
+    /// scikit-learn, the plane detector vs Open3D's `segment_plane` (share of the true plane
+    /// points found), Selective Search vs OpenCV's (recall at IoU 0.5), and the whole
+    /// pipeline's time. Peers that are not installed get a row saying so.
+    #[command(
+        after_help = "Example:\n  countertop bench proposals --scene 0 --frames 6\n\nPeers: pip install scikit-learn open3d opencv-contrib-python-headless"
+    )]
+    Proposals {
+        /// Which `small` kitchen (0 to 8).
+        #[arg(long, default_value_t = 0)]
+        scene: usize,
+        /// Frames for the Selective Search comparison (spread over the scene's 60).
+        #[arg(long, default_value_t = 6)]
+        frames: usize,
+        /// Run ours only (no Python peers).
+        #[arg(long)]
+        skip_peers: bool,
+        /// Experiment file whose [fusion], [planes], [clusterer], [proposals] and [evaluation]
+        /// are used.
+        #[arg(long, default_value = "experiments/benchmark.toml")]
+        experiment: PathBuf,
+    },
     /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
     /// beside back-projection alone (the floor any fusion pays).
     Fusion {
@@ -193,6 +217,12 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
         Command::Bench { what: BenchCommand::Meanshift { points, bandwidth_m } } => {
             bench_meanshift(registry, points, bandwidth_m)
+        }
+        Command::Bench { what: BenchCommand::Proposals { scene, frames, skip_peers, experiment } } => {
+            bench_proposals::bench_proposals(
+                registry,
+                &bench_proposals::ProposalsBenchArgs { scene, frames, skip_peers, experiment },
+            )
         }
     }
 }
@@ -499,22 +529,11 @@ fn bench_meanshift(registry: &Registry, points: usize, bandwidth_m: f64) -> Resu
     let ours_s = t.elapsed().as_secs_f64();
     let ours: Vec<i64> = ours.iter().map(|l| l.map_or(-1, |v| v as i64)).collect();
     // scikit-learn on the same points, in the same run.
-    let csv = std::env::temp_dir().join(format!("countertop-meanshift-{}.txt", std::process::id()));
-    let text: String = sub.positions_m.iter().map(|p| format!("{} {} {}\n", p[0], p[1], p[2])).collect();
-    std::fs::write(&csv, text)?;
-    let script = format!(
-        "import json, time, numpy as np\nfrom sklearn.cluster import MeanShift\nX = np.loadtxt({:?})\nt = time.perf_counter()\nm = MeanShift(bandwidth={bandwidth_m}, bin_seeding=True, min_bin_freq=1, cluster_all=True, n_jobs=-1).fit(X)\nprint(json.dumps({{'seconds': time.perf_counter() - t, 'labels': m.labels_.tolist()}}))\n",
-        csv.display().to_string()
-    );
-    let out = std::process::Command::new("python3").arg("-c").arg(&script).output().context("running python3")?;
-    let _ = std::fs::remove_file(&csv);
-    if !out.status.success() {
-        bail!("scikit-learn run failed (pip install scikit-learn):\n{}", String::from_utf8_lossy(&out.stderr));
-    }
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).context("reading scikit-learn's output")?;
-    let sk_s = v["seconds"].as_f64().unwrap_or(f64::NAN);
-    let sk: Vec<i64> =
-        v["labels"].as_array().map(|a| a.iter().filter_map(|x| x.as_i64()).collect()).unwrap_or_default();
+    let dir = tempfile::tempdir().context("creating a temporary folder")?;
+    let (sk_s, sk) = match bench_proposals::sklearn_mean_shift(&sub.positions_m, bandwidth_m, 1, 300, dir.path())? {
+        bench_proposals::Peer::Ran(r) => (r.seconds, r.labels),
+        other => bail!("scikit-learn: {}", other.describe()),
+    };
     let k = |l: &[i64]| l.iter().collect::<std::collections::BTreeSet<_>>().len();
     println!(
         "Mean shift, flat kernel, bin seeding, bandwidth {bandwidth_m} m, on {n} points of {} (largest half of the planes removed)",

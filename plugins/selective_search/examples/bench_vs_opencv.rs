@@ -17,33 +17,11 @@
 //! interpreter (default `python3`).
 
 use countertop_core::{Box2, Rgb8Image};
+use countertop_plugin_selective_search::opencv::{recall, run_opencv, same_boxes};
 use countertop_plugin_selective_search::{SelectiveSearchParams, selective_search};
 use std::io::Write;
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
 use std::time::Instant;
-
-const SCRIPT: &str = r#"
-import json, sys, time
-try:
-    import cv2
-    seg = cv2.ximgproc.segmentation
-except (ImportError, AttributeError) as e:
-    sys.exit("needs opencv-contrib-python-headless (pip install opencv-contrib-python-headless): %s" % e)
-cv2.setNumThreads(1)
-print(json.dumps({"version": cv2.__version__}), flush=True)
-for path in sys.argv[1:]:
-    img = cv2.imread(path, cv2.IMREAD_COLOR)
-    if img is None:
-        sys.exit("cannot read " + path)
-    ss = seg.createSelectiveSearchSegmentation()
-    t0 = time.perf_counter()
-    ss.setBaseImage(img)
-    ss.switchToSelectiveSearchFast()
-    rects = ss.process()
-    dt = time.perf_counter() - t0
-    print(json.dumps({"path": path, "seconds": dt, "rects": [[int(v) for v in r] for r in rects]}), flush=True)
-"#;
 
 struct Args {
     frames: usize,
@@ -93,23 +71,6 @@ fn parse_args() -> Result<Args, String> {
     Ok(a)
 }
 
-/// Jaccard index of the two sets of exact boxes (1: the same boxes, in any order).
-fn same_boxes(a: &[Box2], b: &[Box2]) -> f64 {
-    let key = |x: &Box2| [x.min_x.to_bits(), x.min_y.to_bits(), x.max_x.to_bits(), x.max_y.to_bits()];
-    let sa: std::collections::HashSet<_> = a.iter().map(key).collect();
-    let sb: std::collections::HashSet<_> = b.iter().map(key).collect();
-    let union = sa.union(&sb).count();
-    if union == 0 { 1.0 } else { sa.intersection(&sb).count() as f64 / union as f64 }
-}
-
-/// Fraction of `gt` boxes with a proposal of IoU at least `t`; `None` without ground truth.
-fn recall(props: &[Box2], gt: &[Box2], t: f32) -> Option<(usize, usize)> {
-    if gt.is_empty() {
-        return None;
-    }
-    Some((gt.iter().filter(|g| props.iter().any(|p| p.iou(g) >= t)).count(), gt.len()))
-}
-
 struct Row {
     name: String,
     ours_s: f64,
@@ -155,52 +116,10 @@ fn run() -> Result<(), String> {
     if inputs.is_empty() {
         return Err("no images".into());
     }
-    // Everything goes to OpenCV as PNG files (lossless, so both see the same pixels).
-    let dir = std::env::temp_dir().join(format!("countertop_ss_bench_{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let mut paths = Vec::new();
-    for (k, (_, img, _)) in inputs.iter().enumerate() {
-        let p = dir.join(format!("{k:04}.png"));
-        img.write(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-        paths.push(p);
-    }
-
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
-    let child = Command::new(&python)
-        .arg("-c")
-        .arg(SCRIPT)
-        .args(&paths)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .map_err(|e| format!("cannot run {python}: {e}"))?;
-    let out = child.wait_with_output().map_err(|e| format!("{python}: {e}"))?;
-    let _ = std::fs::remove_dir_all(&dir);
-    if !out.status.success() {
-        return Err(format!("the OpenCV script failed ({})", out.status));
-    }
-    let text = String::from_utf8_lossy(&out.stdout);
-    let mut lines = text.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).map_err(|e| format!("{e}: {l}")));
-    let version = lines.next().ok_or("no output from the OpenCV script")??;
-    let mut cv: Vec<(f64, Vec<Box2>)> = Vec::new();
-    for line in lines {
-        let v = line?;
-        let secs = v["seconds"].as_f64().ok_or("missing seconds")?;
-        let rects = v["rects"].as_array().ok_or("missing rects")?;
-        let boxes = rects
-            .iter()
-            .filter_map(|r| {
-                let r: Vec<f32> = r.as_array()?.iter().filter_map(|x| x.as_f64().map(|x| x as f32)).collect();
-                // cv::Rect (x, y, w, h) from boundingRect: columns x..x+w-1, so [x, x + w).
-                (r.len() == 4).then(|| Box2::new(r[0], r[1], r[0] + r[2], r[1] + r[3]))
-            })
-            .collect();
-        cv.push((secs, boxes));
-    }
-    if cv.len() != inputs.len() {
-        return Err(format!("OpenCV answered for {} of {} images", cv.len(), inputs.len()));
-    }
+    let images: Vec<&Rgb8Image> = inputs.iter().map(|(_, img, _)| img).collect();
+    let run = run_opencv(&python, &images).map_err(|e| format!("OpenCV: {e}"))?;
+    let (version, cv) = (run.version, run.per_image);
 
     let params = SelectiveSearchParams {
         budget_per_frame: args.budget,
@@ -221,7 +140,7 @@ fn run() -> Result<(), String> {
          (cv2.ximgproc, all boxes, full resolution); one thread each{}",
         args.budget,
         args.resize_to_height.map_or(String::new(), |h| format!(", resized to height {h}")),
-        version["version"].as_str().unwrap_or("?"),
+        version,
         if args.images.is_empty() { format!("; synth kitchen {} at {w}x{h}", args.scene) } else { String::new() }
     );
     let _ = std::io::stdout().flush();

@@ -24,6 +24,7 @@
 pub mod color;
 pub mod felzenszwalb;
 pub mod grouping;
+pub mod opencv;
 pub mod texture;
 
 pub use felzenszwalb::{Connectivity, FhParams, Segmentation, segment};
