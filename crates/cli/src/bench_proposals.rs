@@ -576,13 +576,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
         ),
         peer: match &cv {
             Peer::Ran(r) => format!("OpenCV {} ximgproc (all boxes)", r.version),
-            other => format!(
-                "OpenCV: {}",
-                other.describe().replace(
-                    "pip install opencv-contrib-python-headless (pip install opencv-contrib-python-headless): ",
-                    "pip install opencv-contrib-python-headless: "
-                )
-            ),
+            other => format!("OpenCV: {}", other.describe()),
         },
         ours_s: ss_s,
         peer_s: match &cv {
