@@ -464,18 +464,19 @@ fn set_path(table: &mut toml::Table, parts: &[&str], i: usize, value: &toml::Val
 pub fn reduced_overrides(path: &Path) -> Result<Vec<String>, LoadError> {
     let p = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io { path: p.clone(), source })?;
-    let table: toml::Table = toml::from_str(&text).map_err(|e| LoadError::Syntax { path: p.clone(), message: e.to_string() })?;
+    let table: toml::Table =
+        toml::from_str(&text).map_err(|e| LoadError::Syntax { path: p.clone(), message: e.to_string() })?;
     let Some(v) = table.get("experiment").and_then(|e| e.get("reduced")) else { return Ok(Vec::new()) };
-    v.as_array()
-        .and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect::<Option<Vec<_>>>())
-        .ok_or_else(|| LoadError::Config {
+    v.as_array().and_then(|a| a.iter().map(|x| x.as_str().map(str::to_string)).collect::<Option<Vec<_>>>()).ok_or_else(
+        || LoadError::Config {
             path: p,
             error: ConfigError::Invalid {
                 field: "experiment.reduced".into(),
                 value: v.to_string(),
                 expected: "a list of KEY=VALUE strings, as --set takes them".into(),
             },
-        })
+        },
+    )
 }
 
 /// Read an experiment file, apply overrides, and check every typed section (plugins are

@@ -928,6 +928,8 @@ fn results_markdown(r: &Results) -> String {
 mod tests {
     use super::*;
 
+    use crate::config::ExperimentFile;
+
     fn load_scenes(f: &crate::config::ExperimentFile, quiet: bool) -> Result<(Vec<Scene>, Vec<LoadNotes>)> {
         load_dataset(&f.dataset.0[0], f.experiment.seed, quiet)
     }
