@@ -265,7 +265,13 @@ fn summarise(class: usize, outcomes: &[Outcome], npos: usize, method: ApMethod) 
 }
 
 /// AP from ranked outcomes; `npos > 0`.
+/// AP in `[0, 1]`: the sums below can land a rounding error above 1 (eleven times 1/11), as
+/// the references' do; clamped so a perfect detector reports exactly 1.
 fn ap_from_outcomes(outcomes: &[Outcome], npos: usize, method: ApMethod) -> f64 {
+    ap_from_outcomes_unclamped(outcomes, npos, method).clamp(0.0, 1.0)
+}
+
+fn ap_from_outcomes_unclamped(outcomes: &[Outcome], npos: usize, method: ApMethod) -> f64 {
     // COCO drops ignored detections; VOC keeps them as ranks where nothing changes.
     let kept: Vec<Outcome> = match method {
         ApMethod::Coco101 => outcomes.iter().copied().filter(|o| *o != Outcome::Ignored).collect(),

@@ -214,6 +214,14 @@ pub fn one_vs_rest(
         .into_par_iter()
         .map(|c| {
             let y: Vec<f64> = labels.iter().map(|&l| if l == c { 1.0 } else { -1.0 }).collect();
+            // A class with no training patch (or only its own) has nothing to separate: a
+            // constant decision of -1 (+1), as the hinge loss's optimum with w = 0 is. linfa's
+            // SMO would return an infinite bias here.
+            let positives = y.iter().filter(|&&v| v > 0.0).count();
+            if positives == 0 || positives == y.len() {
+                let b = if positives == 0 { -1.0 } else { 1.0 };
+                return Ok((LinearModel { w: vec![0.0; dim], b }, None));
+            }
             if use_linfa {
                 linfa_fit(x, dim, &y, opts.c, opts.tolerance).map(|m| (m, None))
             } else {
@@ -231,4 +239,25 @@ pub fn one_vs_rest(
         outcomes.push(o);
     }
     Ok((models, outcomes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_class_without_patches_gets_a_finite_constant_score() {
+        // Two classes present (0 and 2), class 1 absent; both solvers.
+        let x: Vec<f32> = vec![1.0, 0.0, 0.9, 0.1, 0.0, 1.0, 0.1, 0.9];
+        let labels = [0, 0, 2, 2];
+        let opts = DcdOptions { c: 1.0, loss: Loss::Hinge, tolerance: 1e-3, max_iterations: 100, seed: 1 };
+        for linfa in [false, true] {
+            let (models, _) = one_vs_rest(&x, 2, &labels, 3, linfa, &opts).unwrap();
+            assert_eq!(models[1].decision(&[1.0, 0.0]), -1.0);
+            for m in &models {
+                assert!(m.decision(&[0.5, 0.5]).is_finite());
+            }
+            assert!(models[0].decision(&[1.0, 0.0]) > models[0].decision(&[0.0, 1.0]));
+        }
+    }
 }
