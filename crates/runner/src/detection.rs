@@ -290,6 +290,7 @@ pub fn run_detection(
     input: &DetectionInput<'_>,
     seed: u64,
     mut on_patches: impl FnMut(&str, &countertop_detect::TrainingSet),
+    mut on_training_log: impl FnMut(&str, usize, &[(u64, f32, f32)]),
 ) -> Result<BTreeMap<String, BaselineResult>> {
     let Some(first) = input.scenes.first() else { bail!("detection: the run has no scenes") };
     let classes = evaluated_classes(first);
@@ -367,6 +368,7 @@ pub fn run_detection(
             classifier
                 .fit(&classes, &set.patches, &Context { seed: fold_seed })
                 .with_context(|| format!("detection baseline `{}` (fold {}): training `{kind}`", b.name, fold + 1))?;
+            on_training_log(&b.name, fold, &classifier.training_log());
             counts.push(set.counts);
             drop(set.patches);
             train_s += t.elapsed().as_secs_f64();

@@ -770,6 +770,20 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 |name, set| {
                     let _ = log_training_patches(&rec, name, set);
                 },
+                |name, fold, log| {
+                    // Loss and accuracy curves per baseline and fold, over the `step` timeline.
+                    for (what, pick) in [("loss", 1), ("accuracy", 2)] {
+                        let series = format!("{name}_fold{}", fold + 1);
+                        let path = paths::plot(&format!("training_{what}"), &series);
+                        for t in log {
+                            let v = if pick == 1 { t.1 } else { t.2 };
+                            let _ = rec.scalar(&path, timeline::STEP, t.0 as i64, v as f64);
+                        }
+                        if !log.is_empty() {
+                            let _ = rec.series_name(&path, &series);
+                        }
+                    }
+                },
             );
             crate::detection::clean_scratch(&scratch);
             let _ = std::fs::remove_dir(&scratch);

@@ -192,6 +192,11 @@ pub trait Classifier: Send {
     fn fit(&mut self, classes: &ClassSet, patches: &[Patch], ctx: &Context) -> Result<(), PluginError>;
     /// Score patches.
     fn score(&self, patches: &[Rgb8Image]) -> Result<Vec<Vec<f32>>, PluginError>;
+    /// What the last `fit` logged per training step, `(step, loss, accuracy)`, for the
+    /// recording's loss curves; empty for classifiers that train in one go.
+    fn training_log(&self) -> Vec<(u64, f32, f32)> {
+        Vec::new()
+    }
 }
 
 /// Crop `bbox` out of a frame's colour image (clipped to the image), for classifiers.

@@ -439,6 +439,10 @@ impl Classifier for AlexNet {
         NAME
     }
 
+    fn training_log(&self) -> Vec<(u64, f32, f32)> {
+        self.history().iter().map(|t| (t.iteration, t.loss, t.accuracy)).collect()
+    }
+
     fn fit(&mut self, classes: &ClassSet, patches: &[Patch], ctx: &Context) -> Result<(), PluginError> {
         let outputs = classes.classes.len() + 1;
         if patches.is_empty() {
