@@ -144,35 +144,8 @@ pub fn cluster_proposals(
         let kept = removal_level(cloud.len(), planes, fraction);
         let level = cloud.select(&kept)?;
         for &link_m in &params.component_links_m {
-            let labels = connected_components(&level, link_m);
-            let n = labels.iter().flatten().map(|&l| l as usize + 1).max().unwrap_or(0);
-            let mut members: Vec<Vec<u32>> = vec![Vec::new(); n];
-            for (i, l) in labels.iter().enumerate() {
-                if let Some(l) = l {
-                    members[*l as usize].push(kept[i]);
-                }
-            }
-            members.retain(|m| m.len() >= params.min_cluster_points && m.len() <= params.max_cluster_points);
-            let fitted: Vec<Option<(Cuboid, Vec<u32>)>> = members
-                .par_iter()
-                .map(|m| {
-                    let pts: Vec<[f32; 3]> = m.iter().map(|&i| cloud.positions_m[i as usize]).collect();
-                    let (cuboid, inside) = fit_cuboid(&pts, params.cuboid_min_fraction)?;
-                    Some((cuboid, inside.iter().map(|&k| m[k as usize]).collect()))
-                })
-                .collect();
-            for (cuboid, m) in fitted.into_iter().flatten() {
-                if cuboid.size_m().iter().any(|&e| e > params.max_extent_m)
-                    || out.iter().any(|p| p.cuboid.iou(&cuboid) > params.duplicate_iou)
-                {
-                    continue;
-                }
-                out.push(Proposal3d {
-                    cuboid,
-                    point_indices: m,
-                    origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m: link_m, clusters: 0 },
-                });
-            }
+            let groups = members_of(&connected_components(&level, link_m), &kept).into_iter().map(|m| (m, 0));
+            add_proposals(&mut out, cloud, groups.collect(), params, fraction, link_m);
         }
         for &radius_m in &params.radii_m {
             let labels = clusterer.cluster(&level, radius_m, ctx)?;
@@ -182,66 +155,62 @@ pub fn cluster_proposals(
                     format!("returned {} labels for {} points", labels.len(), level.len()),
                 ));
             }
-            let n_clusters = labels.iter().flatten().map(|&l| l as usize + 1).max().unwrap_or(0);
-            let mut members: Vec<Vec<u32>> = vec![Vec::new(); n_clusters];
-            for (i, l) in labels.iter().enumerate() {
-                if let Some(l) = l {
-                    members[*l as usize].push(kept[i]);
-                }
-            }
-            members.retain(|m| m.len() >= params.min_cluster_points && m.len() <= params.max_cluster_points);
+            let mut members = members_of(&labels, &kept);
             members.sort_by_key(|m| std::cmp::Reverse(m.len()));
-            let fitted: Vec<Option<(Cuboid, Vec<u32>)>> = members
-                .par_iter()
-                .map(|m| {
-                    let pts: Vec<[f32; 3]> = m.iter().map(|&i| cloud.positions_m[i as usize]).collect();
-                    let (cuboid, inside) = fit_cuboid(&pts, params.cuboid_min_fraction)?;
-                    Some((cuboid, inside.iter().map(|&k| m[k as usize]).collect()))
-                })
-                .collect();
-            for (cuboid, m) in fitted.into_iter().flatten() {
-                if cuboid.size_m().iter().any(|&e| e > params.max_extent_m) {
-                    continue;
-                }
-                if out.iter().any(|p| p.cuboid.iou(&cuboid) > params.duplicate_iou) {
-                    continue;
-                }
-                out.push(Proposal3d {
-                    cuboid,
-                    point_indices: m,
-                    origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m, clusters: 1 },
-                });
-            }
+            add_proposals(&mut out, cloud, members.into_iter().map(|m| (m, 1)).collect(), params, fraction, radius_m);
             if let Some(g) = &params.grouping {
                 let groups = group_clusters(cloud, &kept, &labels, params.max_cluster_points, g);
-                let fitted: Vec<Option<(Cuboid, Vec<u32>, u32)>> = groups
-                    .par_iter()
-                    .map(|(m, k)| {
-                        if m.len() < params.min_cluster_points {
-                            return None;
-                        }
-                        let pts: Vec<[f32; 3]> = m.iter().map(|&i| cloud.positions_m[i as usize]).collect();
-                        let (cuboid, inside) = fit_cuboid(&pts, params.cuboid_min_fraction)?;
-                        Some((cuboid, inside.iter().map(|&q| m[q as usize]).collect(), *k))
-                    })
-                    .collect();
-                for (cuboid, m, k) in fitted.into_iter().flatten() {
-                    if cuboid.size_m().iter().any(|&e| e > params.max_extent_m) {
-                        continue;
-                    }
-                    if out.iter().any(|p| p.cuboid.iou(&cuboid) > params.duplicate_iou) {
-                        continue;
-                    }
-                    out.push(Proposal3d {
-                        cuboid,
-                        point_indices: m,
-                        origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m, clusters: k },
-                    });
-                }
+                add_proposals(&mut out, cloud, groups, params, fraction, radius_m);
             }
         }
     }
     Ok(out)
+}
+
+/// The members of each label (indices into the cloud, through `kept`), label by label.
+fn members_of(labels: &[Option<u32>], kept: &[u32]) -> Vec<Vec<u32>> {
+    let n = labels.iter().flatten().map(|&l| l as usize + 1).max().unwrap_or(0);
+    let mut members: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for (i, l) in labels.iter().enumerate() {
+        if let Some(l) = l {
+            members[*l as usize].push(kept[i]);
+        }
+    }
+    members
+}
+
+/// Turn point groups `(indices into cloud, clusters joined)` into proposals, in the given
+/// order: groups of a size outside the limits are skipped; each kept group's 90% cuboid is a
+/// proposal unless it is too large or a near-duplicate of one already in `out`.
+fn add_proposals(
+    out: &mut Vec<Proposal3d>,
+    cloud: &PointCloud,
+    groups: Vec<(Vec<u32>, u32)>,
+    params: &ClusterProposalParams,
+    fraction: f32,
+    radius_m: f32,
+) {
+    let fitted: Vec<Option<(Cuboid, Vec<u32>, u32)>> = groups
+        .par_iter()
+        .filter(|(m, _)| m.len() >= params.min_cluster_points && m.len() <= params.max_cluster_points)
+        .map(|(m, k)| {
+            let pts: Vec<[f32; 3]> = m.iter().map(|&i| cloud.positions_m[i as usize]).collect();
+            let (cuboid, inside) = fit_cuboid(&pts, params.cuboid_min_fraction)?;
+            Some((cuboid, inside.iter().map(|&q| m[q as usize]).collect(), *k))
+        })
+        .collect();
+    for (cuboid, point_indices, clusters) in fitted.into_iter().flatten() {
+        if cuboid.size_m().iter().any(|&e| e > params.max_extent_m)
+            || out.iter().any(|p| p.cuboid.iou(&cuboid) > params.duplicate_iou)
+        {
+            continue;
+        }
+        out.push(Proposal3d {
+            cuboid,
+            point_indices,
+            origin: ProposalOrigin { planes_removed_fraction: fraction, radius_m, clusters },
+        });
+    }
 }
 
 /// Objectness of a 3D proposal's points for ranking under a budget: the point count,

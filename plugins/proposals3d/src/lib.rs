@@ -198,22 +198,34 @@ pub struct SingleView {
     params: Proposals3dParams,
 }
 
+/// Each proposal's ranking score (computed once per scene, not per frame).
+fn ranking_scores(
+    cloud: &PointCloud,
+    proposals: &[countertop_core::Proposal3d],
+    params: &Proposals3dParams,
+) -> Vec<f32> {
+    proposals
+        .par_iter()
+        .map(|p| match params.ranking {
+            Ranking::Points => p.point_indices.len() as f32,
+            Ranking::Objectness => objectness(
+                p.point_indices.iter().map(|&i| cloud.positions_m[i as usize]),
+                params.ranking_thickness_m as f32,
+            ),
+        })
+        .collect()
+}
+
 fn project_into(
     frame: &Frame,
     cloud: &PointCloud,
     proposals: &[countertop_core::Proposal3d],
+    scores: &[f32],
     world_from_camera: &Pose,
     params: &Proposals3dParams,
 ) -> Result<Vec<Proposal2d>, PluginError> {
     let images = frame.load()?;
     let camera_from_world = world_from_camera.inverse();
-    let score = |p: &countertop_core::Proposal3d| match params.ranking {
-        Ranking::Points => p.point_indices.len() as f32,
-        Ranking::Objectness => objectness(
-            p.point_indices.iter().map(|&i| cloud.positions_m[i as usize]),
-            params.ranking_thickness_m as f32,
-        ),
-    };
     let mut out: Vec<Proposal2d> = proposals
         .iter()
         .enumerate()
@@ -226,7 +238,7 @@ fn project_into(
                 params.depth_tolerance_m as f32,
                 params.min_visible_points as usize,
             )?;
-            Some(Proposal2d { bbox: b, score: score(p), proposal3d: Some(k as u32) })
+            Some(Proposal2d { bbox: b, score: scores[k], proposal3d: Some(k as u32) })
         })
         .collect();
     out.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -245,12 +257,13 @@ impl ProposalGenerator for MultiView {
         })?;
         let planes = input.plane_detector.detect(cloud, ctx)?;
         let proposals3d = cluster_proposals(cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
+        let scores = ranking_scores(cloud, &proposals3d, &self.params);
         let per_frame = input
             .scene
             .frames
             .par_iter()
             .map(|f| match &f.world_from_camera {
-                Some(pose) => project_into(f, cloud, &proposals3d, pose, &self.params),
+                Some(pose) => project_into(f, cloud, &proposals3d, &scores, pose, &self.params),
                 None => Ok(Vec::new()),
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -274,7 +287,8 @@ impl SingleView {
         let cloud = frame_cloud(frame, &fp)?;
         let planes = input.plane_detector.detect(&cloud, ctx)?;
         let props = cluster_proposals(&cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
-        project_into(frame, &cloud, &props, &Pose::identity(), &self.params)
+        let scores = ranking_scores(&cloud, &props, &self.params);
+        project_into(frame, &cloud, &props, &scores, &Pose::identity(), &self.params)
     }
 }
 
