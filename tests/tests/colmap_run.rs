@@ -6,10 +6,8 @@ use countertop_traits::Context;
 
 #[test]
 fn colmap_registers_the_frames_and_scale_estimation_makes_them_metric() {
-    // A short stretch of a `small` kitchen: 16 frames at 640x360 (the tiny preset's 240x135
-    // images are too small for SIFT to start a reconstruction).
-    let mut synth = countertop_synth::generate(countertop_synth::Preset::Small, 0).remove(0);
-    synth.poses.truncate(16);
+    // The tiny built-in kitchen: 12 frames at 240x135 along a short stretch of the path.
+    let synth = countertop_synth::generate(countertop_synth::Preset::Tiny, 0).remove(0);
     let mut scene = countertop_synth::to_scene(&synth);
     let truth: Vec<[f64; 3]> = synth.poses.iter().map(|p| p.center()).collect();
     for f in &mut scene.frames {

@@ -66,6 +66,17 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
             }
             let md = std::fs::read_to_string(out.dir.join("results.md")).unwrap();
             assert!(md.contains("Table 4"), "{md}");
+            // The recording shows every baseline's decisions over test frames (green/red).
+            let tree = countertop_record::inspect::entity_tree(&out.dir.join("run.rrd")).unwrap();
+            for name in det.keys() {
+                let path = format!("/detections/{name}");
+                assert!(
+                    tree.iter().any(|(k, v)| k.ends_with(&path) && v.iter().any(|c| c.contains("Boxes2D"))),
+                    "{}: no {path} in the recording: {:?}",
+                    f.display(),
+                    tree.keys().collect::<Vec<_>>()
+                );
+            }
         }
     }
 }

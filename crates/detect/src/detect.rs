@@ -95,6 +95,10 @@ pub struct FrameDetections {
     pub detections: Vec<Detection>,
     /// One entry per scored proposal (before NMS): its box and background score.
     pub background: Vec<BackgroundScore>,
+    /// The classifier's own decisions, for showing: proposals whose best score (background
+    /// included) is an object class, with that class and score, after per-class NMS. The
+    /// paper's first figure draws these.
+    pub decided: Vec<Detection>,
 }
 
 /// Detect objects in one frame: crop every proposal with context, score the crops in batches,
@@ -113,6 +117,7 @@ pub fn detect_frame(
     params.check()?;
     let mut candidates = Vec::new();
     let mut background = Vec::new();
+    let mut decided = Vec::new();
     // Crop one batch at a time: a frame has thousands of proposals.
     let mut pending = proposals.iter().enumerate();
     loop {
@@ -157,6 +162,11 @@ pub fn detect_frame(
             }
             let bbox = proposals[k].bbox;
             background.push(BackgroundScore { frame, bbox, score: s[num_classes] });
+            // First maximum wins ties, so the decision does not depend on float noise order.
+            let best = (0..s.len()).fold(0, |b, c| if s[c] > s[b] { c } else { b });
+            if best < num_classes {
+                decided.push(Detection { frame, class: best, score: s[best], bbox });
+            }
             for (class, &score) in s[..num_classes].iter().enumerate() {
                 if params.score_threshold.is_none_or(|t| score > t) {
                     candidates.push(Detection { frame, class, score, bbox });
@@ -164,7 +174,7 @@ pub fn detect_frame(
             }
         }
     }
-    Ok(FrameDetections { detections: nms(&candidates, params.nms_iou), background })
+    Ok(FrameDetections { detections: nms(&candidates, params.nms_iou), background, decided: nms(&decided, params.nms_iou) })
 }
 
 #[cfg(test)]

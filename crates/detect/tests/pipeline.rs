@@ -69,6 +69,13 @@ fn a_perfect_classifier_gives_ap_one_everywhere() {
         // One detection per object: the exact box (score 1) beats the larger one (400/484).
         assert_eq!(out.detections.len(), 3, "{:?}", out.detections);
         assert_eq!(out.background.len(), proposals.len());
+        // The classifier's decisions: each square named by its own class (the grey boxes are
+        // background, the larger duplicates suppressed), at the exact box.
+        assert_eq!(out.decided.len(), 3, "{:?}", out.decided);
+        for d in &out.decided {
+            let g = gts.iter().rev().find(|g| g.frame == frame && g.class == d.class).unwrap();
+            assert_eq!(d.bbox, g.bbox, "{d:?}");
+        }
         all.extend(out.detections);
         background.extend(out.background);
     }

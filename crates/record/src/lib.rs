@@ -440,6 +440,22 @@ impl Recorder {
         self.rec.log(path, &b).map_err(stream_err)
     }
 
+    /// 2D boxes at the current time, a colour and a label each (`colors` and `labels` as long
+    /// as `boxes`).
+    pub fn boxes2d_colored(
+        &self,
+        path: &str,
+        boxes: &[Box2],
+        labels: &[String],
+        colors: &[[u8; 3]],
+    ) -> Result<(), RecordError> {
+        let (mins, sizes): (Vec<_>, Vec<_>) = boxes.iter().map(|b| b.min_and_size()).unzip();
+        let b = rerun::Boxes2D::from_mins_and_sizes(mins, sizes)
+            .with_colors(colors.iter().map(|c| rerun::Color::from_rgb(c[0], c[1], c[2])))
+            .with_labels(labels.iter().cloned());
+        self.rec.log(path, &b).map_err(stream_err)
+    }
+
     /// One point of a curve: `value` at `step` on `timeline`.
     pub fn scalar(&self, path: &str, timeline_name: &'static str, step: i64, value: f64) -> Result<(), RecordError> {
         self.rec.set_time_sequence(timeline_name, step);

@@ -291,6 +291,7 @@ pub fn run_detection(
     seed: u64,
     mut on_patches: impl FnMut(&str, &countertop_detect::TrainingSet),
     mut on_training_log: impl FnMut(&str, usize, &[(u64, f32, f32)]),
+    mut on_frame: impl FnMut(&FrameShown<'_>),
 ) -> Result<BTreeMap<String, BaselineResult>> {
     let Some(first) = input.scenes.first() else { bail!("detection: the run has no scenes") };
     let classes = evaluated_classes(first);
@@ -385,6 +386,14 @@ pub fn run_detection(
                 let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
                 let fd = countertop_detect::detect_frame(id, &images.color, props, &*classifier, n, &params)
                     .with_context(|| format!("detection baseline `{}`: frame {}", b.name, frame.name))?;
+                on_frame(&FrameShown {
+                    baseline: &b.name,
+                    scene: si,
+                    frame: fi,
+                    image: &images.color,
+                    classes: &classes,
+                    decided: &judge(&fd.decided, &gts, id),
+                });
                 dets.extend(fd.detections);
                 background.extend(fd.background);
                 test_frames += 1;
@@ -420,6 +429,48 @@ pub fn run_detection(
         );
     }
     Ok(out)
+}
+
+/// One test frame's detections, as the recording shows them (the paper's first figure).
+pub struct FrameShown<'a> {
+    /// The baseline's name.
+    pub baseline: &'a str,
+    /// Index of the scene in the run.
+    pub scene: usize,
+    /// Index of the frame in its scene.
+    pub frame: usize,
+    /// The frame's colour image.
+    pub image: &'a countertop_core::Rgb8Image,
+    /// The classifier's classes (`Detection::class` indexes them).
+    pub classes: &'a ClassSet,
+    /// The classifier's decisions (see [`countertop_detect::FrameDetections::decided`]), each
+    /// with whether it is correct: best score first, a detection is correct when it overlaps
+    /// a ground-truth box of its class not yet claimed by a better one at IoU >= 0.5.
+    pub decided: &'a [(Detection, bool)],
+}
+
+/// Mark each decision correct or false, VOC-style within one frame (numbered `frame_id`).
+fn judge(decided: &[Detection], gts: &[GtBox2], frame_id: usize) -> Vec<(Detection, bool)> {
+    let frame_gt: Vec<&GtBox2> = gts.iter().filter(|g| g.frame == frame_id).collect();
+    let mut claimed = vec![false; frame_gt.len()];
+    let mut order: Vec<&Detection> = decided.iter().collect();
+    order.sort_by(|a, b| b.score.total_cmp(&a.score));
+    order
+        .into_iter()
+        .map(|d| {
+            let best = frame_gt
+                .iter()
+                .enumerate()
+                .filter(|(k, g)| g.class == d.class && !claimed[*k])
+                .map(|(k, g)| (k, g.bbox.iou(&d.bbox)))
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .filter(|(_, iou)| *iou >= 0.5);
+            if let Some((k, _)) = best {
+                claimed[k] = true;
+            }
+            (*d, best.is_some())
+        })
+        .collect()
 }
 
 /// Remove the generated turntables (they can be made again from the preset).

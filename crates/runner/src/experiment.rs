@@ -387,6 +387,40 @@ fn build_methods(registry: &Registry, value: &toml::Value) -> Result<Vec<Method>
     Ok(out)
 }
 
+/// One test frame of a baseline over its image (see the closure in `run_experiment`).
+fn log_detections(
+    rec: &Recorder,
+    scene: &Scene,
+    shown: &crate::detection::FrameShown<'_>,
+    evaluation: &crate::config::EvaluationSection,
+) -> Result<()> {
+    rec.set_frame(shown.frame);
+    let frame = &scene.frames[shown.frame];
+    if let Some(pose) = &frame.world_from_camera {
+        rec.camera(&paths::camera(&scene.name), &frame.intrinsics, pose)?;
+    }
+    rec.rgb(&paths::rgb(&scene.name), shown.image)?;
+    if let Some(gt) = &scene.ground_truth
+        && let Some(boxes) = gt.boxes_per_frame.get(shown.frame)
+    {
+        let boxes: Vec<_> = boxes
+            .iter()
+            .filter(|b| b.visible_fraction.unwrap_or(1.0) as f64 >= evaluation.min_visible_fraction)
+            .collect();
+        let labels: Vec<String> = boxes.iter().map(|b| scene.classes.short_name(b.class)).collect();
+        rec.boxes2d(&paths::gt_boxes(&scene.name), &boxes.iter().map(|b| b.bbox).collect::<Vec<_>>(), &labels, colors::GT)?;
+    }
+    let (mut boxes, mut labels, mut cols) = (Vec::new(), Vec::new(), Vec::new());
+    for (d, correct) in shown.decided {
+        boxes.push(d.bbox);
+        labels.push(format!("{} {:.2}", shown.classes.name(countertop_core::ClassId(d.class as u16)), d.score));
+        cols.push(if *correct { colors::CORRECT } else { colors::FALSE });
+    }
+    rec.boxes2d_colored(&paths::detections(&scene.name, shown.baseline), &boxes, &labels, &cols)?;
+    rec.reset_time();
+    Ok(())
+}
+
 /// Which frames to log images for: at most `max` spread evenly.
 fn logged_frames(n: usize, max: usize) -> Vec<usize> {
     if max == 0 || n == 0 {
@@ -783,6 +817,18 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                             let _ = rec.series_name(&path, &series);
                         }
                     }
+                },
+                |shown| {
+                    // A few test frames per scene: the image, the ground truth in blue, the
+                    // classifier's decisions in green (correct) and red (false).
+                    let scene = &scenes[shown.scene];
+                    let step = section.test_frame_step as usize;
+                    let tests: Vec<usize> = (0..scene.frames.len()).step_by(step).collect();
+                    let picked = logged_frames(tests.len(), file.recording.max_frames_logged as usize);
+                    if !picked.iter().any(|&k| tests[k] == shown.frame) {
+                        return;
+                    }
+                    let _ = log_detections(&rec, scene, shown, &file.evaluation);
                 },
             );
             crate::detection::clean_scratch(&scratch);

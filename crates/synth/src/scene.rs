@@ -69,7 +69,8 @@ impl SynthScene {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Preset {
-    /// For tests: one kitchen, 12 frames at 240x135.
+    /// For tests: one kitchen, 12 frames at 240x135, a short stretch of the hand-held path
+    /// (the middle 40%: consecutive frames overlap as a video's do, so that SfM can chain them).
     Tiny,
     /// The demo: nine kitchens of 60 frames at 640x360.
     Small,
@@ -96,6 +97,15 @@ impl Preset {
             Preset::Tiny => (240, 135),
             Preset::Small => (640, 360),
             Preset::Paper => (1920, 1080),
+        }
+    }
+
+    /// The stretch of the kitchen's hand-held sweep the frames cover, `[start, end]` as
+    /// fractions of the whole sweep (left table to the counter's right end).
+    pub fn path_span(self) -> [f32; 2] {
+        match self {
+            Preset::Tiny => [0.3, 0.7],
+            Preset::Small | Preset::Paper => [0.0, 1.0],
         }
     }
 
@@ -134,7 +144,9 @@ pub fn generate(preset: Preset, seed: u64) -> Vec<SynthScene> {
         .frames_per_scene()
         .into_iter()
         .enumerate()
-        .map(|(k, frames)| generate_scene_with(k, seed.wrapping_add(k as u64), frames, w, h, true))
+        .map(|(k, frames)| {
+            generate_scene_along(k, seed.wrapping_add(k as u64), frames, w, h, true, preset.path_span())
+        })
         .collect()
 }
 
@@ -147,6 +159,20 @@ pub fn generate_scene_with(
     width: u32,
     height: u32,
     with_products: bool,
+) -> SynthScene {
+    generate_scene_along(index, seed, frames, width, height, with_products, [0.0, 1.0])
+}
+
+/// [`generate_scene_with`], the frames spread over the stretch `span` of the sweep (see
+/// [`Preset::path_span`]).
+pub fn generate_scene_along(
+    index: usize,
+    seed: u64,
+    frames: usize,
+    width: u32,
+    height: u32,
+    with_products: bool,
+    span: [f32; 2],
 ) -> SynthScene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let lib = library();
@@ -257,7 +283,8 @@ pub fn generate_scene_with(
     let phase = rng.random_range(0.0..std::f32::consts::TAU);
     let poses = (0..frames)
         .map(|f| {
-            let s = if frames > 1 { f as f32 / (frames - 1) as f32 } else { 0.5 };
+            let t = if frames > 1 { f as f32 / (frames - 1) as f32 } else { 0.5 };
+            let s = span[0] + t * (span[1] - span[0]);
             let jitter = |rng: &mut ChaCha8Rng, a: f32| rng.random_range(-a..a);
             // From the table at the left to the counter's right end.
             let eye = [
@@ -522,7 +549,11 @@ mod tests {
             }
             // A fully visible object's box equals the box of its projected surface points.
             for b in &gt.boxes_per_frame[f] {
-                if b.visible_fraction.unwrap() < 0.999 {
+                // Boxes cut by the image border are left out: a sliver a few pixels wide at
+                // the border has rows that no pixel centre covers.
+                let (w, h) = (frame.intrinsics.width as f32, frame.intrinsics.height as f32);
+                let bb = b.bbox;
+                if b.visible_fraction.unwrap() < 0.999 || bb.min_x <= 0.0 || bb.min_y <= 0.0 || bb.max_x >= w || bb.max_y >= h {
                     continue;
                 }
                 let o = &synth.objects[b.instance as usize];
