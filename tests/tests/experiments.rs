@@ -65,7 +65,9 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
                 assert!(b["test_frames"].as_u64().unwrap() > 0, "{name}");
             }
             let md = std::fs::read_to_string(out.dir.join("results.md")).unwrap();
-            assert!(md.contains("Table 4"), "{md}");
+            // The five Washington categories get the paper's Table 5, the kitchens its Table 4.
+            let table = if f.ends_with("paper/table5_easy_turntable.toml") { "Table 5" } else { "Table 4" };
+            assert!(md.contains(table), "{}: no {table} in results.md:\n{md}", f.display());
         }
     }
 }

@@ -59,7 +59,8 @@ pub enum Command {
     /// Generate the built-in benchmark and write it to disk in the real datasets' layouts
     /// (GMU Kitchens: colour, millimetre depth, VOC boxes, a COLMAP model at unknown scale, 3D
     /// segments; BigBird turntables with masks; background kitchens; Washington RGB-D Scenes v2
-    /// easy scenes; the true poses and scale apart under truth/).
+    /// easy scenes, their objects in the Washington RGB-D Object layout (rgbd-dataset/) and
+    /// table tops without them (table_backgrounds/); the true poses and scale apart under truth/).
     #[command(after_help = "Example:\n  countertop synth --preset tiny --seed 0 --out data/tiny")]
     Synth {
         /// `tiny` (one kitchen, 12 frames at 240x135: tests), `small` (nine kitchens, 60 frames at
@@ -274,6 +275,17 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     let pb = indicatif::ProgressBar::new((ne * fe) as u64).with_message("rendering easy scenes");
     let easy_scenes = countertop_synth::washington::write_easy_scenes(preset, seed, &partial, || pb.inc(1))?;
     pb.finish_and_clear();
+    let per_video = countertop_synth::washington_objects::frames_per_video(preset);
+    let n_instances = countertop_synth::washington_objects::washington_instances().len();
+    let pb = indicatif::ProgressBar::new((n_instances * 3 * per_video as usize) as u64)
+        .with_message("rendering easy-scene objects");
+    let object_views = countertop_synth::washington_objects::write_washington_objects(preset, &partial, || pb.inc(1))?;
+    pb.finish_and_clear();
+    let (nt, _, _) = countertop_synth::washington_objects::table_background_dimensions(preset);
+    let pb = indicatif::ProgressBar::new(nt as u64).with_message("rendering table tops");
+    let table_backgrounds =
+        countertop_synth::washington_objects::write_table_backgrounds(preset, seed, &partial, || pb.inc(1))?;
+    pb.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
     let manifest = serde_json::json!({
         "generator": "countertop synth",
@@ -284,6 +296,8 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
         "turntable": { "images": turntable_images, "width": tw, "height": th, "angle_step_deg": step },
         "backgrounds": backgrounds,
         "easy_scenes": { "scenes": easy_scenes, "frames_per_scene": fe },
+        "easy_objects": { "instances": n_instances, "views": object_views, "frames_per_video": per_video },
+        "table_backgrounds": table_backgrounds,
     });
     std::fs::write(partial.join("synth.json"), serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("writing {}", partial.join("synth.json").display()))?;
@@ -292,7 +306,7 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     }
     std::fs::rename(&partial, out).with_context(|| format!("moving {} to {}", partial.display(), out.display()))?;
     println!(
-        "{} kitchens ({total} frames, {:.1} frames/s), {turntable_images} turntable images, {backgrounds} backgrounds, {easy_scenes} easy scenes written to {} in {secs:.1} s",
+        "{} kitchens ({total} frames, {:.1} frames/s), {turntable_images} turntable images, {backgrounds} backgrounds, {easy_scenes} easy scenes, {object_views} easy-object views, {table_backgrounds} table tops written to {} in {secs:.1} s",
         scenes.len(),
         total as f64 / kitchen_secs.max(1e-9),
         out.display(),

@@ -113,3 +113,11 @@ pub fn write_gray16(path: &Path, width: u32, height: u32, data: Vec<u16>) -> Res
     })?;
     img.save(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
 }
+
+/// Write 8-bit single-channel pixels (masks: 255 object, 0 background) as a PNG.
+pub fn write_gray8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Result<(), CoreError> {
+    let img = image::GrayImage::from_raw(width, height, data).ok_or_else(|| {
+        CoreError::Invalid(format!("{}: buffer size does not match {width}x{height}", path.display()))
+    })?;
+    img.save(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
+}

@@ -6,7 +6,8 @@
 //! * [`mod@nms`]: greedy per-class non-maximum suppression (R-CNN uses IoU 0.3).
 //! * [`detect`]: score a frame's 2D proposals with a [`countertop_traits::Classifier`], crops
 //!   with R-CNN's context, per-class NMS.
-//! * [`training`]: the paper's training sets (Turntable, Turntable Background, Scene Folds).
+//! * [`training`]: the paper's training sets (Turntable, Turntable Background, Scene Folds), with
+//!   turntable objects read in BigBird's or the Washington RGB-D Object dataset's layout.
 //!
 //! Class indices are the classifier's: `0..classes.len()` are objects, `classes.len()` is the
 //! background.
@@ -23,8 +24,9 @@ pub use crop::{context_box, crop_with_context};
 pub use detect::{DetectParams, FrameDetections, detect_frame};
 pub use nms::{nms, nms_indices};
 pub use training::{
-    Fold, SceneFoldParams, TrainingCounts, TrainingSet, TurntableBackgroundParams, TurntableParams, paper_folds,
-    scene_folds, turntable, turntable_background,
+    Fold, ObjectsLayout, SceneFoldParams, TrainingCounts, TrainingSet, TurntableBackgroundParams, TurntableObjects,
+    TurntableParams, ViewCount, paper_folds, scene_folds, turntable, turntable_background, turntable_background_from,
+    turntable_from,
 };
 
 use countertop_core::Box2;

@@ -19,6 +19,25 @@
 //! object is incomplete when its coverage is below `min_mask_coverage` (0.8); it is then not
 //! pasted. The synthetic glass bottle has no valid depth, hence empty masks and coverage 0.
 //!
+//! **Object layouts** ([`ObjectsLayout`]). The Turntable regimes read the objects' views from
+//! one folder per class, named as the class:
+//!
+//! * `bigbird`: BigBird's `<object>/NP{c}_{angle}.jpg` with `<object>/masks/NP{c}_{angle}_mask.pbm`
+//!   (object black); views sorted by camera then angle. A view's box is the mask's, else the
+//!   colour silhouette's, else the whole image.
+//! * `washington_objects`: the Washington RGB-D Object dataset (Lai et al. 2011),
+//!   `<category>/<category>_<instance>/<category>_<instance>_<video>_<frame>_crop.png` with
+//!   `..._maskcrop.png` beside it (same size; object pixels above 127, i.e. white). Every instance's
+//!   crops are the class's views, sorted by instance, video and frame (numerically). A view's
+//!   box is its mask's; when the mask is missing or empty (fewer than `max(4, w h / 1000)`
+//!   pixels) the whole crop is the box, and [`TrainingCounts::views`] and
+//!   [`TrainingCounts::notes`] say how often. The folder given may also be the one holding
+//!   `rgbd-dataset/`. `..._depthcrop.png` and `..._loc.txt` are not needed. A Washington view's
+//!   mask coverage (Turntable Background) is 1 when its mask is usable and 0 otherwise.
+//!
+//! Malformed input is an error naming the file and the problem: a missing class folder, a
+//! folder without views, an unreadable image, a mask of another size than its image.
+//!
 //! Every random choice draws from a ChaCha8 generator seeded with the given seed (and the
 //! object's index), so the same seed gives the same patches.
 
@@ -54,6 +73,21 @@ pub struct MaskCompleteness {
     pub pasted: bool,
 }
 
+/// The turntable views of one object class (Turntable regimes).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ViewCount {
+    /// Class name.
+    pub name: String,
+    /// Views found on disk (every instance's, for the Washington layout).
+    pub found: usize,
+    /// Views used (`viewpoints` of them, spread evenly).
+    pub used: usize,
+    /// Used views whose box is not their mask's: the Washington layout's missing or empty masks
+    /// (the whole crop is the box), BigBird's empty masks (the colour silhouette's box, or the
+    /// whole image).
+    pub box_fallbacks: usize,
+}
+
 /// What a training set holds.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct TrainingCounts {
@@ -67,6 +101,12 @@ pub struct TrainingCounts {
     /// Proposals left out by R-CNN labelling, IoU in `[0.3, 0.5]` (Scene Folds only).
     #[serde(default)]
     pub ignored_proposals: usize,
+    /// Turntable views per object (Turntable regimes only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub views: Vec<ViewCount>,
+    /// What the builder noticed in its input (e.g. masks it could not use), one line each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 /// Patches and their counts.
@@ -92,7 +132,17 @@ impl TrainingSet {
             per_class[p.label.min(n)].patches += 1;
         }
         let total = patches.len();
-        Self { patches, counts: TrainingCounts { per_class, total, masks: Vec::new(), ignored_proposals: 0 } }
+        Self {
+            patches,
+            counts: TrainingCounts {
+                per_class,
+                total,
+                masks: Vec::new(),
+                ignored_proposals: 0,
+                views: Vec::new(),
+                notes: Vec::new(),
+            },
+        }
     }
 }
 
@@ -205,10 +255,53 @@ impl Default for TurntableBackgroundParams {
     }
 }
 
+/// How a folder of turntable objects is laid out (module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectsLayout {
+    /// BigBird: `<object>/NP{c}_{angle}.jpg`, `<object>/masks/NP{c}_{angle}_mask.pbm`.
+    #[default]
+    Bigbird,
+    /// Washington RGB-D Object: `<category>/<category>_<instance>/..._crop.png`, `..._maskcrop.png`.
+    WashingtonObjects,
+}
+
+impl ObjectsLayout {
+    /// The name in configuration files (`bigbird`, `washington_objects`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ObjectsLayout::Bigbird => "bigbird",
+            ObjectsLayout::WashingtonObjects => "washington_objects",
+        }
+    }
+}
+
+/// A folder of turntable objects, one sub-folder per class, and its layout.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TurntableObjects {
+    /// The folder (for `washington_objects`, it or the folder holding `rgbd-dataset/`).
+    pub path: PathBuf,
+    /// Its layout.
+    pub layout: ObjectsLayout,
+}
+
+impl TurntableObjects {
+    /// A BigBird-layout folder.
+    pub fn bigbird(path: impl Into<PathBuf>) -> Self {
+        Self { path: path.into(), layout: ObjectsLayout::Bigbird }
+    }
+
+    /// A Washington RGB-D Object-layout folder.
+    pub fn washington(path: impl Into<PathBuf>) -> Self {
+        Self { path: path.into(), layout: ObjectsLayout::WashingtonObjects }
+    }
+}
+
 /// One turntable view on disk.
 struct View {
     color: PathBuf,
     mask: PathBuf,
+    layout: ObjectsLayout,
 }
 
 /// The views of one BigBird object folder, `NP{c}_{angle}.jpg` with `masks/NP{c}_{angle}_mask.pbm`,
@@ -224,11 +317,81 @@ fn list_views(dir: &Path) -> Result<Vec<View>, DetectError> {
         let (Ok(cam), Ok(angle)) = (cam.parse::<u32>(), angle.parse::<u32>()) else { continue };
         views.push((
             (cam, angle),
-            View { color: entry.path(), mask: dir.join("masks").join(format!("{stem}_mask.pbm")) },
+            View {
+                color: entry.path(),
+                mask: dir.join("masks").join(format!("{stem}_mask.pbm")),
+                layout: ObjectsLayout::Bigbird,
+            },
         ));
     }
     views.sort_by_key(|(k, _)| *k);
     Ok(views.into_iter().map(|(_, v)| v).collect())
+}
+
+/// The views of one Washington RGB-D Object category folder: every instance folder
+/// `<category>_<n>`, its `<category>_<n>_<video>_<frame>_crop.png` with `..._maskcrop.png`,
+/// sorted by instance, video and frame.
+fn list_washington_views(dir: &Path, category: &str) -> Result<Vec<View>, DetectError> {
+    let read = |d: &Path| -> Result<Vec<(String, PathBuf)>, DetectError> {
+        let rd = std::fs::read_dir(d).map_err(|source| DetectError::Io { path: d.to_owned(), source })?;
+        let mut out = Vec::new();
+        for entry in rd {
+            let entry = entry.map_err(|source| DetectError::Io { path: d.to_owned(), source })?;
+            out.push((entry.file_name().to_string_lossy().into_owned(), entry.path()));
+        }
+        Ok(out)
+    };
+    let mut instances: Vec<(u32, String, PathBuf)> = read(dir)?
+        .into_iter()
+        .filter(|(_, p)| p.is_dir())
+        .filter_map(|(name, p)| {
+            let n = name.strip_prefix(category)?.strip_prefix('_')?.parse::<u32>().ok()?;
+            Some((n, name, p))
+        })
+        .collect();
+    if instances.is_empty() {
+        return Err(DetectError::Input(format!(
+            "{}: no instance folders {category}_<n> (expected the Washington RGB-D Object layout \
+             <category>/<category>_<instance>/<category>_<instance>_<video>_<frame>_crop.png)",
+            dir.display()
+        )));
+    }
+    instances.sort();
+    let mut views = Vec::new();
+    for (n, name, inst_dir) in instances {
+        for (file, path) in read(&inst_dir)? {
+            let Some(stem) = file.strip_suffix("_crop.png") else { continue };
+            let Some((video, frame)) =
+                stem.strip_prefix(name.as_str()).and_then(|s| s.strip_prefix('_')).and_then(|s| s.split_once('_'))
+            else {
+                continue;
+            };
+            let (Ok(video), Ok(frame)) = (video.parse::<u32>(), frame.parse::<u32>()) else { continue };
+            views.push((
+                (n, video, frame),
+                View {
+                    color: path,
+                    mask: inst_dir.join(format!("{stem}_maskcrop.png")),
+                    layout: ObjectsLayout::WashingtonObjects,
+                },
+            ));
+        }
+    }
+    views.sort_by_key(|(k, _)| *k);
+    Ok(views.into_iter().map(|(_, v)| v).collect())
+}
+
+/// A Washington mask crop: 8-bit (or any depth) grey, object above 127. `Ok(None)` when the
+/// file does not exist.
+fn read_mask_png(path: &Path) -> Result<Option<Mask>, DetectError> {
+    if !path.exists() {
+        return Ok(None);
+    }
+    let img = image::open(path)
+        .map_err(|e| DetectError::Format { path: path.to_owned(), message: format!("unreadable mask image: {e}") })?
+        .to_luma8();
+    let (width, height) = img.dimensions();
+    Ok(Some(Mask { width, height, bits: img.into_raw().into_iter().map(|v| v > 127).collect() }))
 }
 
 /// `k` of `n` indices spread evenly: `floor(i n / k)`.
@@ -297,11 +460,23 @@ struct LoadedView {
     mask: Mask,
     bbox: Box2,
     coverage: f64,
+    /// The box is not the mask's.
+    box_fallback: bool,
+}
+
+/// Pixels a mask needs to give a view's box.
+fn min_mask_pixels(w: u32, h: u32) -> usize {
+    (w as usize * h as usize / 1000).max(4)
 }
 
 fn load_view(v: &View) -> Result<LoadedView, DetectError> {
-    let color = Rgb8Image::read(&v.color)?;
-    let mask = read_pbm(&v.mask)?;
+    match v.layout {
+        ObjectsLayout::Bigbird => load_bigbird_view(v),
+        ObjectsLayout::WashingtonObjects => load_washington_view(v),
+    }
+}
+
+fn check_mask_size(v: &View, mask: &Mask, color: &Rgb8Image) -> Result<(), DetectError> {
     if (mask.width, mask.height) != (color.width, color.height) {
         return Err(DetectError::Format {
             path: v.mask.clone(),
@@ -315,18 +490,43 @@ fn load_view(v: &View) -> Result<LoadedView, DetectError> {
             ),
         });
     }
+    Ok(())
+}
+
+fn load_washington_view(v: &View) -> Result<LoadedView, DetectError> {
+    let color = Rgb8Image::read(&v.color)?;
+    let (w, h) = (color.width, color.height);
+    let mask = match read_mask_png(&v.mask)? {
+        Some(m) => {
+            check_mask_size(v, &m, &color)?;
+            m
+        }
+        None => Mask { width: w, height: h, bits: vec![false; w as usize * h as usize] },
+    };
+    let usable = mask.bits.iter().filter(|b| **b).count() >= min_mask_pixels(w, h);
+    let bbox = if usable { mask_box(w, h, |i, j| mask.get(i, j)) } else { None };
+    let box_fallback = bbox.is_none();
+    let bbox = bbox.unwrap_or(Box2::new(0.0, 0.0, w as f32, h as f32));
+    Ok(LoadedView { color, mask, bbox, coverage: if usable { 1.0 } else { 0.0 }, box_fallback })
+}
+
+fn load_bigbird_view(v: &View) -> Result<LoadedView, DetectError> {
+    let color = Rgb8Image::read(&v.color)?;
+    let mask = read_pbm(&v.mask)?;
+    check_mask_size(v, &mask, &color)?;
     let sil = silhouette(&color);
     let (w, h) = (color.width, color.height);
-    let min_pixels = (w as usize * h as usize / 1000).max(4);
-    let bbox = if mask.bits.iter().filter(|b| **b).count() >= min_pixels {
+    let from_mask = if mask.bits.iter().filter(|b| **b).count() >= min_mask_pixels(w, h) {
         mask_box(w, h, |i, j| mask.get(i, j))
     } else {
         None
-    }
-    .or_else(|| mask_box(w, h, |i, j| sil[(j * w + i) as usize]))
-    .unwrap_or(Box2::new(0.0, 0.0, w as f32, h as f32));
+    };
+    let box_fallback = from_mask.is_none();
+    let bbox = from_mask
+        .or_else(|| mask_box(w, h, |i, j| sil[(j * w + i) as usize]))
+        .unwrap_or(Box2::new(0.0, 0.0, w as f32, h as f32));
     let coverage = coverage(&mask, &sil);
-    Ok(LoadedView { color, mask, bbox, coverage })
+    Ok(LoadedView { color, mask, bbox, coverage, box_fallback })
 }
 
 /// A random box around `bbox`: side `s` times the box's (`s` uniform in `scale`), centre moved
@@ -404,35 +604,79 @@ fn background_region(rng: &mut ChaCha8Rng, img: &Rgb8Image, side: [f32; 2], aspe
     Box2::new(x, y, x + w, y + h)
 }
 
-fn object_dir(bigbird_dir: &Path, name: &str) -> Result<PathBuf, DetectError> {
-    let dir = bigbird_dir.join(name);
+fn object_dir(objects: &TurntableObjects, name: &str) -> Result<PathBuf, DetectError> {
+    let mut dir = objects.path.join(name);
+    if objects.layout == ObjectsLayout::WashingtonObjects && !dir.is_dir() {
+        let nested = objects.path.join("rgbd-dataset").join(name);
+        if nested.is_dir() {
+            dir = nested;
+        }
+    }
     if !dir.is_dir() {
+        let expected = match objects.layout {
+            ObjectsLayout::Bigbird => "BigBird's <object>/NP<c>_<angle>.jpg",
+            ObjectsLayout::WashingtonObjects => {
+                "Washington RGB-D Object's <category>/<category>_<instance>/<category>_<instance>_<video>_<frame>_crop.png"
+            }
+        };
         return Err(DetectError::Input(format!(
-            "{}: no folder for class {name:?} (expected BigBird's <object>/NP<c>_<angle>.jpg)",
+            "{}: no folder for class {name:?} (expected {expected})",
             dir.display()
         )));
     }
     Ok(dir)
 }
 
-/// The chosen views of every class, loaded.
+/// The chosen views of every class, loaded; per class what was found; notes on the masks.
+struct LoadedObjects {
+    views: Vec<Vec<LoadedView>>,
+    counts: Vec<ViewCount>,
+    notes: Vec<String>,
+}
+
+/// The chosen views of every class, loaded, and per class what was found.
 fn load_objects(
-    bigbird_dir: &Path,
+    objects: &TurntableObjects,
     classes: &ClassSet,
     viewpoints: usize,
-) -> Result<Vec<Vec<LoadedView>>, DetectError> {
-    classes
-        .classes
-        .iter()
-        .map(|c| {
-            let dir = object_dir(bigbird_dir, &c.name)?;
-            let views = list_views(&dir)?;
-            if views.is_empty() {
-                return Err(DetectError::Input(format!("{}: no NP<c>_<angle>.jpg views", dir.display())));
-            }
-            evenly(views.len(), viewpoints).into_iter().map(|k| load_view(&views[k])).collect()
-        })
-        .collect()
+) -> Result<LoadedObjects, DetectError> {
+    let (mut loaded, mut counts, mut notes) = (Vec::new(), Vec::new(), Vec::new());
+    for c in &classes.classes {
+        let dir = object_dir(objects, &c.name)?;
+        let views = match objects.layout {
+            ObjectsLayout::Bigbird => list_views(&dir)?,
+            ObjectsLayout::WashingtonObjects => list_washington_views(&dir, &c.name)?,
+        };
+        if views.is_empty() {
+            let expected = match objects.layout {
+                ObjectsLayout::Bigbird => "NP<c>_<angle>.jpg".to_string(),
+                ObjectsLayout::WashingtonObjects => format!("{0}_<n>/{0}_<n>_<video>_<frame>_crop.png", c.name),
+            };
+            return Err(DetectError::Input(format!("{}: no {expected} views", dir.display())));
+        }
+        let chosen: Vec<LoadedView> =
+            evenly(views.len(), viewpoints).into_iter().map(|k| load_view(&views[k])).collect::<Result<_, _>>()?;
+        let fallbacks = chosen.iter().filter(|v| v.box_fallback).count();
+        if fallbacks > 0 {
+            let instead = match objects.layout {
+                ObjectsLayout::Bigbird => "the colour silhouette's box (or the whole image)",
+                ObjectsLayout::WashingtonObjects => "the whole crop",
+            };
+            notes.push(format!(
+                "{}: {fallbacks} of {} views have a missing or empty mask; their box is {instead}",
+                c.name,
+                chosen.len()
+            ));
+        }
+        counts.push(ViewCount {
+            name: c.name.clone(),
+            found: views.len(),
+            used: chosen.len(),
+            box_fallbacks: fallbacks,
+        });
+        loaded.push(chosen);
+    }
+    Ok(LoadedObjects { views: loaded, counts, notes })
 }
 
 fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
@@ -474,7 +718,7 @@ fn turntable_patches(
 
 /// The Turntable training set: for each class of `classes` (label = its index), the folder
 /// `bigbird_dir/<class name>` in BigBird's layout; background patches from the images in
-/// `backgrounds_dir`.
+/// `backgrounds_dir`. [`turntable_from`] reads other layouts.
 pub fn turntable(
     bigbird_dir: &Path,
     classes: &ClassSet,
@@ -482,19 +726,46 @@ pub fn turntable(
     params: &TurntableParams,
     seed: u64,
 ) -> Result<TrainingSet, DetectError> {
+    turntable_from(&TurntableObjects::bigbird(bigbird_dir), classes, backgrounds_dir, params, seed)
+}
+
+/// [`turntable`] for objects in any [`ObjectsLayout`]: for each class of `classes` (label = its
+/// index), the folder `objects.path/<class name>`. The counts list the views per class
+/// ([`TrainingCounts::views`]) and note masks that could not give a box.
+pub fn turntable_from(
+    objects: &TurntableObjects,
+    classes: &ClassSet,
+    backgrounds_dir: &Path,
+    params: &TurntableParams,
+    seed: u64,
+) -> Result<TrainingSet, DetectError> {
     params.check()?;
-    let objects = load_objects(bigbird_dir, classes, params.viewpoints)?;
+    let loaded = load_objects(objects, classes, params.viewpoints)?;
     let backgrounds = load_backgrounds(backgrounds_dir)?;
-    Ok(TrainingSet::new(classes, turntable_patches(&objects, &backgrounds, params, seed)))
+    let mut set = TrainingSet::new(classes, turntable_patches(&loaded.views, &backgrounds, params, seed));
+    set.counts.views = loaded.counts;
+    set.counts.notes = loaded.notes;
+    Ok(set)
 }
 
 /// The Turntable Background training set: [`turntable`]'s patches plus, for every object whose
 /// masks are complete (module docs), `pastes_per_view` patches per chosen view: a random crop
 /// around the object (as Turntable's) whose mask pixels are pasted onto a random background
 /// patch of the same aspect, scaled to the crop's size. Counts include each object's measured
-/// mask coverage.
+/// mask coverage. [`turntable_background_from`] reads other layouts.
 pub fn turntable_background(
     bigbird_dir: &Path,
+    classes: &ClassSet,
+    backgrounds_dir: &Path,
+    params: &TurntableBackgroundParams,
+    seed: u64,
+) -> Result<TrainingSet, DetectError> {
+    turntable_background_from(&TurntableObjects::bigbird(bigbird_dir), classes, backgrounds_dir, params, seed)
+}
+
+/// [`turntable_background`] for objects in any [`ObjectsLayout`] (see [`turntable_from`]).
+pub fn turntable_background_from(
+    objects: &TurntableObjects,
     classes: &ClassSet,
     backgrounds_dir: &Path,
     params: &TurntableBackgroundParams,
@@ -508,7 +779,7 @@ pub fn turntable_background(
         )));
     }
     let tp = &params.turntable;
-    let objects = load_objects(bigbird_dir, classes, tp.viewpoints)?;
+    let LoadedObjects { views: objects, counts: views, notes } = load_objects(objects, classes, tp.viewpoints)?;
     let backgrounds = load_backgrounds(backgrounds_dir)?;
     let mut patches = turntable_patches(&objects, &backgrounds, tp, seed);
     let mut masks = Vec::new();
@@ -553,6 +824,8 @@ pub fn turntable_background(
     }
     let mut set = TrainingSet::new(classes, patches);
     set.counts.masks = masks;
+    set.counts.views = views;
+    set.counts.notes = notes;
     Ok(set)
 }
 

@@ -16,9 +16,24 @@
 //! kind = "alexnet"
 //! ```
 //!
-//! Turntable data: `bigbird_path` and `backgrounds_path`, or for the built-in dataset the
-//! turntables and background kitchens of the same preset, generated into the run directory
-//! and removed once the classifiers are trained.
+//! Turntable data (the Turntable regimes): a folder of objects and one of background images,
+//!
+//! ```toml
+//! [detection]
+//! objects_path = "data/rgbd-dataset"      # one folder per class, named as the class
+//! objects_layout = "washington_objects"   # bigbird (default) | washington_objects
+//! backgrounds_path = "data/backgrounds"   # images without the objects (.png, .jpg)
+//! ```
+//!
+//! `bigbird` is BigBird's `<object>/NP{c}_{angle}.jpg` with `masks/`; `washington_objects` the
+//! Washington RGB-D Object dataset's `<category>/<category>_<instance>/..._crop.png` with
+//! `..._maskcrop.png` (see [`countertop_detect::training`]). `bigbird_path = "..."` is the
+//! older spelling of `objects_path` with `objects_layout = "bigbird"` and still works (not
+//! both). For the built-in dataset, leave them out: the objects and backgrounds of the same
+//! preset are generated into the run directory and removed once the classifiers are trained:
+//! for the kitchens, the BigBird-layout turntables of the 11 products and background kitchens;
+//! for the easy scenes (`set = "easy"`, the paper's Table 5), the five categories' instances in
+//! the Washington RGB-D Object layout and table tops without them.
 
 use anyhow::{Context as _, Result, bail};
 use countertop_core::{ClassSet, ObjectClass, Proposal2d, Scene};
@@ -53,9 +68,17 @@ pub struct DetectionSection {
     /// Score at most this many proposals of a frame, best-ranked first (>= 1).
     #[serde(default = "d_max_props")]
     pub max_proposals_per_frame: u64,
-    /// BigBird-layout folder with one folder per object (Turntable regimes).
+    /// BigBird-layout folder with one folder per object (Turntable regimes); the same as
+    /// `objects_path` with `objects_layout = "bigbird"`.
     #[serde(default)]
     pub bigbird_path: Option<PathBuf>,
+    /// Folder with one folder per object class, in the layout `objects_layout` names
+    /// (Turntable regimes).
+    #[serde(default)]
+    pub objects_path: Option<PathBuf>,
+    /// The layout of `objects_path`: `bigbird` (default) or `washington_objects`.
+    #[serde(default)]
+    pub objects_layout: Option<countertop_detect::ObjectsLayout>,
     /// Folder of background images without the objects (Turntable regimes).
     #[serde(default)]
     pub backgrounds_path: Option<PathBuf>,
@@ -146,6 +169,7 @@ impl DetectionSection {
         check::at_least("detection.test_frame_step", self.test_frame_step, 1)?;
         check::at_least("detection.max_proposals_per_frame", self.max_proposals_per_frame, 1)?;
         check::non_empty("detection.baseline", &self.baseline)?;
+        self.objects().map(|_| ())?;
         for (i, b) in self.baseline.iter().enumerate() {
             if let Folds::Named(n) = &b.folds
                 && n != "paper"
@@ -162,6 +186,65 @@ impl DetectionSection {
             registry.classifiers.build(&format!("detection.baseline[{i}].classifier"), &b.classifier)?;
         }
         Ok(())
+    }
+}
+
+impl DetectionSection {
+    /// The configured turntable objects and backgrounds: `Some` when given, `None` when left
+    /// to the built-in dataset; an error names the field that does not fit the others.
+    pub fn objects(
+        &self,
+    ) -> Result<Option<(countertop_detect::TurntableObjects, PathBuf)>, countertop_traits::ConfigError> {
+        use countertop_detect::{ObjectsLayout, TurntableObjects};
+        use countertop_traits::ConfigError;
+        let shown = |p: &Path| format!("\"{}\"", p.display());
+        let objects = match (&self.bigbird_path, &self.objects_path, self.objects_layout) {
+            (Some(_), Some(p), _) => {
+                return Err(ConfigError::Invalid {
+                    field: "detection.objects_path".into(),
+                    value: shown(p),
+                    expected: "either detection.objects_path or detection.bigbird_path (its older spelling for a \
+                               BigBird folder), not both"
+                        .into(),
+                });
+            }
+            (Some(_), None, Some(layout)) if layout != ObjectsLayout::Bigbird => {
+                return Err(ConfigError::Invalid {
+                    field: "detection.objects_layout".into(),
+                    value: format!("\"{}\"", layout.name()),
+                    expected: "\"bigbird\" with detection.bigbird_path; give another layout's folder as \
+                               detection.objects_path"
+                        .into(),
+                });
+            }
+            (None, None, Some(layout)) => {
+                return Err(ConfigError::Invalid {
+                    field: "detection.objects_layout".into(),
+                    value: format!("\"{}\"", layout.name()),
+                    expected: "to be set with detection.objects_path (the built-in dataset generates its objects \
+                               in its own layout)"
+                        .into(),
+                });
+            }
+            (Some(p), None, _) => Some(TurntableObjects::bigbird(p)),
+            (None, Some(p), layout) => Some(TurntableObjects { path: p.clone(), layout: layout.unwrap_or_default() }),
+            (None, None, None) => None,
+        };
+        match (objects, &self.backgrounds_path) {
+            (Some(o), Some(b)) => Ok(Some((o, b.clone()))),
+            (None, None) => Ok(None),
+            (Some(o), None) => Err(ConfigError::Missing {
+                field: "detection.backgrounds_path".into(),
+                expected: format!(
+                    "a folder of background images without the objects, needed with the objects in {}",
+                    o.path.display()
+                ),
+            }),
+            (None, Some(_)) => Err(ConfigError::Missing {
+                field: "detection.objects_path".into(),
+                expected: "a folder with one folder per object class, needed with detection.backgrounds_path".into(),
+            }),
+        }
     }
 }
 
@@ -209,8 +292,9 @@ pub struct DetectionInput<'a> {
     pub proposals: &'a [Vec<Vec<Proposal2d>>],
     /// Minimum visible fraction of a ground-truth box to be counted.
     pub min_visible_fraction: f64,
-    /// The built-in preset, when the dataset is built in (turntables are generated from it).
-    pub builtin: Option<(countertop_synth::Preset, u64)>,
+    /// The built-in preset, seed and set, when the dataset is built in (turntables are
+    /// generated from them).
+    pub builtin: Option<(countertop_synth::Preset, u64, crate::config::BuiltinSet)>,
     /// Scratch space in the run directory.
     pub scratch: PathBuf,
     /// Hide progress bars.
@@ -259,27 +343,49 @@ fn folds(scenes: &[Scene], spec: &Folds) -> Result<Vec<(Vec<usize>, Vec<usize>)>
     }
 }
 
-/// Turntable and background folders: the configured ones, or generated for a built-in run.
-fn turntable_data(section: &DetectionSection, input: &DetectionInput<'_>) -> Result<(PathBuf, PathBuf)> {
-    match (&section.bigbird_path, &section.backgrounds_path, input.builtin) {
-        (Some(b), Some(g), _) => Ok((b.clone(), g.clone())),
-        (None, None, Some((dataset_preset, seed))) => {
-            let preset = section.turntable_preset.unwrap_or(dataset_preset);
-            let dir = input.scratch.join("turntables");
+/// Turntable objects and background folder: the configured ones, or generated for a built-in
+/// run (BigBird-layout products and kitchens for the kitchens, Washington-layout instances and
+/// table tops for the easy scenes).
+fn turntable_data(
+    section: &DetectionSection,
+    input: &DetectionInput<'_>,
+) -> Result<(countertop_detect::TurntableObjects, PathBuf)> {
+    use countertop_detect::TurntableObjects;
+    if let Some(configured) = section.objects()? {
+        return Ok(configured);
+    }
+    let Some((dataset_preset, seed, set)) = input.builtin else {
+        bail!(
+            "detection: the Turntable regimes need detection.objects_path (one folder per class; \
+             objects_layout = \"bigbird\" or \"washington_objects\") and detection.backgrounds_path \
+             (background images), or the built-in dataset"
+        );
+    };
+    let preset = section.turntable_preset.unwrap_or(dataset_preset);
+    let dir = input.scratch.join("turntables");
+    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    match set {
+        crate::config::BuiltinSet::Kitchens => {
             let bigbird = dir.join("BigBird");
             if !bigbird.is_dir() {
-                std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
                 countertop_synth::turntable::write_turntables(preset, &dir, || ())
                     .with_context(|| format!("{}: writing the built-in turntables", dir.display()))?;
                 countertop_synth::turntable::write_backgrounds(preset, seed, &dir, || ())
                     .with_context(|| format!("{}: writing the built-in backgrounds", dir.display()))?;
             }
-            Ok((bigbird, dir.join("backgrounds")))
+            Ok((TurntableObjects::bigbird(bigbird), dir.join("backgrounds")))
         }
-        _ => bail!(
-            "detection: the Turntable regimes need both detection.bigbird_path (a BigBird folder) and \
-             detection.backgrounds_path (background images), or the built-in dataset"
-        ),
+        crate::config::BuiltinSet::Easy => {
+            use countertop_synth::washington_objects::{write_table_backgrounds, write_washington_objects};
+            let objects = dir.join("rgbd-dataset");
+            if !objects.is_dir() {
+                write_washington_objects(preset, &dir, || ())
+                    .with_context(|| format!("{}: writing the built-in Washington-layout objects", dir.display()))?;
+                write_table_backgrounds(preset, seed, &dir, || ())
+                    .with_context(|| format!("{}: writing the built-in table-top backgrounds", dir.display()))?;
+            }
+            Ok((TurntableObjects::washington(objects), dir.join("table_backgrounds")))
+        }
     }
 }
 
@@ -348,12 +454,18 @@ pub fn run_detection(
             let t = Instant::now();
             let set = match b.training {
                 Training::Turntable => {
-                    let (bb, bg) = turntable_data(section, input)?;
-                    countertop_detect::turntable(&bb, &classes, &bg, &b.turntable, fold_seed)?
+                    let (objects, bg) = turntable_data(section, input)?;
+                    countertop_detect::turntable_from(&objects, &classes, &bg, &b.turntable, fold_seed)?
                 }
                 Training::TurntableBackground => {
-                    let (bb, bg) = turntable_data(section, input)?;
-                    countertop_detect::turntable_background(&bb, &classes, &bg, &b.turntable_background, fold_seed)?
+                    let (objects, bg) = turntable_data(section, input)?;
+                    countertop_detect::turntable_background_from(
+                        &objects,
+                        &classes,
+                        &bg,
+                        &b.turntable_background,
+                        fold_seed,
+                    )?
                 }
                 Training::SceneFolds => {
                     let scenes: Vec<(&Scene, &[Vec<Proposal2d>])> =
@@ -425,4 +537,52 @@ pub fn run_detection(
 /// Remove the generated turntables (they can be made again from the preset).
 pub fn clean_scratch(scratch: &Path) {
     let _ = std::fs::remove_dir_all(scratch.join("turntables"));
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
+mod tests {
+    use super::*;
+
+    fn section(extra: &str) -> DetectionSection {
+        toml::from_str(&format!(
+            "{extra}\n[[baseline]]\nname = \"turntable\"\ntraining = \"turntable\"\n[baseline.classifier]\nkind = \"alexnet\"\n"
+        ))
+        .unwrap()
+    }
+
+    fn error(extra: &str) -> String {
+        section(extra).validate(&crate::builtin_registry()).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn turntable_objects_config_is_checked_field_by_field() {
+        use countertop_detect::{ObjectsLayout, TurntableObjects};
+        let ok = section("objects_path = \"o\"\nobjects_layout = \"washington_objects\"\nbackgrounds_path = \"b\"");
+        ok.validate(&crate::builtin_registry()).unwrap();
+        assert_eq!(ok.objects().unwrap(), Some((TurntableObjects::washington("o"), PathBuf::from("b"))));
+        // bigbird_path keeps working, and objects_path defaults to the BigBird layout.
+        let old = section("bigbird_path = \"bb\"\nbackgrounds_path = \"b\"");
+        assert_eq!(old.objects().unwrap().unwrap().0, TurntableObjects::bigbird("bb"));
+        let plain = section("objects_path = \"o\"\nbackgrounds_path = \"b\"");
+        assert_eq!(plain.objects().unwrap().unwrap().0.layout, ObjectsLayout::Bigbird);
+        assert_eq!(section("").objects().unwrap(), None);
+        let e = error("bigbird_path = \"bb\"\nobjects_path = \"o\"\nbackgrounds_path = \"b\"");
+        assert!(e.contains("`detection.objects_path` = \"o\"") && e.contains("not both"), "{e}");
+        let e = error("bigbird_path = \"bb\"\nobjects_layout = \"washington_objects\"\nbackgrounds_path = \"b\"");
+        assert!(e.contains("`detection.objects_layout` = \"washington_objects\""), "{e}");
+        let e = error("objects_layout = \"washington_objects\"");
+        assert!(e.contains("`detection.objects_layout`") && e.contains("objects_path"), "{e}");
+        let e = error("objects_path = \"o\"");
+        assert!(e.contains("`detection.backgrounds_path` is missing"), "{e}");
+        let e = error("backgrounds_path = \"b\"");
+        assert!(e.contains("`detection.objects_path` is missing"), "{e}");
+        // An unknown layout is refused when the section is read, naming the known ones.
+        let e = toml::from_str::<DetectionSection>(
+            "objects_layout = \"nyud\"\n[[baseline]]\nname = \"t\"\ntraining = \"turntable\"\nclassifier = {}\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("objects_layout") && e.contains("washington_objects"), "{e}");
+    }
 }

@@ -750,7 +750,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 anyhow::bail!("[detection] works on one dataset; this experiment has {n_datasets} ([[dataset]])");
             }
             let builtin = match file.dataset.0.first() {
-                Some(DatasetSection::Builtin { preset, .. }) => Some((*preset, file.experiment.seed)),
+                Some(DatasetSection::Builtin { preset, set, .. }) => Some((*preset, file.experiment.seed, *set)),
                 _ => None,
             };
             let scratch = dir.file("scratch");
@@ -838,6 +838,65 @@ fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "–".into(), |v| format!("{:.1}", 100.0 * v))
 }
 
+/// Whether a baseline's classes are the five categories of Washington RGB-D Scenes.
+fn washington_baseline(b: &crate::detection::BaselineResult) -> bool {
+    let Some(counts) = b.training_counts.first() else { return false };
+    let mut names: Vec<&str> =
+        counts.per_class.iter().map(|c| c.name.as_str()).filter(|n| *n != "background").collect();
+    names.sort_unstable();
+    let mut want: Vec<&str> = countertop_synth::washington::CATEGORIES.iter().map(|(n, _)| *n).collect();
+    want.sort_unstable();
+    names == want
+}
+
+/// The paper's Table 5 (Washington RGB-D Scenes, Turntable) beside ours.
+fn table5_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> String {
+    let mut s = "\n## Average precision, % (the paper's Table 5: Washington RGB-D Scenes)\n\n| baseline |".to_string();
+    for n in paper::WASHINGTON_SHORT_NAMES {
+        s += &format!(" {n} |");
+    }
+    s += " background | mAP | classifier | training images | frames scored |\n|---|";
+    s += &"---|".repeat(10);
+    s += "\n";
+    for (name, b) in det {
+        s += &format!("| {name} (ours) |");
+        for (class, _) in countertop_synth::washington::CATEGORIES {
+            s += &format!(" {} |", pct(b.ap.get(class).copied()));
+        }
+        let images: usize = b.training_counts.iter().map(|c| c.total).sum();
+        s += &format!(
+            " {} | {} | {} | {images} | {} |\n",
+            pct(b.ap.get("background").copied()),
+            pct(b.map),
+            b.classifier,
+            b.test_frames
+        );
+        if let Some(row) = paper::table5_row(name) {
+            s += &format!("| {name} (paper) |");
+            for v in row {
+                s += &format!(" {v:.1} |");
+            }
+            s += &format!(" AlexNet | {} | |\n", paper::TABLE5_TRAINING_IMAGES);
+        }
+    }
+    s += "\nmAP is the mean over the five categories and the background class, as the paper computes it \
+          (its 62.6 is the mean of its six values). The paper scores single-view proposals on WRGB-D Scenes.\n";
+    for (name, b) in det {
+        for c in &b.training_counts {
+            if !c.views.is_empty() {
+                let views: Vec<String> =
+                    c.views.iter().map(|v| format!("{} {} of {}", v.name, v.used, v.found)).collect();
+                s += &format!("\n- {name}: turntable views used: {}.", views.join(", "));
+            }
+            for note in &c.notes {
+                s += &format!("\n- {name}: {note}.");
+            }
+        }
+    }
+    s += "\n";
+    s
+}
+
 fn results_markdown(r: &Results) -> String {
     let show = |d: &serde_json::Value| {
         d.as_object()
@@ -901,7 +960,12 @@ fn results_markdown(r: &Results) -> String {
     }
     s +=
         "| single_view on WRGB-D Scenes (paper) | 89.3 | 17 |\n| single_view on the kitchens (paper) | 62.4 | 2989 |\n";
-    if let Some(det) = &r.detection {
+    // Detection on the five Washington categories: the paper's Table 5, else its Table 4.
+    let washington = r.detection.as_ref().is_some_and(|d| !d.is_empty() && d.values().all(washington_baseline));
+    if let Some(det) = r.detection.as_ref().filter(|_| washington) {
+        s += &table5_markdown(det);
+    }
+    if let Some(det) = r.detection.as_ref().filter(|_| !washington) {
         s += "\n## Average precision, % (the paper's Table 4)\n\n| baseline |";
         for n in paper::SHORT_NAMES {
             s += &format!(" {n} |");

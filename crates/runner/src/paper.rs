@@ -31,3 +31,20 @@ pub const TABLE4: [(&str, [f64; 13]); 4] = [
 pub fn table4_row(baseline: &str) -> Option<&'static [f64; 13]> {
     TABLE4.iter().find(|(m, _)| *m == baseline).map(|(_, r)| r)
 }
+
+/// Column names of the five categories of Washington RGB-D Scenes, in
+/// [`countertop_synth::washington::CATEGORIES`] order.
+pub const WASHINGTON_SHORT_NAMES: [&str; 5] = ["bowl", "cap", "cereal box", "coffee mug", "soda can"];
+
+/// Training images of the paper's Table 5 (Turntable on the Washington RGB-D Object dataset).
+pub const TABLE5_TRAINING_IMAGES: usize = 20500;
+
+/// Table 5: average precision (%) of the Turntable baseline on Washington RGB-D Scenes with
+/// single-view proposals, per category in [`WASHINGTON_SHORT_NAMES`] order, then the background
+/// class and the mAP over those 6 values.
+pub const TABLE5: [(&str, [f64; 7]); 1] = [("turntable", [42.2, 71.7, 72.3, 49.0, 57.7, 82.5, 62.6])];
+
+/// The paper's Table 5 row for a baseline, if it has one.
+pub fn table5_row(baseline: &str) -> Option<&'static [f64; 7]> {
+    TABLE5.iter().find(|(m, _)| *m == baseline).map(|(_, r)| r)
+}

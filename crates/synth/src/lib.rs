@@ -16,6 +16,7 @@ pub mod render;
 pub mod scene;
 pub mod turntable;
 pub mod washington;
+pub mod washington_objects;
 pub mod write;
 
 pub use library::{ObjectKind, Shape};
