@@ -521,6 +521,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
         ground_truth: None,
         sparse: None,
         source_dir: None,
+        poses_metric: true,
     };
     eprintln!("selective search on {} frames ...", picked.len());
     let ss_table: toml::Table = toml::from_str("kind = \"selective_search\"\nmode = \"fast\"")?;

@@ -124,4 +124,8 @@ pub struct Scene {
     /// The scene's folder on disk, for datasets read from files (pose sources find their
     /// models relative to it).
     pub source_dir: Option<PathBuf>,
+    /// Whether the frames' `world_from_camera` translations are in metres; `false` for poses
+    /// in structure-from-motion units (e.g. a GMU scene without a scale), which the `dataset`
+    /// pose source then reports as not metric.
+    pub poses_metric: bool,
 }

@@ -388,6 +388,7 @@ pub fn load_object(path: &Path, object: &str, opts: &BigBirdOptions) -> Result<(
         ground_truth: Some(GroundTruth { objects: Vec::new(), boxes_per_frame }),
         sparse: None,
         source_dir: Some(dir),
+        poses_metric: true,
     };
     Ok((scene, notes))
 }

@@ -189,7 +189,8 @@ pub fn load_scene(
         frames.len()
     ));
     // Poses (and, without VOC XML, boxes) from the authors' .mat files.
-    let mat_boxes = apply_authors_files(&root, &name, &mut frames, &numbers, with_xml == 0, with_xml, &mut notes)?;
+    let (mat_boxes, poses_metric) =
+        apply_authors_files(&root, &name, &mut frames, &numbers, with_xml == 0, with_xml, &mut notes)?;
     if let Some(by_number) = &mat_boxes {
         for (fi, n) in numbers.iter().enumerate() {
             for b in by_number.get(n).map_or(&[][..], |v| v.as_slice()) {
@@ -205,7 +206,8 @@ pub fn load_scene(
     }
     let ground_truth =
         (with_xml > 0 || mat_boxes.is_some()).then(|| GroundTruth { objects: Vec::new(), boxes_per_frame });
-    Ok((Scene { name, frames, classes, ground_truth, sparse: None, source_dir: Some(scene_dir.to_path_buf()) }, notes))
+    let source_dir = Some(scene_dir.to_path_buf());
+    Ok((Scene { name, frames, classes, ground_truth, sparse: None, source_dir, poses_metric }, notes))
 }
 
 /// One camera of the authors' pose file (`frames(i)`), in their convention.
@@ -458,7 +460,8 @@ fn first_file(candidates: &[PathBuf]) -> Option<PathBuf> {
 }
 
 /// Poses from the pose file onto `frames` (matched by image number); boxes from the box file
-/// when `use_boxes`. Returns the box file's boxes per frame number, when used.
+/// when `use_boxes`. Returns the box file's boxes per frame number, when used, and whether the
+/// poses are in metres (a scale was found; `true` when there are no poses).
 #[allow(clippy::too_many_arguments)]
 fn apply_authors_files(
     root: &Path,
@@ -468,11 +471,11 @@ fn apply_authors_files(
     use_boxes: bool,
     with_xml: usize,
     notes: &mut LoadNotes,
-) -> Result<Option<HashMap<u64, Vec<AuthorsBox>>>, DatasetError> {
+) -> Result<(Option<HashMap<u64, Vec<AuthorsBox>>>, bool), DatasetError> {
     let info = root.join("gmu-kitchens_info");
     let Some(k) = scene_number(scene_name) else {
         notes.found.push(format!("{scene_name}: no scene number in the name; pose and box .mat files not looked for"));
-        return Ok(None);
+        return Ok((None, true));
     };
     let pose_dir = info.join("scene_pose_info");
     let pose_path = first_file(&[
@@ -491,7 +494,7 @@ fn apply_authors_files(
                 .warnings
                 .push("box .mat present but no pose file: its entries follow the pose file's order; not used".into());
         }
-        return Ok(None);
+        return Ok((None, true));
     };
     let poses = read_poses(&pose_path)?;
     let scale_path = first_file(&[root.join("scales.txt"), info.join("scales.txt")]);
@@ -519,6 +522,8 @@ fn apply_authors_files(
             )),
         },
     }
+    // Without a scale the poses stay in SfM units: the `dataset` pose source says so.
+    let metric = scale.is_some();
     let index: HashMap<u64, usize> = numbers.iter().enumerate().map(|(i, n)| (*n, i)).collect();
     let (mut posed, mut unmatched, mut other_handed) = (0, 0, 0);
     let mut mirrored_scene = None;
@@ -561,10 +566,10 @@ fn apply_authors_files(
     if posed < frames.len() {
         notes.warnings.push(format!("{} frames have no pose in {}", frames.len() - posed, pose_path.display()));
     }
-    let Some(box_path) = box_path else { return Ok(None) };
+    let Some(box_path) = box_path else { return Ok((None, metric)) };
     if !use_boxes {
         notes.found.push(format!("both VOC XML ({with_xml} frames) and {}: VOC XML used", box_path.display()));
-        return Ok(None);
+        return Ok((None, metric));
     }
     let boxes = read_boxes(&box_path)?;
     if boxes.len() != poses.entries.len() {
@@ -583,7 +588,7 @@ fn apply_authors_files(
         }
     }
     notes.found.push(format!("boxes from {} (no VOC XML)", box_path.display()));
-    Ok(Some(by_number))
+    Ok((Some(by_number), metric))
 }
 
 fn class_of(

@@ -306,6 +306,7 @@ pub fn load_sequence(dir: &Path, opts: &RedwoodOptions) -> Result<(Scene, LoadNo
         ground_truth: None,
         sparse: None,
         source_dir: Some(dir.to_path_buf()),
+        poses_metric: true,
     };
     Ok((scene, notes))
 }

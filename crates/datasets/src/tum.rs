@@ -344,6 +344,7 @@ pub fn load_sequence(dir: &Path, opts: &TumOptions) -> Result<(Scene, LoadNotes)
         ground_truth: None,
         sparse: None,
         source_dir: Some(dir.to_path_buf()),
+        poses_metric: true,
     };
     Ok((scene, notes))
 }

@@ -176,6 +176,7 @@ pub fn load_scene(path: &Path, name: &str, max_frames: Option<usize>) -> Result<
         ground_truth: Some(GroundTruth { objects, boxes_per_frame }),
         sparse: None,
         source_dir: Some(dir),
+        poses_metric: true,
     })
 }
 

@@ -199,6 +199,7 @@ fn load_scene_uses_pose_box_and_scale_files() {
         let got = pose_of(&scene, name).expect("posed");
         assert!((got.0.to_homogeneous() - want.0.to_homogeneous()).abs().max() < 1e-9, "{name}");
     }
+    assert!(scene.poses_metric, "a scale from scales.txt makes the poses metric");
     let gt = scene.ground_truth.as_ref().expect("boxes");
     let names: Vec<&str> = scene.frames.iter().map(|f| f.name.as_str()).collect();
     assert_eq!(names, vec!["rgb_1", "rgb_3", "rgb_5"]);
@@ -228,6 +229,8 @@ fn load_scene_shifted_layout_without_scale_and_voc_preferred() {
     let all = format!("{notes:?}");
     assert!(all.contains("without the leading field"), "{all}");
     assert!(all.contains("SfM units"), "{all}");
+    // ... and the scene says so, so that the `dataset` pose source does not call them metres.
+    assert!(!scene.poses_metric);
     assert!(all.contains("VOC XML used"), "{all}");
     let e = expected_entries();
     let want = gmu::pose_from_authors(e[2].r_w2c, e[2].t_w2c, None).0;

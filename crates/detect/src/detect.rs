@@ -174,7 +174,11 @@ pub fn detect_frame(
             }
         }
     }
-    Ok(FrameDetections { detections: nms(&candidates, params.nms_iou), background, decided: nms(&decided, params.nms_iou) })
+    Ok(FrameDetections {
+        detections: nms(&candidates, params.nms_iou),
+        background,
+        decided: nms(&decided, params.nms_iou),
+    })
 }
 
 #[cfg(test)]

@@ -163,6 +163,7 @@ fn hand_scene() -> (Scene, Vec<Vec<Proposal2d>>) {
         ground_truth: Some(GroundTruth { objects: Vec::new(), boxes_per_frame: boxes }),
         sparse: None,
         source_dir: None,
+        poses_metric: true,
     };
     (scene, proposals)
 }

@@ -408,7 +408,12 @@ fn log_detections(
             .filter(|b| b.visible_fraction.unwrap_or(1.0) as f64 >= evaluation.min_visible_fraction)
             .collect();
         let labels: Vec<String> = boxes.iter().map(|b| scene.classes.short_name(b.class)).collect();
-        rec.boxes2d(&paths::gt_boxes(&scene.name), &boxes.iter().map(|b| b.bbox).collect::<Vec<_>>(), &labels, colors::GT)?;
+        rec.boxes2d(
+            &paths::gt_boxes(&scene.name),
+            &boxes.iter().map(|b| b.bbox).collect::<Vec<_>>(),
+            &labels,
+            colors::GT,
+        )?;
     }
     let (mut boxes, mut labels, mut cols) = (Vec::new(), Vec::new(), Vec::new());
     for (d, correct) in shown.decided {
@@ -576,7 +581,9 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         if !est.metric {
             let sparse = est.sparse.as_ref().ok_or_else(|| {
                 anyhow::anyhow!(
-                    "scene {}: pose source `{}` gives no metric poses and no sparse model to scale them by",
+                    "scene {}: pose source `{}` gives poses in SfM units (not metres) and no sparse model to scale them by; \
+                     give the scene its scale (GMU: a scales.txt line) or use poses.kind = \"colmap_model\" or \"colmap_run\", \
+                     whose sparse points the scale is estimated from",
                     scene.name,
                     poses.plugin.name()
                 )
@@ -784,7 +791,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 anyhow::bail!("[detection] works on one dataset; this experiment has {n_datasets} ([[dataset]])");
             }
             let builtin = match file.dataset.0.first() {
-                Some(DatasetSection::Builtin { preset, .. }) => Some((*preset, file.experiment.seed)),
+                Some(DatasetSection::Builtin { preset, set, .. }) => Some((*preset, file.experiment.seed, *set)),
                 _ => None,
             };
             let scratch = dir.file("scratch");
@@ -884,6 +891,65 @@ fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "–".into(), |v| format!("{:.1}", 100.0 * v))
 }
 
+/// Whether a baseline's classes are the five categories of Washington RGB-D Scenes.
+fn washington_baseline(b: &crate::detection::BaselineResult) -> bool {
+    let Some(counts) = b.training_counts.first() else { return false };
+    let mut names: Vec<&str> =
+        counts.per_class.iter().map(|c| c.name.as_str()).filter(|n| *n != "background").collect();
+    names.sort_unstable();
+    let mut want: Vec<&str> = countertop_synth::washington::CATEGORIES.iter().map(|(n, _)| *n).collect();
+    want.sort_unstable();
+    names == want
+}
+
+/// The paper's Table 5 (Washington RGB-D Scenes, Turntable) beside ours.
+fn table5_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> String {
+    let mut s = "\n## Average precision, % (the paper's Table 5: Washington RGB-D Scenes)\n\n| baseline |".to_string();
+    for n in paper::WASHINGTON_SHORT_NAMES {
+        s += &format!(" {n} |");
+    }
+    s += " background | mAP | classifier | training images | frames scored |\n|---|";
+    s += &"---|".repeat(10);
+    s += "\n";
+    for (name, b) in det {
+        s += &format!("| {name} (ours) |");
+        for (class, _) in countertop_synth::washington::CATEGORIES {
+            s += &format!(" {} |", pct(b.ap.get(class).copied()));
+        }
+        let images: usize = b.training_counts.iter().map(|c| c.total).sum();
+        s += &format!(
+            " {} | {} | {} | {images} | {} |\n",
+            pct(b.ap.get("background").copied()),
+            pct(b.map),
+            b.classifier,
+            b.test_frames
+        );
+        if let Some(row) = paper::table5_row(name) {
+            s += &format!("| {name} (paper) |");
+            for v in row {
+                s += &format!(" {v:.1} |");
+            }
+            s += &format!(" AlexNet | {} | |\n", paper::TABLE5_TRAINING_IMAGES);
+        }
+    }
+    s += "\nmAP is the mean over the five categories and the background class, as the paper computes it \
+          (its 62.6 is the mean of its six values). The paper scores single-view proposals on WRGB-D Scenes.\n";
+    for (name, b) in det {
+        for c in &b.training_counts {
+            if !c.views.is_empty() {
+                let views: Vec<String> =
+                    c.views.iter().map(|v| format!("{} {} of {}", v.name, v.used, v.found)).collect();
+                s += &format!("\n- {name}: turntable views used: {}.", views.join(", "));
+            }
+            for note in &c.notes {
+                s += &format!("\n- {name}: {note}.");
+            }
+        }
+    }
+    s += "\n";
+    s
+}
+
 fn results_markdown(r: &Results) -> String {
     let show = |d: &serde_json::Value| {
         d.as_object()
@@ -947,7 +1013,12 @@ fn results_markdown(r: &Results) -> String {
     }
     s +=
         "| single_view on WRGB-D Scenes (paper) | 89.3 | 17 |\n| single_view on the kitchens (paper) | 62.4 | 2989 |\n";
-    if let Some(det) = &r.detection {
+    // Detection on the five Washington categories: the paper's Table 5, else its Table 4.
+    let washington = r.detection.as_ref().is_some_and(|d| !d.is_empty() && d.values().all(washington_baseline));
+    if let Some(det) = r.detection.as_ref().filter(|_| washington) {
+        s += &table5_markdown(det);
+    }
+    if let Some(det) = r.detection.as_ref().filter(|_| !washington) {
         s += "\n## Average precision, % (the paper's Table 4)\n\n| baseline |";
         for n in paper::SHORT_NAMES {
             s += &format!(" {n} |");

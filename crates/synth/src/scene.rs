@@ -144,9 +144,7 @@ pub fn generate(preset: Preset, seed: u64) -> Vec<SynthScene> {
         .frames_per_scene()
         .into_iter()
         .enumerate()
-        .map(|(k, frames)| {
-            generate_scene_along(k, seed.wrapping_add(k as u64), frames, w, h, true, preset.path_span())
-        })
+        .map(|(k, frames)| generate_scene_along(k, seed.wrapping_add(k as u64), frames, w, h, true, preset.path_span()))
         .collect()
 }
 
@@ -477,6 +475,7 @@ pub fn to_scene_with_classes(synth: &SynthScene, classes: ClassSet) -> Scene {
         ground_truth: Some(GroundTruth { objects: gt_objects(synth, &classes), boxes_per_frame }),
         sparse: None,
         source_dir: None,
+        poses_metric: true,
     }
 }
 
@@ -553,7 +552,12 @@ mod tests {
                 // the border has rows that no pixel centre covers.
                 let (w, h) = (frame.intrinsics.width as f32, frame.intrinsics.height as f32);
                 let bb = b.bbox;
-                if b.visible_fraction.unwrap() < 0.999 || bb.min_x <= 0.0 || bb.min_y <= 0.0 || bb.max_x >= w || bb.max_y >= h {
+                if b.visible_fraction.unwrap() < 0.999
+                    || bb.min_x <= 0.0
+                    || bb.min_y <= 0.0
+                    || bb.max_x >= w
+                    || bb.max_y >= h
+                {
                     continue;
                 }
                 let o = &synth.objects[b.instance as usize];

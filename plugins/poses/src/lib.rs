@@ -63,7 +63,7 @@ impl PoseSource for DatasetPoses {
                 ),
             ));
         }
-        Ok(PoseEstimate { world_from_camera: poses, sparse: scene.sparse.clone(), metric: true })
+        Ok(PoseEstimate { world_from_camera: poses, sparse: scene.sparse.clone(), metric: scene.poses_metric })
     }
 }
 
@@ -595,6 +595,7 @@ mod tests {
             ground_truth: None,
             sparse: None,
             source_dir: Some(dir.to_path_buf()),
+            poses_metric: true,
         }
     }
 
@@ -606,6 +607,19 @@ mod tests {
 
     fn table(s: &str) -> toml::Value {
         toml::Value::Table(toml::from_str(s).unwrap())
+    }
+
+    #[test]
+    fn dataset_poses_in_sfm_units_are_not_called_metric() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut s = scene(tmp.path(), &["a", "b"]);
+        for f in &mut s.frames {
+            f.world_from_camera = Some(countertop_core::Pose::identity());
+        }
+        let p = build(table("kind = \"dataset\"")).unwrap();
+        assert!(p.estimate(&s, &Context { seed: 0 }).unwrap().metric);
+        s.poses_metric = false;
+        assert!(!p.estimate(&s, &Context { seed: 0 }).unwrap().metric);
     }
 
     #[test]

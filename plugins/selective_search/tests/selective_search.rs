@@ -324,6 +324,7 @@ fn generator_gives_one_list_per_frame_deterministically() {
         ground_truth: None,
         sparse: None,
         source_dir: None,
+        poses_metric: true,
     };
     let (built, _) = build("kind = \"selective_search\"\nbudget_per_frame = 500").unwrap();
     let input =
