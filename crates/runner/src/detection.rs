@@ -299,6 +299,9 @@ pub struct DetectionInput<'a> {
     pub scratch: PathBuf,
     /// Hide progress bars.
     pub quiet: bool,
+    /// Per scene, the frames (sorted) whose detections `run_detection` passes to its
+    /// `on_frame` callback: the recording shows these.
+    pub shown_frames: Vec<Vec<usize>>,
 }
 
 /// Which scenes (indices into the run's scenes) each fold trains and tests on.
@@ -498,14 +501,16 @@ pub fn run_detection(
                 let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
                 let fd = countertop_detect::detect_frame(id, &images.color, props, &*classifier, n, &params)
                     .with_context(|| format!("detection baseline `{}`: frame {}", b.name, frame.name))?;
-                on_frame(&FrameShown {
-                    baseline: &b.name,
-                    scene: si,
-                    frame: fi,
-                    image: &images.color,
-                    classes: &classes,
-                    decided: &judge(&fd.decided, &gts, id),
-                });
+                if input.shown_frames.get(si).is_some_and(|f| f.binary_search(&fi).is_ok()) {
+                    on_frame(&FrameShown {
+                        baseline: &b.name,
+                        scene: si,
+                        frame: fi,
+                        image: &images.color,
+                        classes: &classes,
+                        decided: &judge(&fd.decided, &gts, id),
+                    });
+                }
                 dets.extend(fd.detections);
                 background.extend(fd.background);
                 test_frames += 1;

@@ -387,12 +387,33 @@ fn build_methods(registry: &Registry, value: &toml::Value) -> Result<Vec<Method>
     Ok(out)
 }
 
-/// One test frame of a baseline over its image (see the closure in `run_experiment`).
+/// Frame `fi`'s ground truth that is evaluated: objects of evaluated classes, visible enough.
+fn evaluated_gt(scene: &Scene, fi: usize, min_visible_fraction: f64) -> Vec<GtBox> {
+    let Some(boxes) = scene.ground_truth.as_ref().and_then(|g| g.boxes_per_frame.get(fi)) else {
+        return Vec::new();
+    };
+    boxes
+        .iter()
+        .filter(|g| g.visible_fraction.unwrap_or(1.0) as f64 >= min_visible_fraction)
+        .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated))
+        .cloned()
+        .collect()
+}
+
+/// Ground-truth boxes over the current frame, in blue, labelled with their class.
+fn log_gt_boxes(rec: &Recorder, scene: &Scene, gt: &[GtBox]) -> Result<()> {
+    let labels: Vec<String> = gt.iter().map(|g| scene.classes.short_name(g.class)).collect();
+    rec.boxes2d(&paths::gt_boxes(&scene.name), &gt.iter().map(|g| g.bbox).collect::<Vec<_>>(), &labels, colors::GT)?;
+    Ok(())
+}
+
+/// One test frame of a baseline over its image, as the paper's first figure: the image, the
+/// ground truth in blue, the classifier's decisions in green (correct) and red (false).
 fn log_detections(
     rec: &Recorder,
     scene: &Scene,
     shown: &crate::detection::FrameShown<'_>,
-    evaluation: &crate::config::EvaluationSection,
+    min_visible_fraction: f64,
 ) -> Result<()> {
     rec.set_frame(shown.frame);
     let frame = &scene.frames[shown.frame];
@@ -400,21 +421,7 @@ fn log_detections(
         rec.camera(&paths::camera(&scene.name), &frame.intrinsics, pose)?;
     }
     rec.rgb(&paths::rgb(&scene.name), shown.image)?;
-    if let Some(gt) = &scene.ground_truth
-        && let Some(boxes) = gt.boxes_per_frame.get(shown.frame)
-    {
-        let boxes: Vec<_> = boxes
-            .iter()
-            .filter(|b| b.visible_fraction.unwrap_or(1.0) as f64 >= evaluation.min_visible_fraction)
-            .collect();
-        let labels: Vec<String> = boxes.iter().map(|b| scene.classes.short_name(b.class)).collect();
-        rec.boxes2d(
-            &paths::gt_boxes(&scene.name),
-            &boxes.iter().map(|b| b.bbox).collect::<Vec<_>>(),
-            &labels,
-            colors::GT,
-        )?;
-    }
+    log_gt_boxes(rec, scene, &evaluated_gt(scene, shown.frame, min_visible_fraction))?;
     let (mut boxes, mut labels, mut cols) = (Vec::new(), Vec::new(), Vec::new());
     for (d, correct) in shown.decided {
         boxes.push(d.bbox);
@@ -633,25 +640,8 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 )?;
             }
         }
-        // Ground truth per frame: evaluated objects, visible enough.
-        let gt_per_frame: Vec<Vec<GtBox>> = (0..scene.frames.len())
-            .map(|fi| {
-                scene
-                    .ground_truth
-                    .as_ref()
-                    .and_then(|g| g.boxes_per_frame.get(fi))
-                    .map(|b| {
-                        b.iter()
-                            .filter(|g| {
-                                g.visible_fraction.unwrap_or(1.0) as f64 >= file.evaluation.min_visible_fraction
-                            })
-                            .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated))
-                            .cloned()
-                            .collect()
-                    })
-                    .unwrap_or_default()
-            })
-            .collect();
+        let gt_per_frame: Vec<Vec<GtBox>> =
+            (0..scene.frames.len()).map(|fi| evaluated_gt(&scene, fi, file.evaluation.min_visible_fraction)).collect();
         // Proposals, method by method.
         let mut sets = Vec::with_capacity(methods.len());
         for (mi, m) in methods.iter().enumerate() {
@@ -729,13 +719,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             rec.camera(&paths::camera(&scene.name), &frame.intrinsics, pose)?;
             rec.rgb(&paths::rgb(&scene.name), &images.color)?;
             rec.depth(&paths::depth(&scene.name), &images.depth)?;
-            let labels: Vec<String> = gt.iter().map(|g| scene.classes.short_name(g.class)).collect();
-            rec.boxes2d(
-                &paths::gt_boxes(&scene.name),
-                &gt.iter().map(|g| g.bbox).collect::<Vec<_>>(),
-                &labels,
-                colors::GT,
-            )?;
+            log_gt_boxes(&rec, &scene, gt)?;
             for (m, set) in methods.iter().zip(&sets) {
                 // For clarity, as in the paper's figures, only the best proposal per object.
                 let best: Vec<_> = gt
@@ -802,6 +786,18 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 builtin,
                 scratch: scratch.clone(),
                 quiet: opts.quiet,
+                // A few test frames per scene, spread evenly, are shown in the recording.
+                shown_frames: scenes
+                    .iter()
+                    .map(|sc| {
+                        let tests: Vec<usize> =
+                            (0..sc.frames.len()).step_by(section.test_frame_step as usize).collect();
+                        logged_frames(tests.len(), file.recording.max_frames_logged as usize)
+                            .into_iter()
+                            .map(|k| tests[k])
+                            .collect()
+                    })
+                    .collect(),
             };
             let result = crate::detection::run_detection(
                 registry,
@@ -826,16 +822,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                     }
                 },
                 |shown| {
-                    // A few test frames per scene: the image, the ground truth in blue, the
-                    // classifier's decisions in green (correct) and red (false).
-                    let scene = &scenes[shown.scene];
-                    let step = section.test_frame_step as usize;
-                    let tests: Vec<usize> = (0..scene.frames.len()).step_by(step).collect();
-                    let picked = logged_frames(tests.len(), file.recording.max_frames_logged as usize);
-                    if !picked.iter().any(|&k| tests[k] == shown.frame) {
-                        return;
-                    }
-                    let _ = log_detections(&rec, scene, shown, &file.evaluation);
+                    let _ = log_detections(&rec, &scenes[shown.scene], shown, file.evaluation.min_visible_fraction);
                 },
             );
             crate::detection::clean_scratch(&scratch);
@@ -902,34 +889,69 @@ fn washington_baseline(b: &crate::detection::BaselineResult) -> bool {
     names == want
 }
 
-/// The paper's Table 5 (Washington RGB-D Scenes, Turntable) beside ours.
-fn table5_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> String {
-    let mut s = "\n## Average precision, % (the paper's Table 5: Washington RGB-D Scenes)\n\n| baseline |".to_string();
-    for n in paper::WASHINGTON_SHORT_NAMES {
+/// The header of an AP table: `| baseline |`, a column per class, then `extra` columns.
+fn ap_table_header(title: &str, classes: &[&str], extra: &[&str]) -> String {
+    let mut s = format!("\n## {title}\n\n| baseline |");
+    for n in classes.iter().chain(extra) {
         s += &format!(" {n} |");
     }
-    s += " background | mAP | classifier | training images | frames scored |\n|---|";
-    s += &"---|".repeat(10);
-    s += "\n";
+    s += "\n|---|";
+    s += &"---|".repeat(classes.len() + extra.len());
+    s + "\n"
+}
+
+/// Our row of an AP table: a baseline's AP per class (`classes` as named in its results), the
+/// background's, the mAP, then `extra` cells.
+fn ap_row(name: &str, b: &crate::detection::BaselineResult, classes: &[&str], extra: &[String]) -> String {
+    let mut s = format!("| {name} (ours) |");
+    for class in classes.iter().copied().chain(["background"]) {
+        s += &format!(" {} |", pct(b.ap.get(class).copied()));
+    }
+    s += &format!(" {} |", pct(b.map));
+    for e in extra {
+        s += &format!(" {e} |");
+    }
+    s + "\n"
+}
+
+/// The paper's row of a table: its values, then `tail` (the rest of the row's cells).
+fn paper_row(name: &str, values: &[f64], tail: &str) -> String {
+    let mut s = format!("| {name} (paper) |");
+    for v in values {
+        s += &format!(" {v:.1} |");
+    }
+    s + tail + "\n"
+}
+
+/// The paper's Table 4 (GMU Kitchens) beside ours.
+fn table4_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> String {
+    let mut s = ap_table_header(
+        "Average precision, % (the paper's Table 4)",
+        &paper::SHORT_NAMES,
+        &["background", "mAP", "classifier", "frames scored"],
+    );
     for (name, b) in det {
-        s += &format!("| {name} (ours) |");
-        for (class, _) in countertop_synth::washington::CATEGORIES {
-            s += &format!(" {} |", pct(b.ap.get(class).copied()));
+        s += &ap_row(name, b, &BIGBIRD_OBJECTS, &[b.classifier.clone(), b.test_frames.to_string()]);
+        if let Some(row) = paper::table4_row(name) {
+            s += &paper_row(name, row, " | |");
         }
+    }
+    s + "\nmAP is the mean over the objects and the background class, as the paper computes it.\n"
+}
+
+/// The paper's Table 5 (Washington RGB-D Scenes, Turntable) beside ours.
+fn table5_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> String {
+    let mut s = ap_table_header(
+        "Average precision, % (the paper's Table 5: Washington RGB-D Scenes)",
+        &paper::WASHINGTON_SHORT_NAMES,
+        &["background", "mAP", "classifier", "training images", "frames scored"],
+    );
+    let categories: Vec<&str> = countertop_synth::washington::CATEGORIES.iter().map(|(c, _)| *c).collect();
+    for (name, b) in det {
         let images: usize = b.training_counts.iter().map(|c| c.total).sum();
-        s += &format!(
-            " {} | {} | {} | {images} | {} |\n",
-            pct(b.ap.get("background").copied()),
-            pct(b.map),
-            b.classifier,
-            b.test_frames
-        );
+        s += &ap_row(name, b, &categories, &[b.classifier.clone(), images.to_string(), b.test_frames.to_string()]);
         if let Some(row) = paper::table5_row(name) {
-            s += &format!("| {name} (paper) |");
-            for v in row {
-                s += &format!(" {v:.1} |");
-            }
-            s += &format!(" AlexNet | {} | |\n", paper::TABLE5_TRAINING_IMAGES);
+            s += &paper_row(name, row, &format!(" AlexNet | {} | |", paper::TABLE5_TRAINING_IMAGES));
         }
     }
     s += "\nmAP is the mean over the five categories and the background class, as the paper computes it \
@@ -946,8 +968,7 @@ fn table5_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> 
             }
         }
     }
-    s += "\n";
-    s
+    s + "\n"
 }
 
 fn results_markdown(r: &Results) -> String {
@@ -1014,39 +1035,8 @@ fn results_markdown(r: &Results) -> String {
     s +=
         "| single_view on WRGB-D Scenes (paper) | 89.3 | 17 |\n| single_view on the kitchens (paper) | 62.4 | 2989 |\n";
     // Detection on the five Washington categories: the paper's Table 5, else its Table 4.
-    let washington = r.detection.as_ref().is_some_and(|d| !d.is_empty() && d.values().all(washington_baseline));
-    if let Some(det) = r.detection.as_ref().filter(|_| washington) {
-        s += &table5_markdown(det);
-    }
-    if let Some(det) = r.detection.as_ref().filter(|_| !washington) {
-        s += "\n## Average precision, % (the paper's Table 4)\n\n| baseline |";
-        for n in paper::SHORT_NAMES {
-            s += &format!(" {n} |");
-        }
-        s += " background | mAP | classifier | frames scored |\n|---|";
-        s += &"---|".repeat(15);
-        s += "\n";
-        for (name, b) in det {
-            s += &format!("| {name} (ours) |");
-            for class in BIGBIRD_OBJECTS {
-                s += &format!(" {} |", pct(b.ap.get(class).copied()));
-            }
-            s += &format!(
-                " {} | {} | {} | {} |\n",
-                pct(b.ap.get("background").copied()),
-                pct(b.map),
-                b.classifier,
-                b.test_frames
-            );
-            if let Some(row) = paper::table4_row(name) {
-                s += &format!("| {name} (paper) |");
-                for v in row {
-                    s += &format!(" {v:.1} |");
-                }
-                s += " | |\n";
-            }
-        }
-        s += "\nmAP is the mean over the objects and the background class, as the paper computes it.\n";
+    if let Some(det) = r.detection.as_ref().filter(|d| !d.is_empty()) {
+        s += &if det.values().all(washington_baseline) { table5_markdown(det) } else { table4_markdown(det) };
     }
     s += "\n## Timings (s)\n\n";
     for (k, v) in &r.timings_secs {

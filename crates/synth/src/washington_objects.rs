@@ -126,6 +126,26 @@ pub fn write_washington_objects(preset: Preset, out: &Path, mut progress: impl F
         mkdir(&dir)?;
         let height = kind.shape.height_m() as f64;
         let top = 0.02;
+        // One turntable scene per instance; each frame turns the object.
+        let mut scene = SynthScene {
+            name: format!("{category}_{instance}"),
+            seed: 0x0B1E_C700 + kind_index as u64,
+            room: turntable_room(),
+            objects: vec![Placed {
+                shape: kind.shape,
+                base_m: [0.0, 0.0, top as f32],
+                yaw: 0.0,
+                base: kind.base,
+                band: kind.band,
+                bands: kind.bands,
+                checker_m: 0.0,
+                transparent: false,
+                kind: Some(kind_index),
+            }],
+            library: lib.clone(),
+            intrinsics: k.clone(),
+            poses: Vec::new(),
+        };
         for (video, elevation) in VIDEOS {
             let e = elevation.to_radians();
             // About a metre away, as in the real captures.
@@ -134,27 +154,7 @@ pub fn write_washington_objects(preset: Preset, out: &Path, mut progress: impl F
             let eye = [0.0, -distance * e.cos(), target[2] + distance * e.sin()];
             let pose = Pose::look_at(eye, target, [0.0, 0.0, 1.0]);
             for frame in 1..=frames {
-                let yaw = std::f32::consts::TAU * (frame - 1) as f32 / frames as f32;
-                let object = Placed {
-                    shape: kind.shape,
-                    base_m: [0.0, 0.0, top as f32],
-                    yaw,
-                    base: kind.base,
-                    band: kind.band,
-                    bands: kind.bands,
-                    checker_m: 0.0,
-                    transparent: false,
-                    kind: Some(kind_index),
-                };
-                let scene = SynthScene {
-                    name: format!("{category}_{instance}"),
-                    seed: 0x0B1E_C700 + kind_index as u64,
-                    room: turntable_room(),
-                    objects: vec![object],
-                    library: lib.clone(),
-                    intrinsics: k.clone(),
-                    poses: Vec::new(),
-                };
+                scene.objects[0].yaw = std::f32::consts::TAU * (frame - 1) as f32 / frames as f32;
                 // Only a window of the 640x480 frame around the object is rendered: the
                 // projection of its bounding box, grown by more than the crop's margin.
                 let (wx, wy, ww, wh) = window(&k, &pose, &scene.objects[0]).ok_or_else(|| {
