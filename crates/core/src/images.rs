@@ -46,6 +46,35 @@ impl Rgb8Image {
         image::save_buffer(path, &self.data, self.width, self.height, image::ExtendedColorType::Rgb8)
             .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
     }
+
+    /// The image JPEG-encoded at `quality` (1 to 100).
+    pub fn to_jpeg(&self, quality: u8) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100));
+        // Encoding an in-memory RGB buffer of the size it claims cannot fail.
+        enc.encode(&self.data, self.width, self.height, image::ExtendedColorType::Rgb8)
+            .expect("JPEG-encoding an RGB buffer of matching size");
+        out
+    }
+
+    /// The image after a JPEG round trip at `quality`: what a camera that compresses its
+    /// stream delivers.
+    pub fn jpeg_roundtrip(&self, quality: u8) -> Self {
+        if self.width == 0 || self.height == 0 {
+            return self.clone();
+        }
+        let bytes = self.to_jpeg(quality);
+        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
+            .expect("decoding a JPEG we just encoded")
+            .to_rgb8();
+        Self { width: img.width(), height: img.height(), data: img.into_raw() }
+    }
+
+    /// Write as JPEG at `quality` (1 to 100).
+    pub fn write_jpeg(&self, path: &Path, quality: u8) -> Result<(), CoreError> {
+        std::fs::write(path, self.to_jpeg(quality))
+            .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
+    }
 }
 
 /// A depth image in metres along the camera z axis; `0.0` means no measurement.

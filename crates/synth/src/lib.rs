@@ -11,6 +11,7 @@
 //! Determinism: everything derives from the seed; pixel noise is a hash of
 //! `(seed, frame, pixel)`, so the output does not depend on how many threads render.
 
+pub mod camera_model;
 pub mod library;
 pub mod render;
 pub mod scene;
@@ -19,6 +20,7 @@ pub mod washington;
 pub mod washington_objects;
 pub mod write;
 
+pub use camera_model::ColourCamera;
 pub use library::{ObjectKind, Shape};
-pub use render::{Render, render_frame};
+pub use render::{DepthSensor, Render, render_frame};
 pub use scene::{Preset, SynthScene, generate, to_scene};

@@ -215,6 +215,177 @@ pub fn surface_at(
     Some(([eye[0] + hit.t * dir[0], eye[1] + hit.t * dir[1], eye[2] + hit.t * dir[2]], scene.primitive(k).transparent))
 }
 
+/// The depth sensor's measurement model, applied to exact depths `raw` (camera z, metres, 0
+/// for none) and the cosine of the viewing angle per pixel: grazing-angle dropouts, flying
+/// pixels at depth edges, axial noise.
+fn sensor_model(raw: &[f32], cosines: &[f32], w: u32, h: u32, key_base: u64) -> DepthImage {
+    let mut depth = DepthImage::new(w, h);
+    for j in 0..h as usize {
+        for i in 0..w as usize {
+            let idx = j * w as usize + i;
+            let z = raw[idx];
+            if z <= 0.0 || cosines[idx] < GRAZING_COS {
+                continue;
+            }
+            let key = key_base ^ ((j as u64) << 32 | i as u64);
+            let mut zz = z;
+            // Flying pixels: at a depth discontinuity the sensor mixes both surfaces.
+            let right = if i + 1 < w as usize { raw[idx + 1] } else { z };
+            let below = if j + 1 < h as usize { raw[idx + w as usize] } else { z };
+            for nb in [right, below] {
+                if nb > 0.0 && (nb - z).abs() > 0.05 && uniform(key ^ 0x77) < 0.5 {
+                    let a = uniform(key ^ 0x99);
+                    zz = a * z + (1.0 - a) * nb;
+                }
+            }
+            zz += depth_sigma_m(zz) * gaussian(key);
+            depth.depth_m[idx] = zz.max(0.0);
+        }
+    }
+    depth
+}
+
+/// A depth camera beside the colour camera, whose depth is registered to the colour image,
+/// as a Kinect v2's is (GMU Kitchens' depth PNGs are registered to the 1920x1080 colour).
+///
+/// The physics this brings that a depth rendered from the colour camera lacks:
+/// - **field of view**: the time-of-flight camera sees about 70 x 60 degrees, the colour camera
+///   84 x 54, so a strip at the left and right of every colour image has no depth at all;
+/// - **registration shadows**: the two cameras are `baseline_m` apart, so background the colour
+///   camera sees beside a near object can be hidden from the depth camera; those colour pixels
+///   get no depth;
+/// - **resolution and range**: 512 x 424 depth pixels, splatted onto the colour image, and
+///   nothing outside the sensor's operating range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthSensor {
+    /// The depth camera's intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Position of the depth camera in the colour camera's frame (metres); the two are
+    /// taken as parallel.
+    pub offset_m: [f64; 3],
+    /// Nearest and farthest depth the sensor reports (metres).
+    pub range_m: [f32; 2],
+}
+
+impl DepthSensor {
+    /// A Kinect v2: the time-of-flight camera's typical factory intrinsics (512 x 424, focal
+    /// length 365.5 px, so 70 x 60 degrees), 52 mm beside the colour camera (the shift
+    /// libfreenect2's registration uses), 0.5 to 4.5 m.
+    pub fn kinect_v2() -> Self {
+        Self {
+            intrinsics: Intrinsics::pinhole(512, 424, 365.5, 365.5, 255.5, 211.5),
+            offset_m: [0.052, 0.0, 0.0],
+            range_m: [0.5, 4.5],
+        }
+    }
+
+    /// [`DepthSensor::kinect_v2`] for colour images `colour_width` wide: the real sensor for
+    /// colour 640 wide or more; below, its resolution scales down with the colour image's
+    /// (same field of view) so that test-sized scenes stay cheap to render.
+    pub fn kinect_v2_for(colour_width: u32) -> Self {
+        let mut s = Self::kinect_v2();
+        if colour_width < 640 {
+            let f = colour_width as f64 / 640.0;
+            let (w, h) = ((512.0 * f).round() as u32, (424.0 * f).round() as u32);
+            s.intrinsics = s.intrinsics.scaled_to(w.max(8), h.max(8));
+        }
+        s
+    }
+
+    /// Depth as this sensor measures it from beside the colour camera at `world_from_colour`,
+    /// registered to the colour image of `colour`: each depth pixel's footprint is splatted
+    /// onto the colour pixels it covers, nearest surface winning; colour pixels no depth pixel
+    /// reaches read 0 (no measurement).
+    pub fn registered_depth(
+        &self,
+        scene: &SynthScene,
+        colour: &Intrinsics,
+        world_from_colour: &Pose,
+        key_base: u64,
+    ) -> DepthImage {
+        let k = &self.intrinsics;
+        let (w, h) = (k.width, k.height);
+        let eye = world_from_colour.transform_point(self.offset_m).map(|v| v as f32);
+        let rot = world_from_colour.0.rotation.to_rotation_matrix();
+        let rot = rot.matrix();
+        // Exact depth and viewing-angle cosine per depth pixel; glass gives none.
+        let rows: Vec<Vec<(f32, f32)>> = (0..h)
+            .into_par_iter()
+            .map(|j| {
+                (0..w)
+                    .map(|i| {
+                        let cam = k.backproject_pixel(i, j, 1.0);
+                        let dw = [
+                            (rot[(0, 0)] * cam[0] + rot[(0, 1)] * cam[1] + rot[(0, 2)] * cam[2]) as f32,
+                            (rot[(1, 0)] * cam[0] + rot[(1, 1)] * cam[1] + rot[(1, 2)] * cam[2]) as f32,
+                            (rot[(2, 0)] * cam[0] + rot[(2, 1)] * cam[1] + rot[(2, 2)] * cam[2]) as f32,
+                        ];
+                        let len = dot(dw, dw).sqrt();
+                        let dir = [dw[0] / len, dw[1] / len, dw[2] / len];
+                        match first_hit(scene, eye, dir, false) {
+                            Some((p, hit)) if !scene.primitive(p).transparent => {
+                                let z = hit.t / len;
+                                if z < self.range_m[0] || z > self.range_m[1] {
+                                    (0.0, 0.0)
+                                } else {
+                                    (z, (-dot(hit.normal, dir)).max(0.0))
+                                }
+                            }
+                            _ => (0.0, 0.0),
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let (raw, cosines): (Vec<f32>, Vec<f32>) = rows.into_iter().flatten().unzip();
+        // The depth sensor's own noise, in its own pixels (a different key from the colour's).
+        let measured = sensor_model(&raw, &cosines, w, h, hash(key_base ^ 0xD3E7_0000));
+        // Registration: splat every depth pixel's footprint (its corners at its depth) onto
+        // the colour image, z-buffered.
+        let (cw, ch) = (colour.width, colour.height);
+        let mut out = DepthImage::new(cw, ch);
+        let o = self.offset_m;
+        for j in 0..h {
+            for i in 0..w {
+                let z = measured.depth_m[(j * w + i) as usize];
+                if z <= 0.0 {
+                    continue;
+                }
+                let zd = z as f64;
+                let corner = |di: f64, dj: f64| {
+                    let x = ((i as f64 + di) - k.cx) * zd / k.fx + o[0];
+                    let y = ((j as f64 + dj) - k.cy) * zd / k.fy + o[1];
+                    colour.project([x, y, zd + o[2]])
+                };
+                let (Some(a), Some(b)) = (corner(-0.5, -0.5), corner(0.5, 0.5)) else { continue };
+                let zc = (zd + o[2]) as f32;
+                // Colour pixels whose centres fall inside the footprint; at least the one
+                // under the footprint's centre.
+                let (u0, u1) = ((a[0] - 0.5).ceil().max(0.0), (b[0] - 0.5).floor().min(cw as f64 - 1.0));
+                let (v0, v1) = ((a[1] - 0.5).ceil().max(0.0), (b[1] - 0.5).floor().min(ch as f64 - 1.0));
+                let (u0, u1, v0, v1) = if u0 > u1 || v0 > v1 {
+                    let (uc, vc) = ((0.5 * (a[0] + b[0])).floor(), (0.5 * (a[1] + b[1])).floor());
+                    (uc, uc, vc, vc)
+                } else {
+                    (u0, u1, v0, v1)
+                };
+                if u1 < 0.0 || v1 < 0.0 || u0 >= cw as f64 || v0 >= ch as f64 {
+                    continue;
+                }
+                for v in v0 as u32..=v1 as u32 {
+                    for u in u0 as u32..=u1 as u32 {
+                        let px = &mut out.depth_m[(v * cw + u) as usize];
+                        if *px <= 0.0 || zc < *px {
+                            *px = zc;
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
 /// Render frame `frame_index` of `scene` from `world_from_camera`.
 pub fn render_frame(
     scene: &SynthScene,
@@ -309,29 +480,96 @@ pub fn render_frame(
         }
     }
 
-    // Sensor model: grazing-angle dropouts, flying pixels at depth edges, axial noise.
-    let mut depth = DepthImage::new(w, h);
-    for j in 0..h as usize {
-        for i in 0..w as usize {
-            let idx = j * w as usize + i;
-            let z = raw[idx];
-            if z <= 0.0 || cosines[idx] < GRAZING_COS {
-                continue;
-            }
-            let key = key_base ^ ((j as u64) << 32 | i as u64);
-            let mut zz = z;
-            // Flying pixels: at a depth discontinuity the sensor mixes both surfaces.
-            let right = if i + 1 < w as usize { raw[idx + 1] } else { z };
-            let below = if j + 1 < h as usize { raw[idx + w as usize] } else { z };
-            for nb in [right, below] {
-                if nb > 0.0 && (nb - z).abs() > 0.05 && uniform(key ^ 0x77) < 0.5 {
-                    let a = uniform(key ^ 0x99);
-                    zz = a * z + (1.0 - a) * nb;
-                }
-            }
-            zz += depth_sigma_m(zz) * gaussian(key);
-            depth.depth_m[idx] = zz.max(0.0);
-        }
+    if let Some(camera) = &scene.colour_camera {
+        color = camera.apply(&color, key_base);
     }
+    let depth = match &scene.depth_sensor {
+        None => sensor_model(&raw, &cosines, w, h, key_base),
+        Some(sensor) => sensor.registered_depth(scene, intrinsics, world_from_camera, key_base),
+    };
     Render { color, depth, depth_exact_m: exact, instance, unoccluded_pixels }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::library::library;
+    use crate::scene::room_box;
+    use countertop_core::camera::KINECT_V2_COLOR_1080P;
+
+    /// A wall 2 m in front of the camera and a box 1 m in front, seen by a Kinect v2.
+    fn wall_and_box() -> (SynthScene, Intrinsics, Pose) {
+        let mut the_box = room_box([-0.1, 0.95, 0.8], [0.1, 1.05, 1.2], [200, 50, 50], 0.0);
+        the_box.kind = None;
+        let scene = SynthScene {
+            name: "wall".into(),
+            seed: 7,
+            room: vec![room_box([-5.0, 2.0, -2.0], [5.0, 2.1, 4.0], [180, 180, 180], 0.0), the_box],
+            objects: Vec::new(),
+            library: library(),
+            intrinsics: KINECT_V2_COLOR_1080P.scaled_to(640, 360),
+            poses: Vec::new(),
+            depth_sensor: Some(DepthSensor::kinect_v2()),
+            colour_camera: None,
+        };
+        let k = scene.intrinsics.clone();
+        let pose = Pose::look_at([0.0, 0.0, 1.0], [0.0, 2.0, 1.0], [0.0, 0.0, 1.0]);
+        (scene, k, pose)
+    }
+
+    #[test]
+    fn registered_depth_has_the_kinect_v2_field_of_view_and_registration_shadow() {
+        let (scene, k, pose) = wall_and_box();
+        let r = render_frame(&scene, &k, &pose, 0);
+        let s = DepthSensor::kinect_v2();
+        let row = k.height / 2;
+        let depth_at = |u: u32| r.depth.get(u, row);
+        // Columns where the depth camera's field of view ends on the wall (z = 2 m), from the
+        // colour camera: x = z * (edge slope) + baseline.
+        let slope = (s.intrinsics.width as f64 / 2.0) / s.intrinsics.fx;
+        let col = |x_over_z: f64| k.fx * x_over_z + k.cx + 0.5;
+        let left_edge = col((-slope * 2.0 + s.offset_m[0]) / 2.0);
+        let right_edge = col((slope * 2.0 + s.offset_m[0]) / 2.0);
+        assert!(left_edge > 40.0 && right_edge < 600.0, "{left_edge} {right_edge}");
+        for u in 0..k.width {
+            let uc = u as f64 + 0.5;
+            if uc < left_edge - 2.0 || uc > right_edge + 2.0 {
+                assert_eq!(depth_at(u), None, "column {u} is outside the depth camera's view");
+            }
+        }
+        // Inside the view, off the box, the wall at 2 m (within 5 sigma of the axial noise).
+        let wall_ok = (0..k.width)
+            .filter(|&u| (u as f64) > left_edge + 3.0 && (u as f64) < right_edge - 3.0)
+            .filter(|&u| r.instance[(row * k.width + u) as usize] == 0)
+            .filter_map(|u| depth_at(u).map(|d| (u, d)))
+            .filter(|&(u, d)| (d - 2.0).abs() < 5.0 * depth_sigma_m(2.0) || r.depth_exact_m[(row * k.width + u) as usize] < 1.5)
+            .count();
+        assert!(wall_ok > 350, "{wall_ok} wall pixels with the right depth");
+        // The box spans x in [-0.1, 0.1] at z = 0.95. The depth camera, 52 mm to the right,
+        // cannot see the wall just left of it: a shadow of b * (1/z_box - 1/z_wall) * fx.
+        let box_left = col(-0.1 / 0.95);
+        let box_right = col(0.1 / 0.95);
+        let shadow_px = k.fx * s.offset_m[0] * (1.0 / 0.95 - 1.0 / 2.0);
+        assert!(shadow_px > 8.0, "{shadow_px}");
+        for u in (box_left - shadow_px + 2.0) as u32..(box_left - 2.0) as u32 {
+            assert_eq!(depth_at(u), None, "column {u}: in the registration shadow");
+        }
+        // No shadow on the right: the wall there has depth.
+        for u in (box_right + 2.0) as u32..(box_right + shadow_px) as u32 {
+            let d = depth_at(u).unwrap_or(0.0);
+            assert!((d - 2.0).abs() < 0.05, "column {u}: wall expected, found {d}");
+        }
+        // The box itself at its depth.
+        let mid = col(0.0) as u32;
+        assert!((depth_at(mid).unwrap() - 0.95).abs() < 0.02);
+    }
+
+    #[test]
+    fn without_a_depth_sensor_depth_is_seen_from_the_colour_camera() {
+        let (mut scene, k, pose) = wall_and_box();
+        scene.depth_sensor = None;
+        let r = render_frame(&scene, &k, &pose, 0);
+        let n = r.depth.depth_m.iter().filter(|&&d| d > 0.0).count();
+        assert!(n as f64 > 0.97 * (k.width * k.height) as f64, "{n}");
+    }
 }

@@ -51,6 +51,12 @@ pub struct SynthScene {
     pub intrinsics: Intrinsics,
     /// `world_from_camera` per frame.
     pub poses: Vec<Pose>,
+    /// The depth camera whose depth is registered to the colour images; `None` renders
+    /// depth from the colour camera itself (one ideal RGB-D camera).
+    pub depth_sensor: Option<crate::render::DepthSensor>,
+    /// The colour camera's image formation applied to the rendered colour; `None` keeps the
+    /// renderer's ideal image.
+    pub colour_camera: Option<crate::camera_model::ColourCamera>,
 }
 
 impl SynthScene {
@@ -298,7 +304,20 @@ pub fn generate_scene_along(
             Pose::look_at(eye.map(f64::from), target.map(f64::from), [0.0, 0.0, 1.0])
         })
         .collect();
-    SynthScene { name: format!("gmu_scene_{:03}", index + 1), seed, room, objects, library: lib, intrinsics, poses }
+    // A Kinect v2: depth from the time-of-flight camera beside the colour camera, registered.
+    let depth_sensor = Some(crate::render::DepthSensor::kinect_v2_for(width));
+    SynthScene {
+        name: format!("gmu_scene_{:03}", index + 1),
+        seed,
+        room,
+        objects,
+        library: lib,
+        intrinsics,
+        poses,
+        depth_sensor,
+        // Hand-held Kinect v2 video in a home kitchen.
+        colour_camera: Some(crate::camera_model::ColourCamera::kinect_v2(seed)),
+    }
 }
 
 /// Objects with fewer visible pixels than this in a frame get no ground-truth box there.
@@ -541,11 +560,23 @@ mod tests {
         let mut checked = 0;
         for (f, frame) in scene.frames.iter().enumerate() {
             let r = render_frame(synth, &synth.intrinsics, &synth.poses[f], f);
+            // The sensor never measures the glass: seen from the colour camera itself, glass
+            // has no depth. Registered from the depth camera 52 mm aside, a colour pixel near
+            // the bottle's edge may get the depth of what that camera sees there instead.
+            let mut ideal_scene = synth.clone();
+            ideal_scene.depth_sensor = None;
+            let ideal = render_frame(&ideal_scene, &synth.intrinsics, &synth.poses[f], f);
+            let (mut glass, mut behind) = (0, 0);
             for (idx, &inst) in r.instance.iter().enumerate() {
                 if inst > 0 && synth.objects[(inst - 1) as usize].transparent {
-                    assert_eq!(r.depth.depth_m[idx], 0.0, "glass pixel {idx} has depth");
+                    glass += 1;
+                    assert_eq!(ideal.depth.depth_m[idx], 0.0, "glass pixel {idx} has depth");
+                    if r.depth.depth_m[idx] > 0.0 {
+                        behind += 1;
+                    }
                 }
             }
+            assert!(behind * 4 <= glass, "frame {f}: {behind} of {glass} glass pixels have depth");
             // A fully visible object's box equals the box of its projected surface points.
             for b in &gt.boxes_per_frame[f] {
                 // Boxes cut by the image border are left out: a sliver a few pixels wide at

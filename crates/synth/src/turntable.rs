@@ -83,6 +83,9 @@ pub fn write_turntables(preset: Preset, out: &Path, mut progress: impl FnMut()) 
                 library: lib.clone(),
                 intrinsics: k.clone(),
                 poses: Vec::new(),
+                depth_sensor: None,
+                // BigBird's DSLRs in their capture rig.
+                colour_camera: Some(crate::camera_model::ColourCamera::dslr_light_box()),
             };
             for (c, elev) in ELEVATIONS_DEG.iter().enumerate() {
                 let e = elev.to_radians();
@@ -91,7 +94,8 @@ pub fn write_turntables(preset: Preset, out: &Path, mut progress: impl FnMut()) 
                 let pose = Pose::look_at(eye, target, [0.0, 0.0, 1.0]);
                 let r = render_frame(&scene, &k, &pose, angle as usize * 8 + c);
                 let name = format!("NP{}_{angle}", c + 1);
-                r.color.write(&dir.join(format!("{name}.jpg"))).map_err(io::Error::other)?;
+                // BigBird's files are high-quality JPEG.
+                r.color.write_jpeg(&dir.join(format!("{name}.jpg")), 95).map_err(io::Error::other)?;
                 // The mask comes from the depth sensor as in BigBird: object pixels with valid
                 // depth are black (bit 1 in PBM).
                 let mut pbm = format!("P4\n{w} {h}\n").into_bytes();
@@ -128,6 +132,9 @@ pub fn write_backgrounds(preset: Preset, seed: u64, out: &Path, mut progress: im
     for kitchen in 0..count.div_ceil(per_kitchen) {
         let mut s = generate_scene_with(kitchen, seed.wrapping_add(1000 + kitchen as u64), per_kitchen, w, h, false);
         s.intrinsics = k.clone();
+        // NYUD-V2's kitchens: Kinect v1 colour; their depth is not used.
+        s.colour_camera = Some(crate::camera_model::ColourCamera::kinect_v1(s.seed));
+        s.depth_sensor = None;
         for (f, pose) in s.poses.iter().enumerate() {
             if n >= count {
                 break;

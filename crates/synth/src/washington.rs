@@ -140,6 +140,10 @@ pub fn generate_easy(index: usize, seed: u64, frames: usize) -> SynthScene {
         library: lib,
         intrinsics: washington_intrinsics(),
         poses,
+        depth_sensor: None,
+        // The easy scenes and their turntable objects share one camera (a Kinect v1 in both
+        // of the real datasets): no gap to model between them.
+        colour_camera: None,
     }
 }
 

@@ -145,6 +145,8 @@ pub fn write_washington_objects(preset: Preset, out: &Path, mut progress: impl F
             library: lib.clone(),
             intrinsics: k.clone(),
             poses: Vec::new(),
+            depth_sensor: None,
+            colour_camera: None,
         };
         for (video, elevation) in VIDEOS {
             let e = elevation.to_radians();

@@ -1,0 +1,234 @@
+//! How each capture's colour camera turns rendered radiance into the 8-bit image it records.
+//!
+//! The renderer gives every capture the same ideal camera. Real captures differ: the paper's
+//! kitchens are hand-held Kinect v2 video (a small fixed-focus sensor in indoor light, auto
+//! white balance and exposure, a JPEG-compressed stream), BigBird's turntable images come
+//! from a DSLR in a lit capture rig, and its background images (NYUD-V2 kitchens) from a
+//! Kinect v1. The paper attributes the Turntable baselines' weakness on the kitchens to
+//! exactly this gap. A [`ColourCamera`] applies one camera's image formation after rendering:
+//! residual white balance, exposure, optical blur, sensor noise and compression.
+//!
+//! Noise and blur are specified at the camera's native resolution and scaled to the rendered
+//! one: a `small` kitchen at 640x360 stands for a 1920x1080 frame downsampled by 3, which
+//! averages 9 pixels (noise / 3) and shrinks blur by 3. JPEG is applied at the rendered
+//! resolution with the camera's quality (an approximation: its blocks then cover more of the
+//! scene than they would at native size).
+
+use countertop_core::Rgb8Image;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// One camera's image formation. See the module documentation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ColourCamera {
+    /// What it stands for (`kinect_v2`, `dslr_light_box`, `kinect_v1`).
+    pub name: &'static str,
+    /// Per-channel gain left over by the white balance under the scene's light (R, G, B).
+    pub white_balance: [f32; 3],
+    /// Exposure: a gain on the rendered intensity.
+    pub exposure: f32,
+    /// Auto exposure's frame-to-frame variation: the gain varies by up to this fraction.
+    pub exposure_jitter: f32,
+    /// Width of the camera's native images (pixels); noise and blur are given at this width.
+    pub native_width: u32,
+    /// Standard deviation of the Gaussian optical blur (lens, demosaicing), native pixels.
+    pub blur_px: f32,
+    /// Read noise, standard deviation in 8-bit levels, at native resolution.
+    pub read_noise: f32,
+    /// Shot noise: variance per level of intensity (levels), at native resolution.
+    pub shot_noise: f32,
+    /// Quality of the JPEG compression the camera or its stream applies; `None`: lossless.
+    pub jpeg_quality: Option<u8>,
+}
+
+impl ColourCamera {
+    /// A Kinect v2's colour camera in a home kitchen, white balance and exposure drawn per
+    /// scene from `seed`. Indoor light (warm tungsten and LED) leaves auto white balance a
+    /// warm residual: red up 2-12%, blue down 6-18%; kitchens are dimmer than a capture rig,
+    /// and auto exposure moves by a few percent between frames. The 1080p sensor is small,
+    /// so it is soft (1 px) and noisy in indoor light; the device sends its colour stream as
+    /// JPEG (libfreenect2 decodes it), quality assumed 90.
+    pub fn kinect_v2(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xC0_1011_CA4E);
+        Self {
+            name: "kinect_v2",
+            white_balance: [rng.random_range(1.02..1.12), 1.0, rng.random_range(0.82..0.94)],
+            exposure: rng.random_range(0.82..0.95),
+            exposure_jitter: 0.05,
+            native_width: 1920,
+            blur_px: 1.0,
+            read_noise: 3.0,
+            shot_noise: 0.6,
+            jpeg_quality: Some(90),
+        }
+    }
+
+    /// A DSLR in a light box, as BigBird's Canon cameras: calibrated white balance, bright
+    /// even exposure, a sharp lens, low noise at base ISO. The files are JPEG; the writer
+    /// sets their quality, so none is applied here.
+    pub fn dslr_light_box() -> Self {
+        Self {
+            name: "dslr_light_box",
+            white_balance: [1.0, 1.0, 1.0],
+            exposure: 1.05,
+            exposure_jitter: 0.0,
+            native_width: 4272,
+            blur_px: 0.5,
+            read_noise: 1.0,
+            shot_noise: 0.05,
+            jpeg_quality: None,
+        }
+    }
+
+    /// A Kinect v1's colour camera (640x480) in a home, as NYUD-V2's kitchens: warm residual
+    /// white balance, soft and noisy; frames stored losslessly.
+    pub fn kinect_v1(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xC0_1011_CA41);
+        Self {
+            name: "kinect_v1",
+            white_balance: [rng.random_range(1.02..1.12), 1.0, rng.random_range(0.82..0.94)],
+            exposure: rng.random_range(0.82..0.95),
+            exposure_jitter: 0.05,
+            native_width: 640,
+            blur_px: 0.8,
+            read_noise: 3.0,
+            shot_noise: 0.6,
+            jpeg_quality: None,
+        }
+    }
+
+    /// The image this camera records of `ideal` (the renderer's output), frame `key` of the
+    /// capture (noise and auto exposure depend on it, deterministically).
+    pub fn apply(&self, ideal: &Rgb8Image, key: u64) -> Rgb8Image {
+        let (w, h) = (ideal.width as usize, ideal.height as usize);
+        if w == 0 || h == 0 {
+            return ideal.clone();
+        }
+        let scale = (ideal.width as f32 / self.native_width as f32).min(1.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(key ^ 0xCA_3E2A);
+        let gain = self.exposure * (1.0 + self.exposure_jitter * rng.random_range(-1.0..1.0f32));
+        let mut img: Vec<f32> = ideal.data.iter().map(|&v| v as f32).collect();
+        // Optical blur, separable Gaussian, at the rendered scale.
+        let sigma = self.blur_px * scale;
+        if sigma >= 0.25 {
+            img = gaussian_blur(&img, w, h, sigma);
+        }
+        // Exposure and white balance, then noise (its deviation shrinks as downsampling
+        // averages (1/scale)^2 native pixels).
+        let mut out = Rgb8Image::new(ideal.width, ideal.height);
+        for (idx, v) in img.iter().enumerate() {
+            let c = idx % 3;
+            let s = (v * gain * self.white_balance[c]).clamp(0.0, 255.0);
+            let sd = (self.read_noise * self.read_noise + self.shot_noise * s).sqrt() * scale;
+            let n = if sd > 0.0 { sd * standard_normal(&mut rng) } else { 0.0 };
+            out.data[idx] = (s + n).round().clamp(0.0, 255.0) as u8;
+        }
+        match self.jpeg_quality {
+            Some(q) => out.jpeg_roundtrip(q),
+            None => out,
+        }
+    }
+}
+
+fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
+    // Box-Muller; u1 in (0, 1] so the log is finite.
+    let u1: f32 = 1.0 - rng.random::<f32>();
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+/// Separable Gaussian blur of an interleaved RGB image, edges clamped.
+fn gaussian_blur(img: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil() as isize;
+    let mut k: Vec<f32> = (-r..=r).map(|x| (-(x * x) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let sum: f32 = k.iter().sum();
+    k.iter_mut().for_each(|v| *v /= sum);
+    let pass = |src: &[f32], horizontal: bool| {
+        let mut dst = vec![0.0f32; src.len()];
+        for j in 0..h {
+            for i in 0..w {
+                for c in 0..3 {
+                    let mut acc = 0.0;
+                    for (t, kv) in k.iter().enumerate() {
+                        let d = t as isize - r;
+                        let (ii, jj) = if horizontal {
+                            ((i as isize + d).clamp(0, w as isize - 1) as usize, j)
+                        } else {
+                            (i, (j as isize + d).clamp(0, h as isize - 1) as usize)
+                        };
+                        acc += kv * src[(jj * w + ii) * 3 + c];
+                    }
+                    dst[(j * w + i) * 3 + c] = acc;
+                }
+            }
+        }
+        dst
+    };
+    pass(&pass(img, true), false)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grey(level: u8) -> Rgb8Image {
+        let mut img = Rgb8Image::new(64, 48);
+        img.data.iter_mut().for_each(|v| *v = level);
+        img
+    }
+
+    fn channel_means(img: &Rgb8Image) -> [f64; 3] {
+        let mut m = [0.0; 3];
+        for (i, &v) in img.data.iter().enumerate() {
+            m[i % 3] += v as f64;
+        }
+        m.map(|s| s / (img.data.len() / 3) as f64)
+    }
+
+    #[test]
+    fn white_balance_and_exposure_shift_the_channel_means() {
+        let cam = ColourCamera { jpeg_quality: None, exposure_jitter: 0.0, ..ColourCamera::kinect_v2(3) };
+        let out = cam.apply(&grey(100), 1);
+        let m = channel_means(&out);
+        for c in 0..3 {
+            let want = 100.0 * cam.exposure as f64 * cam.white_balance[c] as f64;
+            assert!((m[c] - want).abs() < 0.5, "channel {c}: mean {} want {want}", m[c]);
+        }
+        assert!(m[0] > m[1] && m[1] > m[2], "a warm cast: {m:?}");
+    }
+
+    #[test]
+    fn noise_follows_the_model_and_shrinks_with_the_rendered_resolution() {
+        let mut cam = ColourCamera { jpeg_quality: None, blur_px: 0.0, exposure_jitter: 0.0, ..ColourCamera::kinect_v2(1) };
+        cam.white_balance = [1.0; 3];
+        cam.exposure = 1.0;
+        let sd = |native: u32| {
+            let c = ColourCamera { native_width: native, ..cam.clone() };
+            let out = c.apply(&grey(100), 9);
+            let n = out.data.len() as f64;
+            let mean = out.data.iter().map(|&v| v as f64).sum::<f64>() / n;
+            (out.data.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n).sqrt()
+        };
+        let want = (3.0f64 * 3.0 + 0.6 * 100.0).sqrt();
+        let full = sd(64);
+        assert!((full - want).abs() < 0.1 * want, "{full} vs {want}");
+        // At a quarter of the native width the deviation is a quarter.
+        let quarter = sd(256);
+        assert!((quarter - want / 4.0).abs() < 0.15 * want / 4.0 + 0.3, "{quarter} vs {}", want / 4.0);
+    }
+
+    #[test]
+    fn same_key_same_image_other_key_differs() {
+        let cam = ColourCamera::kinect_v2(5);
+        let img = grey(120);
+        assert_eq!(cam.apply(&img, 4), cam.apply(&img, 4));
+        assert_ne!(cam.apply(&img, 4), cam.apply(&img, 5));
+    }
+
+    #[test]
+    fn the_dslr_keeps_a_grey_card_grey() {
+        let out = ColourCamera::dslr_light_box().apply(&grey(100), 2);
+        let m = channel_means(&out);
+        assert!((m[0] - m[2]).abs() < 0.5 && (m[1] - 105.0).abs() < 0.5, "{m:?}");
+    }
+}
