@@ -20,6 +20,11 @@ pub struct Render {
     pub instance: Vec<u32>,
     /// Per object, how many pixels it would cover with nothing in front (for visibility).
     pub unoccluded_pixels: Vec<u32>,
+    /// Per object, how many pixels of the depth sensor measured it (the depth camera's own
+    /// pixels; the colour camera's when there is no separate depth camera). An object no frame
+    /// measures is not in the fused cloud, so the annotation (3D points picked in the cloud,
+    /// projected into frames) cannot have it.
+    pub measured_pixels: Vec<u32>,
 }
 
 /// A hit: distance along the (unit) ray, unit normal, texture coordinate along the height.
@@ -295,21 +300,24 @@ impl DepthSensor {
     /// Depth as this sensor measures it from beside the colour camera at `world_from_colour`,
     /// registered to the colour image of `colour`: each depth pixel's footprint is splatted
     /// onto the colour pixels it covers, nearest surface winning; colour pixels no depth pixel
-    /// reaches read 0 (no measurement).
+    /// reaches read 0 (no measurement). Also, per object of the scene, how many depth pixels
+    /// measured it.
     pub fn registered_depth(
         &self,
         scene: &SynthScene,
         colour: &Intrinsics,
         world_from_colour: &Pose,
         key_base: u64,
-    ) -> DepthImage {
+    ) -> (DepthImage, Vec<u32>) {
         let k = &self.intrinsics;
         let (w, h) = (k.width, k.height);
         let eye = world_from_colour.transform_point(self.offset_m).map(|v| v as f32);
         let rot = world_from_colour.0.rotation.to_rotation_matrix();
         let rot = rot.matrix();
-        // Exact depth and viewing-angle cosine per depth pixel; glass gives none.
-        let rows: Vec<Vec<(f32, f32)>> = (0..h)
+        // Exact depth, viewing-angle cosine and object (1-based, 0 for the room) per depth
+        // pixel; glass gives none.
+        let n_room = scene.room.len();
+        let rows: Vec<Vec<(f32, f32, u32)>> = (0..h)
             .into_par_iter()
             .map(|j| {
                 (0..w)
@@ -325,21 +333,35 @@ impl DepthSensor {
                         match first_hit(scene, eye, dir, false) {
                             Some((p, hit)) if !scene.primitive(p).transparent => {
                                 let z = hit.t / len;
+                                let object = if p >= n_room { (p - n_room + 1) as u32 } else { 0 };
                                 if z < self.range_m[0] || z > self.range_m[1] {
-                                    (0.0, 0.0)
+                                    (0.0, 0.0, object)
                                 } else {
-                                    (z, (-dot(hit.normal, dir)).max(0.0))
+                                    (z, (-dot(hit.normal, dir)).max(0.0), object)
                                 }
                             }
-                            _ => (0.0, 0.0),
+                            _ => (0.0, 0.0, 0),
                         }
                     })
                     .collect()
             })
             .collect();
-        let (raw, cosines): (Vec<f32>, Vec<f32>) = rows.into_iter().flatten().unzip();
+        let mut raw = Vec::with_capacity((w * h) as usize);
+        let mut cosines = Vec::with_capacity((w * h) as usize);
+        let mut objects = Vec::with_capacity((w * h) as usize);
+        for (z, c, o) in rows.into_iter().flatten() {
+            raw.push(z);
+            cosines.push(c);
+            objects.push(o);
+        }
         // The depth sensor's own noise, in its own pixels (a different key from the colour's).
         let measured = sensor_model(&raw, &cosines, w, h, hash(key_base ^ 0xD3E7_0000));
+        let mut per_object = vec![0u32; scene.objects.len()];
+        for (d, &o) in measured.depth_m.iter().zip(&objects) {
+            if *d > 0.0 && o > 0 {
+                per_object[(o - 1) as usize] += 1;
+            }
+        }
         // Registration: splat every depth pixel's footprint (its corners at its depth) onto
         // the colour image, z-buffered.
         let (cw, ch) = (colour.width, colour.height);
@@ -382,7 +404,7 @@ impl DepthSensor {
                 }
             }
         }
-        out
+        (out, per_object)
     }
 }
 
@@ -483,11 +505,20 @@ pub fn render_frame(
     if let Some(camera) = &scene.colour_camera {
         color = camera.apply(&color, key_base);
     }
-    let depth = match &scene.depth_sensor {
-        None => sensor_model(&raw, &cosines, w, h, key_base),
+    let (depth, measured_pixels) = match &scene.depth_sensor {
+        None => {
+            let depth = sensor_model(&raw, &cosines, w, h, key_base);
+            let mut measured = vec![0u32; n_obj];
+            for (d, &inst) in depth.depth_m.iter().zip(&instance) {
+                if *d > 0.0 && inst > 0 {
+                    measured[(inst - 1) as usize] += 1;
+                }
+            }
+            (depth, measured)
+        }
         Some(sensor) => sensor.registered_depth(scene, intrinsics, world_from_camera, key_base),
     };
-    Render { color, depth, depth_exact_m: exact, instance, unoccluded_pixels }
+    Render { color, depth, depth_exact_m: exact, instance, unoccluded_pixels, measured_pixels }
 }
 
 #[cfg(test)]

@@ -323,6 +323,51 @@ pub fn generate_scene_along(
 /// Objects with fewer visible pixels than this in a frame get no ground-truth box there.
 pub const MIN_VISIBLE_PIXELS: u32 = 12;
 
+/// Objects the depth sensor measured in fewer pixels than this over all of a scene's frames are
+/// not annotated at all. GMU Kitchens' annotation picks each object's 3D points in the fused
+/// cloud and projects them into the frames; an object no depth frame measured (one seen only
+/// in the colour image's strip outside the depth camera's view, say) is not in that cloud.
+pub const MIN_MEASURED_PIXELS: u32 = 12;
+
+/// Per-object totals of [`crate::Render::measured_pixels`] over a scene's frames, and which
+/// objects that makes annotated.
+#[derive(Debug, Clone)]
+pub struct MeasuredObjects {
+    totals: Vec<u32>,
+    transparent: Vec<bool>,
+}
+
+impl MeasuredObjects {
+    /// Nothing measured yet, for the objects of `synth`.
+    pub fn new(synth: &SynthScene) -> Self {
+        Self { totals: vec![0; synth.objects.len()], transparent: synth.objects.iter().map(|o| o.transparent).collect() }
+    }
+
+    /// Add one frame's render.
+    pub fn add(&mut self, r: &crate::Render) {
+        for (t, &m) in self.totals.iter_mut().zip(&r.measured_pixels) {
+            *t += m;
+        }
+    }
+
+    /// Whether object `instance` is annotated: measured in at least [`MIN_MEASURED_PIXELS`].
+    /// The glass bottle is annotated regardless: ours is glass all over and never measured,
+    /// while the real bottle's cap and label put some of it in the cloud (the paper evaluates
+    /// it).
+    pub fn annotated(&self, instance: u32) -> bool {
+        let k = instance as usize;
+        self.transparent.get(k).copied().unwrap_or(false) || self.totals.get(k).is_some_and(|&n| n >= MIN_MEASURED_PIXELS)
+    }
+
+    /// Drop the boxes and 3D segments of objects that are not annotated.
+    pub fn keep_annotated(&self, boxes_per_frame: &mut [Vec<GtBox>], objects: &mut Vec<GtObject>) {
+        for boxes in boxes_per_frame.iter_mut() {
+            boxes.retain(|b| self.annotated(b.instance));
+        }
+        objects.retain(|o| self.annotated(o.instance));
+    }
+}
+
 /// Surface points of a placed object in the world frame, on a grid of `spacing_m`.
 pub fn surface_points(p: &Placed, spacing_m: f32) -> Vec<[f32; 3]> {
     let (s, c) = p.yaw.sin_cos();
@@ -476,9 +521,11 @@ pub fn to_scene(synth: &SynthScene) -> Scene {
 pub fn to_scene_with_classes(synth: &SynthScene, classes: ClassSet) -> Scene {
     let mut frames = Vec::with_capacity(synth.poses.len());
     let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
+    let mut measured = MeasuredObjects::new(synth);
     // The sink never fails (Infallible), so the result carries nothing.
     let _ = render_frames_with_classes::<std::convert::Infallible>(synth, &classes, |f, r, boxes| {
         boxes_per_frame.push(boxes);
+        measured.add(&r);
         frames.push(Frame {
             name: frame_name(f),
             intrinsics: synth.intrinsics.clone(),
@@ -487,11 +534,13 @@ pub fn to_scene_with_classes(synth: &SynthScene, classes: ClassSet) -> Scene {
         });
         Ok(())
     });
+    let mut objects = gt_objects(synth, &classes);
+    measured.keep_annotated(&mut boxes_per_frame, &mut objects);
     Scene {
         name: synth.name.clone(),
         frames,
         classes: classes.clone(),
-        ground_truth: Some(GroundTruth { objects: gt_objects(synth, &classes), boxes_per_frame }),
+        ground_truth: Some(GroundTruth { objects, boxes_per_frame }),
         sparse: None,
         source_dir: None,
         poses_metric: true,
@@ -514,6 +563,48 @@ mod tests {
         let rb = render_frame(&b[0], &b[0].intrinsics, &b[0].poses[2], 2);
         assert_eq!(ra.color, rb.color);
         assert_eq!(ra.depth, rb.depth);
+    }
+
+    #[test]
+    fn an_object_the_depth_camera_never_sees_is_not_annotated() {
+        // A wall 2 m ahead and two products on a shelf: one in the middle of the view, one at
+        // the left edge of the colour image, outside the depth camera's narrower view.
+        let lib = library();
+        let kind = lib.iter().position(|k| k.evaluated && !k.transparent).unwrap();
+        let product = |x: f32| Placed {
+            shape: lib[kind].shape,
+            base_m: [x, 1.5, 0.8],
+            yaw: 0.0,
+            base: lib[kind].base,
+            band: lib[kind].band,
+            bands: lib[kind].bands,
+            checker_m: 0.0,
+            transparent: false,
+            kind: Some(kind),
+        };
+        let intrinsics = KINECT_V2_COLOR_1080P.scaled_to(320, 180);
+        // At 1.5 m the colour view reaches x = -1.35 m at the left, the depth view -1.0 m.
+        let synth = SynthScene {
+            name: "edge".into(),
+            seed: 1,
+            room: vec![room_box([-5.0, 2.0, -2.0], [5.0, 2.1, 4.0], [180, 180, 180], 0.0)],
+            objects: vec![product(0.0), product(-1.2)],
+            library: lib.clone(),
+            intrinsics,
+            poses: vec![Pose::look_at([0.0, 0.0, 0.9], [0.0, 2.0, 0.9], [0.0, 0.0, 1.0]); 2],
+            depth_sensor: Some(crate::render::DepthSensor::kinect_v2()),
+            colour_camera: None,
+        };
+        let r = render_frame(&synth, &synth.intrinsics, &synth.poses[0], 0);
+        assert!(r.measured_pixels[0] > 50 && r.measured_pixels[1] == 0, "{:?}", r.measured_pixels);
+        let classes = class_set(&synth.library);
+        assert_eq!(frame_boxes(&synth, &classes, &r).len(), 2, "both are in the colour image");
+        let scene = to_scene(&synth);
+        let gt = scene.ground_truth.unwrap();
+        for boxes in &gt.boxes_per_frame {
+            assert_eq!(boxes.iter().map(|b| b.instance).collect::<Vec<_>>(), vec![0]);
+        }
+        assert_eq!(gt.objects.iter().map(|o| o.instance).collect::<Vec<_>>(), vec![0]);
     }
 
     #[test]

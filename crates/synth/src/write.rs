@@ -17,7 +17,7 @@
 //! ```
 
 use crate::render::surface_at;
-use crate::scene::{SynthScene, class_set, frame_name, gt_objects, render_frames};
+use crate::scene::{MeasuredObjects, SynthScene, class_set, frame_name, gt_objects, render_frames};
 use countertop_core::{Box2, ClassSet, GtBox, Pose};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
@@ -176,6 +176,7 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
     let mut poses_txt = String::from("# metric world_from_camera per frame: name qw qx qy qz tx ty tz\n");
     let mut boxes_per_frame: Vec<Vec<GtBox>> = Vec::new();
     let mut observations: Vec<Vec<(f64, f64, usize)>> = Vec::new();
+    let mut measured = MeasuredObjects::new(synth);
     render_frames(synth, |f, r, boxes| -> io::Result<()> {
         let frame = frame_name(f);
         r.color.write(&img_dir.join(format!("{frame}.png"))).map_err(io::Error::other)?;
@@ -183,12 +184,7 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
         let mask: Vec<u16> = r.instance.iter().map(|&v| v.min(u16::MAX as u32) as u16).collect();
         countertop_core::images::write_gray16(&mask_dir.join(format!("mask_{}.png", f + 1)), k.width, k.height, mask)
             .map_err(io::Error::other)?;
-        let voc: Vec<(String, Box2)> = boxes
-            .iter()
-            .filter(|b| classes.get(b.class).is_some_and(|c| c.evaluated))
-            .map(|b| (classes.name(b.class), b.bbox))
-            .collect();
-        write(&ann_dir.join(format!("{frame}.xml")), voc_xml(&name, &format!("{frame}.png"), k.width, k.height, &voc))?;
+        measured.add(&r);
         // Observations of the sparse points: in the image and on the first surface.
         let pose = &synth.poses[f];
         let camera_from_world = pose.inverse();
@@ -220,6 +216,19 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
         progress();
         Ok(())
     })?;
+    // The annotation: only objects the depth sensor measured somewhere (known after the last
+    // frame), so the VOC files are written now.
+    let mut objects = gt_objects(synth, &classes);
+    measured.keep_annotated(&mut boxes_per_frame, &mut objects);
+    for (f, boxes) in boxes_per_frame.iter().enumerate() {
+        let frame = frame_name(f);
+        let voc: Vec<(String, Box2)> = boxes
+            .iter()
+            .filter(|b| classes.get(b.class).is_some_and(|c| c.evaluated))
+            .map(|b| (classes.name(b.class), b.bbox))
+            .collect();
+        write(&ann_dir.join(format!("{frame}.xml")), voc_xml(&name, &format!("{frame}.png"), k.width, k.height, &voc))?;
+    }
     // Points seen in fewer than two frames are not in the model (COLMAP cannot triangulate
     // them); their observations keep POINT3D_ID -1, as COLMAP writes unmatched features.
     for (f, obs) in observations.iter().enumerate() {
@@ -289,7 +298,6 @@ pub fn write_kitchen(synth: &SynthScene, out: &Path, mut progress: impl FnMut())
     write(&truth_dir.join("similarity.json"), serde_json_string(&sim))?;
 
     // 3D segments in the SfM frame, as the dataset's annotation is.
-    let objects = gt_objects(synth, &classes);
     let seg_dir = out.join("GMU_Kitchens/gmu-kitchens_info/scene_annotation/objects3D").join(&name);
     mkdir(&seg_dir)?;
     for o in &objects {
