@@ -7,7 +7,13 @@ use countertop_traits::Context;
 #[test]
 fn colmap_registers_the_frames_and_scale_estimation_makes_them_metric() {
     // The tiny built-in kitchen: 12 frames at 240x135 along a short stretch of the path.
-    let synth = countertop_synth::generate(countertop_synth::Preset::Tiny, 0).remove(0);
+    let mut synth = countertop_synth::generate(countertop_synth::Preset::Tiny, 0).remove(0);
+    // The renderer's ideal colour, not the Kinect v2 camera model: at tiny's 240x135 the
+    // model's noise and its JPEG stream (applied at the rendered size, where its blocks are 8
+    // times coarser than on a real 1080p frame) cost COLMAP features, and its worst camera
+    // centre went from 4.3-5.3 cm to 4.7-9.2 cm in three runs each (README). This test is
+    // of the pose source and the scale estimation, so it keeps the geometry's own difficulty.
+    synth.colour_camera = None;
     let mut scene = countertop_synth::to_scene(&synth);
     let truth: Vec<[f64; 3]> = synth.poses.iter().map(|p| p.center()).collect();
     for f in &mut scene.frames {
@@ -39,12 +45,17 @@ fn colmap_registers_the_frames_and_scale_estimation_makes_them_metric() {
         }
     }
     let (scale, r, t) = countertop_pipeline::scale::umeyama(&est_c, &true_c).unwrap();
-    // The scene's extent: the camera path and every object.
-    let gt = scene.ground_truth.as_ref().unwrap();
+    // The scene's extent: the camera path and every object (annotated or not).
     let all: Vec<[f64; 3]> = true_c
         .iter()
         .copied()
-        .chain(gt.objects.iter().flat_map(|o| o.segment_in_world_m.iter().map(|p| p.map(f64::from))))
+        .chain(
+            synth
+                .objects
+                .iter()
+                .flat_map(|o| countertop_synth::scene::surface_points(o, 0.02))
+                .map(|p| p.map(f64::from)),
+        )
         .collect();
     let (mut lo, mut hi) = ([f64::MAX; 3], [f64::MIN; 3]);
     for p in &all {
