@@ -199,7 +199,8 @@ mod tests {
 
     #[test]
     fn noise_follows_the_model_and_shrinks_with_the_rendered_resolution() {
-        let mut cam = ColourCamera { jpeg_quality: None, blur_px: 0.0, exposure_jitter: 0.0, ..ColourCamera::kinect_v2(1) };
+        let mut cam =
+            ColourCamera { jpeg_quality: None, blur_px: 0.0, exposure_jitter: 0.0, ..ColourCamera::kinect_v2(1) };
         cam.white_balance = [1.0; 3];
         cam.exposure = 1.0;
         let sd = |native: u32| {

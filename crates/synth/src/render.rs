@@ -568,13 +568,20 @@ mod tests {
                 assert_eq!(depth_at(u), None, "column {u} is outside the depth camera's view");
             }
         }
-        // Inside the view, off the box, the wall at 2 m (within 5 sigma of the axial noise).
-        let wall_ok = (0..k.width)
+        // Inside the view, off the box, the wall at 2 m (within 5 sigma of the axial noise),
+        // but for the shadow and a few mixed pixels at the box's edges.
+        let wall: Vec<u32> = (0..k.width)
             .filter(|&u| (u as f64) > left_edge + 3.0 && (u as f64) < right_edge - 3.0)
-            .filter(|&u| r.instance[(row * k.width + u) as usize] == 0)
-            .filter_map(|u| depth_at(u).map(|d| (u, d)))
-            .filter(|&(u, d)| (d - 2.0).abs() < 5.0 * depth_sigma_m(2.0) || r.depth_exact_m[(row * k.width + u) as usize] < 1.5)
-            .count();
+            .filter(|&u| r.depth_exact_m[(row * k.width + u) as usize] > 1.5)
+            .collect();
+        let wall_ok =
+            wall.iter().filter(|&&u| depth_at(u).is_some_and(|d| (d - 2.0).abs() < 5.0 * depth_sigma_m(2.0))).count();
+        let shadow_px_max = (k.fx * 0.052 * (1.0 / 0.95 - 1.0 / 2.0)).ceil() as usize;
+        assert!(
+            wall_ok + shadow_px_max + 6 >= wall.len(),
+            "{wall_ok} of {} wall pixels with the wall's depth",
+            wall.len()
+        );
         assert!(wall_ok > 350, "{wall_ok} wall pixels with the right depth");
         // The box spans x in [-0.1, 0.1] at z = 0.95. The depth camera, 52 mm to the right,
         // cannot see the wall just left of it: a shadow of b * (1/z_box - 1/z_wall) * fx.

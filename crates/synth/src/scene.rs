@@ -340,7 +340,10 @@ pub struct MeasuredObjects {
 impl MeasuredObjects {
     /// Nothing measured yet, for the objects of `synth`.
     pub fn new(synth: &SynthScene) -> Self {
-        Self { totals: vec![0; synth.objects.len()], transparent: synth.objects.iter().map(|o| o.transparent).collect() }
+        Self {
+            totals: vec![0; synth.objects.len()],
+            transparent: synth.objects.iter().map(|o| o.transparent).collect(),
+        }
     }
 
     /// Add one frame's render.
@@ -356,7 +359,8 @@ impl MeasuredObjects {
     /// it).
     pub fn annotated(&self, instance: u32) -> bool {
         let k = instance as usize;
-        self.transparent.get(k).copied().unwrap_or(false) || self.totals.get(k).is_some_and(|&n| n >= MIN_MEASURED_PIXELS)
+        self.transparent.get(k).copied().unwrap_or(false)
+            || self.totals.get(k).is_some_and(|&n| n >= MIN_MEASURED_PIXELS)
     }
 
     /// Drop the boxes and 3D segments of objects that are not annotated.
