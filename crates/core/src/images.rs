@@ -43,37 +43,53 @@ impl Rgb8Image {
 
     /// Write as PNG (or any format the extension names).
     pub fn write(&self, path: &Path) -> Result<(), CoreError> {
-        image::save_buffer(path, &self.data, self.width, self.height, image::ExtendedColorType::Rgb8)
+        self.check_len()
+            .and_then(|()| {
+                image::save_buffer(path, &self.data, self.width, self.height, image::ExtendedColorType::Rgb8)
+            })
             .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
     }
 
-    /// The image JPEG-encoded at `quality` (1 to 100).
-    pub fn to_jpeg(&self, quality: u8) -> Vec<u8> {
+    /// The `image` encoders assert (panic) on a buffer of the wrong length: an error instead.
+    fn check_len(&self) -> Result<(), image::ImageError> {
+        if self.data.len() == self.width as usize * self.height as usize * 3 {
+            Ok(())
+        } else {
+            Err(image::ImageError::Parameter(image::error::ParameterError::from_kind(
+                image::error::ParameterErrorKind::DimensionMismatch,
+            )))
+        }
+    }
+
+    /// The image JPEG-encoded at `quality` (1 to 100). Fails when `data` does not hold
+    /// `width * height` RGB pixels, or the encoder refuses the size.
+    pub fn to_jpeg(&self, quality: u8) -> Result<Vec<u8>, image::ImageError> {
+        self.check_len()?;
         let mut out = Vec::new();
-        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100));
-        // Encoding an in-memory RGB buffer of the size it claims cannot fail.
-        enc.encode(&self.data, self.width, self.height, image::ExtendedColorType::Rgb8)
-            .expect("JPEG-encoding an RGB buffer of matching size");
-        out
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100)).encode(
+            &self.data,
+            self.width,
+            self.height,
+            image::ExtendedColorType::Rgb8,
+        )?;
+        Ok(out)
     }
 
     /// The image after a JPEG round trip at `quality`: what a camera that compresses its
-    /// stream delivers.
-    pub fn jpeg_roundtrip(&self, quality: u8) -> Self {
+    /// stream delivers. An empty image comes back as it is.
+    pub fn jpeg_roundtrip(&self, quality: u8) -> Result<Self, image::ImageError> {
         if self.width == 0 || self.height == 0 {
-            return self.clone();
+            return Ok(self.clone());
         }
-        let bytes = self.to_jpeg(quality);
-        let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
-            .expect("decoding a JPEG we just encoded")
-            .to_rgb8();
-        Self { width: img.width(), height: img.height(), data: img.into_raw() }
+        let img = image::load_from_memory_with_format(&self.to_jpeg(quality)?, image::ImageFormat::Jpeg)?.to_rgb8();
+        Ok(Self { width: img.width(), height: img.height(), data: img.into_raw() })
     }
 
     /// Write as JPEG at `quality` (1 to 100).
     pub fn write_jpeg(&self, path: &Path, quality: u8) -> Result<(), CoreError> {
-        std::fs::write(path, self.to_jpeg(quality))
-            .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
+        let err = |message: String| CoreError::Image { path: path.to_owned(), message };
+        let bytes = self.to_jpeg(quality).map_err(|e| err(e.to_string()))?;
+        std::fs::write(path, bytes).map_err(|e| err(e.to_string()))
     }
 }
 
@@ -149,4 +165,25 @@ pub fn write_gray8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Resul
         CoreError::Invalid(format!("{}: buffer size does not match {width}x{height}", path.display()))
     })?;
     img.save(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jpeg_round_trip_keeps_the_size_and_a_malformed_image_is_an_error_naming_the_file() {
+        let mut img = Rgb8Image::new(16, 8);
+        img.data.iter_mut().enumerate().for_each(|(i, v)| *v = (i * 7 % 256) as u8);
+        let back = img.jpeg_roundtrip(90).unwrap();
+        assert_eq!((back.width, back.height, back.data.len()), (16, 8, img.data.len()));
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.jpg");
+        let bad = Rgb8Image { width: 16, height: 8, data: vec![0; 10] };
+        let err = bad.write_jpeg(&path, 90).unwrap_err().to_string();
+        assert!(err.contains("bad.jpg"), "{err}");
+        assert!(!path.exists(), "nothing written for a malformed image");
+        let err = bad.write(&dir.path().join("bad.png")).unwrap_err().to_string();
+        assert!(err.contains("bad.png"), "{err}");
+    }
 }

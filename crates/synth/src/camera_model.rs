@@ -49,17 +49,29 @@ impl ColourCamera {
     /// so it is soft (1 px) and noisy in indoor light; the device sends its colour stream as
     /// JPEG (libfreenect2 decodes it), quality assumed 90.
     pub fn kinect_v2(seed: u64) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xC0_1011_CA4E);
         Self {
-            name: "kinect_v2",
+            native_width: 1920,
+            blur_px: 1.0,
+            jpeg_quality: Some(90),
+            ..Self::kinect_at_home("kinect_v2", seed ^ 0xC0_1011_CA4E)
+        }
+    }
+
+    /// What the Kinects in homes share: a warm residual white balance and a dimmer exposure
+    /// drawn from `seed`, auto-exposure drift, and indoor-light noise. Resolution, blur and
+    /// compression are the caller's.
+    fn kinect_at_home(name: &'static str, seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Self {
+            name,
             white_balance: [rng.random_range(1.02..1.12), 1.0, rng.random_range(0.82..0.94)],
             exposure: rng.random_range(0.82..0.95),
             exposure_jitter: 0.05,
-            native_width: 1920,
-            blur_px: 1.0,
+            native_width: 0,
+            blur_px: 0.0,
             read_noise: 3.0,
             shot_noise: 0.6,
-            jpeg_quality: Some(90),
+            jpeg_quality: None,
         }
     }
 
@@ -83,17 +95,11 @@ impl ColourCamera {
     /// A Kinect v1's colour camera (640x480) in a home, as NYUD-V2's kitchens: warm residual
     /// white balance, soft and noisy; frames stored losslessly.
     pub fn kinect_v1(seed: u64) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xC0_1011_CA41);
         Self {
-            name: "kinect_v1",
-            white_balance: [rng.random_range(1.02..1.12), 1.0, rng.random_range(0.82..0.94)],
-            exposure: rng.random_range(0.82..0.95),
-            exposure_jitter: 0.05,
             native_width: 640,
             blur_px: 0.8,
-            read_noise: 3.0,
-            shot_noise: 0.6,
             jpeg_quality: None,
+            ..Self::kinect_at_home("kinect_v1", seed ^ 0xC0_1011_CA41)
         }
     }
 
@@ -124,7 +130,8 @@ impl ColourCamera {
             out.data[idx] = (s + n).round().clamp(0.0, 255.0) as u8;
         }
         match self.jpeg_quality {
-            Some(q) => out.jpeg_roundtrip(q),
+            // `out` is made by `Rgb8Image::new` at a non-zero size: the encoder takes it.
+            Some(q) => out.jpeg_roundtrip(q).expect("JPEG round trip of an image of consistent size"),
             None => out,
         }
     }

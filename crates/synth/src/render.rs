@@ -220,6 +220,32 @@ pub fn surface_at(
     Some(([eye[0] + hit.t * dir[0], eye[1] + hit.t * dir[1], eye[2] + hit.t * dir[2]], scene.primitive(k).transparent))
 }
 
+/// The world-frame unit ray through the centre of pixel `(i, j)` of a camera with rotation
+/// `rot` (world from camera), and the length of the camera-frame ray at unit depth (so a hit
+/// at distance `t` along the ray is at camera depth `t / len`).
+fn pixel_ray(k: &Intrinsics, rot: &nalgebra::Matrix3<f64>, i: u32, j: u32) -> ([f32; 3], f32) {
+    let cam = k.backproject_pixel(i, j, 1.0);
+    let dw = [
+        (rot[(0, 0)] * cam[0] + rot[(0, 1)] * cam[1] + rot[(0, 2)] * cam[2]) as f32,
+        (rot[(1, 0)] * cam[0] + rot[(1, 1)] * cam[1] + rot[(1, 2)] * cam[2]) as f32,
+        (rot[(2, 0)] * cam[0] + rot[(2, 1)] * cam[1] + rot[(2, 2)] * cam[2]) as f32,
+    ];
+    let len = dot(dw, dw).sqrt();
+    ([dw[0] / len, dw[1] / len, dw[2] / len], len)
+}
+
+/// Per object, the pixels of `depth` with a measurement whose id in `ids` (1-based object,
+/// 0 for the room) is that object.
+fn measured_per_object(depth: &DepthImage, ids: &[u32], n_objects: usize) -> Vec<u32> {
+    let mut per_object = vec![0u32; n_objects];
+    for (d, &o) in depth.depth_m.iter().zip(ids) {
+        if *d > 0.0 && o > 0 {
+            per_object[(o - 1) as usize] += 1;
+        }
+    }
+    per_object
+}
+
 /// The depth sensor's measurement model, applied to exact depths `raw` (camera z, metres, 0
 /// for none) and the cosine of the viewing angle per pixel: grazing-angle dropouts, flying
 /// pixels at depth edges, axial noise.
@@ -322,14 +348,7 @@ impl DepthSensor {
             .map(|j| {
                 (0..w)
                     .map(|i| {
-                        let cam = k.backproject_pixel(i, j, 1.0);
-                        let dw = [
-                            (rot[(0, 0)] * cam[0] + rot[(0, 1)] * cam[1] + rot[(0, 2)] * cam[2]) as f32,
-                            (rot[(1, 0)] * cam[0] + rot[(1, 1)] * cam[1] + rot[(1, 2)] * cam[2]) as f32,
-                            (rot[(2, 0)] * cam[0] + rot[(2, 1)] * cam[1] + rot[(2, 2)] * cam[2]) as f32,
-                        ];
-                        let len = dot(dw, dw).sqrt();
-                        let dir = [dw[0] / len, dw[1] / len, dw[2] / len];
+                        let (dir, len) = pixel_ray(k, rot, i, j);
                         match first_hit(scene, eye, dir, false) {
                             Some((p, hit)) if !scene.primitive(p).transparent => {
                                 let z = hit.t / len;
@@ -356,12 +375,7 @@ impl DepthSensor {
         }
         // The depth sensor's own noise, in its own pixels (a different key from the colour's).
         let measured = sensor_model(&raw, &cosines, w, h, hash(key_base ^ 0xD3E7_0000));
-        let mut per_object = vec![0u32; scene.objects.len()];
-        for (d, &o) in measured.depth_m.iter().zip(&objects) {
-            if *d > 0.0 && o > 0 {
-                per_object[(o - 1) as usize] += 1;
-            }
-        }
+        let per_object = measured_per_object(&measured, &objects, scene.objects.len());
         // Registration: splat every depth pixel's footprint (its corners at its depth) onto
         // the colour image, z-buffered.
         let (cw, ch) = (colour.width, colour.height);
@@ -436,14 +450,7 @@ pub fn render_frame(
             let mut cover = vec![0u32; n_obj];
             let row = (0..w)
                 .map(|i| {
-                    let cam = intrinsics.backproject_pixel(i, j, 1.0);
-                    let dw = [
-                        (rot[(0, 0)] * cam[0] + rot[(0, 1)] * cam[1] + rot[(0, 2)] * cam[2]) as f32,
-                        (rot[(1, 0)] * cam[0] + rot[(1, 1)] * cam[1] + rot[(1, 2)] * cam[2]) as f32,
-                        (rot[(2, 0)] * cam[0] + rot[(2, 1)] * cam[1] + rot[(2, 2)] * cam[2]) as f32,
-                    ];
-                    let len = dot(dw, dw).sqrt();
-                    let dir = [dw[0] / len, dw[1] / len, dw[2] / len];
+                    let (dir, len) = pixel_ray(intrinsics, rot, i, j);
                     // Coverage of every object on its own, for the visible fraction.
                     for (k, o) in scene.objects.iter().enumerate() {
                         if intersect(o, eye, dir).is_some() {
@@ -508,12 +515,7 @@ pub fn render_frame(
     let (depth, measured_pixels) = match &scene.depth_sensor {
         None => {
             let depth = sensor_model(&raw, &cosines, w, h, key_base);
-            let mut measured = vec![0u32; n_obj];
-            for (d, &inst) in depth.depth_m.iter().zip(&instance) {
-                if *d > 0.0 && inst > 0 {
-                    measured[(inst - 1) as usize] += 1;
-                }
-            }
+            let measured = measured_per_object(&depth, &instance, n_obj);
             (depth, measured)
         }
         Some(sensor) => sensor.registered_depth(scene, intrinsics, world_from_camera, key_base),
