@@ -13,6 +13,13 @@
 //! averages 9 pixels (noise / 3) and shrinks blur by 3. JPEG is applied at the rendered
 //! resolution with the camera's quality (an approximation: its blocks then cover more of the
 //! scene than they would at native size).
+//!
+//! A camera whose native images are narrower than the capture's full-size images (NYUD-V2's
+//! 640-wide Kinect v1 frames, which the `paper` preset stores at the kitchens' 1920 width) was
+//! upsampled, which keeps its per-pixel noise; a smaller preset is that full-size image
+//! downsampled, like the kitchens. So every preset keeps the `paper` preset's per-pixel noise
+//! ratio between captures: noise scales with `rendered / max(native, full)` width
+//! ([`ColourCamera::upsampled_to`]).
 
 use countertop_core::Rgb8Image;
 use rand::{Rng, SeedableRng};
@@ -31,6 +38,10 @@ pub struct ColourCamera {
     pub exposure_jitter: f32,
     /// Width of the camera's native images (pixels); noise and blur are given at this width.
     pub native_width: u32,
+    /// Width of the capture's full-size images (the `paper` preset), where that exceeds
+    /// `native_width`: the native images were upsampled to it; `0` where they were not.
+    /// Rendering narrower then stands for downsampling the full-size image.
+    pub full_width: u32,
     /// Standard deviation of the Gaussian optical blur (lens, demosaicing), native pixels.
     pub blur_px: f32,
     /// Read noise, standard deviation in 8-bit levels, at native resolution.
@@ -68,6 +79,7 @@ impl ColourCamera {
             exposure: rng.random_range(0.82..0.95),
             exposure_jitter: 0.05,
             native_width: 0,
+            full_width: 0,
             blur_px: 0.0,
             read_noise: 3.0,
             shot_noise: 0.6,
@@ -85,6 +97,7 @@ impl ColourCamera {
             exposure: 1.05,
             exposure_jitter: 0.0,
             native_width: 4272,
+            full_width: 0,
             blur_px: 0.5,
             read_noise: 1.0,
             shot_noise: 0.05,
@@ -103,6 +116,12 @@ impl ColourCamera {
         }
     }
 
+    /// This camera with its native images upsampled to `full_width` at full size (see
+    /// [`ColourCamera::full_width`]).
+    pub fn upsampled_to(self, full_width: u32) -> Self {
+        Self { full_width, ..self }
+    }
+
     /// The image this camera records of `ideal` (the renderer's output), frame `key` of the
     /// capture (noise and auto exposure depend on it, deterministically).
     pub fn apply(&self, ideal: &Rgb8Image, key: u64) -> Rgb8Image {
@@ -110,7 +129,7 @@ impl ColourCamera {
         if w == 0 || h == 0 {
             return ideal.clone();
         }
-        let scale = (ideal.width as f32 / self.native_width as f32).min(1.0);
+        let scale = (ideal.width as f32 / self.native_width.max(self.full_width) as f32).min(1.0);
         let mut rng = ChaCha8Rng::seed_from_u64(key ^ 0xCA_3E2A);
         let gain = self.exposure * (1.0 + self.exposure_jitter * rng.random_range(-1.0..1.0f32));
         let mut img: Vec<f32> = ideal.data.iter().map(|&v| v as f32).collect();
@@ -223,6 +242,32 @@ mod tests {
         // At a quarter of the native width the deviation is a quarter.
         let quarter = sd(256);
         assert!((quarter - want / 4.0).abs() < 0.15 * want / 4.0 + 0.3, "{quarter} vs {}", want / 4.0);
+    }
+
+    /// Per-pixel noise deviation of `cam` on a flat grey image `w` wide, without compression.
+    fn noise_sd(cam: &ColourCamera, w: u32) -> f64 {
+        let cam = ColourCamera { jpeg_quality: None, blur_px: 0.0, exposure_jitter: 0.0, ..cam.clone() };
+        let mut img = Rgb8Image::new(w, 64);
+        img.data.iter_mut().for_each(|v| *v = 100);
+        let out = cam.apply(&img, 3);
+        // The green channel: white balance leaves it at gain 1.
+        let g: Vec<f64> = out.data.iter().skip(1).step_by(3).map(|&v| v as f64).collect();
+        let mean = g.iter().sum::<f64>() / g.len() as f64;
+        (g.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / g.len() as f64).sqrt()
+    }
+
+    #[test]
+    fn a_smaller_preset_keeps_the_noise_ratio_between_kitchens_and_upsampled_backgrounds() {
+        // The paper preset renders kitchens (Kinect v2, native 1920) and backgrounds (Kinect v1,
+        // native 640, stored at 1920) at 1920; `small` renders both at 640.
+        let kitchen = ColourCamera::kinect_v2(4);
+        let background = ColourCamera { exposure: kitchen.exposure, ..ColourCamera::kinect_v1(4).upsampled_to(1920) };
+        let ratio = |w| noise_sd(&background, w) / noise_sd(&kitchen, w);
+        let (full, small) = (ratio(1920), ratio(640));
+        assert!((small / full - 1.0).abs() < 0.1, "ratio at 1920 {full}, at 640 {small}");
+        // Without the upsampling the 640-wide background keeps its native noise: 3x the kitchen's.
+        let native = noise_sd(&ColourCamera { exposure: kitchen.exposure, ..ColourCamera::kinect_v1(4) }, 640);
+        assert!(native / noise_sd(&kitchen, 640) > 2.5, "{native}");
     }
 
     #[test]

@@ -132,8 +132,10 @@ pub fn write_backgrounds(preset: Preset, seed: u64, out: &Path, mut progress: im
     for kitchen in 0..count.div_ceil(per_kitchen) {
         let mut s = generate_scene_with(kitchen, seed.wrapping_add(1000 + kitchen as u64), per_kitchen, w, h, false);
         s.intrinsics = k.clone();
-        // NYUD-V2's kitchens: Kinect v1 colour; their depth is not used.
-        s.colour_camera = Some(crate::camera_model::ColourCamera::kinect_v1(s.seed));
+        // NYUD-V2's kitchens: Kinect v1 colour, stored at the paper preset's width (so a
+        // smaller preset downsamples them as it does the kitchens); their depth is not used.
+        let full_width = background_dimensions(Preset::Paper).1;
+        s.colour_camera = Some(crate::camera_model::ColourCamera::kinect_v1(s.seed).upsampled_to(full_width));
         s.depth_sensor = None;
         for (f, pose) in s.poses.iter().enumerate() {
             if n >= count {
