@@ -370,10 +370,10 @@ fn parse_list(arg: &str, what: &str, n: Option<usize>) -> Result<Vec<f64>> {
         .map(|x| x.trim().parse::<f64>())
         .collect::<Result<_, _>>()
         .map_err(|_| anyhow::anyhow!("{what} {arg:?}: expected comma-separated numbers"))?;
-    if let Some(n) = n {
-        if v.len() != n {
-            bail!("{what} {arg:?}: expected {n} numbers, found {}", v.len());
-        }
+    if let Some(n) = n
+        && v.len() != n
+    {
+        bail!("{what} {arg:?}: expected {n} numbers, found {}", v.len());
     }
     if v.is_empty() || v.iter().any(|x| !x.is_finite() || *x <= 0.0) {
         bail!("{what} {arg:?}: expected positive numbers");

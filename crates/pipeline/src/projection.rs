@@ -24,10 +24,10 @@ pub fn visible_box(
             continue;
         }
         let (i, j) = (uv[0] as u32, uv[1] as u32);
-        if let Some(d) = depth.get(i, j) {
-            if (q[2] as f32) > d + depth_tolerance_m {
-                continue;
-            }
+        if let Some(d) = depth.get(i, j)
+            && (q[2] as f32) > d + depth_tolerance_m
+        {
+            continue;
         }
         let (u, v) = (uv[0] as f32, uv[1] as f32);
         lo = [lo[0].min(u), lo[1].min(v)];

@@ -421,10 +421,10 @@ pub fn group_clusters(
     let mut heap = BinaryHeap::new();
     for (a, ns) in neighbours.iter().enumerate() {
         for &b in ns {
-            if (a as u32) < b {
-                if let Some(s) = similarity(&regions[a], &regions[b as usize]) {
-                    heap.push(Pair(s, a as u32, b));
-                }
+            if (a as u32) < b
+                && let Some(s) = similarity(&regions[a], &regions[b as usize])
+            {
+                heap.push(Pair(s, a as u32, b));
             }
         }
     }

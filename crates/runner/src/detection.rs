@@ -419,7 +419,7 @@ pub fn run_detection(
             .map(|s| {
                 (0..s.frames.len())
                     .map(|fi| {
-                        (fi as u64 % section.test_frame_step == 0).then(|| {
+                        (fi as u64).is_multiple_of(section.test_frame_step).then(|| {
                             next += 1;
                             next - 1
                         })

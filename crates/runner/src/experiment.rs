@@ -641,7 +641,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             }
         }
         let gt_per_frame: Vec<Vec<GtBox>> =
-            (0..scene.frames.len()).map(|fi| evaluated_gt(&scene, fi, file.evaluation.min_visible_fraction)).collect();
+            (0..scene.frames.len()).map(|fi| evaluated_gt(scene, fi, file.evaluation.min_visible_fraction)).collect();
         // Proposals, method by method.
         let mut sets = Vec::with_capacity(methods.len());
         for (mi, m) in methods.iter().enumerate() {
@@ -719,7 +719,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
             rec.camera(&paths::camera(&scene.name), &frame.intrinsics, pose)?;
             rec.rgb(&paths::rgb(&scene.name), &images.color)?;
             rec.depth(&paths::depth(&scene.name), &images.depth)?;
-            log_gt_boxes(&rec, &scene, gt)?;
+            log_gt_boxes(&rec, scene, gt)?;
             for (m, set) in methods.iter().zip(&sets) {
                 // For clarity, as in the paper's figures, only the best proposal per object.
                 let best: Vec<_> = gt

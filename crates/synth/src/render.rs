@@ -168,10 +168,10 @@ fn first_hit(scene: &SynthScene, origin: [f32; 3], dir: [f32; 3], skip_transpare
         if skip_transparent && p.transparent {
             continue;
         }
-        if let Some(h) = intersect(p, origin, dir) {
-            if best.is_none_or(|(_, b)| h.t < b.t) {
-                best = Some((k, h));
-            }
+        if let Some(h) = intersect(p, origin, dir)
+            && best.is_none_or(|(_, b)| h.t < b.t)
+        {
+            best = Some((k, h));
         }
     }
     best
@@ -186,7 +186,7 @@ fn shade(p: &Placed, h: &Hit, dir: [f32; 3], pos: [f32; 3]) -> [f32; 3] {
     if p.bands > 0 {
         // Label bands up the object plus a printed checker pattern, so kinds differ.
         let band = ((h.v * (2 * p.bands + 1) as f32) as u32) % 2 == 1;
-        let checker = (((h.u * 12.0) as u32) + ((h.v * 10.0) as u32)) % 2 == 0;
+        let checker = (((h.u * 12.0) as u32) + ((h.v * 10.0) as u32)).is_multiple_of(2);
         if band {
             col = p.band;
         } else if checker && p.bands >= 3 {

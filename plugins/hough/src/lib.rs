@@ -244,11 +244,11 @@ fn largest_component(points: &[[f32; 3]], inliers: &[u32], normal: [f32; 3], cel
             for dx in -1..=1 {
                 for dy in -1..=1 {
                     let nb = (c.0 + dx, c.1 + dy);
-                    if let Some(s) = seen.get_mut(&nb) {
-                        if !*s {
-                            *s = true;
-                            stack.push(nb);
-                        }
+                    if let Some(s) = seen.get_mut(&nb)
+                        && !*s
+                    {
+                        *s = true;
+                        stack.push(nb);
                     }
                 }
             }

@@ -327,10 +327,10 @@ impl PoseSource for ColmapRun {
         // The largest model.
         let mut best: Option<countertop_datasets::colmap::Model> = None;
         for e in std::fs::read_dir(&sparse).map_err(|e| err(format!("{}: {e}", sparse.display())))?.flatten() {
-            if let Ok((m, _)) = countertop_datasets::colmap::read_model(&e.path()) {
-                if best.as_ref().is_none_or(|b| m.images.len() > b.images.len()) {
-                    best = Some(m);
-                }
+            if let Ok((m, _)) = countertop_datasets::colmap::read_model(&e.path())
+                && best.as_ref().is_none_or(|b| m.images.len() > b.images.len())
+            {
+                best = Some(m);
             }
         }
         let model = best.ok_or_else(|| {
