@@ -210,6 +210,18 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                     println!("  {method}: recall@0.5 {:.1}% with {ppf:.0} proposals per frame", 100.0 * avg);
                 }
             }
+            if let Some(d) = out.results.get("detection").and_then(|d| d.as_object()) {
+                for (baseline, rep) in d {
+                    let map = rep.get("map").and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
+                    let spread = match (rep.get("map_sd").and_then(|v| v.as_f64()), rep.get("replicates")) {
+                        (Some(sd), Some(r)) => {
+                            format!(" ± {:.1} over {} replicates", 100.0 * sd, r.as_array().map_or(0, |r| r.len()))
+                        }
+                        _ => String::new(),
+                    };
+                    println!("  {baseline}: mAP {:.1}%{spread}", 100.0 * map);
+                }
+            }
             println!("look at it with: rerun {}", out.dir.join("run.rrd").display());
             Ok(())
         }

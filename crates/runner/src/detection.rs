@@ -156,6 +156,11 @@ pub struct BaselineSection {
     /// Scene Folds settings (frame step, IoU thresholds, context).
     #[serde(default)]
     pub scene_folds: SceneFoldParams,
+    /// Train and score the classifier this many times (>= 1) on the same training sets,
+    /// each time with its own seed; results give the mean and the spread. The first
+    /// replicate is what the baseline gives without replicates.
+    #[serde(default = "d_one")]
+    pub replicates: u64,
     /// The classifier: `kind` plus its parameters.
     pub classifier: toml::Value,
 }
@@ -183,6 +188,8 @@ impl DetectionSection {
             if let Folds::Count(n) = b.folds {
                 check::at_least(&format!("detection.baseline[{i}].folds"), n, 2)?;
             }
+            check::at_least(&format!("detection.baseline[{i}].replicates"), b.replicates, 1)?;
+            check::in_range(&format!("detection.baseline[{i}].replicates"), b.replicates as f64, 1.0, 1000.0)?;
             registry.classifiers.build(&format!("detection.baseline[{i}].classifier"), &b.classifier)?;
         }
         Ok(())
@@ -248,7 +255,9 @@ impl DetectionSection {
     }
 }
 
-/// One baseline's results.
+/// One baseline's results. With several replicates, `ap`, `map` and `map_objects` are the
+/// means over them (a class that has no AP in some replicate is left out of `ap`), `*_sd` their
+/// sample standard deviations, and `report` the first replicate's.
 #[derive(Debug, Clone, Serialize)]
 pub struct BaselineResult {
     /// AP per object class (by name) and `background`, fractions in `[0, 1]`.
@@ -257,20 +266,117 @@ pub struct BaselineResult {
     pub map: Option<f64>,
     /// The mean over the objects only.
     pub map_objects: Option<f64>,
+    /// Sample standard deviation of `ap` over the replicates (with two or more).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub ap_sd: BTreeMap<String, f64>,
+    /// Sample standard deviation of the replicates' `map` (with two or more).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub map_sd: Option<f64>,
     /// The classifier kind.
     pub classifier: String,
     /// The training regime.
     pub training: Training,
     /// Patches per class of each training set (one per fold for Scene Folds).
     pub training_counts: Vec<countertop_detect::training::TrainingCounts>,
-    /// Frames scored.
+    /// Frames scored (by each replicate).
     pub test_frames: usize,
-    /// Seconds training (all folds).
+    /// Seconds training (all folds and replicates).
     pub train_seconds: f64,
-    /// Seconds scoring test frames.
+    /// Seconds scoring test frames (all folds and replicates).
     pub test_seconds: f64,
-    /// The full AP report (counts per class).
+    /// The full AP report (counts per class) of the first replicate.
     pub report: ApReport,
+    /// Each replicate's results, when there are two or more.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub replicates: Vec<ReplicateResult>,
+}
+
+/// One replicate of a baseline: the classifier trained with its own seed on the same
+/// training sets, and scored on the same frames.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReplicateResult {
+    /// Its number (`0..replicates`; see [`replicate_seed`]).
+    pub replicate: usize,
+    /// AP per class and `background`.
+    pub ap: BTreeMap<String, f64>,
+    /// mAP over the objects and the background.
+    pub map: Option<f64>,
+    /// mAP over the objects.
+    pub map_objects: Option<f64>,
+    /// Seconds training (all folds, the training sets' building included).
+    pub train_seconds: f64,
+    /// Seconds scoring.
+    pub test_seconds: f64,
+    /// The AP report (not serialised: the first replicate's is the baseline's `report`).
+    #[serde(skip)]
+    pub report: ApReport,
+}
+
+/// Mean and sample standard deviation (`None` with fewer than two values).
+fn mean_sd(values: &[f64]) -> (f64, Option<f64>) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let sd = (values.len() > 1).then(|| (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt());
+    (mean, sd)
+}
+
+impl BaselineResult {
+    /// Combine the replicates (at least one) of a baseline; `report` is the first one's.
+    fn from_replicates(
+        classifier: String,
+        training: Training,
+        training_counts: Vec<countertop_detect::training::TrainingCounts>,
+        test_frames: usize,
+        report: ApReport,
+        mut runs: Vec<ReplicateResult>,
+    ) -> Self {
+        let several = runs.len() > 1;
+        let (mut ap, mut ap_sd) = (BTreeMap::new(), BTreeMap::new());
+        if let Some(first) = runs.first() {
+            for class in first.ap.keys() {
+                let values: Vec<f64> = runs.iter().filter_map(|r| r.ap.get(class).copied()).collect();
+                if values.len() == runs.len() {
+                    let (m, sd) = mean_sd(&values);
+                    ap.insert(class.clone(), m);
+                    if let Some(sd) = sd {
+                        ap_sd.insert(class.clone(), sd);
+                    }
+                }
+            }
+        }
+        let of = |pick: fn(&ReplicateResult) -> Option<f64>| -> (Option<f64>, Option<f64>) {
+            let values: Option<Vec<f64>> = runs.iter().map(pick).collect();
+            match values {
+                Some(v) if !v.is_empty() => {
+                    let (m, sd) = mean_sd(&v);
+                    (Some(m), sd)
+                }
+                _ => (None, None),
+            }
+        };
+        let (map, map_sd) = of(|r| r.map);
+        let (map_objects, _) = of(|r| r.map_objects);
+        let train_seconds = runs.iter().map(|r| r.train_seconds).sum();
+        let test_seconds = runs.iter().map(|r| r.test_seconds).sum();
+        if !several {
+            runs.clear();
+        }
+        BaselineResult {
+            ap,
+            map,
+            map_objects,
+            ap_sd,
+            map_sd,
+            classifier,
+            training,
+            training_counts,
+            test_frames,
+            train_seconds,
+            test_seconds,
+            report,
+            replicates: runs,
+        }
+    }
 }
 
 /// The objects evaluated, as the classifiers' classes (`0..n`; `n` is background).
@@ -399,7 +505,7 @@ pub fn run_detection(
     input: &DetectionInput<'_>,
     seed: u64,
     mut on_patches: impl FnMut(&str, &countertop_detect::TrainingSet),
-    mut on_training_log: impl FnMut(&str, usize, &[(u64, f32, f32)]),
+    mut on_training_log: impl FnMut(&str, usize, usize, &[(u64, f32, f32)]),
     mut on_frame: impl FnMut(&FrameShown<'_>),
 ) -> Result<BTreeMap<String, BaselineResult>> {
     let Some(first) = input.scenes.first() else { bail!("detection: the run has no scenes") };
@@ -449,8 +555,11 @@ pub fn run_detection(
             Training::SceneFolds => folds(input.scenes, &b.folds)?,
             _ => vec![(Vec::new(), (0..input.scenes.len()).collect())],
         };
-        let (mut dets, mut background) = (Vec::<Detection>::new(), Vec::<BackgroundScore>::new());
-        let (mut train_s, mut test_s, mut test_frames) = (0.0, 0.0, 0usize);
+        let replicates = b.replicates.max(1) as usize;
+        // Per replicate: detections and background scores over every fold's test frames.
+        let mut scored: Vec<(Vec<Detection>, Vec<BackgroundScore>)> = vec![Default::default(); replicates];
+        let (mut train_s, mut test_s) = (vec![0.0; replicates], vec![0.0; replicates]);
+        let mut test_frames = 0usize;
         let mut counts = Vec::new();
         let mut kind = String::new();
         for (fold, (train, test)) in plan.iter().enumerate() {
@@ -478,74 +587,117 @@ pub fn run_detection(
                 }
             };
             on_patches(&b.name, &set);
-            let mut built = registry.classifiers.build(&field, &b.classifier)?;
-            kind = built.plugin.name().to_string();
-            let classifier: &mut dyn Classifier = built.plugin.as_mut();
-            classifier
-                .fit(&classes, &set.patches, &Context { seed: fold_seed })
-                .with_context(|| format!("detection baseline `{}` (fold {}): training `{kind}`", b.name, fold + 1))?;
-            on_training_log(&b.name, fold, &classifier.training_log());
-            counts.push(set.counts);
-            drop(set.patches);
-            train_s += t.elapsed().as_secs_f64();
-            let t = Instant::now();
+            counts.push(set.counts.clone());
+            // Building the set counts towards every replicate's training time.
+            let set_s = t.elapsed().as_secs_f64();
             let todo: Vec<(usize, usize, usize)> = test
                 .iter()
                 .flat_map(|&si| frame_ids[si].iter().enumerate().filter_map(move |(fi, id)| id.map(|id| (si, fi, id))))
                 .collect();
-            let pb = crate::experiment::bar(todo.len() as u64, format!("{}: scoring", b.name), input.quiet);
-            for (si, fi, id) in todo {
-                let frame = &input.scenes[si].frames[fi];
-                let images = frame.load()?;
-                let props = &input.proposals[si][fi];
-                let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
-                let fd = countertop_detect::detect_frame(id, &images.color, props, &*classifier, n, &params)
-                    .with_context(|| format!("detection baseline `{}`: frame {}", b.name, frame.name))?;
-                if input.shown_frames.get(si).is_some_and(|f| f.binary_search(&fi).is_ok()) {
-                    on_frame(&FrameShown {
-                        baseline: &b.name,
-                        scene: si,
-                        frame: fi,
-                        image: &images.color,
-                        classes: &classes,
-                        decided: &judge(&fd.decided, &gts, id),
-                    });
+            test_frames += todo.len();
+            for r in 0..replicates {
+                let t = Instant::now();
+                let mut built = registry.classifiers.build(&field, &b.classifier)?;
+                kind = built.plugin.name().to_string();
+                let classifier: &mut dyn Classifier = built.plugin.as_mut();
+                let what = if replicates > 1 {
+                    format!("detection baseline `{}` (fold {}, replicate {r})", b.name, fold + 1)
+                } else {
+                    format!("detection baseline `{}` (fold {})", b.name, fold + 1)
+                };
+                classifier
+                    .fit(&classes, &set.patches, &Context { seed: replicate_seed(fold_seed, r) })
+                    .with_context(|| format!("{what}: training `{kind}`"))?;
+                on_training_log(&b.name, fold, r, &classifier.training_log());
+                train_s[r] += set_s + t.elapsed().as_secs_f64();
+                let t = Instant::now();
+                let label = if replicates > 1 {
+                    format!("{}: scoring (replicate {}/{replicates})", b.name, r + 1)
+                } else {
+                    format!("{}: scoring", b.name)
+                };
+                let pb = crate::experiment::bar(todo.len() as u64, label, input.quiet);
+                for &(si, fi, id) in &todo {
+                    let frame = &input.scenes[si].frames[fi];
+                    let images = frame.load()?;
+                    let props = &input.proposals[si][fi];
+                    let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
+                    let fd = countertop_detect::detect_frame(id, &images.color, props, &*classifier, n, &params)
+                        .with_context(|| format!("{what}: frame {}", frame.name))?;
+                    // The recording shows the first replicate's decisions.
+                    if r == 0 && input.shown_frames.get(si).is_some_and(|f| f.binary_search(&fi).is_ok()) {
+                        on_frame(&FrameShown {
+                            baseline: &b.name,
+                            scene: si,
+                            frame: fi,
+                            image: &images.color,
+                            classes: &classes,
+                            decided: &judge(&fd.decided, &gts, id),
+                        });
+                    }
+                    scored[r].0.extend(fd.detections);
+                    scored[r].1.extend(fd.background);
+                    pb.inc(1);
                 }
-                dets.extend(fd.detections);
-                background.extend(fd.background);
-                test_frames += 1;
-                pb.inc(1);
-            }
-            pb.finish_and_clear();
-            test_s += t.elapsed().as_secs_f64();
-        }
-        let report = countertop_detect::evaluate(&dets, &gts, Some(&background), n, section.ap_method, 0.5);
-        let mut ap = BTreeMap::new();
-        for c in &report.classes {
-            if let Some(v) = c.ap {
-                ap.insert(classes.name(countertop_core::ClassId(c.class as u16)), v);
+                pb.finish_and_clear();
+                test_s[r] += t.elapsed().as_secs_f64();
+                // A line per classifier, so that a long run shows where it is in a log too
+                // (the bars draw only on a terminal).
+                if !input.quiet {
+                    eprintln!("{what}: trained and scored {} frames", todo.len());
+                }
             }
         }
-        if let Some(v) = report.background.and_then(|b| b.ap) {
-            ap.insert("background".to_string(), v);
+        let runs: Vec<ReplicateResult> = scored
+            .iter()
+            .enumerate()
+            .map(|(r, (dets, background))| {
+                let report = countertop_detect::evaluate(dets, &gts, Some(background), n, section.ap_method, 0.5);
+                let mut ap = BTreeMap::new();
+                for c in &report.classes {
+                    if let Some(v) = c.ap {
+                        ap.insert(classes.name(countertop_core::ClassId(c.class as u16)), v);
+                    }
+                }
+                if let Some(v) = report.background.and_then(|b| b.ap) {
+                    ap.insert("background".to_string(), v);
+                }
+                ReplicateResult {
+                    replicate: r,
+                    ap,
+                    map: report.map,
+                    map_objects: report.map_objects,
+                    train_seconds: train_s[r],
+                    test_seconds: test_s[r],
+                    report,
+                }
+            })
+            .collect();
+        let Some(report) = runs.first().map(|r| r.report.clone()) else {
+            bail!("detection baseline `{}`: no replicate was run", b.name)
+        };
+        let result = BaselineResult::from_replicates(kind, b.training, counts, test_frames, report, runs);
+        if !input.quiet {
+            let spread = result
+                .map_sd
+                .map_or_else(String::new, |sd| format!(" ± {:.1} over {replicates} replicates", 100.0 * sd));
+            eprintln!(
+                "detection baseline `{}`: mAP {:.1}%{spread} (training {:.0} s, scoring {:.0} s)",
+                b.name,
+                100.0 * result.map.unwrap_or(f64::NAN),
+                result.train_seconds,
+                result.test_seconds
+            );
         }
-        out.insert(
-            b.name.clone(),
-            BaselineResult {
-                ap,
-                map: report.map,
-                map_objects: report.map_objects,
-                classifier: kind,
-                training: b.training,
-                training_counts: counts,
-                test_frames,
-                train_seconds: train_s,
-                test_seconds: test_s,
-                report,
-            },
-        );
+        out.insert(b.name.clone(), result);
     }
     Ok(out)
+}
+
+/// The seed replicate `r` of a fold trains with: the fold's own for the first (so one
+/// replicate gives what a baseline without replicates gives), a mix of it and `r` after.
+pub fn replicate_seed(fold_seed: u64, r: usize) -> u64 {
+    if r == 0 { fold_seed } else { countertop_traits::mix_seeds(fold_seed, r as u64) }
 }
 
 /// One test frame's detections, as the recording shows them (the paper's first figure).

@@ -807,10 +807,14 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
                 |name, set| {
                     let _ = log_training_patches(&rec, name, set);
                 },
-                |name, fold, log| {
-                    // Loss and accuracy curves per baseline and fold, over the `step` timeline.
+                |name, fold, replicate, log| {
+                    // Loss and accuracy curves per baseline, fold and replicate (after the
+                    // first), over the `step` timeline.
                     for (what, pick) in [("loss", 1), ("accuracy", 2)] {
-                        let series = format!("{name}_fold{}", fold + 1);
+                        let series = match replicate {
+                            0 => format!("{name}_fold{}", fold + 1),
+                            r => format!("{name}_fold{}_rep{r}", fold + 1),
+                        };
                         let path = paths::plot(&format!("training_{what}"), &series);
                         for t in log {
                             let v = if pick == 1 { t.1 } else { t.2 };
@@ -907,7 +911,10 @@ fn ap_row(name: &str, b: &crate::detection::BaselineResult, classes: &[&str], ex
     for class in classes.iter().copied().chain(["background"]) {
         s += &format!(" {} |", pct(b.ap.get(class).copied()));
     }
-    s += &format!(" {} |", pct(b.map));
+    match (b.map, b.map_sd) {
+        (Some(m), Some(sd)) => s += &format!(" {:.1} ± {:.1} |", 100.0 * m, 100.0 * sd),
+        _ => s += &format!(" {} |", pct(b.map)),
+    }
     for e in extra {
         s += &format!(" {e} |");
     }
@@ -936,7 +943,22 @@ fn table4_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> 
             s += &paper_row(name, row, " | |");
         }
     }
-    s + "\nmAP is the mean over the objects and the background class, as the paper computes it.\n"
+    s += "\nmAP is the mean over the objects and the background class, as the paper computes it.\n";
+    s + &replicates_note(det)
+}
+
+/// For baselines run with several replicates: what the `±` means, and each replicate's mAP.
+fn replicates_note(det: &BTreeMap<String, crate::detection::BaselineResult>) -> String {
+    let mut s = String::new();
+    for (name, b) in det.iter().filter(|(_, b)| !b.replicates.is_empty()) {
+        if s.is_empty() {
+            s += "\nWith replicates, the AP per class and the mAP are means over classifiers trained with \
+                  different seeds on the same training sets, `±` the sample standard deviation of the mAP:\n\n";
+        }
+        let maps: Vec<String> = b.replicates.iter().map(|r| pct(r.map)).collect();
+        s += &format!("- {name}: {} replicates, mAP {}\n", b.replicates.len(), maps.join(", "));
+    }
+    s
 }
 
 /// The paper's Table 5 (Washington RGB-D Scenes, Turntable) beside ours.
@@ -968,7 +990,7 @@ fn table5_markdown(det: &BTreeMap<String, crate::detection::BaselineResult>) -> 
             }
         }
     }
-    s + "\n"
+    s + "\n" + &replicates_note(det)
 }
 
 fn results_markdown(r: &Results) -> String {

@@ -62,6 +62,23 @@ pub struct Context {
     pub seed: u64,
 }
 
+impl Context {
+    /// This context's seed mixed with `other` (a plugin's own `seed` option, a replicate's
+    /// number): see [`mix_seeds`].
+    pub fn mixed(&self, other: u64) -> u64 {
+        mix_seeds(self.seed, other)
+    }
+}
+
+/// Mix two seeds into one: SplitMix64's finaliser of their combination, so that nearby inputs
+/// (seeds 0, 1, 2) give unrelated outputs.
+pub fn mix_seeds(a: u64, b: u64) -> u64 {
+    let mut z = a ^ b.wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(17);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 /// Poses for a scene's frames.
 #[derive(Debug, Clone, Default)]
 pub struct PoseEstimate {

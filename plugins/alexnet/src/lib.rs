@@ -13,9 +13,9 @@
 //! Scores are the softmax probabilities, last = background.
 //!
 //! Every random choice (initial weights, batches, crops, dropout masks) comes from ChaCha8
-//! generators seeded from `seed` (or the stage's `Context.seed`): stream 0 for the initial
-//! weights, stream `1 + i` for iteration `i`, so a run resumed from a checkpoint draws exactly
-//! what the uninterrupted run draws.
+//! generators seeded from the stage's `Context.seed` (mixed with `seed` when given): stream 0
+//! for the initial weights, stream `1 + i` for iteration `i`, so a run resumed from a
+//! checkpoint draws exactly what the uninterrupted run draws.
 //!
 //! Checkpoints (`checkpoint_dir`, every `checkpoint_every` iterations and at the end):
 //! `model.bpk` (burnpack), `optim.bpk` (the momentum buffers), `state.json` (iteration,
@@ -89,7 +89,9 @@ pub struct AlexNetParams {
     /// Input = (pixel - mean) * `pixel_scale` (> 0); 1/255 by default, 1.0 for Caffe weights.
     #[serde(default = "d_pixel_scale")]
     pub pixel_scale: f64,
-    /// Seed of every random choice; the stage's `Context.seed` when absent.
+    /// Mixed with the stage's `Context.seed` for every random choice (as `hmp_svm`'s `seed`);
+    /// the stage's seed alone when absent. The runner gives each fold and each replicate of a
+    /// baseline its own stage seed, so a fixed `seed` here still gives them different draws.
     #[serde(default)]
     pub seed: Option<u64>,
     /// Where checkpoints are written and resumed from; none when absent.
@@ -460,7 +462,7 @@ impl Classifier for AlexNet {
             check_image(self, &p.image, &format!("training patch {i}"))?;
         }
         let p = self.params.clone();
-        let seed = p.seed.unwrap_or(ctx.seed);
+        let seed = p.seed.map_or(ctx.seed, |s| ctx.mixed(s));
         let device = self.device.clone();
         let mean = data::channel_mean(patches.iter().map(|p| &p.image));
         let fingerprint = self.fingerprint(classes, patches, seed);
