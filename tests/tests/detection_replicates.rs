@@ -79,9 +79,12 @@ fn replicates_give_the_mean_the_spread_and_the_single_run_first() {
         assert!((f(ap) - m).abs() < 1e-12, "{class}: {ap} against {m}");
         assert!(three["ap_sd"][class].is_number(), "{class}: {three}");
     }
-    // Timings add up over the replicates; every replicate scores the same frames.
+    // Timings add up over the replicates (the baseline's training time also counts building
+    // the training set, once); every replicate scores the same frames.
     let train: f64 = reps.iter().map(|r| f(&r["train_seconds"])).sum();
-    assert!((f(&three["train_seconds"]) - train).abs() < 1e-9);
+    let test: f64 = reps.iter().map(|r| f(&r["test_seconds"])).sum();
+    assert!(f(&three["train_seconds"]) >= train && train > 0.0, "{three}");
+    assert!((f(&three["test_seconds"]) - test).abs() < 1e-9, "{three}");
     assert_eq!(three["test_frames"], one["test_frames"]);
     // results.md shows the spread and each replicate's mAP.
     let shown: Vec<String> = maps.iter().map(|m| format!("{:.1}", 100.0 * m)).collect();

@@ -280,7 +280,8 @@ pub struct BaselineResult {
     pub training_counts: Vec<countertop_detect::training::TrainingCounts>,
     /// Frames scored (by each replicate).
     pub test_frames: usize,
-    /// Seconds training (all folds and replicates).
+    /// Seconds building the training sets (once per fold) and training the classifiers (every
+    /// fold and replicate).
     pub train_seconds: f64,
     /// Seconds scoring test frames (all folds and replicates).
     pub test_seconds: f64,
@@ -303,7 +304,7 @@ pub struct ReplicateResult {
     pub map: Option<f64>,
     /// mAP over the objects.
     pub map_objects: Option<f64>,
-    /// Seconds training (all folds, the training sets' building included).
+    /// Seconds training its classifiers (all folds; the training sets are the baseline's).
     pub train_seconds: f64,
     /// Seconds scoring.
     pub test_seconds: f64,
@@ -327,6 +328,7 @@ impl BaselineResult {
         training: Training,
         training_counts: Vec<countertop_detect::training::TrainingCounts>,
         test_frames: usize,
+        sets_seconds: f64,
         report: ApReport,
         mut runs: Vec<ReplicateResult>,
     ) -> Self {
@@ -356,7 +358,7 @@ impl BaselineResult {
         };
         let (map, map_sd) = of(|r| r.map);
         let (map_objects, _) = of(|r| r.map_objects);
-        let train_seconds = runs.iter().map(|r| r.train_seconds).sum();
+        let train_seconds = sets_seconds + runs.iter().map(|r| r.train_seconds).sum::<f64>();
         let test_seconds = runs.iter().map(|r| r.test_seconds).sum();
         if !several {
             runs.clear();
@@ -559,6 +561,7 @@ pub fn run_detection(
         // Per replicate: detections and background scores over every fold's test frames.
         let mut scored: Vec<(Vec<Detection>, Vec<BackgroundScore>)> = vec![Default::default(); replicates];
         let (mut train_s, mut test_s) = (vec![0.0; replicates], vec![0.0; replicates]);
+        let mut sets_s = 0.0;
         let mut test_frames = 0usize;
         let mut counts = Vec::new();
         let mut kind = String::new();
@@ -588,8 +591,7 @@ pub fn run_detection(
             };
             on_patches(&b.name, &set);
             counts.push(set.counts.clone());
-            // Building the set counts towards every replicate's training time.
-            let set_s = t.elapsed().as_secs_f64();
+            sets_s += t.elapsed().as_secs_f64();
             let todo: Vec<(usize, usize, usize)> = test
                 .iter()
                 .flat_map(|&si| frame_ids[si].iter().enumerate().filter_map(move |(fi, id)| id.map(|id| (si, fi, id))))
@@ -609,7 +611,7 @@ pub fn run_detection(
                     .fit(&classes, &set.patches, &Context { seed: replicate_seed(fold_seed, r) })
                     .with_context(|| format!("{what}: training `{kind}`"))?;
                 on_training_log(&b.name, fold, r, &classifier.training_log());
-                train_s[r] += set_s + t.elapsed().as_secs_f64();
+                train_s[r] += t.elapsed().as_secs_f64();
                 let t = Instant::now();
                 let label = if replicates > 1 {
                     format!("{}: scoring (replicate {}/{replicates})", b.name, r + 1)
@@ -676,7 +678,7 @@ pub fn run_detection(
         let Some(report) = runs.first().map(|r| r.report.clone()) else {
             bail!("detection baseline `{}`: no replicate was run", b.name)
         };
-        let result = BaselineResult::from_replicates(kind, b.training, counts, test_frames, report, runs);
+        let result = BaselineResult::from_replicates(kind, b.training, counts, test_frames, sets_s, report, runs);
         if !input.quiet {
             let spread = result
                 .map_sd
