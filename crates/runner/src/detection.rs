@@ -188,7 +188,6 @@ impl DetectionSection {
             if let Folds::Count(n) = b.folds {
                 check::at_least(&format!("detection.baseline[{i}].folds"), n, 2)?;
             }
-            check::at_least(&format!("detection.baseline[{i}].replicates"), b.replicates, 1)?;
             check::in_range(&format!("detection.baseline[{i}].replicates"), b.replicates as f64, 1.0, 1000.0)?;
             registry.classifiers.build(&format!("detection.baseline[{i}].classifier"), &b.classifier)?;
         }
@@ -308,9 +307,6 @@ pub struct ReplicateResult {
     pub train_seconds: f64,
     /// Seconds scoring.
     pub test_seconds: f64,
-    /// The AP report (not serialised: the first replicate's is the baseline's `report`).
-    #[serde(skip)]
-    pub report: ApReport,
 }
 
 /// Mean and sample standard deviation (`None` with fewer than two values).
@@ -590,42 +586,49 @@ pub fn run_detection(
                 }
             };
             on_patches(&b.name, &set);
-            counts.push(set.counts.clone());
             sets_s += t.elapsed().as_secs_f64();
+            let what = |r: usize| match replicates {
+                1 => format!("detection baseline `{}` (fold {})", b.name, fold + 1),
+                _ => format!("detection baseline `{}` (fold {}, replicate {r})", b.name, fold + 1),
+            };
+            // Every replicate's classifier is trained first, so that each test frame is loaded
+            // once and the training patches are freed before scoring.
+            let mut trained = Vec::with_capacity(replicates);
+            for (r, train_r) in train_s.iter_mut().enumerate() {
+                let t = Instant::now();
+                let mut built = registry.classifiers.build(&field, &b.classifier)?;
+                kind = built.plugin.name().to_string();
+                built
+                    .plugin
+                    .fit(&classes, &set.patches, &Context { seed: replicate_seed(fold_seed, r) })
+                    .with_context(|| format!("{}: training `{kind}`", what(r)))?;
+                on_training_log(&b.name, fold, r, &built.plugin.training_log());
+                *train_r += t.elapsed().as_secs_f64();
+                // A line per classifier, so that a long run shows where it is in a log too
+                // (the bars draw only on a terminal).
+                if !input.quiet {
+                    eprintln!("{}: trained", what(r));
+                }
+                trained.push(built);
+            }
+            counts.push(set.counts);
+            drop(set.patches);
             let todo: Vec<(usize, usize, usize)> = test
                 .iter()
                 .flat_map(|&si| frame_ids[si].iter().enumerate().filter_map(move |(fi, id)| id.map(|id| (si, fi, id))))
                 .collect();
             test_frames += todo.len();
-            for r in 0..replicates {
-                let t = Instant::now();
-                let mut built = registry.classifiers.build(&field, &b.classifier)?;
-                kind = built.plugin.name().to_string();
-                let classifier: &mut dyn Classifier = built.plugin.as_mut();
-                let what = if replicates > 1 {
-                    format!("detection baseline `{}` (fold {}, replicate {r})", b.name, fold + 1)
-                } else {
-                    format!("detection baseline `{}` (fold {})", b.name, fold + 1)
-                };
-                classifier
-                    .fit(&classes, &set.patches, &Context { seed: replicate_seed(fold_seed, r) })
-                    .with_context(|| format!("{what}: training `{kind}`"))?;
-                on_training_log(&b.name, fold, r, &classifier.training_log());
-                train_s[r] += t.elapsed().as_secs_f64();
-                let t = Instant::now();
-                let label = if replicates > 1 {
-                    format!("{}: scoring (replicate {}/{replicates})", b.name, r + 1)
-                } else {
-                    format!("{}: scoring", b.name)
-                };
-                let pb = crate::experiment::bar(todo.len() as u64, label, input.quiet);
-                for &(si, fi, id) in &todo {
-                    let frame = &input.scenes[si].frames[fi];
-                    let images = frame.load()?;
-                    let props = &input.proposals[si][fi];
-                    let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
-                    let fd = countertop_detect::detect_frame(id, &images.color, props, &*classifier, n, &params)
-                        .with_context(|| format!("{what}: frame {}", frame.name))?;
+            let pb = crate::experiment::bar(todo.len() as u64, format!("{}: scoring", b.name), input.quiet);
+            for &(si, fi, id) in &todo {
+                let frame = &input.scenes[si].frames[fi];
+                let images = frame.load()?;
+                let props = &input.proposals[si][fi];
+                let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
+                for (r, built) in trained.iter().enumerate() {
+                    let t = Instant::now();
+                    let classifier: &dyn Classifier = built.plugin.as_ref();
+                    let fd = countertop_detect::detect_frame(id, &images.color, props, classifier, n, &params)
+                        .with_context(|| format!("{}: frame {}", what(r), frame.name))?;
                     // The recording shows the first replicate's decisions.
                     if r == 0 && input.shown_frames.get(si).is_some_and(|f| f.binary_search(&fi).is_ok()) {
                         on_frame(&FrameShown {
@@ -639,43 +642,31 @@ pub fn run_detection(
                     }
                     scored[r].0.extend(fd.detections);
                     scored[r].1.extend(fd.background);
-                    pb.inc(1);
+                    test_s[r] += t.elapsed().as_secs_f64();
                 }
-                pb.finish_and_clear();
-                test_s[r] += t.elapsed().as_secs_f64();
-                // A line per classifier, so that a long run shows where it is in a log too
-                // (the bars draw only on a terminal).
-                if !input.quiet {
-                    eprintln!("{what}: trained and scored {} frames", todo.len());
-                }
+                pb.inc(1);
             }
+            pb.finish_and_clear();
         }
-        let runs: Vec<ReplicateResult> = scored
+        let reports: Vec<ApReport> = scored
             .iter()
-            .enumerate()
-            .map(|(r, (dets, background))| {
-                let report = countertop_detect::evaluate(dets, &gts, Some(background), n, section.ap_method, 0.5);
-                let mut ap = BTreeMap::new();
-                for c in &report.classes {
-                    if let Some(v) = c.ap {
-                        ap.insert(classes.name(countertop_core::ClassId(c.class as u16)), v);
-                    }
-                }
-                if let Some(v) = report.background.and_then(|b| b.ap) {
-                    ap.insert("background".to_string(), v);
-                }
-                ReplicateResult {
-                    replicate: r,
-                    ap,
-                    map: report.map,
-                    map_objects: report.map_objects,
-                    train_seconds: train_s[r],
-                    test_seconds: test_s[r],
-                    report,
-                }
+            .map(|(dets, background)| {
+                countertop_detect::evaluate(dets, &gts, Some(background), n, section.ap_method, 0.5)
             })
             .collect();
-        let Some(report) = runs.first().map(|r| r.report.clone()) else {
+        let runs: Vec<ReplicateResult> = reports
+            .iter()
+            .enumerate()
+            .map(|(r, report)| ReplicateResult {
+                replicate: r,
+                ap: ap_by_name(report, &classes),
+                map: report.map,
+                map_objects: report.map_objects,
+                train_seconds: train_s[r],
+                test_seconds: test_s[r],
+            })
+            .collect();
+        let Some(report) = reports.into_iter().next() else {
             bail!("detection baseline `{}`: no replicate was run", b.name)
         };
         let result = BaselineResult::from_replicates(kind, b.training, counts, test_frames, sets_s, report, runs);
@@ -694,6 +685,20 @@ pub fn run_detection(
         out.insert(b.name.clone(), result);
     }
     Ok(out)
+}
+
+/// A report's AP per class, by class name, and `background`'s.
+fn ap_by_name(report: &ApReport, classes: &ClassSet) -> BTreeMap<String, f64> {
+    let mut ap = BTreeMap::new();
+    for c in &report.classes {
+        if let Some(v) = c.ap {
+            ap.insert(classes.name(countertop_core::ClassId(c.class as u16)), v);
+        }
+    }
+    if let Some(v) = report.background.and_then(|b| b.ap) {
+        ap.insert("background".to_string(), v);
+    }
+    ap
 }
 
 /// The seed replicate `r` of a fold trains with: the fold's own for the first (so one
