@@ -25,7 +25,7 @@ fn colmap_registers_the_frames_and_scale_estimation_makes_them_metric() {
         toml::from_str(&format!("kind = \"colmap_run\"\nwork_dir = {:?}", tmp.path().display().to_string())).unwrap(),
     );
     let source = registry.pose_sources.build("poses", &table).unwrap();
-    let est = source.plugin.estimate(&scene, &Context { seed: 0 }).unwrap();
+    let est = source.plugin.estimate(&scene, &Context::new(0)).unwrap();
     let registered = est.world_from_camera.iter().flatten().count();
     assert!(
         registered as f64 >= 0.9 * scene.frames.len() as f64,

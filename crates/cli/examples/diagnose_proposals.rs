@@ -20,7 +20,7 @@ fn main() -> anyhow::Result<()> {
     let registry = countertop_runner::builtin_registry();
     let planes = registry.plane_detectors.build("planes", &exp["planes"])?.plugin;
     let clusterer = registry.clusterers.build("clusterer", &exp["clusterer"])?.plugin;
-    let ctx = Context { seed: 1 };
+    let ctx = Context::new(1);
     let found = planes.detect(&cloud, &ctx)?;
     println!(
         "{} points, {} planes: {:?}",

@@ -376,33 +376,37 @@ struct Row {
 
 /// Run the benchmark and print its table.
 pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result<()> {
-    use countertop_pipeline::fusion::{FusionParams, fuse};
-    let (file, _) = countertop_runner::load_experiment(&args.experiment, &[])
-        .with_context(|| format!("reading the experiment file {}", args.experiment.display()))?;
+    use countertop_runner::stages::{dataset, evaluation, fusion, poses, proposals};
     let cfg = |e| anyhow::anyhow!("{}: {e}", args.experiment.display());
-    let seed = file.experiment.seed;
-    let ctx = Context { seed };
+    // The run's own stages, on the experiment file with the dataset replaced by one `small`
+    // kitchen (the same scene the run would load).
+    let seed = countertop_runner::load_experiment(&args.experiment, &[])
+        .with_context(|| format!("reading the experiment file {}", args.experiment.display()))?
+        .0
+        .experiment
+        .seed;
     let mut kitchens = countertop_synth::generate(countertop_synth::Preset::Small, seed);
     if args.scene >= kitchens.len() {
         bail!("--scene {}: the small preset has kitchens 0 to {}", args.scene, kitchens.len() - 1);
     }
     let synth = kitchens.swap_remove(args.scene);
+    let only = format!("dataset={{ kind = \"builtin\", preset = \"small\", scenes = [\"{}\"] }}", synth.name);
+    let plan = countertop_runner::plan::Plan::build(registry, &args.experiment, vec![only])?;
+    let file = &plan.file;
+    let ctx = Context::new(seed);
     eprintln!("rendering {} frames of {} ...", synth.poses.len(), synth.name);
-    let scene = countertop_synth::to_scene(&synth);
-    let fp = FusionParams {
-        voxel_size_m: file.fusion.voxel_size_m as f32,
-        max_depth_m: file.fusion.max_depth_m as f32,
-        pixel_stride: file.fusion.pixel_stride as u32,
-    };
+    let loaded = dataset::compute(&plan, &plan.scenes[0], &ctx)?;
+    let scene = poses::compute(&plan, &loaded.scene, &ctx)?.apply(&loaded.scene);
     let t = Instant::now();
-    let (cloud, _) = fuse(&scene.frames, &fp, |_| {})?;
+    let fp = fusion::params(&file.fusion);
+    let cloud = fusion::compute(&scene, &fp, true)?;
     let fusion_s = t.elapsed().as_secs_f64();
     let dir = tempfile::tempdir().context("creating a temporary folder for the peers' data")?;
     let mut rows = Vec::new();
 
     // 2 first (row 1 needs its planes): planes.
     eprintln!("planes ...");
-    let planes = registry.plane_detectors.build("planes", &file.planes).map_err(cfg)?;
+    let planes = &plan.planes;
     let t = Instant::now();
     let found = planes.plugin.detect(&cloud, &ctx)?;
     let hough_s = t.elapsed().as_secs_f64();
@@ -598,38 +602,16 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
 
     // 4. The whole multi-view pipeline.
     eprintln!("the multi-view pipeline ...");
-    let clusterer = registry.clusterers.build("clusterer", &file.clusterer).map_err(cfg)?;
-    let generator = registry.proposal_generators.build("proposals", &file.proposals).map_err(cfg)?;
+    let (clusterer, method) = (&plan.clusterer, &plan.methods[0]);
     let t = Instant::now();
-    let set = generator.plugin.propose(
-        &ProposalInput {
-            scene: &scene,
-            fused_in_world: Some(&cloud),
-            plane_detector: planes.plugin.as_ref(),
-            clusterer: clusterer.plugin.as_ref(),
-        },
-        &ctx,
-    )?;
+    let set =
+        proposals::compute(method, planes.plugin.as_ref(), clusterer.plugin.as_ref(), &scene, Some(&cloud), &ctx)?;
     let pipeline_s = t.elapsed().as_secs_f64();
-    let mut acc = countertop_pipeline::eval::RecallAccumulator::default();
-    for (f, props) in set.per_frame.iter().enumerate() {
-        let gt: Vec<_> = scene
-            .ground_truth
-            .as_ref()
-            .and_then(|g| g.boxes_per_frame.get(f))
-            .map(|b| {
-                b.iter()
-                    .filter(|g| g.visible_fraction.unwrap_or(1.0) as f64 >= file.evaluation.min_visible_fraction)
-                    .cloned()
-                    .collect()
-            })
-            .unwrap_or_default();
-        acc.add_frame(&scene.classes, &gt, props);
-    }
-    let report = acc.report();
+    let gt = evaluation::gt_per_frame(&scene, file.evaluation.min_visible_fraction);
+    let report = evaluation::compute(&scene, &gt, &set.per_frame, &method.name).recall.report();
     let mv_picked: Vec<Vec<Box2>> = boxes_of(&picked.iter().map(|&f| set.per_frame[f].clone()).collect::<Vec<_>>());
     let (mh, mn) = pooled(&mv_picked);
-    let generator_kind = generator.resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?");
+    let generator_kind = method.resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?");
     let threads = rayon::current_num_threads();
     rows.push(Row {
         stage: format!(
@@ -758,7 +740,7 @@ mod tests {
                 let ms = reg.clusterers.build("clusterer", &toml::Value::Table(t)).unwrap();
                 let ours: Vec<i64> = ms
                     .plugin
-                    .cluster(&PointCloud::from_positions(pts.clone()), 0.05, &Context { seed: 0 })
+                    .cluster(&PointCloud::from_positions(pts.clone()), 0.05, &Context::new(0))
                     .unwrap()
                     .iter()
                     .map(|l| l.map_or(-1, |v| v as i64))

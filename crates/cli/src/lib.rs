@@ -11,14 +11,17 @@
 
 use anyhow::{Context as _, Result, bail};
 use clap::{Parser, Subcommand};
-use countertop_runner::{RunOptions, run};
+use countertop_runner::{CacheChoice, RunOptions, run};
 use countertop_synth::Preset;
 use countertop_traits::Registry;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 pub mod bench_proposals;
+pub mod cache_cmd;
 pub mod dataset;
+
+use cache_cmd::cache_command;
 
 /// countertop: a workbench for multi-view RGB-D object instance detection (GMU Kitchens).
 #[derive(Debug, Parser)]
@@ -35,7 +38,7 @@ pub enum Command {
     /// Run an experiment file and write a run directory (run.rrd, config.toml, results.json,
     /// results.md, plots, env.json).
     #[command(
-        after_help = "Examples:\n  countertop run experiments/smoke.toml\n  countertop run experiments/smoke.toml --set clusterer.kind=euclidean --set experiment.seed=3\n  countertop run experiments/smoke.toml --out /tmp/run1\n\nThen: rerun <run dir>/run.rrd"
+        after_help = "Examples:\n  countertop run experiments/smoke.toml\n  countertop run experiments/smoke.toml --set clusterer.kind=euclidean --set experiment.seed=3\n  countertop run experiments/smoke.toml --out /tmp/run1\n  countertop run experiments/smoke.toml --cache /scratch/countertop-cache\n\nStages whose inputs did not change are loaded from the stage cache (~/.cache/countertop, or\n$COUNTERTOP_CACHE, or [cache] dir); the same command on an interrupted run continues it.\n\nThen: rerun <run dir>/run.rrd"
     )]
     Run {
         /// The experiment file (TOML; see experiments/ and the README).
@@ -55,6 +58,22 @@ pub enum Command {
         /// quick run of a long experiment, as CI runs it).
         #[arg(long)]
         reduced: bool,
+        /// The stage cache folder (default: the experiment's `[cache] dir`, else
+        /// `$COUNTERTOP_CACHE`, else ~/.cache/countertop).
+        #[arg(long, value_name = "DIR", conflicts_with = "no_cache")]
+        cache: Option<PathBuf>,
+        /// Run every stage and keep nothing (an interrupted run then starts over).
+        #[arg(long)]
+        no_cache: bool,
+    },
+    /// The stage cache: list its entries, their size, remove old ones.
+    #[command(
+        after_help = "Examples:\n  countertop cache ls\n  countertop cache du --cache /scratch/countertop-cache\n  countertop cache gc --older-than 30 --max-size 20"
+    )]
+    Cache {
+        /// What to do.
+        #[command(subcommand)]
+        what: CacheCommand,
     },
     /// Generate the built-in benchmark and write it to disk in the real datasets' layouts
     /// (GMU Kitchens: colour, millimetre depth, VOC boxes, a COLMAP model at unknown scale, 3D
@@ -124,6 +143,42 @@ pub enum Command {
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
+    },
+}
+
+/// `countertop cache ...`.
+#[derive(Debug, Subcommand)]
+pub enum CacheCommand {
+    /// Every entry: stage, shard, size, age, key.
+    Ls {
+        /// The cache folder (default: $COUNTERTOP_CACHE, else ~/.cache/countertop).
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Size per stage, and in all.
+    Du {
+        /// The cache folder.
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
+    },
+    /// Remove entries older than `--older-than` days, then the oldest until the cache is under
+    /// `--max-size` GB; and what interrupted runs left behind (a day old or more).
+    Gc {
+        /// The cache folder.
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
+        /// Remove entries written more than this many days ago.
+        #[arg(long, value_name = "DAYS")]
+        older_than: Option<f64>,
+        /// Then remove the oldest entries until the cache holds at most this many GB.
+        #[arg(long, value_name = "GB")]
+        max_size: Option<f64>,
+        /// Say what would be removed, remove nothing.
+        #[arg(long)]
+        dry_run: bool,
     },
 }
 
@@ -199,8 +254,14 @@ pub fn main_with(registry: Registry) -> ExitCode {
 /// Run a parsed command.
 pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Run { experiment, set, out, quiet, reduced } => {
-            let opts = RunOptions { overrides: set, out, command_line: std::env::args().collect(), quiet, reduced };
+        Command::Run { experiment, set, out, quiet, reduced, cache, no_cache } => {
+            let cache = match (cache, no_cache) {
+                (_, true) => CacheChoice::Off,
+                (Some(d), false) => CacheChoice::Dir(d),
+                (None, false) => CacheChoice::FromConfig,
+            };
+            let opts =
+                RunOptions { overrides: set, out, command_line: std::env::args().collect(), quiet, reduced, cache };
             let out = run(registry, &experiment, &opts)?;
             println!("run written to {}", out.dir.display());
             if let Some(p) = out.results.get("proposals").and_then(|p| p.as_object()) {
@@ -226,6 +287,7 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Synth { preset, seed, out } => synth(&preset, seed, &out),
+        Command::Cache { what } => cache_command(what),
         Command::Inspect { path, json } => inspect(&path, json),
         Command::Propose { color, depth, depth_units_per_m, intrinsics, radii_m, max_proposals, draw, out } => {
             propose(registry, &color, &depth, depth_units_per_m, &intrinsics, &radii_m, max_proposals, draw, &out)
@@ -436,13 +498,20 @@ fn propose(
         "proposals",
         &table(&format!("kind = \"single_view\"\nradii_m = [{radii_toml}]\nmax_per_frame = {max_proposals}"))?,
     )?;
-    let input = countertop_traits::ProposalInput {
-        scene: &scene,
-        fused_in_world: None,
-        plane_detector: planes.plugin.as_ref(),
-        clusterer: clusterer.plugin.as_ref(),
+    // The run's own proposal stage, on one frame.
+    let method = countertop_runner::plan::Method {
+        name: "single_view".into(),
+        plugin: generator.plugin,
+        resolved: generator.resolved,
     };
-    let set = generator.plugin.propose(&input, &countertop_traits::Context { seed: 0 })?;
+    let set = countertop_runner::stages::proposals::compute(
+        &method,
+        planes.plugin.as_ref(),
+        clusterer.plugin.as_ref(),
+        &scene,
+        None,
+        &countertop_traits::Context::new(0),
+    )?;
     let props = set.per_frame.into_iter().next().unwrap_or_default();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let json = serde_json::json!({
@@ -547,7 +616,7 @@ fn bench_meanshift(registry: &Registry, points: usize, bandwidth_m: f64) -> Resu
         fuse(&scene.frames, &FusionParams { voxel_size_m: 0.01, max_depth_m: 4.0, pixel_stride: 2 }, |_| {})?;
     let table = |s: &str| -> Result<toml::Value> { Ok(toml::Value::Table(toml::from_str(s)?)) };
     let planes = registry.plane_detectors.build("planes", &table("kind = \"hough\"")?)?;
-    let found = planes.plugin.detect(&cloud, &countertop_traits::Context { seed: 0 })?;
+    let found = planes.plugin.detect(&cloud, &countertop_traits::Context::new(0))?;
     let kept = countertop_pipeline::proposals::removal_level(cloud.len(), &found, 0.5);
     let step = (kept.len() as f64 / points.max(1) as f64).max(1.0);
     let idx: Vec<u32> = (0..kept.len().min(points)).map(|k| kept[(k as f64 * step) as usize]).collect();
@@ -556,7 +625,7 @@ fn bench_meanshift(registry: &Registry, points: usize, bandwidth_m: f64) -> Resu
     let ms =
         registry.clusterers.build("clusterer", &table("kind = \"mean_shift\"\nmin_bin_freq = 1\nmin_points = 1")?)?;
     let t = std::time::Instant::now();
-    let ours = ms.plugin.cluster(&sub, bandwidth_m as f32, &countertop_traits::Context { seed: 0 })?;
+    let ours = ms.plugin.cluster(&sub, bandwidth_m as f32, &countertop_traits::Context::new(0))?;
     let ours_s = t.elapsed().as_secs_f64();
     let ours: Vec<i64> = ours.iter().map(|l| l.map_or(-1, |v| v as i64)).collect();
     // scikit-learn on the same points, in the same run.

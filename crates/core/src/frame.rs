@@ -24,7 +24,7 @@ pub enum FrameSource {
     Files {
         /// Colour image (PNG or JPEG).
         color_path: PathBuf,
-        /// 16-bit depth PNG.
+        /// Depth: a 16-bit PNG, or a `.safetensors` file of `float32` (see [`DepthImage::read`]).
         depth_path: PathBuf,
         /// Depth units per metre (1000 for millimetres).
         depth_units_per_m: f32,
@@ -52,7 +52,7 @@ impl Frame {
             FrameSource::InMemory(images) => images.clone(),
             FrameSource::Files { color_path, depth_path, depth_units_per_m } => Arc::new(FrameImages {
                 color: Rgb8Image::read(color_path)?,
-                depth: DepthImage::read_png_u16(depth_path, *depth_units_per_m)?,
+                depth: DepthImage::read(depth_path, *depth_units_per_m)?,
             }),
         };
         let (c, d, k) = (&images.color, &images.depth, &self.intrinsics);

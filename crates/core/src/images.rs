@@ -35,6 +35,7 @@ impl Rgb8Image {
 
     /// Read a PNG or JPEG file.
     pub fn read(path: &Path) -> Result<Self, CoreError> {
+        crate::deps::note(path);
         let img = image::open(path)
             .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?
             .to_rgb8();
@@ -119,6 +120,7 @@ impl DepthImage {
     /// Read a 16-bit PNG whose values are `units_per_m` per metre (1000 for millimetres,
     /// 5000 for TUM). A zero value is "no measurement".
     pub fn read_png_u16(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
+        crate::deps::note(path);
         let img = image::open(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?;
         let img = match img {
             image::DynamicImage::ImageLuma16(g) => g,
@@ -132,6 +134,35 @@ impl DepthImage {
         let (width, height) = img.dimensions();
         let depth_m = img.into_raw().into_iter().map(|v| v as f32 / units_per_m).collect();
         Ok(Self { width, height, depth_m })
+    }
+
+    /// Read a depth file: a 16-bit PNG ([`DepthImage::read_png_u16`]), or a `.safetensors`
+    /// file holding a `float32` tensor `depth` of shape `[height, width]` (what the stage cache
+    /// keeps generated depth in, losslessly); both in `units_per_m` per metre (`1` for metres).
+    pub fn read(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
+        if path.extension().is_some_and(|e| e == "safetensors") {
+            crate::deps::note(path);
+            let file = crate::tensors::TensorFile::read(path)?;
+            let (shape, values) = file.f32("depth")?;
+            let [height, width] = shape[..] else {
+                return Err(CoreError::Image {
+                    path: path.to_owned(),
+                    message: format!("tensor `depth` has shape {shape:?}, expected [height, width]"),
+                });
+            };
+            let depth_m =
+                if units_per_m == 1.0 { values } else { values.into_iter().map(|v| v / units_per_m).collect() };
+            return Ok(Self { width: width as u32, height: height as u32, depth_m });
+        }
+        Self::read_png_u16(path, units_per_m)
+    }
+
+    /// Write as a `.safetensors` file of metres, exactly (see [`DepthImage::read`]).
+    pub fn write_safetensors(&self, path: &Path) -> Result<(), CoreError> {
+        crate::tensors::TensorWriter::new()
+            .f32("depth", &[self.height as usize, self.width as usize], &self.depth_m)
+            .meta("units", "metres; 0 = no measurement")
+            .write(path)
     }
 
     /// Write as a 16-bit PNG with `units_per_m` per metre (values clamped to `0..=65535`).

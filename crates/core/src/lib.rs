@@ -20,10 +20,12 @@ pub mod boxes;
 pub mod camera;
 pub mod classes;
 pub mod cloud;
+pub mod deps;
 pub mod error;
 pub mod frame;
 pub mod images;
 pub mod proposals;
+pub mod tensors;
 
 pub use boxes::{Box2, Cuboid};
 pub use camera::{Distortion, Intrinsics, Pose};

@@ -73,6 +73,7 @@ fn parse_view_name(file: &str) -> Option<(u8, u32)> {
 
 /// The views of one object folder, sorted by camera then angle.
 pub fn views(object_dir: &Path) -> Result<Vec<View>, DatasetError> {
+    countertop_core::deps::note(object_dir);
     let rd = std::fs::read_dir(object_dir)
         .map_err(|e| DatasetError::Io { path: object_dir.to_owned(), message: e.to_string() })?;
     let mut out: Vec<View> = rd
@@ -170,6 +171,7 @@ impl Mask {
 /// luma without saying which way round it was: the format is a few lines, and this way the
 /// header is checked against the file's size before anything is allocated.
 pub fn read_pbm(path: &Path) -> Result<Mask, DatasetError> {
+    countertop_core::deps::note(path);
     let bytes = std::fs::read(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })?;
     let err = |m: String| DatasetError::format(path, None, m);
     // The header: magic, width, height, separated by whitespace and `#` comments.

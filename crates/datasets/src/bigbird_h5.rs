@@ -9,6 +9,7 @@ fn open(path: &Path) -> Result<rust_hdf5::H5File, DatasetError> {
     if !path.is_file() {
         return Err(DatasetError::Missing { path: path.to_owned(), what: "a BigBird HDF5 file".into() });
     }
+    countertop_core::deps::note(path);
     rust_hdf5::H5File::open(path)
         .map_err(|e| DatasetError::format(path, None, format!("not a readable HDF5 file: {e}")))
 }

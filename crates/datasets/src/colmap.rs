@@ -328,6 +328,7 @@ impl<'a> Bin<'a> {
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, DatasetError> {
+    countertop_core::deps::note(path);
     std::fs::read(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })
 }
 

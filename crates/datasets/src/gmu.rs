@@ -101,6 +101,7 @@ pub fn load_scene(
     let mut notes = LoadNotes::default();
     let name = scene_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let images_dir = scene_dir.join("Images");
+    countertop_core::deps::note(&images_dir);
     let rd = std::fs::read_dir(&images_dir)
         .map_err(|e| DatasetError::Io { path: images_dir.clone(), message: e.to_string() })?;
     let mut images: Vec<(u64, PathBuf)> = rd

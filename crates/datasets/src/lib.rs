@@ -68,5 +68,6 @@ impl DatasetError {
 }
 
 pub(crate) fn read_text(path: &Path) -> Result<String, DatasetError> {
+    countertop_core::deps::note(path);
     std::fs::read_to_string(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })
 }

@@ -370,6 +370,7 @@ impl MatFile {
 
 /// Read a MAT-file (v5; v7.3 and big-endian files give a clear error).
 pub fn read(path: &Path) -> Result<MatFile, DatasetError> {
+    countertop_core::deps::note(path);
     let bytes = std::fs::read(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })?;
     parse(path, &bytes)
 }

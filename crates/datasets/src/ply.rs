@@ -39,6 +39,7 @@ fn read_le(t: &str, b: &[u8]) -> f64 {
 
 /// Read a PLY file's vertices.
 pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
+    countertop_core::deps::note(path);
     let data = std::fs::read(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })?;
     let end = data
         .windows(11)

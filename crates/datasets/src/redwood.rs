@@ -167,6 +167,7 @@ pub fn poses_by_index(
 
 /// Image files of a folder (`.png`, `.jpg`, `.jpeg`), sorted by name.
 fn images_in(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    countertop_core::deps::note(dir);
     let rd = std::fs::read_dir(dir).map_err(|e| DatasetError::Io { path: dir.to_owned(), message: e.to_string() })?;
     let mut v: Vec<PathBuf> = rd
         .filter_map(|e| e.ok())

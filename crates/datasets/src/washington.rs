@@ -36,6 +36,7 @@ pub fn root(path: &Path) -> PathBuf {
 /// Scene folder names (`scene_01`, ...), sorted.
 pub fn scene_names(path: &Path) -> Result<Vec<String>, DatasetError> {
     let imgs = root(path).join("imgs");
+    countertop_core::deps::note(&imgs);
     let rd = std::fs::read_dir(&imgs).map_err(|e| DatasetError::Io { path: imgs.clone(), message: e.to_string() })?;
     let mut names: Vec<String> = rd
         .filter_map(|e| e.ok())

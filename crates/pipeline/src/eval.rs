@@ -48,6 +48,13 @@ impl RecallAccumulator {
         }
     }
 
+    /// Add everything `other` accumulated (after this one's frames, as if added here).
+    pub fn merge(&mut self, other: &Self) {
+        self.best.extend(other.best.iter().cloned());
+        self.proposals += other.proposals;
+        self.frames += other.frames;
+    }
+
     /// The report.
     pub fn report(&self) -> RecallReport {
         let mut per_class: BTreeMap<String, (bool, Vec<f32>)> = BTreeMap::new();

@@ -1,7 +1,7 @@
 //! From a cloud to 3D proposals: plane removal levels, clustering at several radii, cuboids.
 
 use countertop_core::{Cuboid, PointCloud, Proposal3d, ProposalOrigin};
-use countertop_traits::{Clusterer, Context, Plane, PluginError};
+use countertop_traits::{Clusterer, Context, LogItem, Plane, PluginError};
 use rayon::prelude::*;
 
 /// Parameters of the cluster-based 3D proposal stage.
@@ -140,14 +140,29 @@ pub fn cluster_proposals(
     ctx: &Context,
 ) -> Result<Vec<Proposal3d>, PluginError> {
     let mut out: Vec<Proposal3d> = Vec::new();
+    // What became proposals at one setting, for the recording (a colour per proposal).
+    let log_setting = |out: &[Proposal3d], from: usize, setting: String| -> Result<(), PluginError> {
+        if !ctx.recording() || out.len() == from {
+            return Ok(());
+        }
+        let groups: Vec<&[u32]> = out[from..].iter().map(|p| p.point_indices.as_slice()).collect();
+        ctx.log(LogItem::Clusters { setting: &setting, cloud, groups: &groups })
+    };
     for &fraction in &params.removal_fractions {
         let kept = removal_level(cloud.len(), planes, fraction);
+        let pct = fraction * 100.0;
+        if ctx.recording() {
+            ctx.log(LogItem::Level { name: &format!("removed_{pct:.0}"), cloud, kept: &kept })?;
+        }
         let level = cloud.select(&kept)?;
         for &link_m in &params.component_links_m {
+            let from = out.len();
             let groups = members_of(&connected_components(&level, link_m), &kept).into_iter().map(|m| (m, 0));
             add_proposals(&mut out, cloud, groups.collect(), params, fraction, link_m);
+            log_setting(&out, from, format!("removed_{pct:.0}_links_{link_m:.3}"))?;
         }
         for &radius_m in &params.radii_m {
+            let from = out.len();
             let labels = clusterer.cluster(&level, radius_m, ctx)?;
             if labels.len() != level.len() {
                 return Err(PluginError::bad_input(
@@ -162,6 +177,7 @@ pub fn cluster_proposals(
                 let groups = group_clusters(cloud, &kept, &labels, params.max_cluster_points, g);
                 add_proposals(&mut out, cloud, groups, params, fraction, radius_m);
             }
+            log_setting(&out, from, format!("removed_{pct:.0}_r{radius_m:.3}"))?;
         }
     }
     Ok(out)

@@ -7,7 +7,7 @@ use countertop_core::{Frame, SparseModel};
 use serde::Serialize;
 
 /// The estimated scale and how well the frames agree on it.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct ScaleEstimate {
     /// SfM units per metre: metric = SfM / alpha.
     pub alpha: f64,

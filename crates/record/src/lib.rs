@@ -38,6 +38,9 @@ use countertop_core::{Box2, Cuboid, DepthImage, Intrinsics, PointCloud, Pose, Rg
 use std::path::Path;
 
 pub mod inspect;
+pub mod sink;
+
+pub use sink::{Scope, ScopedSink};
 
 /// Recording errors.
 #[derive(Debug, thiserror::Error)]
@@ -489,5 +492,36 @@ impl Recorder {
     /// Write everything out (call before reading the file).
     pub fn flush(&self) -> Result<(), RecordError> {
         self.rec.flush_blocking().map_err(stream_err)
+    }
+
+    /// Flush and close: when this returns, the file is complete (footer included) and can be
+    /// read, moved or verified.
+    pub fn finish(self) -> Result<(), RecordError> {
+        self.flush()?;
+        drop(self.rec);
+        Ok(())
+    }
+
+    /// Copy every recording chunk of the `.rrd` file `part` into this recording (its own
+    /// recording id and blueprint are dropped: the chunks join this one's). A run's stages
+    /// each record into a part of their own, kept with their cached results, and the run's
+    /// `run.rrd` is the parts joined in the stages' order. Returns the chunks copied.
+    pub fn append_part(&self, part: &Path) -> Result<usize, RecordError> {
+        let io =
+            |e: &dyn std::fmt::Display| RecordError::Io { path: part.display().to_string(), message: e.to_string() };
+        let file = std::fs::File::open(part).map_err(|e| io(&e))?;
+        let decoder = re_log_encoding::DecoderApp::decode_eager(std::io::BufReader::new(file)).map_err(|e| io(&e))?;
+        let mut n = 0;
+        for msg in decoder {
+            let msg = msg.map_err(|e| io(&e))?;
+            if let re_log_types::LogMsg::ArrowMsg(store, arrow) = &msg
+                && store.kind() == re_log_types::StoreKind::Recording
+            {
+                let chunk = re_chunk::Chunk::from_arrow_msg(arrow).map_err(|e| io(&e))?;
+                self.rec.send_chunk(chunk);
+                n += 1;
+            }
+        }
+        Ok(n)
     }
 }

@@ -1,6 +1,5 @@
 //! The experiment file: sections, defaults, `--set` overrides, validation.
 
-use countertop_synth::Preset;
 use countertop_traits::{ConfigError, check, parse_params};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -11,8 +10,10 @@ use std::path::Path;
 pub struct ExperimentFile {
     /// `[experiment]`: name, description, seed.
     pub experiment: ExperimentSection,
-    /// `[dataset]` (or `[[dataset]]`, several datasets in one run): where the scenes come from.
-    pub dataset: Datasets,
+    /// `[dataset]` (or `[[dataset]]`, several datasets in one run): where the scenes come from,
+    /// a `kind` (built by the registry, as `[planes]` is) plus `scenes`, `max_scenes` and
+    /// `max_frames` (see [`crate::plan::DatasetSpec`]).
+    pub dataset: toml::Value,
     /// `[poses]`: the pose source (`kind` plus its parameters). Default `kind = "dataset"`.
     #[serde(default = "default_poses")]
     pub poses: toml::Value,
@@ -34,6 +35,9 @@ pub struct ExperimentFile {
     /// `[detection]`: classifiers and average precision (optional).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detection: Option<crate::detection::DetectionSection>,
+    /// `[cache]`: the stage cache (it affects no result).
+    #[serde(default)]
+    pub cache: CacheSection,
 }
 
 fn default_poses() -> toml::Value {
@@ -60,231 +64,22 @@ pub struct ExperimentSection {
     pub reduced: Vec<String>,
 }
 
-/// One `[dataset]`, or several as `[[dataset]]`: each dataset's scenes are evaluated apart,
-/// and with several datasets a method's results are named `{method}_{dataset}` (the dataset's
-/// name is its `set` for the built-in data, else its `kind`, numbered where two are alike).
-#[derive(Debug, Clone)]
-pub struct Datasets(pub Vec<DatasetSection>);
-
-impl Datasets {
-    /// A name per dataset (see the type's docs).
-    pub fn names(&self) -> Vec<String> {
-        let base: Vec<String> = self
-            .0
-            .iter()
-            .map(|d| match d {
-                DatasetSection::Builtin { set, .. } => match set {
-                    BuiltinSet::Kitchens => "kitchens".to_string(),
-                    BuiltinSet::Easy => "easy".to_string(),
-                },
-                other => serde_json::to_value(other)
-                    .ok()
-                    .and_then(|v| v.get("kind").and_then(|k| k.as_str()).map(str::to_string))
-                    .unwrap_or_else(|| "dataset".into()),
-            })
-            .collect();
-        base.iter()
-            .enumerate()
-            .map(|(i, b)| if base.iter().filter(|x| *x == b).count() > 1 { format!("{b}{}", i + 1) } else { b.clone() })
-            .collect()
-    }
-}
-
-impl Serialize for Datasets {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        match self.0.as_slice() {
-            [one] => one.serialize(s),
-            many => many.serialize(s),
-        }
-    }
-}
-
-impl<'de> Deserialize<'de> for Datasets {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        use serde::de::Error;
-        match toml::Value::deserialize(d)? {
-            toml::Value::Array(items) => {
-                if items.is_empty() {
-                    return Err(D::Error::custom("[[dataset]] is empty: expected at least one dataset"));
-                }
-                items
-                    .into_iter()
-                    .enumerate()
-                    .map(|(i, it)| {
-                        DatasetSection::deserialize(it)
-                            .map_err(|e| D::Error::custom(format!("[[dataset]] number {}: {e}", i + 1)))
-                    })
-                    .collect::<Result<Vec<_>, _>>()
-                    .map(Datasets)
-            }
-            other => DatasetSection::deserialize(other).map(|d| Datasets(vec![d])).map_err(D::Error::custom),
-        }
-    }
-}
-
-/// `[dataset]`, chosen by `kind`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum DatasetSection {
-    /// The built-in benchmark, generated in memory.
-    Builtin {
-        /// `tiny` (tests), `small` (the demo) or `paper` (Table 1's frame counts at 1920x1080).
-        preset: Preset,
-        /// `kitchens` (the GMU-like scenes) or `easy` (Washington-like: one table, 3 to 6
-        /// objects of five categories, 640x480).
-        #[serde(default)]
-        set: BuiltinSet,
-        /// Use only the first this many scenes (all when absent).
-        #[serde(default)]
-        max_scenes: Option<u64>,
-        /// Use only the first this many frames of each scene (all when absent).
-        #[serde(default)]
-        max_frames: Option<u64>,
-    },
-    /// Washington RGB-D Scenes v2 on disk (a download, or `countertop synth` output); boxes
-    /// are made from the labelled 3D points with a depth test, as v2 ships none.
-    WashingtonV2 {
-        /// The folder holding `rgbd-scenes-v2/` (or that folder itself).
-        path: std::path::PathBuf,
-        /// Scene folder names to use (all `scene_*` when absent).
-        #[serde(default)]
-        scenes: Option<Vec<String>>,
-        /// Use only the first this many scenes (all when absent).
-        #[serde(default)]
-        max_scenes: Option<u64>,
-        /// Use only the first this many frames of each scene (all when absent).
-        #[serde(default)]
-        max_frames: Option<u64>,
-    },
-    /// A dataset in the GMU Kitchens layout on disk (a download, or `countertop synth` output).
-    GmuKitchens {
-        /// The folder holding `GMU_Kitchens/` (or that folder itself); relative paths are
-        /// taken from the working directory.
-        path: std::path::PathBuf,
-        /// Scene folder names to use (all `gmu_scene_*` when absent).
-        #[serde(default)]
-        scenes: Option<Vec<String>>,
-        /// Use only the first this many scenes (all when absent).
-        #[serde(default)]
-        max_scenes: Option<u64>,
-        /// Use only the first this many frames of each scene (all when absent).
-        #[serde(default)]
-        max_frames: Option<u64>,
-    },
-    /// TUM RGB-D sequences on disk: colour, depth and ground truth associated by timestamp.
-    TumRgbd {
-        /// A sequence folder (holding `rgb.txt`) or a folder of them.
-        path: std::path::PathBuf,
-        /// Sequence folder names to use (all when absent).
-        #[serde(default)]
-        scenes: Option<Vec<String>>,
-        /// Use only the first this many sequences (all when absent).
-        #[serde(default)]
-        max_scenes: Option<u64>,
-        /// Use only the first this many frames of each sequence (all when absent).
-        #[serde(default)]
-        max_frames: Option<u64>,
-        /// Largest colour–depth and colour–pose timestamp difference, seconds (> 0).
-        #[serde(default = "d_max_time_difference")]
-        max_time_difference_s: f64,
-        /// The colour camera; absent: TUM's Freiburg 1/2/3 defaults, from the folder name.
-        #[serde(default)]
-        intrinsics: Option<IntrinsicsSection>,
-    },
-    /// Redwood / Open3D RGB-D folders (`image/` or `color/`, and `depth/`, in name order).
-    Redwood {
-        /// A sequence folder or a folder of them.
-        path: std::path::PathBuf,
-        /// The `.log` trajectory (camera to world, frames by index), relative to each
-        /// sequence folder (or absolute); absent: the sequence's `trajectory.log` when there
-        /// is one, else no poses.
-        #[serde(default)]
-        trajectory: Option<std::path::PathBuf>,
-        /// Sequence folder names to use (all when absent).
-        #[serde(default)]
-        scenes: Option<Vec<String>>,
-        /// Use only the first this many sequences (all when absent).
-        #[serde(default)]
-        max_scenes: Option<u64>,
-        /// Use only the first this many frames of each sequence (all when absent).
-        #[serde(default)]
-        max_frames: Option<u64>,
-        /// The colour camera; absent: PrimeSense's 525 525 319.5 239.5 at 640x480.
-        #[serde(default)]
-        intrinsics: Option<IntrinsicsSection>,
-    },
-    /// BigBird turntable objects: one scene per object, its views as frames, ground-truth
-    /// boxes from the masks.
-    Bigbird {
-        /// The folder holding `BigBird/` (or that folder itself).
-        path: std::path::PathBuf,
-        /// Object folder names to use (all when absent).
-        #[serde(default)]
-        objects: Option<Vec<String>>,
-        /// Use only the first this many objects (all when absent).
-        #[serde(default)]
-        max_scenes: Option<u64>,
-        /// Use only the first this many views of each object (all when absent).
-        #[serde(default)]
-        max_frames: Option<u64>,
-    },
-}
-
-fn d_max_time_difference() -> f64 {
-    0.02
-}
-
-/// A pinhole colour camera given in the configuration.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// `[cache]`: where stage results are kept between runs (see [`crate::cache`]). The
+/// command line's `--cache DIR` and `--no-cache` win over it; neither changes a result.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct IntrinsicsSection {
-    /// Width the values are for, pixels (scaled when the images differ).
-    pub width: u32,
-    /// Height the values are for, pixels.
-    pub height: u32,
-    /// Focal length x, pixels.
-    pub fx: f64,
-    /// Focal length y, pixels.
-    pub fy: f64,
-    /// Principal point x, pixels (OpenCV convention).
-    pub cx: f64,
-    /// Principal point y, pixels.
-    pub cy: f64,
+pub struct CacheSection {
+    /// The cache folder (default: `$COUNTERTOP_CACHE`, else the user's cache folder,
+    /// `~/.cache/countertop`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dir: Option<std::path::PathBuf>,
+    /// `false`: every stage runs and nothing is kept (as `--no-cache`).
+    #[serde(default = "d_true")]
+    pub enabled: bool,
 }
 
-impl IntrinsicsSection {
-    /// As core intrinsics (no distortion).
-    pub fn to_intrinsics(&self) -> countertop_core::Intrinsics {
-        countertop_core::Intrinsics::pinhole(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
-    }
-
-    fn validate(&self) -> Result<(), ConfigError> {
-        check::at_least("dataset.intrinsics.width", self.width as u64, 1)?;
-        check::at_least("dataset.intrinsics.height", self.height as u64, 1)?;
-        check::positive("dataset.intrinsics.fx", self.fx)?;
-        check::positive("dataset.intrinsics.fy", self.fy)?;
-        for (f, v) in [("dataset.intrinsics.cx", self.cx), ("dataset.intrinsics.cy", self.cy)] {
-            if !v.is_finite() {
-                return Err(ConfigError::Invalid {
-                    field: f.into(),
-                    value: v.to_string(),
-                    expected: "a finite number".into(),
-                });
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Which built-in scenes.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum BuiltinSet {
-    /// The kitchens.
-    #[default]
-    Kitchens,
-    /// The easy table-top scenes.
-    Easy,
+fn d_true() -> bool {
+    true
 }
 
 /// `[fusion]`.
@@ -422,11 +217,45 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), LoadErro
     set_path(table, &parts, 0, &value).map_err(|m| err(&m))
 }
 
+/// Keys of a kind section that belong to the section, not to its kind: they stay where they
+/// are when the kind is switched.
+const SECTION_KEYS: [&str; 5] = ["kind", "name", "scenes", "max_scenes", "max_frames"];
+
+/// Switching a section's kind (`--set dataset.kind=gmu_kitchens`) on a table whose old kind's
+/// parameters sit directly in it (`[dataset] kind = "builtin"  preset = "small"`) moves those
+/// parameters into the old kind's own table (`[dataset.builtin]`), where they are kept (and
+/// still checked) while the new kind takes its parameters from its table: so switching is one
+/// `--set` whichever way the file is written.
+fn park_old_kind(table: &mut toml::Table, new_kind: &toml::Value) {
+    let Some(old) = table.get("kind").and_then(|k| k.as_str()).map(str::to_string) else { return };
+    if new_kind.as_str() == Some(old.as_str()) || table.contains_key(&old) {
+        return;
+    }
+    let params: Vec<String> = table
+        .iter()
+        .filter(|(k, v)| !SECTION_KEYS.contains(&k.as_str()) && !v.is_table())
+        .map(|(k, _)| k.clone())
+        .collect();
+    if params.is_empty() {
+        return;
+    }
+    let mut sub = toml::Table::new();
+    for k in params {
+        if let Some(v) = table.remove(&k) {
+            sub.insert(k, v);
+        }
+    }
+    table.insert(old, toml::Value::Table(sub));
+}
+
 /// Set `parts[i..]` below `table` to `value`. A numeric part indexes an array of tables
 /// (`detection.baseline.0.folds`), `*` stands for every element.
 fn set_path(table: &mut toml::Table, parts: &[&str], i: usize, value: &toml::Value) -> Result<(), String> {
     let p = parts[i];
     if i + 1 == parts.len() {
+        if p == "kind" {
+            park_old_kind(table, value);
+        }
         table.insert(p.to_string(), value.clone());
         return Ok(());
     }
@@ -506,31 +335,6 @@ impl ExperimentFile {
                 expected: "a non-empty name of letters, digits, `_` and `-`".into(),
             });
         }
-        for dataset in &self.dataset.0 {
-            match dataset {
-                DatasetSection::Builtin { max_scenes, max_frames, .. }
-                | DatasetSection::GmuKitchens { max_scenes, max_frames, .. }
-                | DatasetSection::WashingtonV2 { max_scenes, max_frames, .. }
-                | DatasetSection::TumRgbd { max_scenes, max_frames, .. }
-                | DatasetSection::Redwood { max_scenes, max_frames, .. }
-                | DatasetSection::Bigbird { max_scenes, max_frames, .. } => {
-                    if let Some(n) = max_scenes {
-                        check::at_least("dataset.max_scenes", *n, 1)?;
-                    }
-                    if let Some(n) = max_frames {
-                        check::at_least("dataset.max_frames", *n, 1)?;
-                    }
-                }
-            }
-            match dataset {
-                DatasetSection::TumRgbd { max_time_difference_s, intrinsics, .. } => {
-                    check::positive("dataset.max_time_difference_s", *max_time_difference_s)?;
-                    intrinsics.as_ref().map_or(Ok(()), |k| k.validate())?;
-                }
-                DatasetSection::Redwood { intrinsics: Some(k), .. } => k.validate()?,
-                _ => {}
-            }
-        }
         check::positive("fusion.voxel_size_m", self.fusion.voxel_size_m)?;
         check::positive("fusion.max_depth_m", self.fusion.max_depth_m)?;
         check::at_least("fusion.pixel_stride", self.fusion.pixel_stride, 1)?;
@@ -541,6 +345,7 @@ impl ExperimentFile {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
 
@@ -555,6 +360,23 @@ mod tests {
         assert_eq!(t["experiment"]["seed"].as_integer(), Some(4));
         assert!(apply_override(&mut t, "noequals").is_err());
         assert!(apply_override(&mut t, "experiment.seed.x=1").is_err());
+    }
+
+    #[test]
+    fn switching_a_kind_keeps_the_old_kinds_parameters_in_its_own_table() {
+        let mut t: toml::Table =
+            toml::from_str("[dataset]\nkind = \"builtin\"\npreset = \"small\"\nmax_frames = 3\n").unwrap();
+        apply_override(&mut t, "dataset.kind=gmu_kitchens").unwrap();
+        apply_override(&mut t, "dataset.gmu_kitchens.path=data/gmu").unwrap();
+        let d = &t["dataset"];
+        assert_eq!(d["kind"].as_str(), Some("gmu_kitchens"));
+        assert_eq!(d["builtin"]["preset"].as_str(), Some("small"));
+        assert_eq!(d["gmu_kitchens"]["path"].as_str(), Some("data/gmu"));
+        assert_eq!(d["max_frames"].as_integer(), Some(3), "selection keys stay");
+        assert!(d.get("preset").is_none());
+        // Setting the same kind again, or a file already in subtables, moves nothing.
+        apply_override(&mut t, "dataset.kind=gmu_kitchens").unwrap();
+        assert_eq!(t["dataset"]["gmu_kitchens"]["path"].as_str(), Some("data/gmu"));
     }
 
     #[test]

@@ -35,15 +35,14 @@
 //! for the easy scenes (`set = "easy"`, the paper's Table 5), the five categories' instances in
 //! the Washington RGB-D Object layout and table tops without them.
 
-use anyhow::{Context as _, Result, bail};
-use countertop_core::{ClassSet, ObjectClass, Proposal2d, Scene};
+use anyhow::{Result, bail};
+use countertop_core::{ClassSet, ObjectClass, Scene};
 use countertop_detect::training::{SceneFoldParams, TurntableBackgroundParams, TurntableParams};
-use countertop_detect::{ApMethod, ApReport, BackgroundScore, DetectParams, Detection, GtBox2};
-use countertop_traits::{Classifier, Context, Registry};
+use countertop_detect::{ApMethod, ApReport, BackgroundScore, Detection, GtBox2};
+use countertop_traits::Registry;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// `[detection]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -319,7 +318,7 @@ fn mean_sd(values: &[f64]) -> (f64, Option<f64>) {
 
 impl BaselineResult {
     /// Combine the replicates (at least one) of a baseline; `report` is the first one's.
-    fn from_replicates(
+    pub fn from_replicates(
         classifier: String,
         training: Training,
         training_counts: Vec<countertop_detect::training::TrainingCounts>,
@@ -388,46 +387,28 @@ pub fn evaluated_classes(scene: &Scene) -> ClassSet {
     set
 }
 
-/// Everything the stage needs from the run.
-pub struct DetectionInput<'a> {
-    /// The scenes with poses and ground truth.
-    pub scenes: &'a [Scene],
-    /// Per scene, per frame, the chosen method's 2D proposals.
-    pub proposals: &'a [Vec<Vec<Proposal2d>>],
-    /// Minimum visible fraction of a ground-truth box to be counted.
-    pub min_visible_fraction: f64,
-    /// The built-in preset, seed and set, when the dataset is built in (turntables are
-    /// generated from them).
-    pub builtin: Option<(countertop_synth::Preset, u64, crate::config::BuiltinSet)>,
-    /// Scratch space in the run directory.
-    pub scratch: PathBuf,
-    /// Hide progress bars.
-    pub quiet: bool,
-    /// Per scene, the frames (sorted) whose detections `run_detection` passes to its
-    /// `on_frame` callback: the recording shows these.
-    pub shown_frames: Vec<Vec<usize>>,
-}
-
-/// Which scenes (indices into the run's scenes) each fold trains and tests on.
-fn folds(scenes: &[Scene], spec: &Folds) -> Result<Vec<(Vec<usize>, Vec<usize>)>> {
+/// Which scenes (indices into the run's scenes, named `names`) each fold trains and tests on.
+pub fn folds(names: &[String], spec: &Folds) -> Result<Vec<(Vec<usize>, Vec<usize>)>> {
     match spec {
         Folds::Count(n) => {
             let n = *n as usize;
-            if scenes.len() < n {
-                bail!("detection: {n} folds need at least {n} scenes, the run has {}", scenes.len());
+            if names.len() < n {
+                bail!("detection: {n} folds need at least {n} scenes, the run has {}", names.len());
             }
             Ok((0..n)
                 .map(|f| {
-                    let test: Vec<usize> = (0..scenes.len()).filter(|i| i % n == f).collect();
-                    let train: Vec<usize> = (0..scenes.len()).filter(|i| i % n != f).collect();
+                    let test: Vec<usize> = (0..names.len()).filter(|i| i % n == f).collect();
+                    let train: Vec<usize> = (0..names.len()).filter(|i| i % n != f).collect();
                     (train, test)
                 })
                 .collect())
         }
         Folds::Named(_) => {
-            let number = |s: &Scene| countertop_datasets::gmu::scene_number(&s.name);
-            let by_number: BTreeMap<u32, usize> =
-                scenes.iter().enumerate().filter_map(|(i, s)| number(s).map(|k| (k, i))).collect();
+            let by_number: BTreeMap<u32, usize> = names
+                .iter()
+                .enumerate()
+                .filter_map(|(i, s)| countertop_datasets::gmu::scene_number(s).map(|k| (k, i)))
+                .collect();
             let mut out = Vec::new();
             for f in countertop_detect::paper_folds() {
                 let pick = |ks: &[usize]| -> Result<Vec<usize>> {
@@ -437,7 +418,7 @@ fn folds(scenes: &[Scene], spec: &Folds) -> Result<Vec<(Vec<usize>, Vec<usize>)>
                                 anyhow::anyhow!(
                                     "detection: folds = \"paper\" needs the nine kitchens gmu_scene_001..009; scene {k} \
                                      is not in this run (scenes: {}); use folds = <number> instead",
-                                    scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")
+                                    names.join(", ")
                                 )
                             })
                         })
@@ -450,241 +431,165 @@ fn folds(scenes: &[Scene], spec: &Folds) -> Result<Vec<(Vec<usize>, Vec<usize>)>
     }
 }
 
-/// Turntable objects and background folder: the configured ones, or generated for a built-in
-/// run (BigBird-layout products and kitchens for the kitchens, Washington-layout instances and
-/// table tops for the easy scenes).
-fn turntable_data(
-    section: &DetectionSection,
-    input: &DetectionInput<'_>,
-) -> Result<(countertop_detect::TurntableObjects, PathBuf)> {
-    use countertop_detect::TurntableObjects;
-    if let Some(configured) = section.objects()? {
-        return Ok(configured);
-    }
-    let Some((dataset_preset, seed, set)) = input.builtin else {
-        bail!(
-            "detection: the Turntable regimes need detection.objects_path (one folder per class; \
-             objects_layout = \"bigbird\" or \"washington_objects\") and detection.backgrounds_path \
-             (background images), or the built-in dataset"
-        );
-    };
-    let preset = section.turntable_preset.unwrap_or(dataset_preset);
-    let dir = input.scratch.join("turntables");
-    std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    match set {
-        crate::config::BuiltinSet::Kitchens => {
-            let bigbird = dir.join("BigBird");
-            if !bigbird.is_dir() {
-                countertop_synth::turntable::write_turntables(preset, &dir, || ())
-                    .with_context(|| format!("{}: writing the built-in turntables", dir.display()))?;
-                countertop_synth::turntable::write_backgrounds(preset, seed, &dir, || ())
-                    .with_context(|| format!("{}: writing the built-in backgrounds", dir.display()))?;
-            }
-            Ok((TurntableObjects::bigbird(bigbird), dir.join("backgrounds")))
-        }
-        crate::config::BuiltinSet::Easy => {
-            use countertop_synth::washington_objects::{write_table_backgrounds, write_washington_objects};
-            let objects = dir.join("rgbd-dataset");
-            if !objects.is_dir() {
-                write_washington_objects(preset, &dir, || ())
-                    .with_context(|| format!("{}: writing the built-in Washington-layout objects", dir.display()))?;
-                write_table_backgrounds(preset, seed, &dir, || ())
-                    .with_context(|| format!("{}: writing the built-in table-top backgrounds", dir.display()))?;
-            }
-            Ok((TurntableObjects::washington(objects), dir.join("table_backgrounds")))
-        }
-    }
-}
-
-/// Train and test every baseline.
-pub fn run_detection(
+/// Train and score every baseline: for each baseline and fold, its replicates' classifiers
+/// (stage `detection_training`), then each test scene's scores (stage `detection_scoring`),
+/// then its AP.
+pub fn run_all(
+    rc: &mut crate::stages::RunCtx,
     registry: &Registry,
+    plan: &crate::plan::Plan,
     section: &DetectionSection,
-    input: &DetectionInput<'_>,
-    seed: u64,
-    mut on_patches: impl FnMut(&str, &countertop_detect::TrainingSet),
-    mut on_training_log: impl FnMut(&str, usize, usize, &[(u64, f32, f32)]),
-    mut on_frame: impl FnMut(&FrameShown<'_>),
+    runs: &[crate::experiment::SceneRun],
+    scratch: &Path,
 ) -> Result<BTreeMap<String, BaselineResult>> {
-    let Some(first) = input.scenes.first() else { bail!("detection: the run has no scenes") };
-    let classes = evaluated_classes(first);
-    let n = classes.len();
-    let params = DetectParams {
-        context_px: section.context_px as f32,
-        nms_iou: section.nms_iou as f32,
-        ..DetectParams::default()
-    };
-    // Ground truth of every test frame, frames numbered across scenes.
-    let frame_ids: Vec<Vec<Option<usize>>> = {
-        let mut next = 0;
-        input
-            .scenes
-            .iter()
-            .map(|s| {
-                (0..s.frames.len())
-                    .map(|fi| {
-                        (fi as u64).is_multiple_of(section.test_frame_step).then(|| {
-                            next += 1;
-                            next - 1
-                        })
-                    })
-                    .collect()
-            })
-            .collect()
-    };
-    let mut gts: Vec<GtBox2> = Vec::new();
-    for (si, s) in input.scenes.iter().enumerate() {
-        let Some(gt) = &s.ground_truth else { continue };
-        for (fi, boxes) in gt.boxes_per_frame.iter().enumerate() {
-            let Some(id) = frame_ids[si].get(fi).copied().flatten() else { continue };
-            for b in boxes {
-                let Some(class) = s.classes.get(b.class) else { continue };
-                let Some(c) = classes.id_of(&class.name) else { continue };
-                let difficult = (b.visible_fraction.unwrap_or(1.0) as f64) < input.min_visible_fraction;
-                gts.push(GtBox2 { frame: id, class: c.0 as usize, bbox: b.bbox, difficult });
-            }
-        }
-    }
+    use crate::stages::{detection_scoring as scoring, detection_training as training};
+    let Some(first) = runs.first() else { bail!("detection: the run has no scenes") };
+    let classes = evaluated_classes(&first.scene);
+    let names: Vec<String> = runs.iter().map(|r| r.scene.name.clone()).collect();
+    let scenes: Vec<&Scene> = runs.iter().map(|r| &r.scene).collect();
+    let data = training::DetectionData { runs, classes: &classes, scratch: scratch.to_path_buf() };
+    let seed = crate::stages::stage_seed(plan.seed(), "detection", 0);
+    let min_visible = plan.file.evaluation.min_visible_fraction;
+    let max_logged = plan.file.recording.max_frames_logged as usize;
     let mut out = BTreeMap::new();
     for (bi, b) in section.baseline.iter().enumerate() {
-        let field = format!("detection.baseline[{bi}].classifier");
-        // (classifier, scenes it tests on) per fold.
-        let plan: Vec<(Vec<usize>, Vec<usize>)> = match b.training {
-            Training::SceneFolds => folds(input.scenes, &b.folds)?,
-            _ => vec![(Vec::new(), (0..input.scenes.len()).collect())],
+        let fold_plan = match b.training {
+            Training::SceneFolds => folds(&names, &b.folds)?,
+            _ => vec![(Vec::new(), (0..runs.len()).collect())],
         };
-        let replicates = b.replicates.max(1) as usize;
-        // Per replicate: detections and background scores over every fold's test frames.
-        let mut scored: Vec<(Vec<Detection>, Vec<BackgroundScore>)> = vec![Default::default(); replicates];
-        let (mut train_s, mut test_s) = (vec![0.0; replicates], vec![0.0; replicates]);
-        let mut sets_s = 0.0;
-        let mut test_frames = 0usize;
-        let mut counts = Vec::new();
-        let mut kind = String::new();
-        for (fold, (train, test)) in plan.iter().enumerate() {
-            let fold_seed = seed ^ ((bi as u64 + 1) << 32) ^ fold as u64;
-            let t = Instant::now();
-            let set = match b.training {
-                Training::Turntable => {
-                    let (objects, bg) = turntable_data(section, input)?;
-                    countertop_detect::turntable_from(&objects, &classes, &bg, &b.turntable, fold_seed)?
-                }
-                Training::TurntableBackground => {
-                    let (objects, bg) = turntable_data(section, input)?;
-                    countertop_detect::turntable_background_from(
-                        &objects,
-                        &classes,
-                        &bg,
-                        &b.turntable_background,
-                        fold_seed,
-                    )?
-                }
-                Training::SceneFolds => {
-                    let scenes: Vec<(&Scene, &[Vec<Proposal2d>])> =
-                        train.iter().map(|&i| (&input.scenes[i], input.proposals[i].as_slice())).collect();
-                    countertop_detect::scene_folds(&scenes, &classes, &b.scene_folds, fold_seed)?
-                }
-            };
-            on_patches(&b.name, &set);
-            sets_s += t.elapsed().as_secs_f64();
-            let what = |r: usize| match replicates {
-                1 => format!("detection baseline `{}` (fold {})", b.name, fold + 1),
-                _ => format!("detection baseline `{}` (fold {}, replicate {r})", b.name, fold + 1),
-            };
-            // Every replicate's classifier is trained first, so that each test frame is loaded
-            // once and the training patches are freed before scoring.
-            let mut trained = Vec::with_capacity(replicates);
-            for (r, train_r) in train_s.iter_mut().enumerate() {
-                let t = Instant::now();
-                let mut built = registry.classifiers.build(&field, &b.classifier)?;
-                kind = built.plugin.name().to_string();
-                built
-                    .plugin
-                    .fit(&classes, &set.patches, &Context { seed: replicate_seed(fold_seed, r) })
-                    .with_context(|| format!("{}: training `{kind}`", what(r)))?;
-                on_training_log(&b.name, fold, r, &built.plugin.training_log());
-                *train_r += t.elapsed().as_secs_f64();
-                // A line per classifier, so that a long run shows where it is in a log too
-                // (the bars draw only on a terminal).
-                if !input.quiet {
-                    eprintln!("{}: trained", what(r));
-                }
-                trained.push(built);
+        let (mut infos, mut scored_all) = (Vec::new(), Vec::new());
+        for (fold, pf) in fold_plan.iter().enumerate() {
+            let mut trained = training::run_fold(rc, plan, registry, section, bi, fold, pf, &data, seed)?;
+            let mut scored = Vec::new();
+            for &si in &pf.1 {
+                let r = &runs[si];
+                let s = scoring::run(
+                    rc,
+                    registry,
+                    section,
+                    bi,
+                    &mut trained,
+                    &r.scene,
+                    &r.detection_proposals,
+                    &r.keys,
+                    &classes,
+                )?;
+                scoring::log(
+                    &rc.rec,
+                    &b.name,
+                    &r.scene,
+                    &s.value,
+                    section.test_frame_step,
+                    &classes,
+                    min_visible,
+                    max_logged,
+                )?;
+                scored.push(s.value);
             }
-            counts.push(set.counts);
-            drop(set.patches);
-            let todo: Vec<(usize, usize, usize)> = test
-                .iter()
-                .flat_map(|&si| frame_ids[si].iter().enumerate().filter_map(move |(fi, id)| id.map(|id| (si, fi, id))))
-                .collect();
-            test_frames += todo.len();
-            let pb = crate::experiment::bar(todo.len() as u64, format!("{}: scoring", b.name), input.quiet);
-            for &(si, fi, id) in &todo {
-                let frame = &input.scenes[si].frames[fi];
-                let images = frame.load()?;
-                let props = &input.proposals[si][fi];
-                let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
-                for (r, built) in trained.iter().enumerate() {
-                    let t = Instant::now();
-                    let classifier: &dyn Classifier = built.plugin.as_ref();
-                    let fd = countertop_detect::detect_frame(id, &images.color, props, classifier, n, &params)
-                        .with_context(|| format!("{}: frame {}", what(r), frame.name))?;
-                    // The recording shows the first replicate's decisions.
-                    if r == 0 && input.shown_frames.get(si).is_some_and(|f| f.binary_search(&fi).is_ok()) {
-                        on_frame(&FrameShown {
-                            baseline: &b.name,
-                            scene: si,
-                            frame: fi,
-                            image: &images.color,
-                            classes: &classes,
-                            decided: &judge(&fd.decided, &gts, id),
-                        });
-                    }
-                    scored[r].0.extend(fd.detections);
-                    scored[r].1.extend(fd.background);
-                    test_s[r] += t.elapsed().as_secs_f64();
-                }
-                pb.inc(1);
-            }
-            pb.finish_and_clear();
+            infos.push(trained.iter().map(|t| t.value.info.clone()).collect::<Vec<_>>());
+            scored_all.push(scored);
         }
-        let reports: Vec<ApReport> = scored
-            .iter()
-            .map(|(dets, background)| {
-                countertop_detect::evaluate(dets, &gts, Some(background), n, section.ap_method, 0.5)
-            })
-            .collect();
-        let runs: Vec<ReplicateResult> = reports
-            .iter()
-            .enumerate()
-            .map(|(r, report)| ReplicateResult {
-                replicate: r,
-                ap: ap_by_name(report, &classes),
-                map: report.map,
-                map_objects: report.map_objects,
-                train_seconds: train_s[r],
-                test_seconds: test_s[r],
-            })
-            .collect();
-        let Some(report) = reports.into_iter().next() else {
-            bail!("detection baseline `{}`: no replicate was run", b.name)
-        };
-        let result = BaselineResult::from_replicates(kind, b.training, counts, test_frames, sets_s, report, runs);
-        if !input.quiet {
-            let spread = result
-                .map_sd
-                .map_or_else(String::new, |sd| format!(" ± {:.1} over {replicates} replicates", 100.0 * sd));
-            eprintln!(
-                "detection baseline `{}`: mAP {:.1}%{spread} (training {:.0} s, scoring {:.0} s)",
-                b.name,
-                100.0 * result.map.unwrap_or(f64::NAN),
-                result.train_seconds,
-                result.test_seconds
-            );
-        }
+        let refs: Vec<Vec<&scoring::Scored>> = scored_all.iter().map(|f| f.iter().collect()).collect();
+        let result = baseline_result(section, bi, &scenes, &classes, min_visible, &fold_plan, &infos, &refs)?;
+        let spread = result
+            .map_sd
+            .map_or_else(String::new, |sd| format!(" ± {:.1} over {} replicates", 100.0 * sd, b.replicates));
+        rc.say(&format!(
+            "detection baseline `{}`: mAP {:.1}%{spread} (training {:.0} s, scoring {:.0} s)",
+            b.name,
+            100.0 * result.map.unwrap_or(f64::NAN),
+            result.train_seconds,
+            result.test_seconds
+        ));
         out.insert(b.name.clone(), result);
     }
     Ok(out)
+}
+
+/// A baseline's results from its classifiers' descriptions (per fold, per replicate) and its
+/// test scenes' scores (per fold, per test scene, in the folds' order), as the paper computes
+/// them: VOC AP per class and for the background over every scored frame of the run, frames
+/// numbered across scenes.
+#[allow(clippy::too_many_arguments)]
+pub fn baseline_result(
+    section: &DetectionSection,
+    bi: usize,
+    scenes: &[&Scene],
+    classes: &ClassSet,
+    min_visible_fraction: f64,
+    plan: &[(Vec<usize>, Vec<usize>)],
+    trained: &[Vec<crate::stages::detection_training::TrainedInfo>],
+    scored: &[Vec<&crate::stages::detection_scoring::Scored>],
+) -> Result<BaselineResult> {
+    let b = &section.baseline[bi];
+    let n = classes.len();
+    // Every test frame of the run, numbered across scenes.
+    let mut next = 0;
+    let frame_ids: Vec<Vec<Option<usize>>> = scenes
+        .iter()
+        .map(|s| {
+            (0..s.frames.len())
+                .map(|fi| {
+                    (fi as u64).is_multiple_of(section.test_frame_step).then(|| {
+                        next += 1;
+                        next - 1
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    let mut gts: Vec<GtBox2> = Vec::new();
+    for (si, s) in scenes.iter().enumerate() {
+        for (fi, id) in frame_ids[si].iter().enumerate() {
+            let Some(id) = id else { continue };
+            for g in crate::stages::detection_scoring::frame_gt(s, fi, classes, min_visible_fraction) {
+                gts.push(GtBox2 { frame: *id, ..g });
+            }
+        }
+    }
+    let replicates = b.replicates.max(1) as usize;
+    let mut per_rep: Vec<(Vec<Detection>, Vec<BackgroundScore>)> = vec![Default::default(); replicates];
+    let (mut train_s, mut test_s) = (vec![0.0; replicates], vec![0.0; replicates]);
+    let mut sets_s = 0.0;
+    let mut test_frames = 0;
+    for (fold, (_, test)) in plan.iter().enumerate() {
+        for (r, info) in trained[fold].iter().enumerate() {
+            train_s[r] += info.train_seconds;
+            sets_s += info.set_seconds;
+        }
+        for (k, &si) in test.iter().enumerate() {
+            let sc = scored[fold][k];
+            test_frames += sc.test_frames;
+            let id = |fi: usize| frame_ids[si].get(fi).copied().flatten().unwrap_or(usize::MAX);
+            for (r, (dets, bg)) in sc.replicates.iter().enumerate() {
+                per_rep[r].0.extend(dets.iter().map(|d| Detection { frame: id(d.frame), ..*d }));
+                per_rep[r].1.extend(bg.iter().map(|g| BackgroundScore { frame: id(g.frame), ..*g }));
+                test_s[r] += sc.test_seconds.get(r).copied().unwrap_or(0.0);
+            }
+        }
+    }
+    let reports: Vec<ApReport> = per_rep
+        .iter()
+        .map(|(dets, background)| countertop_detect::evaluate(dets, &gts, Some(background), n, section.ap_method, 0.5))
+        .collect();
+    let runs: Vec<ReplicateResult> = reports
+        .iter()
+        .enumerate()
+        .map(|(r, report)| ReplicateResult {
+            replicate: r,
+            ap: ap_by_name(report, classes),
+            map: report.map,
+            map_objects: report.map_objects,
+            train_seconds: train_s[r],
+            test_seconds: test_s[r],
+        })
+        .collect();
+    let Some(report) = reports.into_iter().next() else {
+        bail!("detection baseline `{}`: no replicate was run", b.name)
+    };
+    let kind = trained.first().and_then(|f| f.first()).map(|t| t.kind.clone()).unwrap_or_default();
+    let counts = trained.iter().filter_map(|f| f.first().map(|t| t.counts.clone())).collect();
+    Ok(BaselineResult::from_replicates(kind, b.training, counts, test_frames, sets_s, report, runs))
 }
 
 /// A report's AP per class, by class name, and `background`'s.
@@ -705,53 +610,6 @@ fn ap_by_name(report: &ApReport, classes: &ClassSet) -> BTreeMap<String, f64> {
 /// replicate gives what a baseline without replicates gives), a mix of it and `r` after.
 pub fn replicate_seed(fold_seed: u64, r: usize) -> u64 {
     if r == 0 { fold_seed } else { countertop_traits::mix_seeds(fold_seed, r as u64) }
-}
-
-/// One test frame's detections, as the recording shows them (the paper's first figure).
-pub struct FrameShown<'a> {
-    /// The baseline's name.
-    pub baseline: &'a str,
-    /// Index of the scene in the run.
-    pub scene: usize,
-    /// Index of the frame in its scene.
-    pub frame: usize,
-    /// The frame's colour image.
-    pub image: &'a countertop_core::Rgb8Image,
-    /// The classifier's classes (`Detection::class` indexes them).
-    pub classes: &'a ClassSet,
-    /// The classifier's decisions (see [`countertop_detect::FrameDetections::decided`]), each
-    /// with whether it is correct: best score first, a detection is correct when it overlaps
-    /// a ground-truth box of its class not yet claimed by a better one at IoU >= 0.5.
-    pub decided: &'a [(Detection, bool)],
-}
-
-/// Mark each decision correct or false, VOC-style within one frame (numbered `frame_id`).
-fn judge(decided: &[Detection], gts: &[GtBox2], frame_id: usize) -> Vec<(Detection, bool)> {
-    let frame_gt: Vec<&GtBox2> = gts.iter().filter(|g| g.frame == frame_id).collect();
-    let mut claimed = vec![false; frame_gt.len()];
-    let mut order: Vec<&Detection> = decided.iter().collect();
-    order.sort_by(|a, b| b.score.total_cmp(&a.score));
-    order
-        .into_iter()
-        .map(|d| {
-            let best = frame_gt
-                .iter()
-                .enumerate()
-                .filter(|(k, g)| g.class == d.class && !claimed[*k])
-                .map(|(k, g)| (k, g.bbox.iou(&d.bbox)))
-                .max_by(|a, b| a.1.total_cmp(&b.1))
-                .filter(|(_, iou)| *iou >= 0.5);
-            if let Some((k, _)) = best {
-                claimed[k] = true;
-            }
-            (*d, best.is_some())
-        })
-        .collect()
-}
-
-/// Remove the generated turntables (they can be made again from the preset).
-pub fn clean_scratch(scratch: &Path) {
-    let _ = std::fs::remove_dir_all(scratch.join("turntables"));
 }
 
 #[cfg(test)]

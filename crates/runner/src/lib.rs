@@ -2,30 +2,40 @@
 //!
 //! `countertop run EXPERIMENT.toml` is [`run`]: the file is read, `--set` overrides applied,
 //! every section checked (unknown keys refused, wrong types and out-of-range values named),
-//! every `kind` built from the [`Registry`], and only then is a run directory made:
+//! every `kind` built from the [`Registry`] ([`plan::Plan`]), and only then is a run directory
+//! made:
 //!
 //! ```text
 //! recordings/<experiment>/<timestamp>/
 //!   run.rrd          the Rerun recording of every stage
 //!   config.toml      the resolved configuration (defaults filled in)
-//!   results.json     machine-readable results (schema in the README)
+//!   results.json     machine-readable results (schema in the README), with every stage's key
 //!   results.md       the tables, with the paper's numbers beside ours
 //!   recall_vs_iou.png
+//!   gt_matches.csv   every ground-truth box's best proposal
 //!   env.json         versions, seed, command line
 //! ```
 //!
-//! The directory is written as `<dir>.partial` and renamed when complete, so an interrupted
-//! run never looks finished.
+//! The run is a sequence of [`stages`], each a function from its inputs and its part of the
+//! configuration to a typed artifact kept in the stage [`cache`]: a second run loads what did
+//! not change, and a run killed half way continues where it stopped. The directory is written
+//! as `<dir>.partial` (with a marker naming its configuration) and renamed when complete, so an
+//! interrupted run never looks finished, and the same command continues it.
 
+pub mod artifact;
+pub mod cache;
 pub mod config;
 pub mod detection;
 pub mod experiment;
 pub mod paper;
+pub mod plan;
 pub mod plot;
+pub mod report;
 pub mod rundir;
+pub mod stages;
 
 pub use config::{ExperimentFile, load_experiment};
-pub use experiment::{RunOptions, RunOutput, run};
+pub use experiment::{CacheChoice, RunOptions, RunOutput, run};
 
 use countertop_traits::Registry;
 
@@ -38,6 +48,7 @@ use countertop_traits::Registry;
 /// ```
 pub fn builtin_registry() -> Registry {
     let mut r = Registry::default();
+    countertop_plugin_datasets::register(&mut r);
     countertop_plugin_poses::register(&mut r);
     countertop_plugin_ransac::register(&mut r);
     countertop_plugin_euclidean::register(&mut r);

@@ -4,11 +4,16 @@
 //!
 //! | trait | input | output |
 //! |---|---|---|
+//! | [`DatasetSource`] | its configuration (a folder, a preset) | scenes: frames, classes, ground truth |
 //! | [`PoseSource`] | a [`Scene`] | `world_from_camera` per frame, maybe a sparse model |
 //! | [`PlaneDetector`] | a cloud (metres) | planes with inlier indices, largest first |
 //! | [`Clusterer`] | a cloud and a radius (metres) | a cluster label per point |
 //! | [`ProposalGenerator`] | a scene with poses, a fused cloud, a plane detector and a clusterer | 3D proposals and 2D boxes per frame |
 //! | [`Classifier`] | labelled image patches | class scores per patch |
+//!
+//! Every call gets a [`Context`]: the seed its random choices derive from, the recording
+//! [`Sink`] it logs its intermediates to (planes, levels, clusters, loss curves, where they are
+//! computed), and a work folder for resumable state (checkpoints).
 //!
 //! An experiment file picks one implementation per point with `kind = "..."` plus that
 //! implementation's own typed parameters. The [`Registry`] maps kinds to factories; built-in
@@ -17,12 +22,18 @@
 //! table into checked parameters or a [`ConfigError`] that names the field.
 
 mod config;
+pub mod conformance;
+mod dataset;
 mod registry;
+mod sink;
 
-pub use config::{ConfigError, check, parse_params};
+pub use config::{ConfigError, check, parse_params, show};
+pub use dataset::{DatasetSource, LoadedScene, TurntableSource};
 pub use registry::{Built, Factory, KindRegistry, Registry, factory};
+pub use sink::{LogItem, MemorySink, NullSink, Sink, SinkError};
 
 use countertop_core::{Box2, ClassSet, Frame, PointCloud, Pose, Proposal2d, Proposal3d, Rgb8Image, Scene, SparseModel};
+use std::path::Path;
 
 /// The error every plugin returns: what went wrong, in words a researcher can act on.
 #[derive(Debug, thiserror::Error)]
@@ -46,6 +57,9 @@ pub enum PluginError {
     /// The core model rejected a value.
     #[error(transparent)]
     Core(#[from] countertop_core::CoreError),
+    /// Logging to the recording failed.
+    #[error(transparent)]
+    Recording(#[from] SinkError),
 }
 
 impl PluginError {
@@ -55,18 +69,81 @@ impl PluginError {
     }
 }
 
-/// Things every stage may use: the experiment's seed (every random choice derives from it).
-#[derive(Debug, Clone, Copy)]
-pub struct Context {
+/// Things every stage may use: the seed its random choices derive from, the recording sink
+/// it logs its intermediates to, and a folder for state that survives an interrupted run.
+#[derive(Clone, Copy)]
+pub struct Context<'a> {
     /// Seed for this call; the runner derives it from the experiment's seed and the stage.
     pub seed: u64,
+    /// Where intermediates go (see [`LogItem`]); [`NullSink`] when nothing is recorded.
+    pub sink: &'a dyn Sink,
+    /// A folder that belongs to this call's stage and survives an interruption of the run
+    /// (the AlexNet plugin keeps its checkpoints there, so a killed training resumes); `None`
+    /// when the stage has none (no cache).
+    pub work_dir: Option<&'a Path>,
 }
 
-impl Context {
+impl std::fmt::Debug for Context<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Context")
+            .field("seed", &self.seed)
+            .field("recording", &self.sink.enabled())
+            .field("work_dir", &self.work_dir)
+            .finish()
+    }
+}
+
+static NULL_SINK: NullSink = NullSink;
+
+impl Context<'static> {
+    /// A context with `seed`, logging nowhere, without a work folder.
+    pub fn new(seed: u64) -> Self {
+        Self { seed, sink: &NULL_SINK, work_dir: None }
+    }
+}
+
+impl<'a> Context<'a> {
     /// This context's seed mixed with `other` (a plugin's own `seed` option, a replicate's
     /// number): see [`mix_seeds`].
     pub fn mixed(&self, other: u64) -> u64 {
         mix_seeds(self.seed, other)
+    }
+
+    /// The same context with another seed.
+    pub fn with_seed(self, seed: u64) -> Self {
+        Self { seed, ..self }
+    }
+
+    /// The same context logging to `sink`.
+    pub fn with_sink<'b>(self, sink: &'b dyn Sink) -> Context<'b>
+    where
+        'a: 'b,
+    {
+        Context { seed: self.seed, sink, work_dir: self.work_dir }
+    }
+
+    /// The same context with `dir` as its work folder.
+    pub fn with_work_dir<'b>(self, dir: &'b Path) -> Context<'b>
+    where
+        'a: 'b,
+    {
+        Context { seed: self.seed, sink: self.sink, work_dir: Some(dir) }
+    }
+
+    /// The same context logging nowhere (work whose intermediates are not shown, such as a
+    /// per-frame plane search).
+    pub fn unrecorded(self) -> Self {
+        Self { sink: &NULL_SINK, ..self }
+    }
+
+    /// Log `item` to the sink (see [`Sink::log`]).
+    pub fn log(&self, item: LogItem<'_>) -> Result<(), PluginError> {
+        Ok(self.sink.log(item)?)
+    }
+
+    /// Whether the sink records anything.
+    pub fn recording(&self) -> bool {
+        self.sink.enabled()
     }
 }
 
@@ -176,14 +253,39 @@ pub struct ProposalSet {
     pub planes: Vec<Plane>,
 }
 
+/// Which parts of a [`ProposalInput`] a generator reads, so that a cached run recomputes its
+/// proposals only when one of them changes (an image-only method does not depend on the fused
+/// cloud, the plane detector or the clusterer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProposalUses {
+    /// It reads `fused_in_world`.
+    pub fused_cloud: bool,
+    /// It calls the plane detector.
+    pub plane_detector: bool,
+    /// It calls the clusterer.
+    pub clusterer: bool,
+}
+
+impl ProposalUses {
+    /// Everything (the default).
+    pub const ALL: Self = Self { fused_cloud: true, plane_detector: true, clusterer: true };
+    /// Only the scene's frames (and their poses).
+    pub const FRAMES_ONLY: Self = Self { fused_cloud: false, plane_detector: false, clusterer: false };
+}
+
 /// Produces category-agnostic object proposals for every frame of a scene.
 ///
 /// Contract: `per_frame` has one entry per frame of the scene. Boxes are in pixels (see
 /// [`Box2`]) and clipped to the image. At most the generator's configured budget per frame.
-/// Frames without a pose get no proposals from 3D multi-view methods (not an error).
+/// Frames without a pose get no proposals from 3D multi-view methods (not an error). What it
+/// computes on the way (planes, levels, clusters, cuboids) it logs to `ctx`.
 pub trait ProposalGenerator: Send + Sync {
     /// Unique name.
     fn name(&self) -> &str;
+    /// Which inputs it reads (default: all of them).
+    fn uses(&self) -> ProposalUses {
+        ProposalUses::ALL
+    }
     /// Generate proposals.
     fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError>;
 }
@@ -200,8 +302,13 @@ pub struct Patch {
 /// Scores image patches as one of a set of classes or background.
 ///
 /// Contract: `fit` learns from patches labelled `0..classes.len()` (objects) or
-/// `classes.len()` (background). `score` returns, per patch, `classes.len() + 1` scores (the
-/// last is background); larger is more confident. Calling `score` before `fit` is an error.
+/// `classes.len()` (background); it logs its training curve (if it has one) to `ctx` as
+/// [`LogItem::TrainingStep`]s, and may keep resumable state in `ctx.work_dir`. `score`
+/// returns, per patch, `classes.len() + 1` scores (the last is background); larger is more
+/// confident. Calling `score` before `fit` (or `load`) is an error. `save` writes the trained
+/// state into a folder and `load` reads it back into a classifier built with the same
+/// parameters, which then scores exactly (to the bit) as the one saved; classifiers that
+/// cannot be saved keep the defaults, and are retrained whenever they are needed.
 pub trait Classifier: Send {
     /// Unique name.
     fn name(&self) -> &str;
@@ -209,10 +316,21 @@ pub trait Classifier: Send {
     fn fit(&mut self, classes: &ClassSet, patches: &[Patch], ctx: &Context) -> Result<(), PluginError>;
     /// Score patches.
     fn score(&self, patches: &[Rgb8Image]) -> Result<Vec<Vec<f32>>, PluginError>;
-    /// What the last `fit` logged per training step, `(step, loss, accuracy)`, for the
-    /// recording's loss curves; empty for classifiers that train in one go.
-    fn training_log(&self) -> Vec<(u64, f32, f32)> {
-        Vec::new()
+    /// Whether [`Classifier::save`] and [`Classifier::load`] work.
+    fn can_save(&self) -> bool {
+        false
+    }
+    /// Write the trained state into `dir` (an existing, empty folder).
+    fn save(&self, dir: &Path) -> Result<(), PluginError> {
+        Err(PluginError::bad_input(
+            self.name(),
+            format!("cannot save a trained classifier (asked to write {})", dir.display()),
+        ))
+    }
+    /// Read the state [`Classifier::save`] wrote into `dir`, for `classes`.
+    fn load(&mut self, classes: &ClassSet, dir: &Path) -> Result<(), PluginError> {
+        let _ = classes;
+        Err(PluginError::bad_input(self.name(), format!("cannot load a trained classifier (from {})", dir.display())))
     }
 }
 

@@ -1,6 +1,6 @@
 //! The kind registry: `kind = "..."` in an experiment file to a constructed plugin.
 
-use crate::{Classifier, Clusterer, ConfigError, PlaneDetector, PoseSource, ProposalGenerator};
+use crate::{Classifier, Clusterer, ConfigError, DatasetSource, PlaneDetector, PoseSource, ProposalGenerator};
 use std::collections::BTreeMap;
 
 /// A constructed plugin and its fully resolved parameters (defaults filled in), which the
@@ -112,6 +112,8 @@ impl<T: ?Sized> KindRegistry<T> {
 /// Every extension point's registry.
 #[derive(Default)]
 pub struct Registry {
+    /// `[dataset]`.
+    pub datasets: KindRegistry<dyn DatasetSource>,
     /// `[poses]`.
     pub pose_sources: KindRegistry<dyn PoseSource>,
     /// `[planes]`.

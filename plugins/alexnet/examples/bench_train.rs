@@ -50,7 +50,7 @@ fn burn_images_per_s(arch: Arch, batch: u64, iterations: u64) -> f64 {
         };
         let mut c = AlexNet::new("classifier", params).expect("valid parameters");
         let t = Instant::now();
-        c.fit(&classes, &data, &Context { seed: 0 }).expect("training runs");
+        c.fit(&classes, &data, &Context::new(0)).expect("training runs");
         t.elapsed().as_secs_f64()
     };
     let one = run(1);

@@ -48,7 +48,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use burn_store::{ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore};
 use countertop_core::{ClassSet, Rgb8Image};
-use countertop_traits::{Classifier, ConfigError, Context, Patch, PluginError, Registry, check, factory};
+use countertop_traits::{Classifier, ConfigError, Context, LogItem, Patch, PluginError, Registry, check, factory};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -204,6 +204,16 @@ pub struct AlexNet {
     trained: Option<Trained>,
     history: History,
     resumed_from: Option<u64>,
+}
+
+/// What `classifier.json` of a saved classifier holds (the weights are beside it).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct SavedClassifier {
+    arch: Arch,
+    outputs: usize,
+    /// The per-channel input mean (f32 values widened, so they read back exactly).
+    mean: [f64; 3],
+    history: Vec<TrainStep>,
 }
 
 /// What `state.json` of a checkpoint holds.
@@ -441,10 +451,6 @@ impl Classifier for AlexNet {
         NAME
     }
 
-    fn training_log(&self) -> Vec<(u64, f32, f32)> {
-        self.history().iter().map(|t| (t.iteration, t.loss, t.accuracy)).collect()
-    }
-
     fn fit(&mut self, classes: &ClassSet, patches: &[Patch], ctx: &Context) -> Result<(), PluginError> {
         let outputs = classes.classes.len() + 1;
         if patches.is_empty() {
@@ -476,7 +482,10 @@ impl Classifier for AlexNet {
         let mut start = 0u64;
         let mut history = Vec::new();
         let mut resumed_mean = None;
-        if let Some(dir) = &p.checkpoint_dir {
+        // Checkpoints go where the configuration says, else into the stage's work folder (the
+        // stage cache's), so that a killed training resumes when the run is started again.
+        let checkpoint_dir = p.checkpoint_dir.clone().or_else(|| ctx.work_dir.map(|d| d.join("checkpoints")));
+        if let Some(dir) = &checkpoint_dir {
             let (m, o, state) = self.load_checkpoint(dir, &fingerprint, model, optim)?;
             model = m;
             optim = o;
@@ -489,6 +498,10 @@ impl Classifier for AlexNet {
         }
         let mean = resumed_mean.unwrap_or(mean);
         self.resumed_from = resumed_mean.map(|_| start);
+        // The curve of a resumed training starts with what the checkpoint had done.
+        for step in &history {
+            ctx.log(LogItem::TrainingStep { step: step.iteration, loss: step.loss, accuracy: step.accuracy })?;
+        }
         if start == 0
             && let Some(path) = &p.pretrained
         {
@@ -535,9 +548,10 @@ impl Classifier for AlexNet {
             let step =
                 TrainStep { iteration: it + 1, loss: loss_value, accuracy: correct as f32 / labels.len() as f32 };
             history.push(step);
+            ctx.log(LogItem::TrainingStep { step: step.iteration, loss: step.loss, accuracy: step.accuracy })?;
             bar.set_message(format!("loss {:.4} acc {:.3}", step.loss, step.accuracy));
             bar.inc(1);
-            if let Some(dir) = &p.checkpoint_dir
+            if let Some(dir) = &checkpoint_dir
                 && ((it + 1) % p.checkpoint_every == 0 || it + 1 == p.iterations)
             {
                 let state = CheckpointState {
@@ -554,6 +568,67 @@ impl Classifier for AlexNet {
             *h = history;
         }
         self.trained = Some(Trained { model, mean, outputs });
+        Ok(())
+    }
+
+    fn can_save(&self) -> bool {
+        true
+    }
+
+    /// `model.safetensors` (the weights, burn-store's PyTorch-style names such as
+    /// `conv1.weight`) and `classifier.json` (architecture, outputs, the input mean, the
+    /// training curve).
+    fn save(&self, dir: &Path) -> Result<(), PluginError> {
+        let t = self.trained.as_ref().ok_or_else(|| self.err("save called before fit: train the classifier first"))?;
+        let path = dir.join("model.safetensors");
+        let mut store = SafetensorsStore::from_file(&path).metadata("arch", self.params.arch.name()).overwrite(true);
+        t.model.save_into(&mut store).map_err(|e| self.ext(format!("cannot write {}: {e}", path.display())))?;
+        let saved = SavedClassifier {
+            arch: self.params.arch,
+            outputs: t.outputs,
+            mean: t.mean.map(f64::from),
+            history: self.history(),
+        };
+        let json = serde_json::to_string_pretty(&saved).map_err(|e| self.ext(e.to_string()))?;
+        let path = dir.join("classifier.json");
+        std::fs::write(&path, json).map_err(|e| self.ext(format!("cannot write {}: {e}", path.display())))
+    }
+
+    fn load(&mut self, classes: &ClassSet, dir: &Path) -> Result<(), PluginError> {
+        let path = dir.join("classifier.json");
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| self.ext(format!("cannot read {}: {e}", path.display())))?;
+        let saved: SavedClassifier = serde_json::from_str(&text)
+            .map_err(|e| self.ext(format!("{}: not a saved classifier: {e}", path.display())))?;
+        let outputs = classes.classes.len() + 1;
+        if saved.arch != self.params.arch || saved.outputs != outputs {
+            return Err(self.ext(format!(
+                "{}: a {} with {} outputs, expected a {} with {outputs} ({} classes and background)",
+                path.display(),
+                saved.arch.name(),
+                saved.outputs,
+                self.params.arch.name(),
+                outputs - 1
+            )));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut model = AlexNetModel::new(saved.arch, outputs, &mut rng, &self.device);
+        let path = dir.join("model.safetensors");
+        let mut store = SafetensorsStore::from_file(&path);
+        let result =
+            model.load_from(&mut store).map_err(|e| self.ext(format!("cannot read {}: {e}", path.display())))?;
+        if !result.errors.is_empty() || !result.missing.is_empty() {
+            return Err(self.ext(format!(
+                "{}: errors {:?}, missing tensors {:?}",
+                path.display(),
+                result.errors.iter().map(|e| e.to_string()).collect::<Vec<_>>(),
+                result.missing
+            )));
+        }
+        if let Ok(mut h) = self.history.lock() {
+            *h = saved.history;
+        }
+        self.trained = Some(Trained { model, mean: saved.mean.map(|v| v as f32), outputs });
         Ok(())
     }
 

@@ -71,8 +71,8 @@ fn weights(m: &AlexNetModel) -> Vec<Vec<f32>> {
     out
 }
 
-fn ctx() -> Context {
-    Context { seed: 1 }
+fn ctx() -> Context<'static> {
+    Context::new(1)
 }
 
 #[test]

@@ -118,7 +118,7 @@ mod tests {
         }
         pts.push([5.0, 5.0, 5.0]);
         let c = Euclidean::new("clusterer", EuclideanParams { min_points: 5 }).unwrap();
-        let labels = c.cluster(&PointCloud::from_positions(pts), 0.015, &Context { seed: 0 }).unwrap();
+        let labels = c.cluster(&PointCloud::from_positions(pts), 0.015, &Context::new(0)).unwrap();
         assert_eq!(labels.len(), 41);
         assert_eq!(labels[0], Some(0));
         assert_eq!(labels[1], Some(1));
@@ -130,7 +130,7 @@ mod tests {
     #[test]
     fn conformance_empty_one_point_invalid() {
         let c = Euclidean::new("clusterer", EuclideanParams { min_points: 1 }).unwrap();
-        let ctx = Context { seed: 0 };
+        let ctx = Context::new(0);
         assert!(c.cluster(&PointCloud::default(), 0.1, &ctx).unwrap().is_empty());
         assert_eq!(c.cluster(&PointCloud::from_positions(vec![[0.0; 3]]), 0.1, &ctx).unwrap(), vec![Some(0)]);
         assert!(c.cluster(&PointCloud::from_positions(vec![[0.0; 3]]), 0.0, &ctx).is_err());

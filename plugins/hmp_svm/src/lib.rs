@@ -11,9 +11,11 @@ pub mod omp;
 pub mod rng;
 pub mod svm;
 
+use countertop_core::tensors::{TensorFile, TensorWriter};
 use countertop_core::{ClassSet, Rgb8Image};
 use countertop_traits::{Classifier, ConfigError, Context, Patch, PluginError, Registry, check, factory};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::time::Instant;
 
 pub use hmp::{Channel, Hmp, HmpConfig};
@@ -402,6 +404,88 @@ impl Classifier for HmpSvm {
         Ok(())
     }
 
+    fn can_save(&self) -> bool {
+        true
+    }
+
+    /// `hmp_svm.safetensors`: per channel (`gray`, `rgb`) the layer-1 and layer-2 dictionaries
+    /// (`{channel}.l{1,2}.atoms`, `[atoms, dim]`, and their Gram matrices), and the SVMs'
+    /// weights `svm.w` (`[classes + 1, feature_dim]`) and biases `svm.b`, all `float64`; the
+    /// metadata holds the architecture they were learnt for.
+    fn save(&self, dir: &Path) -> Result<(), PluginError> {
+        let f = self
+            .fitted
+            .as_ref()
+            .ok_or_else(|| PluginError::bad_input(NAME, "save called before fit: train the classifier first"))?;
+        let mut w = TensorWriter::new();
+        for d in &f.hmp.dicts {
+            let c = channel_name(d.channel);
+            for (layer, dict) in [("l1", &d.l1), ("l2", &d.l2)] {
+                w.f64(&format!("{c}.{layer}.atoms"), &[dict.atoms, dict.dim], &dict.data);
+                w.f64(&format!("{c}.{layer}.gram"), &[dict.atoms, dict.atoms], &dict.gram);
+            }
+        }
+        let dim = self.config.feature_dim();
+        let weights: Vec<f64> = f.models.iter().flat_map(|m| m.w.iter().copied()).collect();
+        w.f64("svm.w", &[f.models.len(), dim], &weights);
+        w.f64("svm.b", &[f.models.len()], &f.models.iter().map(|m| m.b).collect::<Vec<_>>());
+        w.meta("config", format!("{:?}", self.config));
+        w.meta("solver", f.report.solver);
+        w.write(&dir.join("hmp_svm.safetensors"))
+            .map_err(|e| PluginError::External { plugin: NAME.into(), message: e.to_string() })
+    }
+
+    fn load(&mut self, classes: &ClassSet, dir: &Path) -> Result<(), PluginError> {
+        let path = dir.join("hmp_svm.safetensors");
+        let ext = |m: String| PluginError::External { plugin: NAME.into(), message: m };
+        let file = TensorFile::read(&path).map_err(|e| ext(e.to_string()))?;
+        let config = file.meta("config").map_err(|e| ext(e.to_string()))?;
+        if config != format!("{:?}", self.config) {
+            return Err(ext(format!("{}: learnt for another architecture ({config})", path.display())));
+        }
+        let mut dicts = Vec::new();
+        for &channel in &self.config.channels {
+            let c = channel_name(channel);
+            let dict = |layer: &str| -> Result<omp::Dictionary, PluginError> {
+                let (shape, data) = file.f64(&format!("{c}.{layer}.atoms")).map_err(|e| ext(e.to_string()))?;
+                let (_, gram) = file.f64(&format!("{c}.{layer}.gram")).map_err(|e| ext(e.to_string()))?;
+                let [atoms, dim] = shape[..] else {
+                    return Err(ext(format!("{}: {c}.{layer}.atoms is not 2-D", path.display())));
+                };
+                if gram.len() != atoms * atoms || data.len() != atoms * dim {
+                    return Err(ext(format!("{}: {c}.{layer} has inconsistent sizes", path.display())));
+                }
+                Ok(omp::Dictionary { dim, atoms, data, gram })
+            };
+            dicts.push(hmp::ChannelDicts { channel, l1: dict("l1")?, l2: dict("l2")? });
+        }
+        let (shape, weights) = file.f64("svm.w").map_err(|e| ext(e.to_string()))?;
+        let (_, biases) = file.f64("svm.b").map_err(|e| ext(e.to_string()))?;
+        let dim = self.config.feature_dim();
+        let k = classes.classes.len() + 1;
+        if shape != [k, dim] || biases.len() != k {
+            return Err(ext(format!(
+                "{}: SVMs of shape {shape:?}, expected [{k}, {dim}] ({} classes and background)",
+                path.display(),
+                k - 1
+            )));
+        }
+        let models = weights.chunks_exact(dim).zip(&biases).map(|(w, &b)| LinearModel { w: w.to_vec(), b }).collect();
+        let report = FitReport {
+            solver: "loaded",
+            patches: 0,
+            feature_dim: dim,
+            dcd_iterations: Vec::new(),
+            converged: true,
+            seconds_dictionaries: 0.0,
+            seconds_features: 0.0,
+            seconds_svm: 0.0,
+        };
+        self.fitted =
+            Some(Fitted { hmp: Hmp { config: self.config.clone(), dicts, ksvd_errors: Vec::new() }, models, report });
+        Ok(())
+    }
+
     fn score(&self, patches: &[Rgb8Image]) -> Result<Vec<Vec<f32>>, PluginError> {
         let f = self
             .fitted
@@ -415,6 +499,13 @@ impl Classifier for HmpSvm {
         Ok((0..patches.len())
             .map(|i| f.models.iter().map(|m| m.decision(&x[i * dim..(i + 1) * dim]) as f32).collect())
             .collect())
+    }
+}
+
+fn channel_name(c: Channel) -> &'static str {
+    match c {
+        Channel::Gray => "gray",
+        Channel::Rgb => "rgb",
     }
 }
 

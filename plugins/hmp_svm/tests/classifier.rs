@@ -91,7 +91,7 @@ fn separates_three_textures_and_background_with_both_solvers() {
     let test = dataset(20, 4, 2);
     for solver in [Solver::Dcd, Solver::Linfa] {
         let mut c = HmpSvm::new("classifier", HmpSvmParams { solver, ..small_params() }).unwrap();
-        c.fit(&cs, &train, &Context { seed: 9 }).unwrap();
+        c.fit(&cs, &train, &Context::new(9)).unwrap();
         let report = c.last_fit().unwrap().clone();
         assert_eq!(report.solver, if solver == Solver::Dcd { "dcd" } else { "linfa" });
         assert_eq!(report.feature_dim, 2 * (24 + 48) * 14);
@@ -108,7 +108,7 @@ fn same_seed_same_scores_other_seed_other_dictionaries() {
     let params = HmpSvmParams { ksvd_samples: 800, ksvd_iterations: 2, ..small_params() };
     let run = |seed: u64| {
         let mut c = HmpSvm::new("classifier", params.clone()).unwrap();
-        c.fit(&cs, &train, &Context { seed }).unwrap();
+        c.fit(&cs, &train, &Context::new(seed)).unwrap();
         (c.score(&test).unwrap(), c.hmp().unwrap().dicts[0].l1.data.clone())
     };
     let (a, da) = run(5);
@@ -133,12 +133,12 @@ fn contract_errors() {
     let err = c.score(&[Rgb8Image::new(8, 8)]).unwrap_err().to_string();
     assert!(err.contains("before fit"), "{err}");
     let mut c = HmpSvm::new("classifier", small_params()).unwrap();
-    assert!(c.fit(&cs, &[], &Context { seed: 0 }).is_err());
+    assert!(c.fit(&cs, &[], &Context::new(0)).is_err());
     let bad_label = vec![Patch { image: Rgb8Image::new(8, 8), label: 4 }];
-    let err = c.fit(&cs, &bad_label, &Context { seed: 0 }).unwrap_err().to_string();
+    let err = c.fit(&cs, &bad_label, &Context::new(0)).unwrap_err().to_string();
     assert!(err.contains("label 4"), "{err}");
     let empty = vec![Patch { image: Rgb8Image::new(0, 5), label: 0 }];
-    let err = c.fit(&cs, &empty, &Context { seed: 0 }).unwrap_err().to_string();
+    let err = c.fit(&cs, &empty, &Context::new(0)).unwrap_err().to_string();
     assert!(err.contains("patch 0") && err.contains("empty"), "{err}");
 }
 

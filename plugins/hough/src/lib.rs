@@ -22,7 +22,7 @@
 
 use countertop_core::PointCloud;
 use countertop_plugin_ransac::fit_plane;
-use countertop_traits::{ConfigError, Context, Plane, PlaneDetector, PluginError, Registry, check, factory};
+use countertop_traits::{ConfigError, Context, LogItem, Plane, PlaneDetector, PluginError, Registry, check, factory};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -372,6 +372,9 @@ impl PlaneDetector for Hough {
             }
         }
         planes.sort_by_key(|pl| std::cmp::Reverse(pl.inliers.len()));
+        if ctx.recording() {
+            ctx.log(LogItem::Planes { cloud, planes: &planes })?;
+        }
         Ok(planes)
     }
 }
@@ -422,7 +425,7 @@ mod tests {
     fn recovers_known_planes_within_two_degrees_and_a_centimetre() {
         let (cloud, truth) = scene();
         let h = Hough::new("planes", HoughParams::default()).unwrap();
-        let planes = h.detect(&cloud, &Context { seed: 1 }).unwrap();
+        let planes = h.detect(&cloud, &Context::new(1)).unwrap();
         assert!(planes.len() >= 3, "{} planes", planes.len());
         for (n, d, size) in truth {
             let found = planes.iter().find(|p| {
@@ -449,7 +452,7 @@ mod tests {
     #[test]
     fn conformance_empty_one_point_invalid_deterministic() {
         let h = Hough::new("planes", HoughParams::default()).unwrap();
-        let ctx = Context { seed: 3 };
+        let ctx = Context::new(3);
         assert!(h.detect(&PointCloud::default(), &ctx).unwrap().is_empty());
         assert!(h.detect(&PointCloud::from_positions(vec![[0.0; 3]]), &ctx).unwrap().is_empty());
         let (cloud, _) = scene();

@@ -227,7 +227,7 @@ mod tests {
     fn every_blob_is_its_own_cluster() {
         let (cloud, truth) = blobs();
         let ms = MeanShift::new("clusterer", MeanShiftParams::default()).unwrap();
-        let labels = ms.cluster(&cloud, 0.08, &Context { seed: 0 }).unwrap();
+        let labels = ms.cluster(&cloud, 0.08, &Context::new(0)).unwrap();
         assert_eq!(labels.len(), cloud.len());
         let mut map = std::collections::BTreeMap::new();
         for (l, t) in labels.iter().zip(&truth) {
@@ -242,7 +242,7 @@ mod tests {
     #[test]
     fn conformance_empty_one_point_invalid_deterministic() {
         let ms = MeanShift::new("clusterer", MeanShiftParams { min_points: 1, ..Default::default() }).unwrap();
-        let ctx = Context { seed: 0 };
+        let ctx = Context::new(0);
         assert!(ms.cluster(&PointCloud::default(), 0.1, &ctx).unwrap().is_empty());
         assert_eq!(ms.cluster(&PointCloud::from_positions(vec![[1.0, 2.0, 3.0]]), 0.1, &ctx).unwrap(), vec![Some(0)]);
         assert!(ms.cluster(&PointCloud::from_positions(vec![[0.0; 3]]), -1.0, &ctx).is_err());

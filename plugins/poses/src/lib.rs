@@ -617,9 +617,9 @@ mod tests {
             f.world_from_camera = Some(countertop_core::Pose::identity());
         }
         let p = build(table("kind = \"dataset\"")).unwrap();
-        assert!(p.estimate(&s, &Context { seed: 0 }).unwrap().metric);
+        assert!(p.estimate(&s, &Context::new(0)).unwrap().metric);
         s.poses_metric = false;
-        assert!(!p.estimate(&s, &Context { seed: 0 }).unwrap().metric);
+        assert!(!p.estimate(&s, &Context::new(0)).unwrap().metric);
     }
 
     #[test]
@@ -632,7 +632,7 @@ mod tests {
         .unwrap();
         let s = scene(tmp.path(), &["1.001", "1.04", "2.00"]);
         let p = build(table("kind = \"trajectory\"\npath = \"traj.txt\"\nmin_registered_fraction = 0.6")).unwrap();
-        let e = p.estimate(&s, &Context { seed: 0 }).unwrap();
+        let e = p.estimate(&s, &Context::new(0)).unwrap();
         assert!(e.metric && e.sparse.is_none());
         assert_eq!(e.world_from_camera[0].unwrap().center(), [1.0, 0.0, 0.0]);
         // qz = 1 (xyzw order): 180 degrees about z.
@@ -643,14 +643,14 @@ mod tests {
         assert!(e.world_from_camera[2].is_none());
         // Requiring every frame: an error counting the unmatched one.
         let p = build(table("kind = \"trajectory\"\npath = \"traj.txt\"\nmin_registered_fraction = 1.0")).unwrap();
-        let err = p.estimate(&s, &Context { seed: 0 }).unwrap_err().to_string();
+        let err = p.estimate(&s, &Context::new(0)).unwrap_err().to_string();
         assert!(err.contains("2 of 3 frames") && err.contains("1 unmatched") && err.contains("traj.txt"), "{err}");
         // A tighter window keeps 1.001 (0.001 s from 1.000) and loses 1.04 (0.007 s from 1.033).
         let p = build(table(
             "kind = \"trajectory\"\npath = \"traj.txt\"\nmax_time_difference_s = 0.005\nmin_registered_fraction = 0.3",
         ))
         .unwrap();
-        let e = p.estimate(&s, &Context { seed: 0 }).unwrap();
+        let e = p.estimate(&s, &Context::new(0)).unwrap();
         let matched: Vec<bool> = e.world_from_camera.iter().map(|p| p.is_some()).collect();
         assert_eq!(matched, [true, false, false]);
     }
@@ -662,7 +662,7 @@ mod tests {
         countertop_datasets::redwood::write_log(&tmp.path().join("trajectory.log"), &poses).unwrap();
         let s = scene(tmp.path(), &["000000", "000001", "000002"]);
         let p = build(table("kind = \"trajectory\"\npath = \"trajectory.log\"")).unwrap();
-        let e = p.estimate(&s, &Context { seed: 0 }).unwrap();
+        let e = p.estimate(&s, &Context::new(0)).unwrap();
         assert_eq!(e.world_from_camera[0], Some(Pose::identity()));
         let c = e.world_from_camera[1].unwrap().center();
         assert!((c[0] - 1.0).abs() < 1e-12 && (c[2] - 3.0).abs() < 1e-12);
@@ -672,7 +672,7 @@ mod tests {
         let p =
             build(table("kind = \"trajectory\"\npath = \"t.txt\"\nmatch = \"index\"\nmin_registered_fraction = 0.2"))
                 .unwrap();
-        let e = p.estimate(&scene(tmp.path(), &["a", "b"]), &Context { seed: 0 }).unwrap();
+        let e = p.estimate(&scene(tmp.path(), &["a", "b"]), &Context::new(0)).unwrap();
         assert_eq!(e.world_from_camera[0].unwrap().center(), [1.0, 1.0, 1.0]);
         assert!(e.world_from_camera[1].is_none());
     }
@@ -694,11 +694,11 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         std::fs::write(tmp.path().join("t.txt"), "0 1 1 1 0 0 0\n").unwrap();
         let p = build(table("kind = \"trajectory\"\npath = \"t.txt\"")).unwrap();
-        let e = p.estimate(&scene(tmp.path(), &["0"]), &Context { seed: 0 }).unwrap_err().to_string();
+        let e = p.estimate(&scene(tmp.path(), &["0"]), &Context::new(0)).unwrap_err().to_string();
         assert!(e.contains("t.txt line 1") && e.contains("7 fields"), "{e}");
         // Frames without timestamps.
         std::fs::write(tmp.path().join("t.txt"), "0 1 1 1 0 0 0 1\n").unwrap();
-        let e = p.estimate(&scene(tmp.path(), &["rgb_1"]), &Context { seed: 0 }).unwrap_err().to_string();
+        let e = p.estimate(&scene(tmp.path(), &["rgb_1"]), &Context::new(0)).unwrap_err().to_string();
         assert!(e.contains("rgb_1") && e.contains("no timestamp"), "{e}");
     }
 }

@@ -10,7 +10,8 @@ use countertop_pipeline::fusion::{FusionParams, frame_cloud};
 use countertop_pipeline::projection::visible_box;
 use countertop_pipeline::proposals::{ClusterProposalParams, GroupingParams, cluster_proposals, objectness};
 use countertop_traits::{
-    ConfigError, Context, PluginError, ProposalGenerator, ProposalInput, ProposalSet, Registry, check, factory,
+    ConfigError, Context, LogItem, PluginError, ProposalGenerator, ProposalInput, ProposalSet, ProposalUses, Registry,
+    check, factory,
 };
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -257,6 +258,10 @@ impl ProposalGenerator for MultiView {
         })?;
         let planes = input.plane_detector.detect(cloud, ctx)?;
         let proposals3d = cluster_proposals(cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
+        if ctx.recording() {
+            let cuboids: Vec<_> = proposals3d.iter().map(|p| p.cuboid).collect();
+            ctx.log(LogItem::Cuboids { cuboids: &cuboids })?;
+        }
         let scores = ranking_scores(cloud, &proposals3d, &self.params);
         let per_frame = input
             .scene
@@ -297,9 +302,15 @@ impl ProposalGenerator for SingleView {
         "single_view"
     }
 
+    fn uses(&self) -> ProposalUses {
+        ProposalUses { fused_cloud: false, ..ProposalUses::ALL }
+    }
+
     fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError> {
+        // One frame's planes and clusters are not recorded (a scene has hundreds of frames).
+        let ctx = ctx.unrecorded();
         let per_frame =
-            input.scene.frames.par_iter().map(|f| self.propose_frame(f, input, ctx)).collect::<Result<Vec<_>, _>>()?;
+            input.scene.frames.par_iter().map(|f| self.propose_frame(f, input, &ctx)).collect::<Result<Vec<_>, _>>()?;
         Ok(ProposalSet { proposals3d: Vec::new(), per_frame, planes: Vec::new() })
     }
 }

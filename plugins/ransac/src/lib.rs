@@ -5,7 +5,7 @@
 //! `min_inliers` points.
 
 use countertop_core::PointCloud;
-use countertop_traits::{ConfigError, Context, Plane, PlaneDetector, PluginError, Registry, check, factory};
+use countertop_traits::{ConfigError, Context, LogItem, Plane, PlaneDetector, PluginError, Registry, check, factory};
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -147,6 +147,9 @@ impl PlaneDetector for Ransac {
             planes.push(Plane { normal: n, distance_m: d, inliers });
         }
         planes.sort_by_key(|pl| std::cmp::Reverse(pl.inliers.len()));
+        if ctx.recording() {
+            ctx.log(LogItem::Planes { cloud, planes: &planes })?;
+        }
         Ok(planes)
     }
 }
@@ -182,7 +185,7 @@ mod tests {
     #[test]
     fn finds_floor_and_wall_within_tolerance() {
         let det = Ransac::new("planes", RansacParams { min_inliers: 100, ..Default::default() }).unwrap();
-        let planes = det.detect(&noisy_planes(), &Context { seed: 3 }).unwrap();
+        let planes = det.detect(&noisy_planes(), &Context::new(3)).unwrap();
         assert!(planes.len() >= 2);
         let floor = &planes[0];
         assert!(floor.normal[2].abs() > 0.999 && floor.distance_m.abs() < 0.002, "{floor:?}");
@@ -194,12 +197,12 @@ mod tests {
     #[test]
     fn conformance_empty_tiny_deterministic_and_invalid() {
         let det = Ransac::new("planes", RansacParams::default()).unwrap();
-        assert!(det.detect(&PointCloud::default(), &Context { seed: 0 }).unwrap().is_empty());
-        assert!(det.detect(&PointCloud::from_positions(vec![[0.0; 3]]), &Context { seed: 0 }).unwrap().is_empty());
+        assert!(det.detect(&PointCloud::default(), &Context::new(0)).unwrap().is_empty());
+        assert!(det.detect(&PointCloud::from_positions(vec![[0.0; 3]]), &Context::new(0)).unwrap().is_empty());
         let c = noisy_planes();
         let p = RansacParams { min_inliers: 100, ..Default::default() };
         let det = Ransac::new("planes", p).unwrap();
-        assert_eq!(det.detect(&c, &Context { seed: 9 }).unwrap(), det.detect(&c, &Context { seed: 9 }).unwrap());
+        assert_eq!(det.detect(&c, &Context::new(9)).unwrap(), det.detect(&c, &Context::new(9)).unwrap());
         let bad = RansacParams { distance_threshold_m: -1.0, ..Default::default() };
         let e = Ransac::new("planes", bad).unwrap_err();
         assert_eq!(e.field(), "planes.distance_threshold_m");

@@ -32,8 +32,8 @@ pub use grouping::{Hierarchy, Regions, Strategy, group};
 
 use countertop_core::{Box2, Proposal2d, Rgb8Image};
 use countertop_traits::{
-    Built, ConfigError, Context, PluginError, ProposalGenerator, ProposalInput, ProposalSet, Registry, check,
-    parse_params,
+    Built, ConfigError, Context, PluginError, ProposalGenerator, ProposalInput, ProposalSet, ProposalUses, Registry,
+    check, parse_params,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -282,6 +282,10 @@ impl SelectiveSearch {
 impl ProposalGenerator for SelectiveSearch {
     fn name(&self) -> &str {
         "selective_search"
+    }
+
+    fn uses(&self) -> ProposalUses {
+        ProposalUses::FRAMES_ONLY
     }
 
     fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError> {

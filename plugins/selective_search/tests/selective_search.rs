@@ -329,7 +329,7 @@ fn generator_gives_one_list_per_frame_deterministically() {
     let (built, _) = build("kind = \"selective_search\"\nbudget_per_frame = 500").unwrap();
     let input =
         ProposalInput { scene: &scene, fused_in_world: None, plane_detector: &NoPlanes, clusterer: &NoClusters };
-    let ctx = Context { seed: 5 };
+    let ctx = Context::new(5);
     let set = built.plugin.propose(&input, &ctx).unwrap();
     assert_eq!(set.per_frame.len(), 3);
     assert!(set.proposals3d.is_empty() && set.planes.is_empty());

@@ -1,0 +1,247 @@
+//! The run as stages with typed, cached artifacts.
+//!
+//! ```text
+//!   dataset(scene) ── poses(scene) ── fusion(scene) ──┐
+//!        │                 │                           ├── proposals(method, scene) ── evaluation(method, scene) ──┐
+//!        │                 └───────────────────────────┘                    │                                    │
+//!        │                                                                  │                                    ├── report
+//!        └─────────── detection_training(baseline, fold, replicate) ── detection_scoring(baseline, scene) ──────┘
+//! ```
+//!
+//! Each stage is a module: a `key` function (what its result depends on: its part of the
+//! resolved configuration and its inputs' keys), a `compute` function (the work, callable on
+//! its own: `bench proposals` and `propose` call the same ones), its artifact's `save` and
+//! `load` ([`Artifact`]), and what the run's recording shows of it. [`RunCtx::stage`] runs a
+//! stage or loads it from the [`crate::cache::Cache`], records what its plugins log into the
+//! stage's own recording part (kept with the artifact), appends that part to the run's
+//! recording, and adds a row to results.json's `stages`.
+
+pub mod dataset;
+pub mod detection_scoring;
+pub mod detection_training;
+pub mod evaluation;
+pub mod fusion;
+pub mod poses;
+pub mod proposals;
+
+use crate::cache::{Cache, Dep, Key, Lookup};
+use anyhow::{Context as _, Result};
+use countertop_record::{Recorder, Scope, ScopedSink};
+use countertop_traits::Sink;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A stage's result as it is kept on disk.
+pub trait Artifact: Sized {
+    /// Write into `dir` (an existing, empty folder).
+    fn save(&self, dir: &Path) -> Result<()>;
+    /// Read what [`Artifact::save`] wrote.
+    fn load(dir: &Path) -> Result<Self>;
+    /// Files the artifact refers to but did not read while it was made (a scene's frames,
+    /// read later): they are inputs of the stage too.
+    fn inputs(&self) -> Vec<PathBuf> {
+        Vec::new()
+    }
+}
+
+/// One row of results.json's `stages`.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct StageRow {
+    /// The stage.
+    pub stage: String,
+    /// Which part of the run.
+    pub shard: String,
+    /// Its key (what downstream stages are keyed by: the configuration, the inputs' keys, the
+    /// fingerprints of the files it read).
+    pub key: String,
+    /// Loaded from the cache (`true`) or computed in this run.
+    pub loaded: bool,
+    /// Seconds it took in this run (loading, or computing).
+    pub seconds: f64,
+}
+
+/// A stage's outcome.
+pub struct Done<A> {
+    /// The result.
+    pub value: A,
+    /// The key downstream stages are keyed by.
+    pub id: Key,
+    /// Whether it came from the cache.
+    pub loaded: bool,
+}
+
+/// The name of a stage's recording part in its cache entry.
+pub const PART: &str = "part.rrd";
+
+/// What a stage's computation gets: its recording part (through a sink for plugins, and the
+/// recorder itself for the stage's own logs) and a folder for resumable state.
+pub struct StageIo<'a> {
+    /// Where its plugins log.
+    pub sink: &'a dyn Sink,
+    /// The stage's recording part.
+    pub rec: &'a Recorder,
+    /// A folder that survives an interruption (the cache's work folder for the key), when
+    /// there is a cache.
+    pub work_dir: Option<&'a Path>,
+}
+
+/// The state of a run that every stage uses.
+pub struct RunCtx {
+    /// The cache, unless `--no-cache`.
+    pub cache: Option<Cache>,
+    /// The run's recording (`run.rrd`).
+    pub rec: Recorder,
+    /// No progress lines.
+    pub quiet: bool,
+    /// results.json's `stages`.
+    pub stages: Vec<StageRow>,
+    /// Cache problems met (corrupt or stale entries), for results.json's `warnings`.
+    pub warnings: Vec<String>,
+    /// Where parts go without a cache (inside the run directory).
+    scratch: PathBuf,
+    parts: usize,
+    /// Folders whose files are never a stage's inputs: the run directory (outputs, scratch)
+    /// and the cache (its entries are checked by checksum).
+    not_inputs: Vec<PathBuf>,
+}
+
+impl RunCtx {
+    /// A context recording into `rec`, with scratch space in `scratch` (made here), for a run
+    /// writing into `run_dir`.
+    pub fn new(cache: Option<Cache>, rec: Recorder, run_dir: &Path, scratch: PathBuf, quiet: bool) -> Result<Self> {
+        std::fs::create_dir_all(&scratch).with_context(|| format!("{}: cannot create", scratch.display()))?;
+        let mut not_inputs = vec![std::path::absolute(run_dir)?];
+        if let Some(c) = &cache {
+            not_inputs.push(std::path::absolute(c.root())?);
+        }
+        Ok(Self { cache, rec, quiet, stages: Vec::new(), warnings: Vec::new(), scratch, parts: 0, not_inputs })
+    }
+
+    /// A line on stderr (unless quiet), so that a run under a batch system shows where it is.
+    pub fn say(&self, line: &str) {
+        if !self.quiet {
+            eprintln!("{line}");
+        }
+    }
+
+    fn warn(&mut self, line: String) {
+        eprintln!("warning: {line}");
+        self.warnings.push(line);
+    }
+
+    /// Run stage `stage` for `shard` under `key`, or load it from the cache. `compute` does the
+    /// work; what its plugins log goes to a sink scoped by `scope`. `cacheable = false` runs it
+    /// every time (a classifier that cannot be saved).
+    pub fn stage<A: Artifact>(
+        &mut self,
+        stage: &str,
+        shard: &str,
+        key: &Key,
+        scope: Scope,
+        cacheable: bool,
+        compute: impl FnOnce(&StageIo<'_>) -> Result<A>,
+    ) -> Result<Done<A>> {
+        let t = Instant::now();
+        let cache = self.cache.clone().filter(|_| cacheable);
+        let Some(cache) = cache else {
+            self.parts += 1;
+            let part = self.scratch.join(format!("{:04}-{stage}.rrd", self.parts));
+            let (value, deps) = record_part(&part, key, scope, None, &self.not_inputs, compute)?;
+            self.rec.append_part(&part)?;
+            let _ = std::fs::remove_file(&part);
+            let id = key.with_deps(&deps);
+            return Ok(self.finish(stage, shard, id, false, t, value));
+        };
+        let _lock = cache.lock(key)?;
+        match cache.lookup(stage, key) {
+            Lookup::Hit(entry) => match A::load(&entry.dir) {
+                Ok(value) => {
+                    self.rec.append_part(&entry.file(PART))?;
+                    let id = key.with_deps(&entry.meta.deps);
+                    return Ok(self.finish(stage, shard, id, true, t, value));
+                }
+                Err(e) => self.warn(format!("{}: cannot be read ({e:#}); computing it again", entry.dir.display())),
+            },
+            Lookup::Invalid(why) => self.warn(format!("stage cache: {why}; computing it again")),
+            Lookup::Miss => {}
+        }
+        let pending = cache.begin(stage, shard, key)?;
+        let work = cache.work_dir(key);
+        std::fs::create_dir_all(&work).with_context(|| format!("{}: cannot create", work.display()))?;
+        let part = pending.dir().join(PART);
+        let (value, deps) = record_part(&part, key, scope, Some(&work), &self.not_inputs, compute)?;
+        value.save(pending.dir()).with_context(|| format!("{stage} {shard}: writing its artifact"))?;
+        let entry = cache.commit(pending, t.elapsed().as_secs_f64(), deps.clone())?;
+        self.rec.append_part(&entry.file(PART))?;
+        Ok(self.finish(stage, shard, key.with_deps(&deps), false, t, value))
+    }
+
+    /// A stage that is not cached (cheap ones: evaluation), for the `stages` table.
+    pub fn uncached<A>(
+        &mut self,
+        stage: &str,
+        shard: &str,
+        key: &Key,
+        compute: impl FnOnce() -> Result<A>,
+    ) -> Result<Done<A>> {
+        let t = Instant::now();
+        let value = compute()?;
+        Ok(self.finish(stage, shard, key.clone(), false, t, value))
+    }
+
+    fn finish<A>(&mut self, stage: &str, shard: &str, id: Key, loaded: bool, t: Instant, value: A) -> Done<A> {
+        let seconds = t.elapsed().as_secs_f64();
+        self.say(&format!(
+            "stage {stage} {shard}: {} ({seconds:.1} s)",
+            if loaded { "loaded from the cache" } else { "done" }
+        ));
+        self.stages.push(StageRow { stage: stage.into(), shard: shard.into(), key: id.0.clone(), loaded, seconds });
+        Done { value, id, loaded }
+    }
+}
+
+/// Run `compute` recording into the part file `part`, and collect the files it read (and the
+/// artifact's own inputs) as fingerprints.
+fn record_part<A: Artifact>(
+    part: &Path,
+    key: &Key,
+    scope: Scope,
+    work_dir: Option<&Path>,
+    not_inputs: &[PathBuf],
+    compute: impl FnOnce(&StageIo<'_>) -> Result<A>,
+) -> Result<(A, Vec<Dep>)> {
+    // Plugins thin what they log (countertop_record::sink), so parts keep every point they are
+    // given: a part is the same whatever the run's recording settings.
+    let rec = Recorder::to_file(part, &key.0, usize::MAX, None)?;
+    let sink = ScopedSink::new(&rec, scope);
+    let (value, mut read) = countertop_core::deps::record(|| compute(&StageIo { sink: &sink, rec: &rec, work_dir }));
+    drop(sink);
+    rec.finish()?;
+    let value = value?;
+    read.extend(value.inputs());
+    let mut deps = Dep::all(&read);
+    deps.retain(|d| !not_inputs.iter().any(|n| Path::new(&d.path).starts_with(n)));
+    Ok((value, deps))
+}
+
+/// The seed of stage `stage` for the scene at `scene` in the run: FNV-1a over the stage's
+/// name, mixed with the experiment's seed and the scene's index.
+pub fn stage_seed(seed: u64, stage: &str, scene: usize) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in stage.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    h ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (scene as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
+}
+
+/// Which of `n` items (frames) to show in the recording: at most `max`, spread evenly.
+pub fn logged_frames(n: usize, max: usize) -> Vec<usize> {
+    if max == 0 || n == 0 {
+        return Vec::new();
+    }
+    if n <= max {
+        return (0..n).collect();
+    }
+    (0..max).map(|k| k * (n - 1) / (max - 1).max(1)).collect()
+}

@@ -1,0 +1,292 @@
+//! The dataset kinds read from disk: `gmu_kitchens`, `washington_v2`, `tum_rgbd`, `redwood`
+//! and `bigbird`, each a thin [`DatasetSource`] over its reader in `countertop-datasets`.
+
+use countertop_core::Intrinsics;
+use countertop_datasets::{DatasetError, bigbird, gmu, redwood, tum, washington};
+use countertop_traits::{ConfigError, Context, DatasetSource, LoadedScene, PluginError, Registry, check, factory};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+fn external(kind: &str, e: DatasetError) -> PluginError {
+    PluginError::External { plugin: kind.to_string(), message: e.to_string() }
+}
+
+fn dir_name(d: &Path) -> String {
+    d.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()
+}
+
+/// The folder of scene `name` among `dirs` (named as [`DatasetSource::scenes`] names them).
+fn find_dir(kind: &str, dirs: Vec<PathBuf>, name: &str, root: &Path) -> Result<PathBuf, PluginError> {
+    dirs.into_iter()
+        .find(|d| dir_name(d) == name)
+        .ok_or_else(|| PluginError::bad_input(kind, format!("{name:?} is not a scene under {}", root.display())))
+}
+
+fn notes(scene: countertop_core::Scene, n: gmu::LoadNotes) -> LoadedScene {
+    LoadedScene { scene, notes: n.found, warnings: n.warnings }
+}
+
+/// A pinhole colour camera given in the configuration.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntrinsicsParams {
+    /// Width the values are for, pixels (scaled when the images differ).
+    pub width: u32,
+    /// Height the values are for, pixels.
+    pub height: u32,
+    /// Focal length x, pixels.
+    pub fx: f64,
+    /// Focal length y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels (OpenCV convention).
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+}
+
+impl IntrinsicsParams {
+    /// As core intrinsics (no distortion).
+    pub fn to_intrinsics(&self) -> Intrinsics {
+        Intrinsics::pinhole(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
+    }
+
+    fn validate(&self, section: &str) -> Result<(), ConfigError> {
+        let f = |k: &str| format!("{section}.intrinsics.{k}");
+        check::at_least(&f("width"), self.width as u64, 1)?;
+        check::at_least(&f("height"), self.height as u64, 1)?;
+        check::positive(&f("fx"), self.fx)?;
+        check::positive(&f("fy"), self.fy)?;
+        for (k, v) in [("cx", self.cx), ("cy", self.cy)] {
+            if !v.is_finite() {
+                return Err(ConfigError::Invalid {
+                    field: f(k),
+                    value: v.to_string(),
+                    expected: "a finite number".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `kind = "gmu_kitchens"`: GMU Kitchens on disk (a download, or `countertop synth` output).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GmuParams {
+    /// The folder holding `GMU_Kitchens/` (or that folder itself); relative paths are taken
+    /// from the working directory.
+    pub path: PathBuf,
+}
+
+struct Gmu(GmuParams);
+
+impl DatasetSource for Gmu {
+    fn name(&self) -> &str {
+        "gmu_kitchens"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        Ok(gmu::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?.iter().map(|d| dir_name(d)).collect())
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let dirs = gmu::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
+        let dir = find_dir(self.name(), dirs, name, &self.0.path)?;
+        let (scene, n) = gmu::load_scene(&self.0.path, &dir, max_frames).map_err(|e| external(self.name(), e))?;
+        Ok(notes(scene, n))
+    }
+}
+
+/// `kind = "washington_v2"`: Washington RGB-D Scenes v2 on disk; boxes are made from the
+/// labelled 3D points with a depth test, as v2 ships none.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WashingtonParams {
+    /// The folder holding `rgbd-scenes-v2/` (or that folder itself).
+    pub path: PathBuf,
+}
+
+struct Washington(WashingtonParams);
+
+impl DatasetSource for Washington {
+    fn name(&self) -> &str {
+        "washington_v2"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        washington::scene_names(&self.0.path).map_err(|e| external(self.name(), e))
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let mut scene = washington::load_scene(&self.0.path, name, max_frames).map_err(|e| external(self.name(), e))?;
+        if let Some(gt) = &mut scene.ground_truth {
+            let params =
+                countertop_pipeline::annotate::AnnotateParams { depth_tolerance_m: 0.03, min_visible_points: 30 };
+            gt.boxes_per_frame =
+                countertop_pipeline::annotate::boxes_from_segments(&scene.frames, &gt.objects, &params)
+                    .map_err(|e| PluginError::External { plugin: self.name().into(), message: e.to_string() })?;
+        }
+        Ok(LoadedScene {
+            scene,
+            notes: vec!["boxes projected from the labelled 3D points (depth test 3 cm)".to_string()],
+            warnings: Vec::new(),
+        })
+    }
+}
+
+/// `kind = "tum_rgbd"`: TUM RGB-D sequences, colour, depth and ground truth associated by
+/// timestamp.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TumParams {
+    /// A sequence folder (holding `rgb.txt`) or a folder of them.
+    pub path: PathBuf,
+    /// Largest colour–depth and colour–pose timestamp difference, seconds (> 0).
+    #[serde(default = "d_max_time_difference")]
+    pub max_time_difference_s: f64,
+    /// The colour camera; absent: TUM's Freiburg 1/2/3 defaults, from the folder name.
+    #[serde(default)]
+    pub intrinsics: Option<IntrinsicsParams>,
+}
+
+fn d_max_time_difference() -> f64 {
+    tum::DEFAULT_MAX_TIME_DIFFERENCE_S
+}
+
+struct Tum(TumParams);
+
+impl DatasetSource for Tum {
+    fn name(&self) -> &str {
+        "tum_rgbd"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        Ok(tum::sequence_dirs(&self.0.path)
+            .map_err(|e| external(self.name(), e))?
+            .iter()
+            .map(|d| dir_name(d))
+            .collect())
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let dirs = tum::sequence_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
+        let dir = find_dir(self.name(), dirs, name, &self.0.path)?;
+        let opts = tum::TumOptions {
+            max_time_difference_s: self.0.max_time_difference_s,
+            intrinsics: self.0.intrinsics.as_ref().map(IntrinsicsParams::to_intrinsics),
+            max_frames,
+        };
+        let (scene, n) = tum::load_sequence(&dir, &opts).map_err(|e| external(self.name(), e))?;
+        Ok(notes(scene, n))
+    }
+}
+
+/// `kind = "redwood"`: Redwood / Open3D RGB-D folders (`image/` or `color/`, and `depth/`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RedwoodParams {
+    /// A sequence folder or a folder of them.
+    pub path: PathBuf,
+    /// The `.log` trajectory (camera to world, frames by index), relative to each sequence
+    /// folder (or absolute); absent: the sequence's `trajectory.log` when there is one, else
+    /// no poses.
+    #[serde(default)]
+    pub trajectory: Option<PathBuf>,
+    /// The colour camera; absent: PrimeSense's 525 525 319.5 239.5 at 640x480.
+    #[serde(default)]
+    pub intrinsics: Option<IntrinsicsParams>,
+}
+
+struct Redwood(RedwoodParams);
+
+impl DatasetSource for Redwood {
+    fn name(&self) -> &str {
+        "redwood"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        Ok(redwood::sequence_dirs(&self.0.path)
+            .map_err(|e| external(self.name(), e))?
+            .iter()
+            .map(|d| dir_name(d))
+            .collect())
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let dirs = redwood::sequence_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
+        let d = find_dir(self.name(), dirs, name, &self.0.path)?;
+        let trajectory = match &self.0.trajectory {
+            Some(t) => Some(d.join(t)),
+            None => Some(d.join("trajectory.log")).filter(|t| t.is_file()),
+        };
+        let opts = redwood::RedwoodOptions {
+            trajectory,
+            intrinsics: self.0.intrinsics.as_ref().map(IntrinsicsParams::to_intrinsics),
+            max_frames,
+        };
+        let (scene, n) = redwood::load_sequence(&d, &opts).map_err(|e| external(self.name(), e))?;
+        Ok(notes(scene, n))
+    }
+}
+
+/// `kind = "bigbird"`: BigBird turntable objects, one scene per object, its views as frames,
+/// ground-truth boxes from the masks.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BigBirdParams {
+    /// The folder holding `BigBird/` (or that folder itself).
+    pub path: PathBuf,
+    /// Object folder names to use (all when absent); the same as `scenes`.
+    #[serde(default)]
+    pub objects: Option<Vec<String>>,
+}
+
+struct BigBird(BigBirdParams);
+
+impl DatasetSource for BigBird {
+    fn name(&self) -> &str {
+        "bigbird"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        let mut names = bigbird::object_names(&self.0.path).map_err(|e| external(self.name(), e))?;
+        if let Some(want) = &self.0.objects {
+            for w in want {
+                if !names.contains(w) {
+                    return Err(PluginError::bad_input(
+                        self.name(),
+                        format!("dataset.objects: {w:?} is not an object folder under {}", self.0.path.display()),
+                    ));
+                }
+            }
+            names.retain(|n| want.contains(n));
+        }
+        Ok(names)
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let opts = bigbird::BigBirdOptions { max_frames };
+        let (scene, n) = bigbird::load_object(&self.0.path, name, &opts).map_err(|e| external(self.name(), e))?;
+        Ok(notes(scene, n))
+    }
+}
+
+/// Register the kinds read from disk.
+pub fn register(registry: &mut Registry) {
+    let d = &mut registry.datasets;
+    d.register("gmu_kitchens", factory(|_, p: GmuParams| Ok(Box::new(Gmu(p)) as Box<dyn DatasetSource>)));
+    d.register(
+        "washington_v2",
+        factory(|_, p: WashingtonParams| Ok(Box::new(Washington(p)) as Box<dyn DatasetSource>)),
+    );
+    d.register(
+        "tum_rgbd",
+        factory(|s, p: TumParams| {
+            check::positive(&format!("{s}.max_time_difference_s"), p.max_time_difference_s)?;
+            if let Some(k) = &p.intrinsics {
+                k.validate(s)?;
+            }
+            Ok(Box::new(Tum(p)) as Box<dyn DatasetSource>)
+        }),
+    );
+    d.register(
+        "redwood",
+        factory(|s, p: RedwoodParams| {
+            if let Some(k) = &p.intrinsics {
+                k.validate(s)?;
+            }
+            Ok(Box::new(Redwood(p)) as Box<dyn DatasetSource>)
+        }),
+    );
+    d.register("bigbird", factory(|_, p: BigBirdParams| Ok(Box::new(BigBird(p)) as Box<dyn DatasetSource>)));
+}
