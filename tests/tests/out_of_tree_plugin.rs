@@ -32,6 +32,9 @@ impl Clusterer for GridClusterer {
         radius_m: f32,
         _ctx: &Context,
     ) -> Result<Vec<Option<ClusterId>>, PluginError> {
+        if !(radius_m > 0.0) {
+            return Err(PluginError::bad_input(self.name(), format!("radius {radius_m}: expected a positive number")));
+        }
         let mut ids = std::collections::BTreeMap::new();
         let cells: Vec<[i32; 3]> =
             cloud.positions_m.iter().map(|p| p.map(|v| (v / (4.0 * radius_m)).floor() as i32)).collect();
@@ -68,6 +71,8 @@ fn a_user_registered_clusterer_is_used_by_name() {
         }),
     );
     assert!(registry.clusterers.kinds().contains(&"grid_cells"));
+    // The contract every clusterer keeps (CONTRIBUTING.md, step 5).
+    countertop_traits::conformance::clusterer(&registry, "grid_cells", &[("min_points = 0", "min_points")]);
     let tmp = tempfile::tempdir().unwrap();
     let exp = tmp.path().join("mine.toml");
     let smoke = std::fs::read_to_string(countertop_tests::workspace().join("experiments/smoke.toml")).unwrap();

@@ -30,6 +30,16 @@ fn table(kind: &str, params: &str) -> toml::Value {
     toml::Value::Table(t)
 }
 
+/// Each of `invalid` (a parameter table below `kind = kind`, a fragment of the field its
+/// error must name) is refused by `build`.
+pub fn refuses<T: ?Sized>(
+    kind: &str,
+    invalid: &[(&str, &str)],
+    build: impl Fn(&toml::Value) -> Result<crate::Built<T>, crate::ConfigError>,
+) {
+    check_invalid(kind, invalid, build)
+}
+
 fn check_invalid<T: ?Sized>(
     kind: &str,
     invalid: &[(&str, &str)],

@@ -329,3 +329,15 @@ fn invalid_params_are_errors_naming_the_field() {
     assert_eq!(ok.plugin.name(), "alexnet");
     assert_eq!(ok.resolved["alexnet"].get("iterations").and_then(toml::Value::as_integer), Some(5));
 }
+
+#[test]
+fn passes_the_classifier_conformance_suite() {
+    let mut r = countertop_traits::Registry::default();
+    crate::register(&mut r);
+    countertop_traits::conformance::classifier(
+        &r,
+        "alexnet",
+        "arch = \"alexnet_small\"\niterations = 3\nbatch_size = 6\nprogress = false",
+        &[("learning_rate = 0.0", "learning_rate"), ("momentum = 1.0", "momentum"), ("arch = \"vgg\"", "arch")],
+    );
+}

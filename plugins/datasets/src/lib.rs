@@ -29,3 +29,54 @@ pub fn register(registry: &mut Registry) {
         .register("builtin", factory(|_, p: BuiltinParams| Ok(Box::new(Builtin(p)) as Box<dyn DatasetSource>)));
     disk::register(registry);
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn registry() -> Registry {
+        let mut r = Registry::default();
+        register(&mut r);
+        r
+    }
+
+    #[test]
+    fn the_built_in_sets_pass_the_dataset_conformance_suite() {
+        let r = registry();
+        let invalid = [("preset = \"huge\"", "preset"), ("preset = \"tiny\"\nset = \"hard\"", "set"), ("", "preset")];
+        countertop_traits::conformance::dataset(&r, "builtin", "preset = \"tiny\"", &invalid);
+        countertop_traits::conformance::dataset(&r, "builtin", "preset = \"tiny\"\nset = \"easy\"", &[]);
+    }
+
+    #[test]
+    fn the_layouts_on_disk_pass_the_dataset_conformance_suite() {
+        let tmp = tempfile::tempdir().expect("a temporary folder");
+        let dir = tmp.path();
+        let tiny = countertop_synth::generate(countertop_synth::Preset::Tiny, 0);
+        countertop_synth::write::write_kitchen(&tiny[0], dir, || ()).expect("the tiny kitchen is written");
+        countertop_synth::washington::write_easy_scenes(countertop_synth::Preset::Tiny, 0, dir, || ())
+            .expect("the tiny easy scene is written");
+        let r = registry();
+        let path = format!("path = {:?}", dir.display().to_string());
+        countertop_traits::conformance::dataset(
+            &r,
+            "gmu_kitchens",
+            &path,
+            &[("path = 3", "path"), ("paths = \"x\"", "paths")],
+        );
+        countertop_traits::conformance::dataset(&r, "washington_v2", &path, &[("", "path")]);
+        countertop_traits::conformance::refuses(
+            "tum_rgbd",
+            &[("path = \"x\"\nmax_time_difference_s = -1.0", "max_time_difference_s")],
+            |t| r.datasets.build("dataset", t),
+        );
+        countertop_traits::conformance::refuses(
+            "redwood",
+            &[(
+                "path = \"x\"\nintrinsics = { width = 0, height = 1, fx = 1.0, fy = 1.0, cx = 0.0, cy = 0.0 }",
+                "intrinsics.width",
+            )],
+            |t| r.datasets.build("dataset", t),
+        );
+    }
+}

@@ -110,6 +110,13 @@ mod tests {
     use super::*;
 
     #[test]
+    fn passes_the_clusterer_conformance_suite() {
+        let mut r = Registry::default();
+        register(&mut r);
+        countertop_traits::conformance::clusterer(&r, "euclidean", &[("min_points = 0", "min_points")]);
+    }
+
+    #[test]
     fn two_blobs_and_noise() {
         let mut pts = Vec::new();
         for i in 0..20 {

@@ -238,3 +238,15 @@ fn dcd_matches_sklearn_linear_svc() {
         }
     }
 }
+
+#[test]
+fn passes_the_classifier_conformance_suite() {
+    let mut r = Registry::default();
+    countertop_plugin_hmp_svm::register(&mut r);
+    countertop_traits::conformance::classifier(
+        &r,
+        "hmp_svm",
+        "patch_size = 32\nlayer1_atoms = 12\nlayer2_atoms = 16\nksvd_iterations = 2\nksvd_samples = 500\ndictionary_images = 12",
+        &[("layer1_atoms = 0", "layer1_atoms"), ("layer1_sparsity = 99", "layer1_sparsity")],
+    );
+}

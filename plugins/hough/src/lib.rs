@@ -390,6 +390,17 @@ pub fn register(registry: &mut Registry) {
 mod tests {
     use super::*;
 
+    #[test]
+    fn passes_the_plane_detector_conformance_suite() {
+        let mut r = Registry::default();
+        register(&mut r);
+        countertop_traits::conformance::plane_detector(
+            &r,
+            "hough",
+            &[("rho_step_m = 0.0", "rho_step_m"), ("phi_num = 2", "phi_num"), ("stop_fraction = 2.0", "stop_fraction")],
+        );
+    }
+
     /// A floor z = 0.1, a wall y = 1.2 and a shelf z = 0.9 (small), on 1 cm grids with noise,
     /// plus a blob that is no plane.
     fn scene() -> (PointCloud, Vec<([f64; 3], f64, usize)>) {

@@ -201,6 +201,21 @@ pub fn register(registry: &mut Registry) {
 mod tests {
     use super::*;
 
+    #[test]
+    fn passes_the_clusterer_conformance_suite() {
+        let mut r = Registry::default();
+        register(&mut r);
+        countertop_traits::conformance::clusterer(
+            &r,
+            "mean_shift",
+            &[
+                ("min_bin_freq = 0", "min_bin_freq"),
+                ("bin_size_factor = -1.0", "bin_size_factor"),
+                ("radius = 1", "radius"),
+            ],
+        );
+    }
+
     /// Three blobs (5 cm spheres of 400 points on a 4 mm lattice jittered) 30 cm apart.
     fn blobs() -> (PointCloud, Vec<usize>) {
         let mut pts = Vec::new();

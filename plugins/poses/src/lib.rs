@@ -574,6 +574,21 @@ mod tests {
     use countertop_core::{ClassSet, Frame, FrameSource, Intrinsics, Pose};
     use std::path::Path;
 
+    #[test]
+    fn the_pose_sources_pass_the_conformance_suite() {
+        let mut r = Registry::default();
+        register(&mut r);
+        countertop_traits::conformance::pose_source(&r, "dataset", "", &[("frames = 3", "frames")]);
+        // The others read files (a model, a trajectory) or run COLMAP (tests/tests/colmap_*):
+        // here their parameters.
+        let refuses = |kind: &str, params: &str, field: &str| {
+            countertop_traits::conformance::refuses(kind, &[(params, field)], |t| r.pose_sources.build("poses", t));
+        };
+        refuses("colmap_model", "min_registered_fraction = 2.0", "min_registered_fraction");
+        refuses("colmap_run", "matcher = \"vocabulary\"", "matcher");
+        refuses("trajectory", "path = \"t.txt\"\nmax_time_difference_s = 0.0", "max_time_difference_s");
+    }
+
     fn scene(dir: &Path, names: &[&str]) -> Scene {
         let frames = names
             .iter()

@@ -293,7 +293,11 @@ impl SingleView {
         let planes = input.plane_detector.detect(&cloud, ctx)?;
         let props = cluster_proposals(&cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
         let scores = ranking_scores(&cloud, &props, &self.params);
-        project_into(frame, &cloud, &props, &scores, &Pose::identity(), &self.params)
+        let mut boxes = project_into(frame, &cloud, &props, &scores, &Pose::identity(), &self.params)?;
+        // A frame's own 3D proposals are not kept (the set's `proposals3d` is the scene's), so
+        // its boxes point at none.
+        boxes.iter_mut().for_each(|b| b.proposal3d = None);
+        Ok(boxes)
     }
 }
 
@@ -331,4 +335,49 @@ pub fn register(registry: &mut Registry) {
             Ok(Box::new(SingleView { params: p }) as Box<dyn ProposalGenerator>)
         }),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn registry() -> Registry {
+        let mut r = Registry::default();
+        register(&mut r);
+        countertop_plugin_ransac::register(&mut r);
+        countertop_plugin_euclidean::register(&mut r);
+        r
+    }
+
+    #[test]
+    fn both_generators_pass_the_proposal_generator_conformance_suite() {
+        let r = registry();
+        let invalid = [
+            ("removal_fractions = []", "removal_fractions"),
+            ("radii_m = [0.0]", "radii_m[0]"),
+            ("max_per_frame = 0", "max_per_frame"),
+            ("cuboid_min_fraction = 1.5", "cuboid_min_fraction"),
+        ];
+        for kind in ["multi_view", "single_view"] {
+            countertop_traits::conformance::proposal_generator(
+                &r,
+                kind,
+                "radii_m = [0.05]\nmin_cluster_points = 5\nmax_per_frame = 40\nmin_visible_points = 3",
+                40,
+                "ransac",
+                "euclidean",
+                &invalid,
+            );
+        }
+    }
+
+    #[test]
+    fn single_view_does_not_read_the_fused_cloud() {
+        let r = registry();
+        let table = |k: &str| toml::Value::Table(toml::from_str(&format!("kind = \"{k}\"")).unwrap_or_default());
+        let mv = r.proposal_generators.build("proposals", &table("multi_view")).map(|b| b.plugin.uses());
+        let sv = r.proposal_generators.build("proposals", &table("single_view")).map(|b| b.plugin.uses());
+        assert_eq!(mv.ok(), Some(ProposalUses::ALL));
+        assert!(sv.is_ok_and(|u| !u.fused_cloud && u.plane_detector && u.clusterer));
+    }
 }

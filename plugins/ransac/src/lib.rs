@@ -165,6 +165,17 @@ pub fn register(registry: &mut Registry) {
 mod tests {
     use super::*;
 
+    #[test]
+    fn passes_the_plane_detector_conformance_suite() {
+        let mut r = Registry::default();
+        register(&mut r);
+        countertop_traits::conformance::plane_detector(
+            &r,
+            "ransac",
+            &[("distance_threshold_m = 0.0", "distance_threshold_m"), ("min_inliers = 2", "min_inliers")],
+        );
+    }
+
     fn noisy_planes() -> PointCloud {
         // A floor z = 0 (40x40) and a wall y = 1 (30x20), on a 2.5 cm grid, with +-2 mm noise.
         let mut rng = ChaCha8Rng::seed_from_u64(1);

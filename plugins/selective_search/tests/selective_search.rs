@@ -433,3 +433,20 @@ fn selective_search_boxes_agree_with_opencv() {
         assert!(jaccard == 1.0, "{name}: ours {} OpenCV {} boxes, Jaccard {jaccard}", ours.len(), theirs.len());
     }
 }
+
+#[test]
+fn passes_the_proposal_generator_conformance_suite() {
+    let mut r = Registry::default();
+    countertop_plugin_selective_search::register(&mut r);
+    countertop_plugin_ransac::register(&mut r);
+    countertop_plugin_euclidean::register(&mut r);
+    countertop_traits::conformance::proposal_generator(
+        &r,
+        "selective_search",
+        "budget_per_frame = 50",
+        50,
+        "ransac",
+        "euclidean",
+        &[("ks = []", "ks"), ("sigma = 0.0", "sigma"), ("budget_per_frame = 0", "budget_per_frame")],
+    );
+}
