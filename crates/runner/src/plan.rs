@@ -517,4 +517,30 @@ mod tests {
             format!("{:#}", experiment(tmp.path(), "kind = \"tum_rgbd\"\npath = \"no/such/folder\"").err().unwrap());
         assert!(e.contains("no/such/folder"), "{e}");
     }
+
+    #[test]
+    fn the_dataset_kind_switches_with_one_set_as_the_plugins_do() {
+        let tmp = tempfile::tempdir().unwrap();
+        let tiny = countertop_synth::generate(countertop_synth::Preset::Tiny, 0);
+        countertop_synth::write::write_kitchen(&tiny[0], tmp.path(), || ()).unwrap();
+        let smoke = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../experiments/smoke.toml");
+        let overrides = vec![
+            "dataset.kind=gmu_kitchens".to_string(),
+            format!("dataset.gmu_kitchens.path={:?}", tmp.path().display().to_string()),
+            "dataset.max_frames=2".to_string(),
+        ];
+        let plan = Plan::build(&crate::builtin_registry(), &smoke, overrides).unwrap();
+        assert_eq!(plan.datasets[0].source.name(), "gmu_kitchens");
+        assert_eq!(plan.scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(), ["gmu_scene_001"]);
+        // The built-in kind's keys are kept (and still checked) in its own table.
+        let d = plan.resolved["dataset"].as_table().unwrap();
+        assert_eq!(d["builtin"]["preset"].as_str(), Some("tiny"));
+        let (scenes, _) = load_scenes(&plan, true).unwrap();
+        assert_eq!(scenes[0].frames.len(), 2);
+        let e = format!(
+            "{:#}",
+            Plan::build(&crate::builtin_registry(), &smoke, vec!["dataset.kind=gmu_kitchens".into()]).err().unwrap()
+        );
+        assert!(e.contains("dataset.gmu_kitchens.path") || e.contains("dataset.path"), "{e}");
+    }
 }
