@@ -28,7 +28,12 @@ if ! command -v colmap >/dev/null 2>&1; then
 fi
 
 have_rerun() {
-    command -v rerun >/dev/null 2>&1 && rerun --version 2>/dev/null | grep -q "$RERUN_VERSION"
+    # The version is read whole, then matched: `rerun --version | grep -q` lets grep exit early,
+    # and rerun then panics on the closed pipe (failing the check under pipefail).
+    local v
+    command -v rerun >/dev/null 2>&1 || return 1
+    v="$(rerun --version 2>/dev/null || true)"
+    [[ "$v" == *"$RERUN_VERSION"* ]]
 }
 
 if ! have_rerun; then
@@ -58,4 +63,6 @@ fi
 python3 -c "import sklearn" >/dev/null 2>&1 || { echo "setup: python3 cannot import sklearn after installing scikit-learn" >&2; exit 1; }
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
-echo "setup: $(rerun --version | head -n 1 | cut -d' ' -f1-2), $(colmap help 2>/dev/null | head -n 1 | cut -d' ' -f1-2), $(cargo --version)"
+rerun_version="$(rerun --version 2>/dev/null || true)"
+colmap_version="$(colmap help 2>/dev/null || true)"
+echo "setup: $(printf '%s\n' "$rerun_version" | head -n 1 | cut -d' ' -f1-2), $(printf '%s\n' "$colmap_version" | head -n 1 | cut -d' ' -f1-2), $(cargo --version)"

@@ -238,6 +238,21 @@ pub enum BenchCommand {
 /// Parse the process arguments and run, with `registry` providing the plugin kinds. Errors go
 /// to stderr with their context chain, and the exit code is 1.
 pub fn main_with(registry: Registry) -> ExitCode {
+    // `countertop inspect ... | head`: a reader that closes the pipe ends the program quietly
+    // (exit 141, as a shell's SIGPIPE would), not with a panic's backtrace.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if msg.contains("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default_hook(info);
+    }));
     let cli = Cli::parse();
     match execute(&registry, cli) {
         Ok(()) => ExitCode::SUCCESS,

@@ -329,3 +329,24 @@ fn propose_on_a_users_rgbd_pair() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+#[test]
+fn a_closed_stdout_ends_the_program_quietly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    assert!(run_with(&["--no-cache"], &out).status.success());
+    // The reader is gone before countertop writes its first line (it decodes the recording
+    // first): every write then fails with a broken pipe.
+    let mut child = countertop()
+        .arg("inspect")
+        .arg(out.join("run.rrd"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(matches!(o.status.code(), Some(0) | Some(141)), "exit {:?}:\n{stderr}", o.status);
+    assert!(!stderr.contains("panicked") && !stderr.contains("backtrace"), "{stderr}");
+}

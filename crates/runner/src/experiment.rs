@@ -5,7 +5,7 @@ use crate::plan::Plan;
 use crate::report::SceneSummary;
 use crate::rundir::{Marker, RunDir, write_file};
 use crate::stages::{self, RunCtx, dataset, evaluation, fusion, poses, proposals};
-use anyhow::Result;
+use anyhow::{Context as _, Result};
 use countertop_core::{Proposal2d, Scene};
 use countertop_pipeline::eval::RecallAccumulator;
 use countertop_record::Recorder;
@@ -152,7 +152,12 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         plan.file.recording.max_points as usize,
         Some(countertop_record::blueprint(&scene_names, &[RECALL_PLOT])),
     )?;
+    // Scratch space (generated turntables, parts without a cache) is the run's own: what an
+    // interrupted run left there may be half written, so it starts empty.
     let scratch = dir.file("scratch");
+    if scratch.exists() {
+        std::fs::remove_dir_all(&scratch).with_context(|| format!("{}: cannot clear", scratch.display()))?;
+    }
     let mut rc = RunCtx::new(cache, rec, &dir.partial, scratch.clone(), opts.quiet)?;
     let mut recall = vec![RecallAccumulator::default(); plan.methods.len() * plan.datasets.len()];
     let mut matches_csv = String::from(evaluation::MATCHES_HEADER);
