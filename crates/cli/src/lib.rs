@@ -338,9 +338,21 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     // Written as `<out>.partial` and renamed when complete.
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "synth".into());
     let partial = out.with_file_name(format!("{name}.partial"));
+    // Only what an interrupted `synth` left (its marker says so) is replaced; anything else
+    // there is the user's.
+    const MARKER: &str = ".countertop-synth";
     if partial.exists() {
+        if !partial.join(MARKER).is_file() {
+            bail!(
+                "{}: exists and was not made by countertop synth (no {MARKER}); remove it or choose another --out",
+                partial.display()
+            );
+        }
         std::fs::remove_dir_all(&partial).with_context(|| format!("removing {}", partial.display()))?;
     }
+    std::fs::create_dir_all(&partial).with_context(|| format!("creating {}", partial.display()))?;
+    std::fs::write(partial.join(MARKER), b"an unfinished countertop synth output\n")
+        .with_context(|| format!("writing {}", partial.join(MARKER).display()))?;
     let scenes = countertop_synth::generate(preset, seed);
     let total: u64 = scenes.iter().map(|s| s.poses.len() as u64).sum();
     let pb = indicatif::ProgressBar::new(total).with_message("rendering kitchens");
@@ -390,6 +402,8 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     });
     std::fs::write(partial.join("synth.json"), serde_json::to_string_pretty(&manifest)?)
         .with_context(|| format!("writing {}", partial.join("synth.json").display()))?;
+    std::fs::remove_file(partial.join(MARKER))
+        .with_context(|| format!("removing {}", partial.join(MARKER).display()))?;
     if out.exists() {
         std::fs::remove_dir(out)?;
     }

@@ -350,3 +350,52 @@ fn a_closed_stdout_ends_the_program_quietly() {
     assert!(matches!(o.status.code(), Some(0) | Some(141)), "exit {:?}:\n{stderr}", o.status);
     assert!(!stderr.contains("panicked") && !stderr.contains("backtrace"), "{stderr}");
 }
+
+#[test]
+fn a_partial_directory_countertop_did_not_make_is_never_touched() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (cmd, out) in [("run", tmp.path().join("mine")), ("synth", tmp.path().join("data"))] {
+        let partial = out.with_file_name(format!("{}.partial", out.file_name().unwrap().to_string_lossy()));
+        std::fs::create_dir_all(&partial).unwrap();
+        std::fs::write(partial.join("precious.txt"), "a week of work").unwrap();
+        let o = match cmd {
+            "run" => run_with(&["--no-cache"], &out),
+            _ => countertop().args(["synth", "--preset", "tiny", "--out"]).arg(&out).output().unwrap(),
+        };
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{cmd} replaced a .partial it did not make");
+        assert!(
+            stderr.contains(&partial.display().to_string()) && stderr.contains("not made by countertop"),
+            "{stderr}"
+        );
+        assert_eq!(std::fs::read_to_string(partial.join("precious.txt")).unwrap(), "a week of work");
+    }
+}
+
+#[test]
+fn a_second_run_into_the_same_directory_fails_at_once_naming_the_first() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let exp = workspace().join("experiments/paper/table4_detection.toml");
+    let mut first = countertop()
+        .args(["run", "--reduced", "--quiet", "--no-cache", "--out"])
+        .arg(&out)
+        .arg(&exp)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let lock = tmp.path().join("run.partial/.countertop-run.lock");
+    let started = std::time::Instant::now();
+    while std::fs::read_to_string(&lock).map_or(true, |s| s.trim().is_empty()) {
+        assert!(started.elapsed().as_secs() < 60, "the first run never took its lock");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let second =
+        countertop().args(["run", "--reduced", "--quiet", "--no-cache", "--out"]).arg(&out).arg(&exp).output().unwrap();
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "two runs wrote one directory");
+    assert!(stderr.contains(&format!("pid {}", first.id())), "{stderr}");
+    assert!(first.wait().unwrap().success(), "the first run is unharmed");
+    assert!(out.join("results.json").is_file());
+}
