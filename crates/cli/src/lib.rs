@@ -65,6 +65,32 @@ pub enum Command {
         /// Run every stage and keep nothing (an interrupted run then starts over).
         #[arg(long)]
         no_cache: bool,
+        /// Where the stages' shards run: `inline` (this process; the default) or `local`
+        /// (worker processes on this machine, `--jobs` at a time). Sets `executor.kind`.
+        #[arg(long, value_name = "KIND")]
+        executor: Option<String>,
+        /// Worker processes of the `local` executor. Sets `executor.jobs`.
+        #[arg(long, value_name = "N")]
+        jobs: Option<u64>,
+    },
+    /// Compute one shard of a run (what the executors run; see `shards.json` in the run
+    /// directory): every stage it needs comes from the stage cache, its result goes there.
+    #[command(
+        after_help = "Example:\n  countertop shard recordings/table4_detection/<timestamp>.partial detection_training 3"
+    )]
+    Shard {
+        /// The run directory (`<dir>.partial`).
+        run_dir: PathBuf,
+        /// The stage (dataset, poses, fusion, proposals, detection_training, detection_scoring).
+        stage: String,
+        /// Which of its shards (from 0, as `shards.json` lists them).
+        index: usize,
+        /// The stage cache folder (default: as `run`).
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
+        /// No progress lines.
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// The stage cache: list its entries, their size, remove old ones.
     #[command(
@@ -269,7 +295,17 @@ pub fn main_with(registry: Registry) -> ExitCode {
 /// Run a parsed command.
 pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
     match cli.command {
-        Command::Run { experiment, set, out, quiet, reduced, cache, no_cache } => {
+        Command::Shard { run_dir, stage, index, cache, quiet } => {
+            let cache = cache.map_or(CacheChoice::FromConfig, CacheChoice::Dir);
+            countertop_runner::run_shard(registry, &run_dir, &stage, index, &cache, quiet)
+        }
+        Command::Run { experiment, mut set, out, quiet, reduced, cache, no_cache, executor, jobs } => {
+            if let Some(kind) = executor {
+                set.push(format!("executor.kind={kind}"));
+            }
+            if let Some(n) = jobs {
+                set.push(format!("executor.jobs={n}"));
+            }
             let cache = match (cache, no_cache) {
                 (_, true) => CacheChoice::Off,
                 (Some(d), false) => CacheChoice::Dir(d),

@@ -123,6 +123,21 @@ fn results_are_the_same_to_the_bit_with_and_without_the_cache() {
             entity_paths(&warm.join("run.rrd")),
             "{name}: recordings differ"
         );
+        // The shards in two worker processes, then the join: the same results again.
+        let local = tmp.path().join(format!("{name}-local"));
+        let own_cache = tmp.path().join(format!("{name}-local-cache"));
+        let mut a = args(&["--executor", "local", "--jobs", "2", "--cache"]);
+        a.push(own_cache.to_str().unwrap());
+        let stderr = run(&exp, &local, &a);
+        assert!(stderr.contains("layer proposals"), "{stderr}");
+        assert!(computed(&local).is_empty(), "{name}: the join computed {:?}", computed(&local));
+        assert_eq!(c, comparable(results(&local)), "{name}: results of the local executor differ");
+        assert!(local.join("logs").is_dir() && local.join("shards.json").is_file());
+        assert_eq!(
+            entity_paths(&cold.join("run.rrd")),
+            entity_paths(&local.join("run.rrd")),
+            "{name}: recordings differ"
+        );
     }
 }
 

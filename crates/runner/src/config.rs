@@ -38,6 +38,44 @@ pub struct ExperimentFile {
     /// `[cache]`: the stage cache (it affects no result).
     #[serde(default)]
     pub cache: CacheSection,
+    /// `[executor]`: where the stages' shards run (it affects no result).
+    #[serde(default)]
+    pub executor: ExecutorSection,
+}
+
+/// `[executor]`: where the shards of the run's stages run (see [`crate::shards`]). The
+/// command line's `--executor` and `--jobs` win over it; no executor changes a result.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExecutorSection {
+    /// `inline` (this process, stage after stage), `local` (each layer's shards in `jobs`
+    /// worker processes of this machine).
+    #[serde(default)]
+    pub kind: ExecutorKind,
+    /// `local`: worker processes at once (>= 1; default 2).
+    #[serde(default = "d_jobs")]
+    pub jobs: u64,
+}
+
+fn d_jobs() -> u64 {
+    2
+}
+
+impl Default for ExecutorSection {
+    fn default() -> Self {
+        Self { kind: ExecutorKind::default(), jobs: d_jobs() }
+    }
+}
+
+/// The executors.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExecutorKind {
+    /// This process, stage after stage.
+    #[default]
+    Inline,
+    /// Worker processes on this machine.
+    Local,
 }
 
 fn default_poses() -> toml::Value {
@@ -340,6 +378,7 @@ impl ExperimentFile {
         check::at_least("fusion.pixel_stride", self.fusion.pixel_stride, 1)?;
         check::in_range("evaluation.min_visible_fraction", self.evaluation.min_visible_fraction, 0.0, 1.0)?;
         check::at_least("recording.max_points", self.recording.max_points, 1)?;
+        check::in_range("executor.jobs", self.executor.jobs as f64, 1.0, 1024.0)?;
         Ok(())
     }
 }

@@ -431,9 +431,58 @@ pub fn folds(names: &[String], spec: &Folds) -> Result<Vec<(Vec<usize>, Vec<usiz
     }
 }
 
+/// One detection shard a shard process computes (see [`crate::shards`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Focus {
+    /// Replicate `r` of fold `fold` of baseline `bi`.
+    Training {
+        /// Baseline.
+        bi: usize,
+        /// Fold.
+        fold: usize,
+        /// Replicate.
+        r: usize,
+    },
+    /// The `k`-th test scene of fold `fold` of baseline `bi`.
+    Scoring {
+        /// Baseline.
+        bi: usize,
+        /// Fold.
+        fold: usize,
+        /// Test scene, by its place in the fold.
+        k: usize,
+    },
+}
+
+impl Focus {
+    fn baseline(&self) -> usize {
+        match *self {
+            Focus::Training { bi, .. } | Focus::Scoring { bi, .. } => bi,
+        }
+    }
+    fn fold(&self) -> usize {
+        match *self {
+            Focus::Training { fold, .. } | Focus::Scoring { fold, .. } => fold,
+        }
+    }
+}
+
+/// Each baseline's folds: `(training scenes, test scenes)` (indices into the run's scenes).
+pub fn fold_plans(section: &DetectionSection, names: &[String]) -> Result<Vec<Vec<(Vec<usize>, Vec<usize>)>>> {
+    section
+        .baseline
+        .iter()
+        .map(|b| match b.training {
+            Training::SceneFolds => folds(names, &b.folds),
+            _ => Ok(vec![(Vec::new(), (0..names.len()).collect())]),
+        })
+        .collect()
+}
+
 /// Train and score every baseline: for each baseline and fold, its replicates' classifiers
 /// (stage `detection_training`), then each test scene's scores (stage `detection_scoring`),
-/// then its AP.
+/// then its AP. With `focus`, only that shard (and what it needs, from the cache) and no AP.
+#[allow(clippy::too_many_arguments)]
 pub fn run_all(
     rc: &mut crate::stages::RunCtx,
     registry: &Registry,
@@ -441,6 +490,7 @@ pub fn run_all(
     section: &DetectionSection,
     runs: &[crate::experiment::SceneRun],
     scratch: &Path,
+    focus: Option<Focus>,
 ) -> Result<BTreeMap<String, BaselineResult>> {
     use crate::stages::{detection_scoring as scoring, detection_training as training};
     let Some(first) = runs.first() else { bail!("detection: the run has no scenes") };
@@ -451,17 +501,31 @@ pub fn run_all(
     let seed = crate::stages::stage_seed(plan.seed(), "detection", 0);
     let min_visible = plan.file.evaluation.min_visible_fraction;
     let max_logged = plan.file.recording.max_frames_logged as usize;
+    let plans = fold_plans(section, &names)?;
     let mut out = BTreeMap::new();
     for (bi, b) in section.baseline.iter().enumerate() {
-        let fold_plan = match b.training {
-            Training::SceneFolds => folds(&names, &b.folds)?,
-            _ => vec![(Vec::new(), (0..runs.len()).collect())],
-        };
+        if focus.is_some_and(|f| f.baseline() != bi) {
+            continue;
+        }
+        let fold_plan = &plans[bi];
         let (mut infos, mut scored_all) = (Vec::new(), Vec::new());
         for (fold, pf) in fold_plan.iter().enumerate() {
-            let mut trained = training::run_fold(rc, plan, registry, section, bi, fold, pf, &data, seed)?;
+            if focus.is_some_and(|f| f.fold() != fold) {
+                continue;
+            }
+            let only = match focus {
+                Some(Focus::Training { r, .. }) => Some(r),
+                _ => None,
+            };
+            let mut trained = training::run_fold(rc, plan, registry, section, bi, fold, pf, &data, seed, only)?;
+            if only.is_some() {
+                return Ok(out);
+            }
             let mut scored = Vec::new();
-            for &si in &pf.1 {
+            for (k, &si) in pf.1.iter().enumerate() {
+                if matches!(focus, Some(Focus::Scoring { k: want, .. }) if want != k) {
+                    continue;
+                }
                 let r = &runs[si];
                 let s = scoring::run(
                     rc,
@@ -474,23 +538,20 @@ pub fn run_all(
                     &r.keys,
                     &classes,
                 )?;
-                scoring::log(
-                    &rc.rec,
-                    &b.name,
-                    &r.scene,
-                    &s.value,
-                    section.test_frame_step,
-                    &classes,
-                    min_visible,
-                    max_logged,
-                )?;
+                if let Some(rec) = rc.rec() {
+                    let step = section.test_frame_step;
+                    scoring::log(rec, &b.name, &r.scene, &s.value, step, &classes, min_visible, max_logged)?;
+                }
                 scored.push(s.value);
             }
             infos.push(trained.iter().map(|t| t.value.info.clone()).collect::<Vec<_>>());
             scored_all.push(scored);
         }
+        if focus.is_some() {
+            return Ok(out);
+        }
         let refs: Vec<Vec<&scoring::Scored>> = scored_all.iter().map(|f| f.iter().collect()).collect();
-        let result = baseline_result(section, bi, &scenes, &classes, min_visible, &fold_plan, &infos, &refs)?;
+        let result = baseline_result(section, bi, &scenes, &classes, min_visible, fold_plan, &infos, &refs)?;
         let spread = result
             .map_sd
             .map_or_else(String::new, |sd| format!(" ± {:.1} over {} replicates", 100.0 * sd, b.replicates));

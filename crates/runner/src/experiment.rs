@@ -1,6 +1,7 @@
 //! Running an experiment: the plan, the run directory, then the stages, then the report.
 
 use crate::cache::Cache;
+use crate::config::ExecutorKind;
 use crate::plan::Plan;
 use crate::report::SceneSummary;
 use crate::rundir::{Marker, RunDir, write_file};
@@ -92,11 +93,12 @@ fn open_cache(plan: &Plan, choice: &CacheChoice) -> Result<Option<Cache>> {
     Ok(Some(Cache::open(&root)?))
 }
 
-/// The hash of the resolved configuration: what makes two runs "the same run" (the cache
-/// settings aside, which change no result).
+/// The hash of the resolved configuration: what makes two runs "the same run" (the cache and
+/// executor settings aside, which change no result).
 fn config_key(plan: &Plan) -> String {
     let mut t = plan.resolved.clone();
     t.remove("cache");
+    t.remove("executor");
     crate::cache::Key::of("run", 1, &crate::cache::toml_json(&toml::Value::Table(t))).0
 }
 
@@ -158,39 +160,86 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     if scratch.exists() {
         std::fs::remove_dir_all(&scratch).with_context(|| format!("{}: cannot clear", scratch.display()))?;
     }
-    let mut rc = RunCtx::new(cache, rec, &dir.partial, scratch.clone(), opts.quiet)?;
+    // The shards first, when another executor runs them: then every stage here loads.
+    if plan.file.executor.kind == ExecutorKind::Local {
+        let Some(c) = &cache else {
+            anyhow::bail!(
+                "the `local` executor needs the stage cache (its shards hand their results on through it): drop --no-cache"
+            )
+        };
+        let layers = crate::shards::layers(&plan)?;
+        write_file(&dir.file("shards.json"), serde_json::to_string_pretty(&layers)?.as_bytes())?;
+        crate::local::run_layers(&dir.partial, &layers, c.root(), plan.file.executor.jobs as usize, opts.quiet)?;
+    }
+    let mut rc = RunCtx::new(cache, Some(rec), &dir.partial, scratch.clone(), opts.quiet)?;
     let mut recall = vec![RecallAccumulator::default(); plan.methods.len() * plan.datasets.len()];
     let mut matches_csv = String::from(evaluation::MATCHES_HEADER);
     let mut runs = Vec::with_capacity(plan.scenes.len());
     for si in 0..plan.scenes.len() {
-        runs.push(run_scene(&mut rc, &plan, si, &mut recall, &mut matches_csv)?);
+        if let Some(r) = run_scene(&mut rc, &plan, si, Until::All, &mut recall, &mut matches_csv)? {
+            runs.push(r);
+        }
     }
     let detection = match &plan.file.detection {
-        Some(section) => Some(crate::detection::run_all(&mut rc, registry, &plan, section, &runs, &scratch)?),
+        Some(section) => Some(crate::detection::run_all(&mut rc, registry, &plan, section, &runs, &scratch, None)?),
         None => None,
     };
     let _ = std::fs::remove_dir_all(&scratch);
 
     // 4. The report.
-    let json = crate::report::write(&mut rc, &plan, &dir, runs, recall, &matches_csv, detection, started)?;
-    rc.rec.finish()?;
+    let json = crate::report::write(&rc, &plan, &dir, runs, recall, &matches_csv, detection, started)?;
+    if let Some(rec) = rc.rec.take() {
+        rec.finish()?;
+    }
     let dir = dir.finish()?;
     Ok(RunOutput { dir, results: json })
 }
 
-/// One scene through the stages up to the evaluation of its proposals.
+/// How far a scene goes through the stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Until {
+    /// Every stage and the evaluation (a run).
+    All,
+    /// Up to its dataset, poses or fusion stage (0, 1, 2): a shard of that stage.
+    Layer(usize),
+    /// Up to one method's proposals: a proposals shard, or the input of a detection shard.
+    Method(usize),
+}
+
+/// One scene through the stages up to the evaluation of its proposals (`until` stops earlier,
+/// for a shard: `None` before the proposals, a run without a summary after them).
 fn run_scene(
     rc: &mut RunCtx,
     plan: &Plan,
     si: usize,
+    until: Until,
     recall: &mut [RecallAccumulator],
     matches_csv: &mut String,
-) -> Result<SceneRun> {
+) -> Result<Option<SceneRun>> {
     let planned = &plan.scenes[si];
     let ds = dataset::run(rc, plan, planned)?;
+    if until == Until::Layer(0) {
+        return Ok(None);
+    }
     let p = poses::run(rc, plan, si, &ds.value.scene, &ds.id)?;
     let scene = p.value.apply(&ds.value.scene);
+    if until == Until::Layer(1) {
+        return Ok(None);
+    }
     let f = fusion::run(rc, plan, &scene, &p.id)?;
+    if until == Until::Layer(2) {
+        return Ok(None);
+    }
+    if let Until::Method(k) = until {
+        let set = proposals::run(rc, plan, &plan.methods[k], si, &scene, &f.value.0, &p.id, &f.id)?;
+        let summary = SceneSummary { name: scene.name.clone(), ..SceneSummary::default() };
+        return Ok(Some(SceneRun {
+            scene,
+            keys: (ds.id, set.id),
+            detection_proposals: set.value.0.per_frame,
+            summary,
+        }));
+    }
     let min_visible = plan.file.evaluation.min_visible_fraction;
     let gt = evaluation::gt_per_frame(&scene, min_visible);
     let mut sets = Vec::with_capacity(plan.methods.len());
@@ -198,27 +247,21 @@ fn run_scene(
         let set = proposals::run(rc, plan, m, si, &scene, &f.value.0, &p.id, &f.id)?;
         let name = plan.result_name(mi, planned.dataset);
         let key = evaluation::key(plan, &set.id, &ds.id);
-        let e = evaluation::run(
-            rc,
-            &key,
-            &format!("{}/{}", m.name, scene.name),
-            &scene,
-            &gt,
-            &set.value.0.per_frame,
-            &name,
-        )?;
+        let shard = format!("{}/{}", m.name, scene.name);
+        let e = evaluation::run(rc, &key, &shard, &scene, &gt, &set.value.0.per_frame, &name)?;
         recall[mi * plan.datasets.len() + planned.dataset].merge(&e.value.recall);
         matches_csv.push_str(&e.value.matches_csv);
         sets.push(set);
     }
-    let shown: Vec<(&str, &[Vec<Proposal2d>])> =
-        plan.methods.iter().zip(&sets).map(|(m, s)| (m.name.as_str(), s.value.0.per_frame.as_slice())).collect();
-    evaluation::log_frames(&rc.rec, &scene, &gt, &shown, plan.file.recording.max_frames_logged as usize)?;
     let mut warnings = ds.value.warnings.clone();
     warnings.extend(p.value.warnings.iter().cloned());
-    rc.rec.reset_time();
-    for w in &warnings {
-        rc.rec.warning(&format!("{}: {w}", scene.name))?;
+    if let Some(rec) = rc.rec() {
+        let shown: Vec<(&str, &[Vec<Proposal2d>])> =
+            plan.methods.iter().zip(&sets).map(|(m, s)| (m.name.as_str(), s.value.0.per_frame.as_slice())).collect();
+        evaluation::log_frames(rec, &scene, &gt, &shown, plan.file.recording.max_frames_logged as usize)?;
+        for w in &warnings {
+            rec.warning(&format!("{}: {w}", scene.name))?;
+        }
     }
     let summary = SceneSummary {
         name: scene.name.clone(),
@@ -244,7 +287,71 @@ fn run_scene(
         }
         None => (Vec::new(), ds.id.clone()),
     };
-    Ok(SceneRun { scene, keys: (ds.id, proposals_key), detection_proposals, summary })
+    Ok(Some(SceneRun { scene, keys: (ds.id, proposals_key), detection_proposals, summary }))
+}
+
+/// `countertop shard RUN_DIR STAGE INDEX`: compute one shard of a run whose directory
+/// (`<dir>.partial`, as `run` with an executor made it) holds its resolved configuration;
+/// every stage it needs comes from the cache. The same command on any machine that sees the
+/// run directory and the cache gives the same artifact.
+pub fn run_shard(
+    registry: &Registry,
+    run_dir: &Path,
+    stage: &str,
+    index: usize,
+    choice: &CacheChoice,
+    quiet: bool,
+) -> Result<()> {
+    let dir = if run_dir.join(crate::rundir::MARKER).is_file() {
+        run_dir.to_path_buf()
+    } else {
+        let name = run_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        run_dir.with_file_name(format!("{name}.partial"))
+    };
+    let marker: Marker =
+        serde_json::from_slice(&std::fs::read(dir.join(crate::rundir::MARKER)).with_context(|| {
+            format!(
+                "{}: not an unfinished run directory (no {}); `countertop run` with an executor makes one",
+                run_dir.display(),
+                crate::rundir::MARKER
+            )
+        })?)
+        .with_context(|| format!("{}: its {} is not readable", dir.display(), crate::rundir::MARKER))?;
+    let plan = Plan::build(registry, &dir.join("config.toml"), Vec::new())?;
+    if config_key(&plan) != marker.config_key {
+        anyhow::bail!("{}: config.toml is not the configuration this run was started with", dir.display());
+    }
+    let cache = open_cache(&plan, choice)?
+        .ok_or_else(|| anyhow::anyhow!("a shard hands its result on through the stage cache: give --cache DIR"))?;
+    let (shard, name) = crate::shards::shard(&plan, stage, index)?;
+    let scratch = dir.join(format!("scratch-{stage}-{index}"));
+    if scratch.exists() {
+        std::fs::remove_dir_all(&scratch).with_context(|| format!("{}: cannot clear", scratch.display()))?;
+    }
+    let mut rc = RunCtx::new(Some(cache), None, &dir, scratch.clone(), quiet)?;
+    rc.target = Some((stage.to_string(), name));
+    let (mut recall, mut csv) =
+        (vec![RecallAccumulator::default(); plan.methods.len() * plan.datasets.len()], String::new());
+    match shard {
+        crate::shards::Shard::Scene { layer, si } => {
+            run_scene(&mut rc, &plan, si, Until::Layer(layer), &mut recall, &mut csv)?;
+        }
+        crate::shards::Shard::Proposals { mi, si } => {
+            run_scene(&mut rc, &plan, si, Until::Method(mi), &mut recall, &mut csv)?;
+        }
+        crate::shards::Shard::Detection(focus) => {
+            let (Some(section), Some(k)) = (&plan.file.detection, plan.detection_method) else {
+                anyhow::bail!("stage {stage}: this run has no [detection]")
+            };
+            let mut runs = Vec::new();
+            for si in 0..plan.scenes.len() {
+                runs.extend(run_scene(&mut rc, &plan, si, Until::Method(k), &mut recall, &mut csv)?);
+            }
+            crate::detection::run_all(&mut rc, registry, &plan, section, &runs, &scratch, Some(focus))?;
+        }
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    Ok(())
 }
 
 pub use stages::logged_frames;

@@ -27,15 +27,17 @@ pub mod cache;
 pub mod config;
 pub mod detection;
 pub mod experiment;
+pub mod local;
 pub mod paper;
 pub mod plan;
 pub mod plot;
 pub mod report;
 pub mod rundir;
+pub mod shards;
 pub mod stages;
 
 pub use config::{ExperimentFile, load_experiment};
-pub use experiment::{CacheChoice, RunOptions, RunOutput, run};
+pub use experiment::{CacheChoice, RunOptions, RunOutput, run, run_shard};
 
 use countertop_traits::Registry;
 

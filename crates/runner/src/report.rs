@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 pub const RESULTS_SCHEMA_VERSION: u32 = 1;
 
 /// One scene's row of results.json (the paper's Table 1, and what the stages noticed).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct SceneSummary {
     /// Its name in the run.
     pub name: String,
@@ -299,7 +299,7 @@ fn stages_markdown(stages: &[StageRow]) -> String {
 /// curves, the figure and the summary into the run's recording. Returns results.json.
 #[allow(clippy::too_many_arguments)]
 pub fn write(
-    rc: &mut crate::stages::RunCtx,
+    rc: &crate::stages::RunCtx,
     plan: &crate::plan::Plan,
     dir: &crate::rundir::RunDir,
     runs: Vec<crate::experiment::SceneRun>,
@@ -310,15 +310,16 @@ pub fn write(
 ) -> anyhow::Result<serde_json::Value> {
     use crate::experiment::RECALL_PLOT;
     use countertop_record::{paths, timeline};
+    let rec = rc.rec().ok_or_else(|| anyhow::anyhow!("the report needs the run's recording"))?;
     let n_datasets = plan.datasets.len();
     let mut proposals = BTreeMap::new();
     for (k, acc) in recall.iter().enumerate() {
         let name = plan.result_name(k / n_datasets, k % n_datasets);
         let report = acc.report();
         for (iou, r) in &report.recall_vs_iou {
-            rc.rec.scalar(&paths::plot(RECALL_PLOT, &name), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
+            rec.scalar(&paths::plot(RECALL_PLOT, &name), timeline::IOU_PERCENT, (iou * 100.0).round() as i64, *r)?;
         }
-        rc.rec.series_name(&paths::plot(RECALL_PLOT, &name), &name)?;
+        rec.series_name(&paths::plot(RECALL_PLOT, &name), &name)?;
         proposals.insert(name, report);
     }
     let png = dir.file(&format!("{RECALL_PLOT}.png"));
@@ -326,7 +327,7 @@ pub fn write(
         &png,
         &proposals.iter().map(|(k, v)| (k.clone(), v.recall_vs_iou.clone())).collect::<Vec<_>>(),
     )?;
-    rc.rec.png(&paths::figure(RECALL_PLOT), &png)?;
+    rec.png(&paths::figure(RECALL_PLOT), &png)?;
     let mut timings_secs = timings(&rc.stages);
     timings_secs.insert("total".into(), started.elapsed().as_secs_f64());
     let dataset = match plan.datasets.as_slice() {
@@ -351,6 +352,6 @@ pub fn write(
     crate::rundir::write_file(&dir.file("results.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
     let md = results_markdown(&results) + &stages_markdown(&results.stages);
     crate::rundir::write_file(&dir.file("results.md"), md.as_bytes())?;
-    rc.rec.markdown(paths::SUMMARY, &md)?;
+    rec.markdown(paths::SUMMARY, &md)?;
     Ok(json)
 }

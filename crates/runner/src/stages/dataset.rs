@@ -62,7 +62,9 @@ pub fn run(rc: &mut RunCtx, plan: &Plan, scene: &PlannedScene) -> Result<Done<Lo
     let done = rc.stage(STAGE, &scene.name, &key, Scope::scene(&scene.name), true, |io| {
         compute(plan, scene, &Context::new(plan.seed()).with_sink(io.sink))
     })?;
-    log(&rc.rec, &done.value.scene)?;
+    if let Some(rec) = rc.rec() {
+        log(rec, &done.value.scene)?;
+    }
     Ok(done)
 }
 

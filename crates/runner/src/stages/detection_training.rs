@@ -262,7 +262,7 @@ pub fn series(baseline: &str, fold: usize, r: usize) -> String {
     }
 }
 
-/// Train (or load) every replicate of fold `fold` of baseline `bi`.
+/// Train (or load) every replicate of fold `fold` of baseline `bi` (`only`: that replicate).
 #[allow(clippy::too_many_arguments)]
 pub fn run_fold(
     rc: &mut RunCtx,
@@ -274,6 +274,7 @@ pub fn run_fold(
     plan_fold: &Fold,
     data: &DetectionData<'_>,
     seed: u64,
+    only: Option<usize>,
 ) -> Result<Vec<Done<Trained>>> {
     let b = &section.baseline[bi];
     let field = format!("detection.baseline[{bi}].classifier");
@@ -283,6 +284,9 @@ pub fn run_fold(
     let mut set: Option<(TrainingSet, f64)> = None;
     let mut out = Vec::with_capacity(replicates);
     for r in 0..replicates {
+        if only.is_some_and(|o| o != r) {
+            continue;
+        }
         let what = match replicates {
             1 => format!("detection baseline `{}` (fold {})", b.name, fold + 1),
             _ => format!("detection baseline `{}` (fold {}, replicate {r})", b.name, fold + 1),

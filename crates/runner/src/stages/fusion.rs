@@ -51,7 +51,9 @@ pub fn run(rc: &mut RunCtx, plan: &Plan, scene: &Scene, poses: &Key) -> Result<D
     let done = rc.stage(STAGE, &scene.name, &key, Scope::scene(&scene.name), true, |_| {
         Ok(Fused(compute(scene, &params, quiet)?))
     })?;
-    log(&rc.rec, scene, &done.value.0)?;
+    if let Some(rec) = rc.rec() {
+        log(rec, scene, &done.value.0)?;
+    }
     Ok(done)
 }
 

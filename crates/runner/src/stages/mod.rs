@@ -90,8 +90,12 @@ pub struct StageIo<'a> {
 pub struct RunCtx {
     /// The cache, unless `--no-cache`.
     pub cache: Option<Cache>,
-    /// The run's recording (`run.rrd`).
-    pub rec: Recorder,
+    /// The run's recording (`run.rrd`); `None` in a shard process (the run that joins the
+    /// shards records).
+    pub rec: Option<Recorder>,
+    /// In a shard process, the one stage and shard it computes: every other stage it needs
+    /// must be in the cache already.
+    pub target: Option<(String, String)>,
     /// No progress lines.
     pub quiet: bool,
     /// results.json's `stages`.
@@ -109,13 +113,61 @@ pub struct RunCtx {
 impl RunCtx {
     /// A context recording into `rec`, with scratch space in `scratch` (made here), for a run
     /// writing into `run_dir`.
-    pub fn new(cache: Option<Cache>, rec: Recorder, run_dir: &Path, scratch: PathBuf, quiet: bool) -> Result<Self> {
+    pub fn new(
+        cache: Option<Cache>,
+        rec: Option<Recorder>,
+        run_dir: &Path,
+        scratch: PathBuf,
+        quiet: bool,
+    ) -> Result<Self> {
         std::fs::create_dir_all(&scratch).with_context(|| format!("{}: cannot create", scratch.display()))?;
         let mut not_inputs = vec![std::path::absolute(run_dir)?];
         if let Some(c) = &cache {
             not_inputs.push(std::path::absolute(c.root())?);
         }
-        Ok(Self { cache, rec, quiet, stages: Vec::new(), warnings: Vec::new(), scratch, parts: 0, not_inputs })
+        Ok(Self {
+            cache,
+            rec,
+            target: None,
+            quiet,
+            stages: Vec::new(),
+            warnings: Vec::new(),
+            scratch,
+            parts: 0,
+            not_inputs,
+        })
+    }
+
+    /// The run's recording, unless this is a shard process.
+    pub fn rec(&self) -> Option<&Recorder> {
+        self.rec.as_ref()
+    }
+
+    fn append(&self, part: &Path) -> Result<()> {
+        if let Some(rec) = &self.rec {
+            rec.append_part(part)?;
+        }
+        Ok(())
+    }
+
+    /// A stage a shard process needs but does not compute: from the cache, or an error.
+    fn load_only<A: Artifact>(&mut self, stage: &str, shard: &str, key: &Key, t: Instant) -> Result<Done<A>> {
+        let (ts, tsh) = self.target.clone().unwrap_or_default();
+        let missing = |why: &str| {
+            anyhow::anyhow!(
+                "shard {ts} {tsh} needs stage {stage} {shard}, which {why}: its shards run first (countertop status RUN_DIR)"
+            )
+        };
+        let Some(cache) = self.cache.clone() else { return Err(missing("cannot be loaded without a cache")) };
+        match cache.lookup(stage, key) {
+            Lookup::Hit(entry) => {
+                let value = A::load(&entry.dir).map_err(|e| missing(&format!("cannot be read ({e:#})")))?;
+                let id = key.with_deps(&entry.meta.deps);
+                Ok(self.finish(stage, shard, id, true, t, value))
+            }
+            Lookup::Invalid(why) => Err(missing(&format!("is unusable in the cache ({why})"))),
+            Lookup::Miss => Err(missing("is not in the cache")),
+        }
     }
 
     /// A line on stderr (unless quiet), so that a run under a batch system shows where it is.
@@ -143,12 +195,17 @@ impl RunCtx {
         compute: impl FnOnce(&StageIo<'_>) -> Result<A>,
     ) -> Result<Done<A>> {
         let t = Instant::now();
+        if let Some((ts, tsh)) = &self.target
+            && (ts != stage || tsh != shard)
+        {
+            return self.load_only(stage, shard, key, t);
+        }
         let cache = self.cache.clone().filter(|_| cacheable);
         let Some(cache) = cache else {
             self.parts += 1;
             let part = self.scratch.join(format!("{:04}-{stage}.rrd", self.parts));
             let (value, deps) = record_part(&part, key, scope, None, &self.not_inputs, compute)?;
-            self.rec.append_part(&part)?;
+            self.append(&part)?;
             let _ = std::fs::remove_file(&part);
             let id = key.with_deps(&deps);
             return Ok(self.finish(stage, shard, id, false, t, value));
@@ -157,7 +214,7 @@ impl RunCtx {
         match cache.lookup(stage, key) {
             Lookup::Hit(entry) => match A::load(&entry.dir) {
                 Ok(value) => {
-                    self.rec.append_part(&entry.file(PART))?;
+                    self.append(&entry.file(PART))?;
                     let id = key.with_deps(&entry.meta.deps);
                     return Ok(self.finish(stage, shard, id, true, t, value));
                 }
@@ -173,7 +230,7 @@ impl RunCtx {
         let (value, deps) = record_part(&part, key, scope, Some(&work), &self.not_inputs, compute)?;
         value.save(pending.dir()).with_context(|| format!("{stage} {shard}: writing its artifact"))?;
         let entry = cache.commit(pending, t.elapsed().as_secs_f64(), deps.clone())?;
-        self.rec.append_part(&entry.file(PART))?;
+        self.append(&entry.file(PART))?;
         Ok(self.finish(stage, shard, key.with_deps(&deps), false, t, value))
     }
 

@@ -119,7 +119,9 @@ pub fn run(rc: &mut RunCtx, plan: &Plan, scene_index: usize, scene: &Scene, data
     let done = rc.stage(STAGE, &scene.name, &key, Scope::scene(&scene.name), true, |io| {
         compute(plan, scene, &Context::new(seed).with_sink(io.sink))
     })?;
-    log(&rc.rec, scene, &done.value)?;
+    if let Some(rec) = rc.rec() {
+        log(rec, scene, &done.value)?;
+    }
     Ok(done)
 }
 
