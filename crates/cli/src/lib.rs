@@ -72,6 +72,20 @@ pub enum Command {
         /// Worker processes of the `local` executor. Sets `executor.jobs`.
         #[arg(long, value_name = "N")]
         jobs: Option<u64>,
+        /// With `--executor slurm`: follow the jobs with a progress bar until the run is
+        /// finished (without it, `run` returns once they are submitted and prints their ids).
+        #[arg(long)]
+        wait: bool,
+    },
+    /// How far an unfinished run is: per stage, its shards done (in the stage cache), and for
+    /// a run on Slurm, running, pending and failed ones, with each failed shard's log.
+    #[command(after_help = "Example:\n  countertop status recordings/table4_detection/<timestamp>.partial")]
+    Status {
+        /// The run directory (`<dir>.partial`, or the `<dir>` it becomes).
+        run_dir: PathBuf,
+        /// The stage cache folder (default: as `run`).
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
     },
     /// Compute one shard of a run (what the executors run; see `shards.json` in the run
     /// directory): every stage it needs comes from the stage cache, its result goes there.
@@ -299,7 +313,12 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             let cache = cache.map_or(CacheChoice::FromConfig, CacheChoice::Dir);
             countertop_runner::run_shard(registry, &run_dir, &stage, index, &cache, quiet)
         }
-        Command::Run { experiment, mut set, out, quiet, reduced, cache, no_cache, executor, jobs } => {
+        Command::Status { run_dir, cache } => {
+            let cache = cache.map_or(CacheChoice::FromConfig, CacheChoice::Dir);
+            print!("{}", countertop_runner::status::status_text(registry, &run_dir, &cache)?);
+            Ok(())
+        }
+        Command::Run { experiment, mut set, out, quiet, reduced, cache, no_cache, executor, jobs, wait } => {
             if let Some(kind) = executor {
                 set.push(format!("executor.kind={kind}"));
             }
@@ -311,9 +330,23 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                 (Some(d), false) => CacheChoice::Dir(d),
                 (None, false) => CacheChoice::FromConfig,
             };
-            let opts =
-                RunOptions { overrides: set, out, command_line: std::env::args().collect(), quiet, reduced, cache };
+            let opts = RunOptions {
+                overrides: set,
+                out,
+                command_line: std::env::args().collect(),
+                quiet,
+                reduced,
+                cache,
+                wait,
+            };
             let out = run(registry, &experiment, &opts)?;
+            if let Some(sub) = &out.submitted {
+                let ids: Vec<&str> = sub.layers.iter().map(|l| l.1.as_str()).chain(sub.join.as_deref()).collect();
+                println!("submitted to Slurm: jobs {}", ids.join(" "));
+                println!("the run will be written to {}", out.dir.display());
+                println!("follow it with: countertop status {}.partial (or squeue)", out.dir.display());
+                return Ok(());
+            }
             println!("run written to {}", out.dir.display());
             if let Some(p) = out.results.get("proposals").and_then(|p| p.as_object()) {
                 for (method, rep) in p {

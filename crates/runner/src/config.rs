@@ -49,12 +49,78 @@ pub struct ExperimentFile {
 #[serde(deny_unknown_fields)]
 pub struct ExecutorSection {
     /// `inline` (this process, stage after stage), `local` (each layer's shards in `jobs`
-    /// worker processes of this machine).
+    /// worker processes of this machine), `slurm` (each layer a job array on a Slurm cluster).
     #[serde(default)]
     pub kind: ExecutorKind,
     /// `local`: worker processes at once (>= 1; default 2).
     #[serde(default = "d_jobs")]
     pub jobs: u64,
+    /// `slurm`: the cluster's settings.
+    #[serde(default)]
+    pub slurm: SlurmSection,
+}
+
+/// `[executor.slurm]`: how shards are submitted (see [`crate::slurm`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlurmSection {
+    /// `--partition` (none: the cluster's default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub partition: Option<String>,
+    /// `--account`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub account: Option<String>,
+    /// `--qos`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub qos: Option<String>,
+    /// At most this many shards of a layer at once (`--array=...%N`, >= 1).
+    #[serde(default = "d_max_parallel")]
+    pub max_parallel: u64,
+    /// More `sbatch` options, each as one argument (`["--constraint=skylake"]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_args: Vec<String>,
+    /// Per stage (`dataset`, `poses`, `fusion`, `proposals`, `detection_training`,
+    /// `detection_scoring`, and `join`, the job that joins the shards): `time`, `mem`,
+    /// `cpus_per_task`, over the defaults (see the README).
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub resources: std::collections::BTreeMap<String, SlurmResources>,
+    /// The Slurm commands (`sbatch`, `squeue`, `sacct`, `scancel`) are looked for here
+    /// (none: on PATH).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bin_dir: Option<std::path::PathBuf>,
+}
+
+fn d_max_parallel() -> u64 {
+    16
+}
+
+impl Default for SlurmSection {
+    fn default() -> Self {
+        Self {
+            partition: None,
+            account: None,
+            qos: None,
+            max_parallel: d_max_parallel(),
+            extra_args: Vec::new(),
+            resources: Default::default(),
+            bin_dir: None,
+        }
+    }
+}
+
+/// What a stage's shard asks Slurm for.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SlurmResources {
+    /// `--time` (`HH:MM:SS`, or `D-HH:MM:SS`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time: Option<String>,
+    /// `--mem` (`4G`, `16000M`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mem: Option<String>,
+    /// `--cpus-per-task` (>= 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpus_per_task: Option<u64>,
 }
 
 fn d_jobs() -> u64 {
@@ -63,7 +129,7 @@ fn d_jobs() -> u64 {
 
 impl Default for ExecutorSection {
     fn default() -> Self {
-        Self { kind: ExecutorKind::default(), jobs: d_jobs() }
+        Self { kind: ExecutorKind::default(), jobs: d_jobs(), slurm: SlurmSection::default() }
     }
 }
 
@@ -76,6 +142,8 @@ pub enum ExecutorKind {
     Inline,
     /// Worker processes on this machine.
     Local,
+    /// Job arrays on a Slurm cluster.
+    Slurm,
 }
 
 fn default_poses() -> toml::Value {
@@ -379,6 +447,31 @@ impl ExperimentFile {
         check::in_range("evaluation.min_visible_fraction", self.evaluation.min_visible_fraction, 0.0, 1.0)?;
         check::at_least("recording.max_points", self.recording.max_points, 1)?;
         check::in_range("executor.jobs", self.executor.jobs as f64, 1.0, 1024.0)?;
+        let sl = &self.executor.slurm;
+        check::in_range("executor.slurm.max_parallel", sl.max_parallel as f64, 1.0, 100_000.0)?;
+        for (stage, r) in &sl.resources {
+            if !crate::shards::LAYERS.contains(&stage.as_str()) && stage != "join" {
+                return Err(ConfigError::UnknownKey {
+                    field: format!("executor.slurm.resources.{stage}"),
+                    value: "{ ... }".into(),
+                    allowed: format!("{}, join", crate::shards::LAYERS.join(", ")),
+                });
+            }
+            if let Some(c) = r.cpus_per_task {
+                check::in_range(&format!("executor.slurm.resources.{stage}.cpus_per_task"), c as f64, 1.0, 4096.0)?;
+            }
+            for (k, v) in [("time", &r.time), ("mem", &r.mem)] {
+                if let Some(v) = v
+                    && (v.is_empty() || v.contains(char::is_whitespace))
+                {
+                    return Err(ConfigError::Invalid {
+                        field: format!("executor.slurm.resources.{stage}.{k}"),
+                        value: format!("{v:?}"),
+                        expected: "a Slurm value without spaces (time \"02:00:00\", mem \"8G\")".into(),
+                    });
+                }
+            }
+        }
         Ok(())
     }
 }

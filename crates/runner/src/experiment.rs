@@ -43,6 +43,9 @@ pub struct RunOptions {
     pub reduced: bool,
     /// The stage cache.
     pub cache: CacheChoice,
+    /// With the `slurm` executor: follow the jobs until the run is finished (else `run`
+    /// returns once they are submitted).
+    pub wait: bool,
 }
 
 /// What a finished run produced.
@@ -50,8 +53,10 @@ pub struct RunOptions {
 pub struct RunOutput {
     /// The run directory.
     pub dir: PathBuf,
-    /// `results.json`, parsed.
+    /// `results.json`, parsed (`null` while Slurm jobs are computing it).
     pub results: serde_json::Value,
+    /// The Slurm jobs submitted (the `slurm` executor without `wait`).
+    pub submitted: Option<crate::slurm::Submission>,
 }
 
 /// Name of the recall-against-IoU figure (file stem and recording entity).
@@ -146,6 +151,43 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     });
     write_file(&dir.file("env.json"), serde_json::to_string_pretty(&env)?.as_bytes())?;
 
+    // Shards on a Slurm cluster: submitted (only those not in the cache yet), then joined there.
+    if plan.file.executor.kind == ExecutorKind::Slurm {
+        let Some(c) = &cache else {
+            anyhow::bail!(
+                "the `slurm` executor needs the stage cache (its shards hand their results on through it): drop --no-cache"
+            )
+        };
+        let probe = crate::status::probe(registry, &plan, c)?;
+        write_file(&dir.file("shards.json"), serde_json::to_string_pretty(&probe.layers)?.as_bytes())?;
+        let cfg = &plan.file.executor.slurm;
+        let exe = crate::local::shard_program()?;
+        let sub = crate::slurm::submit(
+            cfg,
+            &dir.partial,
+            &dir.final_dir,
+            &name,
+            &probe.layers,
+            &probe.missing(),
+            c.root(),
+            &exe,
+        )?;
+        if !opts.quiet {
+            for (stage, id, todo) in &sub.layers {
+                eprintln!("submitted stage {stage}: job {id} ({} shards)", todo.len());
+            }
+            eprintln!("submitted the join: job {}", sub.join.as_deref().unwrap_or("?"));
+        }
+        let (partial, final_dir) = (dir.partial.clone(), dir.final_dir.clone());
+        drop(dir); // the join job takes the run directory's lock
+        if !opts.wait {
+            return Ok(RunOutput { dir: final_dir, results: serde_json::Value::Null, submitted: Some(sub) });
+        }
+        crate::slurm::wait(cfg, &sub, &partial, &final_dir, opts.quiet)?;
+        let results = crate::artifact::read_json(&final_dir.join("results.json"))?;
+        return Ok(RunOutput { dir: final_dir, results, submitted: None });
+    }
+
     // 3. The recording (its layout has a tab per scene), then the stages.
     let scene_names: Vec<String> = plan.scenes.iter().map(|s| s.name.clone()).collect();
     let rec = Recorder::to_file(
@@ -192,7 +234,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         rec.finish()?;
     }
     let dir = dir.finish()?;
-    Ok(RunOutput { dir, results: json })
+    Ok(RunOutput { dir, results: json, submitted: None })
 }
 
 /// How far a scene goes through the stages.
@@ -290,18 +332,9 @@ fn run_scene(
     Ok(Some(SceneRun { scene, keys: (ds.id, proposals_key), detection_proposals, summary }))
 }
 
-/// `countertop shard RUN_DIR STAGE INDEX`: compute one shard of a run whose directory
-/// (`<dir>.partial`, as `run` with an executor made it) holds its resolved configuration;
-/// every stage it needs comes from the cache. The same command on any machine that sees the
-/// run directory and the cache gives the same artifact.
-pub fn run_shard(
-    registry: &Registry,
-    run_dir: &Path,
-    stage: &str,
-    index: usize,
-    choice: &CacheChoice,
-    quiet: bool,
-) -> Result<()> {
+/// An unfinished run directory (`<dir>.partial`, or the `<dir>` it will become) and the plan of
+/// its resolved configuration, checked to be the configuration the run was started with.
+pub fn open_unfinished(registry: &Registry, run_dir: &Path) -> Result<(PathBuf, Plan)> {
     let dir = if run_dir.join(crate::rundir::MARKER).is_file() {
         run_dir.to_path_buf()
     } else {
@@ -321,6 +354,27 @@ pub fn run_shard(
     if config_key(&plan) != marker.config_key {
         anyhow::bail!("{}: config.toml is not the configuration this run was started with", dir.display());
     }
+    Ok((dir, plan))
+}
+
+/// The stage cache a plan's run uses (`None` without one).
+pub fn cache_of(plan: &Plan, choice: &CacheChoice) -> Result<Option<Cache>> {
+    open_cache(plan, choice)
+}
+
+/// `countertop shard RUN_DIR STAGE INDEX`: compute one shard of a run whose directory
+/// (`<dir>.partial`, as `run` with an executor made it) holds its resolved configuration;
+/// every stage it needs comes from the cache. The same command on any machine that sees the
+/// run directory and the cache gives the same artifact.
+pub fn run_shard(
+    registry: &Registry,
+    run_dir: &Path,
+    stage: &str,
+    index: usize,
+    choice: &CacheChoice,
+    quiet: bool,
+) -> Result<()> {
+    let (dir, plan) = open_unfinished(registry, run_dir)?;
     let cache = open_cache(&plan, choice)?
         .ok_or_else(|| anyhow::anyhow!("a shard hands its result on through the stage cache: give --cache DIR"))?;
     let (shard, name) = crate::shards::shard(&plan, stage, index)?;

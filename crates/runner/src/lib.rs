@@ -34,7 +34,9 @@ pub mod plot;
 pub mod report;
 pub mod rundir;
 pub mod shards;
+pub mod slurm;
 pub mod stages;
+pub mod status;
 
 pub use config::{ExperimentFile, load_experiment};
 pub use experiment::{CacheChoice, RunOptions, RunOutput, run, run_shard};

@@ -149,7 +149,8 @@ fn turntable_data(plan: &Plan, section: &DetectionSection, scratch: &Path) -> Re
 /// A baseline's fold: the scenes it trains on (empty for the Turntable regimes) and tests on.
 pub type Fold = (Vec<usize>, Vec<usize>);
 
-/// The key of replicate `r` of fold `fold` of baseline `bi`.
+/// The key of replicate `r` of fold `fold` of baseline `bi`; `scenes` gives each scene of the
+/// run its name, its dataset key and its detection proposals' key.
 #[allow(clippy::too_many_arguments)]
 pub fn key(
     plan: &Plan,
@@ -159,7 +160,8 @@ pub fn key(
     fold: usize,
     plan_fold: &Fold,
     r: usize,
-    data: &DetectionData<'_>,
+    scenes: &[(String, Key, Key)],
+    classes: &ClassSet,
     seed: u64,
 ) -> Result<Key> {
     let b = &section.baseline[bi];
@@ -171,19 +173,10 @@ pub fn key(
         Training::SceneFolds => serde_json::to_value(&b.scene_folds)?,
     };
     let source = match b.training {
-        Training::SceneFolds => serde_json::json!(
-            plan_fold
-                .0
-                .iter()
-                .map(|&i| {
-                    let r = &data.runs[i];
-                    serde_json::json!([r.scene.name, r.keys.0, r.keys.1])
-                })
-                .collect::<Vec<_>>()
-        ),
+        Training::SceneFolds => serde_json::json!(plan_fold.0.iter().map(|&i| &scenes[i]).collect::<Vec<_>>()),
         _ => turntable_identity(plan, section)?,
     };
-    let classes: Vec<_> = data.classes.classes.iter().map(|c| (&c.name, c.evaluated, c.transparent)).collect();
+    let classes: Vec<_> = classes.classes.iter().map(|c| (&c.name, c.evaluated, c.transparent)).collect();
     Ok(Key::of(
         STAGE,
         VERSION,
@@ -291,7 +284,9 @@ pub fn run_fold(
             1 => format!("detection baseline `{}` (fold {})", b.name, fold + 1),
             _ => format!("detection baseline `{}` (fold {}, replicate {r})", b.name, fold + 1),
         };
-        let key = key(plan, registry, section, bi, fold, plan_fold, r, data, seed)?;
+        let scenes: Vec<(String, Key, Key)> =
+            data.runs.iter().map(|r| (r.scene.name.clone(), r.keys.0.clone(), r.keys.1.clone())).collect();
+        let key = key(plan, registry, section, bi, fold, plan_fold, r, &scenes, data.classes, seed)?;
         let shard = format!("{}/fold{}/rep{r}", b.name, fold + 1);
         let done = rc.stage(STAGE, &shard, &key, Scope::series(&series(&b.name, fold, r)), cacheable, |io| {
             let mut set_seconds = 0.0;
