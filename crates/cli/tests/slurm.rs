@@ -2,20 +2,13 @@
 //! `scripts/slurm-local.sh start` and sets `SLURM_CONF`. Without one these tests fail: they
 //! check countertop against the real scheduler, not a stand-in.
 
+mod common;
+
+use common::{comparable, countertop, results, workspace};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn countertop() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_countertop"));
-    c.current_dir(workspace());
-    c
-}
 
 fn cluster() {
     let conf = std::env::var_os("SLURM_CONF").map(PathBuf::from);
@@ -55,25 +48,6 @@ fn ok(o: Output) -> String {
     let stderr = String::from_utf8_lossy(&o.stderr).to_string();
     assert!(o.status.success(), "{stderr}\n{}", String::from_utf8_lossy(&o.stdout));
     stderr
-}
-
-fn results(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap()
-}
-
-fn comparable(mut v: Value) -> Value {
-    let o = v.as_object_mut().unwrap();
-    o.remove("timings_secs");
-    let keys: Vec<Value> = o.remove("stages").unwrap().as_array().unwrap().iter().map(|s| s["key"].clone()).collect();
-    o.insert("stage_keys".into(), Value::Array(keys));
-    for b in o.get_mut("detection").and_then(|d| d.as_object_mut()).into_iter().flat_map(|d| d.values_mut()) {
-        let b = b.as_object_mut().unwrap();
-        b.retain(|k, _| !k.ends_with("_seconds"));
-        for r in b.get_mut("replicates").and_then(|r| r.as_array_mut()).into_iter().flatten() {
-            r.as_object_mut().unwrap().retain(|k, _| !k.ends_with("_seconds"));
-        }
-    }
-    v
 }
 
 fn jobs(partial: &Path) -> Value {

@@ -3,20 +3,13 @@
 //! one; a changed parameter or input file recomputes exactly the stages that depend on it; a
 //! corrupt entry is found and recomputed; two runs share one cache at once.
 
+mod common;
+
+use common::{comparable, countertop, results, workspace};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-
-fn countertop() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_countertop"));
-    c.current_dir(workspace());
-    c
-}
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
 
 fn experiment(name: &str) -> PathBuf {
     workspace().join("experiments").join(name)
@@ -28,31 +21,6 @@ fn run(exp: &Path, out: &Path, args: &[&str]) -> String {
     let stderr = String::from_utf8_lossy(&o.stderr).to_string();
     assert!(o.status.success(), "countertop run {} {args:?} failed:\n{stderr}", exp.display());
     stderr
-}
-
-fn results(dir: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("results.json")).unwrap()).unwrap()
-}
-
-/// results.json without what may differ between runs of one configuration: timings, and
-/// whether a stage came from the cache.
-fn comparable(mut v: Value) -> Value {
-    let o = v.as_object_mut().unwrap();
-    o.remove("timings_secs");
-    let stages = o.remove("stages").unwrap();
-    let keys: Vec<Value> = stages.as_array().unwrap().iter().map(|s| s["key"].clone()).collect();
-    o.insert("stage_keys".into(), Value::Array(keys));
-    if let Some(det) = o.get_mut("detection").and_then(|d| d.as_object_mut()) {
-        for b in det.values_mut() {
-            let b = b.as_object_mut().unwrap();
-            b.remove("train_seconds");
-            b.remove("test_seconds");
-            for r in b.get_mut("replicates").and_then(|r| r.as_array_mut()).into_iter().flatten() {
-                r.as_object_mut().unwrap().retain(|k, _| !k.ends_with("_seconds"));
-            }
-        }
-    }
-    v
 }
 
 /// `(stage, shard)` of the stages computed (not loaded) in a run.

@@ -95,6 +95,19 @@ fn slurm(cfg: &SlurmSection, name: &str, args: &[String]) -> Result<String> {
     Ok(String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
+/// Write `script` to `path` and submit it after job `after` (if any); its job id.
+fn write_and_submit(cfg: &SlurmSection, path: &Path, script: &str, after: Option<&str>) -> Result<String> {
+    std::fs::write(path, script).with_context(|| format!("{}: cannot write", path.display()))?;
+    let mut args = vec!["--parsable".to_string()];
+    if let Some(p) = after {
+        args.push(format!("--dependency=afterok:{p}"));
+    }
+    args.push(path.display().to_string());
+    let id = sbatch(cfg, &args, path)?;
+    // `--parsable` prints `id` or `id;cluster`.
+    Ok(id.split(';').next().unwrap_or(&id).to_string())
+}
+
 /// `sbatch` a script; a refusal names the script and the options it asked for.
 fn sbatch(cfg: &SlurmSection, args: &[String], script: &Path) -> Result<String> {
     slurm(cfg, "sbatch", args).map_err(|e| {
@@ -193,15 +206,8 @@ pub fn submit(
             layer.stage,
             quote(&cache)
         );
-        let path = sdir.join(format!("{k}-{}.sbatch", layer.stage));
-        std::fs::write(&path, script).with_context(|| format!("{}: cannot write", path.display()))?;
-        let mut args = vec!["--parsable".to_string()];
-        if let Some(p) = &previous {
-            args.push(format!("--dependency=afterok:{p}"));
-        }
-        args.push(path.display().to_string());
-        let id = sbatch(cfg, &args, &path)?;
-        let id = id.split(';').next().unwrap_or(&id).to_string();
+        let id =
+            write_and_submit(cfg, &sdir.join(format!("{k}-{}.sbatch", layer.stage)), &script, previous.as_deref())?;
         sub.layers.push((layer.stage.clone(), id.clone(), todo.clone()));
         previous = Some(id);
     }
@@ -216,14 +222,7 @@ pub fn submit(
         quote(&cache)
     );
     let path = sdir.join(format!("{}-join.sbatch", layers.len()));
-    std::fs::write(&path, script).with_context(|| format!("{}: cannot write", path.display()))?;
-    let mut args = vec!["--parsable".to_string()];
-    if let Some(p) = &previous {
-        args.push(format!("--dependency=afterok:{p}"));
-    }
-    args.push(path.display().to_string());
-    let id = sbatch(cfg, &args, &path)?;
-    sub.join = Some(id.split(';').next().unwrap_or(&id).to_string());
+    sub.join = Some(write_and_submit(cfg, &path, &script, previous.as_deref())?);
     crate::artifact::write_json(&sdir.join("jobs.json"), &sub)?;
     Ok(sub)
 }
