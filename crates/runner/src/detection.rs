@@ -488,7 +488,7 @@ pub fn run_all(
     registry: &Registry,
     plan: &crate::plan::Plan,
     section: &DetectionSection,
-    runs: &[crate::experiment::SceneRun],
+    runs: &[crate::stages::scene::SceneRun],
     scratch: &Path,
     focus: Option<Focus>,
 ) -> Result<BTreeMap<String, BaselineResult>> {

@@ -39,7 +39,8 @@ pub mod stages;
 pub mod status;
 
 pub use config::{ExperimentFile, load_experiment};
-pub use experiment::{CacheChoice, RunOptions, RunOutput, run, run_shard};
+pub use experiment::{CacheChoice, RunOptions, RunOutput, run};
+pub use shards::run_shard;
 
 use countertop_traits::Registry;
 

@@ -302,7 +302,7 @@ pub fn write(
     rc: &crate::stages::RunCtx,
     plan: &crate::plan::Plan,
     dir: &crate::rundir::RunDir,
-    runs: Vec<crate::experiment::SceneRun>,
+    runs: Vec<crate::stages::scene::SceneRun>,
     recall: Vec<countertop_pipeline::eval::RecallAccumulator>,
     matches_csv: &str,
     detection: Option<BTreeMap<String, BaselineResult>>,

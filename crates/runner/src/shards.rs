@@ -5,10 +5,18 @@
 //! shared stage cache, and the run then joins them (every stage loads). `shards.json` in the
 //! run directory lists them.
 
+use crate::cache::Cache;
 use crate::detection::Focus;
+use crate::experiment::CacheChoice;
 use crate::plan::Plan;
-use anyhow::{Result, bail};
+use crate::rundir::Marker;
+use crate::stages::RunCtx;
+use crate::stages::scene::{self, Until};
+use anyhow::{Context as _, Result, bail};
+use countertop_pipeline::eval::RecallAccumulator;
+use countertop_traits::Registry;
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 
 /// The stages that are shards, in the order their layers run.
 pub const LAYERS: [&str; 6] = ["dataset", "poses", "fusion", "proposals", "detection_training", "detection_scoring"];
@@ -106,4 +114,80 @@ pub fn shard(plan: &Plan, stage: &str, index: usize) -> Result<(Shard, String)> 
         );
     };
     Ok((*s, name.clone()))
+}
+
+/// An unfinished run directory (`<dir>.partial`, or the `<dir>` it will become) and the plan of
+/// its resolved configuration, checked to be the configuration the run was started with.
+pub fn open_unfinished(registry: &Registry, run_dir: &Path) -> Result<(PathBuf, Plan)> {
+    let dir = if run_dir.join(crate::rundir::MARKER).is_file() {
+        run_dir.to_path_buf()
+    } else {
+        let name = run_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        run_dir.with_file_name(format!("{name}.partial"))
+    };
+    let marker: Marker =
+        serde_json::from_slice(&std::fs::read(dir.join(crate::rundir::MARKER)).with_context(|| {
+            format!(
+                "{}: not an unfinished run directory (no {}); `countertop run` with an executor makes one",
+                run_dir.display(),
+                crate::rundir::MARKER
+            )
+        })?)
+        .with_context(|| format!("{}: its {} is not readable", dir.display(), crate::rundir::MARKER))?;
+    let plan = Plan::build(registry, &dir.join("config.toml"), Vec::new())?;
+    if crate::experiment::config_key(&plan) != marker.config_key {
+        anyhow::bail!("{}: config.toml is not the configuration this run was started with", dir.display());
+    }
+    Ok((dir, plan))
+}
+
+/// The stage cache a plan's run uses (`None` without one).
+pub fn cache_of(plan: &Plan, choice: &CacheChoice) -> Result<Option<Cache>> {
+    crate::experiment::open_cache(plan, choice)
+}
+
+/// `countertop shard RUN_DIR STAGE INDEX`: compute one shard of a run whose directory
+/// (`<dir>.partial`, as `run` with an executor made it) holds its resolved configuration;
+/// every stage it needs comes from the cache. The same command on any machine that sees the
+/// run directory and the cache gives the same artifact.
+pub fn run_shard(
+    registry: &Registry,
+    run_dir: &Path,
+    stage: &str,
+    index: usize,
+    choice: &CacheChoice,
+    quiet: bool,
+) -> Result<()> {
+    let (dir, plan) = open_unfinished(registry, run_dir)?;
+    let cache = crate::experiment::open_cache(&plan, choice)?
+        .ok_or_else(|| anyhow::anyhow!("a shard hands its result on through the stage cache: give --cache DIR"))?;
+    let (shard, name) = crate::shards::shard(&plan, stage, index)?;
+    let scratch = dir.join(format!("scratch-{stage}-{index}"));
+    if scratch.exists() {
+        std::fs::remove_dir_all(&scratch).with_context(|| format!("{}: cannot clear", scratch.display()))?;
+    }
+    let mut rc = RunCtx::new(Some(cache), None, &dir, scratch.clone(), quiet)?;
+    rc.target = Some((stage.to_string(), name));
+    let (mut recall, mut csv) =
+        (vec![RecallAccumulator::default(); plan.methods.len() * plan.datasets.len()], String::new());
+    match shard {
+        crate::shards::Shard::Scene { layer, si } => {
+            scene::run_scene(&mut rc, &plan, si, Until::Layer(layer), &mut recall, &mut csv)?;
+        }
+        crate::shards::Shard::Proposals { mi, si } => {
+            scene::run_scene(&mut rc, &plan, si, Until::Method(mi), &mut recall, &mut csv)?;
+        }
+        crate::shards::Shard::Detection(focus) => {
+            let (Some(section), Some(k)) = (&plan.file.detection, plan.detection_method) else {
+                anyhow::bail!("stage {stage}: this run has no [detection]")
+            };
+            let mut runs = Vec::new();
+            for si in 0..plan.scenes.len() {
+                runs.extend(scene::run_scene(&mut rc, &plan, si, Until::Method(k), &mut recall, &mut csv)?);
+            }
+            crate::detection::run_all(&mut rc, registry, &plan, section, &runs, &scratch, Some(focus))?;
+        }
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    Ok(())
 }

@@ -232,7 +232,7 @@ pub fn submit(
 pub fn wait(cfg: &SlurmSection, sub: &Submission, run_dir: &Path, final_dir: &Path, quiet: bool) -> Result<()> {
     let ids: Vec<String> = sub.layers.iter().map(|l| l.1.clone()).chain(sub.join.clone()).collect();
     let total: usize = sub.layers.iter().map(|l| l.2.len()).sum::<usize>() + 1;
-    let pb = crate::experiment::bar(total as u64, "Slurm jobs".into(), quiet);
+    let pb = crate::stages::bar(total as u64, "Slurm jobs".into(), quiet);
     loop {
         let q = queued(cfg, &ids)?;
         let left: usize = q.len();
@@ -256,4 +256,40 @@ pub fn wait(cfg: &SlurmSection, sub: &Submission, run_dir: &Path, final_dir: &Pa
         );
     }
     Ok(())
+}
+
+/// `countertop run` with the `slurm` executor: the shards not in the cache yet are submitted,
+/// and the join; with `opts.wait`, followed to the end.
+pub fn run_on_slurm(
+    registry: &countertop_traits::Registry,
+    plan: &crate::plan::Plan,
+    dir: crate::rundir::RunDir,
+    cache: Option<&crate::cache::Cache>,
+    opts: &crate::RunOptions,
+) -> Result<crate::RunOutput> {
+    let Some(c) = cache else {
+        bail!(
+            "the `slurm` executor needs the stage cache (its shards hand their results on through it): drop --no-cache"
+        )
+    };
+    let probe = crate::status::probe(registry, plan, c)?;
+    crate::rundir::write_file(&dir.file("shards.json"), serde_json::to_string_pretty(&probe.layers)?.as_bytes())?;
+    let cfg = &plan.file.executor.slurm;
+    let exe = crate::local::shard_program()?;
+    let name = &plan.file.experiment.name;
+    let sub = submit(cfg, &dir.partial, &dir.final_dir, name, &probe.layers, &probe.missing(), c.root(), &exe)?;
+    if !opts.quiet {
+        for (stage, id, todo) in &sub.layers {
+            eprintln!("submitted stage {stage}: job {id} ({} shards)", todo.len());
+        }
+        eprintln!("submitted the join: job {}", sub.join.as_deref().unwrap_or("?"));
+    }
+    let (partial, final_dir) = (dir.partial.clone(), dir.final_dir.clone());
+    drop(dir); // the join job takes the run directory's lock
+    if !opts.wait {
+        return Ok(crate::RunOutput { dir: final_dir, results: serde_json::Value::Null, submitted: Some(sub) });
+    }
+    wait(cfg, &sub, &partial, &final_dir, opts.quiet)?;
+    let results = crate::artifact::read_json(&final_dir.join("results.json"))?;
+    Ok(crate::RunOutput { dir: final_dir, results, submitted: None })
 }

@@ -112,8 +112,8 @@ pub fn status_text(registry: &Registry, run_dir: &std::path::Path, choice: &crat
     if run_dir.join("results.json").is_file() && !run_dir.join(crate::rundir::MARKER).is_file() {
         return Ok(format!("{}: finished (results.json is there)\n", run_dir.display()));
     }
-    let (dir, plan) = crate::experiment::open_unfinished(registry, run_dir)?;
-    let cache = crate::experiment::cache_of(&plan, choice)?
+    let (dir, plan) = crate::shards::open_unfinished(registry, run_dir)?;
+    let cache = crate::shards::cache_of(&plan, choice)?
         .ok_or_else(|| anyhow::anyhow!("status reads the stage cache: give --cache DIR (or leave out --no-cache)"))?;
     let p = probe(registry, &plan, &cache)?;
     let sub: crate::slurm::Submission = crate::artifact::read_json(&dir.join("slurm/jobs.json")).unwrap_or_default();

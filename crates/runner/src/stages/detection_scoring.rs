@@ -101,7 +101,7 @@ pub fn run(
         for t in trained.iter_mut() {
             t.value.classifier(registry, &field, &b.classifier, classes)?;
         }
-        let pb = crate::experiment::bar(frames.len() as u64, format!("{}: scoring {}", b.name, scene.name), quiet);
+        let pb = crate::stages::bar(frames.len() as u64, format!("{}: scoring {}", b.name, scene.name), quiet);
         for &fi in &frames {
             let frame = &scene.frames[fi];
             let images = frame.load()?;

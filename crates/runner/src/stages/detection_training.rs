@@ -95,7 +95,7 @@ impl Artifact for Trained {
 /// Where a baseline's training data comes from.
 pub struct DetectionData<'a> {
     /// The run's scenes (with poses), their detection method's proposals and their keys.
-    pub runs: &'a [crate::experiment::SceneRun],
+    pub runs: &'a [crate::stages::scene::SceneRun],
     /// The evaluated classes (the classifiers' classes).
     pub classes: &'a ClassSet,
     /// Scratch space of the run (generated turntables go there).

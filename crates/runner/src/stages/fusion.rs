@@ -36,7 +36,7 @@ pub fn key(plan: &Plan, poses: &Key) -> Key {
 
 /// Fuse a scene (its frames carrying their poses).
 pub fn compute(scene: &Scene, params: &FusionParams, quiet: bool) -> Result<PointCloud> {
-    let pb = crate::experiment::bar(scene.frames.len() as u64, format!("fusing {}", scene.name), quiet);
+    let pb = crate::stages::bar(scene.frames.len() as u64, format!("fusing {}", scene.name), quiet);
     let (fused, _) =
         fuse(&scene.frames, params, |_| pb.inc(1)).with_context(|| format!("scene {}: fusion", scene.name))?;
     pb.finish_and_clear();

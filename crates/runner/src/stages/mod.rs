@@ -23,6 +23,7 @@ pub mod evaluation;
 pub mod fusion;
 pub mod poses;
 pub mod proposals;
+pub mod scene;
 
 use crate::cache::{Cache, Dep, Key, Lookup};
 use anyhow::{Context as _, Result};
@@ -301,4 +302,16 @@ pub fn logged_frames(n: usize, max: usize) -> Vec<usize> {
         return (0..n).collect();
     }
     (0..max).map(|k| k * (n - 1) / (max - 1).max(1)).collect()
+}
+
+/// A progress bar (hidden when quiet).
+pub fn bar(len: u64, msg: String, quiet: bool) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(len).with_message(msg);
+    if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg:28} [{bar:30}] {pos}/{len} {elapsed}") {
+        pb.set_style(style.progress_chars("=> "));
+    }
+    pb
 }
