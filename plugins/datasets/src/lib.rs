@@ -65,18 +65,46 @@ mod tests {
             &[("path = 3", "path"), ("paths = \"x\"", "paths")],
         );
         countertop_traits::conformance::dataset(&r, "washington_v2", &path, &[("", "path")]);
-        countertop_traits::conformance::refuses(
+        // TUM, Redwood and BigBird folders of two 32x24 frames each, written here.
+        let png = |path: &std::path::Path, depth: bool| {
+            std::fs::create_dir_all(path.parent().expect("a parent")).expect("a folder");
+            if depth {
+                image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(32, 24, image::Luma([1500])).save(path)
+            } else {
+                image::RgbImage::from_pixel(32, 24, image::Rgb([90, 60, 30])).save(path)
+            }
+            .expect("an image is written");
+        };
+        let tum = dir.join("tum/rgbd_dataset_freiburg1_x");
+        let (mut rgb, mut depth) = (String::new(), String::new());
+        for k in 0..2 {
+            png(&tum.join(format!("rgb/{k}.0.png")), false);
+            png(&tum.join(format!("depth/{k}.0.png")), true);
+            rgb += &format!("{k}.0 rgb/{k}.0.png\n");
+            depth += &format!("{k}.0 depth/{k}.0.png\n");
+        }
+        std::fs::write(tum.join("rgb.txt"), rgb).expect("rgb.txt");
+        std::fs::write(tum.join("depth.txt"), depth).expect("depth.txt");
+        let redwood = dir.join("redwood/seq");
+        for k in 0..2 {
+            png(&redwood.join(format!("color/{k:05}.png")), false);
+            png(&redwood.join(format!("depth/{k:05}.png")), true);
+        }
+        let bigbird = dir.join("bb/BigBird/red_bull");
+        std::fs::create_dir_all(bigbird.join("masks")).expect("masks/");
+        for a in [0, 3] {
+            image::RgbImage::new(32, 24).save(bigbird.join(format!("NP1_{a}.jpg"))).expect("a view");
+            std::fs::write(bigbird.join(format!("masks/NP1_{a}_mask.pbm")), "P1\n2 2\n0 1\n0 0\n").expect("a mask");
+        }
+        let at = |d: &str| format!("path = {:?}", dir.join(d).display().to_string());
+        let bad_k = "path = \"x\"\nintrinsics = { width = 0, height = 1, fx = 1.0, fy = 1.0, cx = 0.0, cy = 0.0 }";
+        countertop_traits::conformance::dataset(
+            &r,
             "tum_rgbd",
-            &[("path = \"x\"\nmax_time_difference_s = -1.0", "max_time_difference_s")],
-            |t| r.datasets.build("dataset", t),
+            &at("tum"),
+            &[("path = \"x\"\nmax_time_difference_s = -1.0", "max_time_difference_s"), (bad_k, "intrinsics.width")],
         );
-        countertop_traits::conformance::refuses(
-            "redwood",
-            &[(
-                "path = \"x\"\nintrinsics = { width = 0, height = 1, fx = 1.0, fy = 1.0, cx = 0.0, cy = 0.0 }",
-                "intrinsics.width",
-            )],
-            |t| r.datasets.build("dataset", t),
-        );
+        countertop_traits::conformance::dataset(&r, "redwood", &at("redwood"), &[(bad_k, "intrinsics.width")]);
+        countertop_traits::conformance::dataset(&r, "bigbird", &at("bb"), &[("path = \"x\"\nobjects = 3", "objects")]);
     }
 }
