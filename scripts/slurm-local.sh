@@ -133,6 +133,8 @@ AccountingStorageType=accounting_storage/slurmdbd
 AccountingStorageHost=localhost
 AccountingStoragePort=$((PORT + 2))
 JobAcctGatherType=jobacct_gather/linux
+# Sample each task's memory every 2 s (the default 30 s misses short shards in sacct's MaxRSS).
+JobAcctGatherFrequency=task=2
 JobCompType=jobcomp/none
 MinJobAge=300
 DependencyParameters=kill_invalid_depend

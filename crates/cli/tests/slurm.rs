@@ -95,6 +95,12 @@ fn table4_reduced_through_slurm_equals_the_inline_run_and_a_cancelled_shard_is_r
     assert!(stdout.contains("submitted to Slurm"), "{stdout}");
     let partial = t("slurm.partial");
     let first = jobs(&partial);
+    // A second submission while the first one's jobs are queued is refused, naming them, and
+    // submits nothing.
+    let o = run(&base);
+    let e = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(!o.status.success() && e.contains("still being computed by Slurm jobs"), "{e}");
+    assert_eq!(jobs(&partial), first, "the refused submission changed jobs.json");
     let training = first["layers"].as_array().unwrap().iter().find(|l| l[0] == "detection_training").unwrap()[1]
         .as_str()
         .unwrap()
@@ -118,6 +124,9 @@ fn table4_reduced_through_slurm_equals_the_inline_run_and_a_cancelled_shard_is_r
     let status = countertop().args(["status"]).arg(&partial).arg("--cache").arg(&cache).output().unwrap();
     let status = String::from_utf8_lossy(&status.stdout).to_string();
     assert!(status.contains("detection_training") && status.contains("turntable/fold1/rep0"), "{status}");
+    // The finished stages report what their longest shard took, from the shards' logs.
+    let dataset = status.lines().find(|l| l.starts_with("| dataset |")).expect("the dataset row");
+    assert!(dataset.ends_with(" MiB |") && dataset.contains(" s | "), "{status}");
 
     // A script in the run directory resubmits by hand: its shards run again (from the cache).
     let script = std::fs::read_dir(partial.join("slurm"))

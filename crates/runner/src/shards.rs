@@ -162,12 +162,13 @@ pub fn run_shard(
     let cache = crate::experiment::open_cache(&plan, choice)?
         .ok_or_else(|| anyhow::anyhow!("a shard hands its result on through the stage cache: give --cache DIR"))?;
     let (shard, name) = crate::shards::shard(&plan, stage, index)?;
+    let started = std::time::Instant::now();
     let scratch = dir.join(format!("scratch-{stage}-{index}"));
     if scratch.exists() {
         std::fs::remove_dir_all(&scratch).with_context(|| format!("{}: cannot clear", scratch.display()))?;
     }
     let mut rc = RunCtx::new(Some(cache), None, &dir, scratch.clone(), quiet)?;
-    rc.target = Some((stage.to_string(), name));
+    rc.target = Some((stage.to_string(), name.clone()));
     let (mut recall, mut csv) =
         (vec![RecallAccumulator::default(); plan.methods.len() * plan.datasets.len()], String::new());
     match shard {
@@ -189,5 +190,41 @@ pub fn run_shard(
         }
     }
     let _ = std::fs::remove_dir_all(&scratch);
+    if !quiet {
+        // What the shard took, for sizing `[executor.slurm.resources]` (its log keeps it).
+        let memory = peak_memory_kib().map_or(String::new(), |k| format!(", peak memory {} MiB", k / 1024));
+        eprintln!("shard {stage} {index} ({name}): {:.1} s{memory}", started.elapsed().as_secs_f64());
+    }
     Ok(())
+}
+
+/// What a shard's log says it took: `(seconds, peak memory in MiB)` from the line
+/// [`run_shard`] ends it with, when it got there.
+pub fn taken(log: &str, stage: &str, index: usize) -> Option<(f64, Option<u64>)> {
+    let head = format!("shard {stage} {index} (");
+    let line = log.lines().rev().find(|l| l.starts_with(&head))?;
+    let (_, rest) = line.rsplit_once("): ")?;
+    let seconds = rest.split(" s").next()?.parse().ok()?;
+    let memory = rest.split("peak memory ").nth(1).and_then(|m| m.trim_end_matches(" MiB").parse().ok());
+    Some((seconds, memory))
+}
+
+/// This process's peak resident memory in KiB (`VmHWM` in `/proc/self/status`); `None` where
+/// there is no procfs.
+fn peak_memory_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_shards_log_gives_back_what_it_took() {
+        let log = "stage dataset gmu_scene_001: done (16.2 s)\nshard dataset 3 (gmu_scene_004): 16.9 s, peak memory 412 MiB\n";
+        assert_eq!(super::taken(log, "dataset", 3), Some((16.9, Some(412))));
+        assert_eq!(super::taken(log, "dataset", 4), None, "another shard's line");
+        assert_eq!(super::taken("shard poses 0 (a): 0.1 s\n", "poses", 0), Some((0.1, None)));
+        assert_eq!(super::taken("stage poses a: done\n", "poses", 0), None, "a shard that did not finish");
+    }
 }

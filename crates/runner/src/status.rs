@@ -145,7 +145,7 @@ pub fn status_text(registry: &Registry, run_dir: &std::path::Path, choice: &crat
         }
     }
     let mut s = format!(
-        "{} ({}), stage cache {}\n\n| stage | shards | done | running | pending | failed |\n|---|---|---|---|---|---|\n",
+        "{} ({}), stage cache {}\n\n| stage | shards | done | running | pending | failed | longest shard | most memory |\n|---|---|---|---|---|---|---|---|\n",
         dir.display(),
         plan.file.experiment.name,
         cache.root().display()
@@ -153,8 +153,15 @@ pub fn status_text(registry: &Registry, run_dir: &std::path::Path, choice: &crat
     let mut failed_lines = Vec::new();
     for (layer, done) in p.layers.iter().zip(&p.done) {
         let (mut running, mut pending, mut failed) = (0, 0, 0);
+        // The largest time and memory a finished shard's log reports (for sizing resources).
+        let (mut longest, mut most): (Option<f64>, Option<u64>) = (None, None);
         for (i, d) in done.iter().enumerate() {
             if *d {
+                let log = std::fs::read_to_string(dir.join(format!("logs/{}-{i:04}.log", layer.stage)));
+                if let Some((secs, mib)) = log.ok().and_then(|l| crate::shards::taken(&l, &layer.stage, i)) {
+                    longest = Some(longest.map_or(secs, |x| x.max(secs)));
+                    most = most.max(mib);
+                }
                 continue;
             }
             match states.get(&(layer.stage.clone(), i)).map(String::as_str) {
@@ -176,7 +183,13 @@ pub fn status_text(registry: &Registry, run_dir: &std::path::Path, choice: &crat
             }
         }
         let n_done = done.iter().filter(|d| **d).count();
-        s += &format!("| {} | {} | {n_done} | {running} | {pending} | {failed} |\n", layer.stage, done.len());
+        let longest = longest.map_or("-".to_string(), |x| format!("{x:.1} s"));
+        let most = most.map_or("-".to_string(), |x| format!("{x} MiB"));
+        s += &format!(
+            "| {} | {} | {n_done} | {running} | {pending} | {failed} | {longest} | {most} |\n",
+            layer.stage,
+            done.len()
+        );
     }
     if !failed_lines.is_empty() {
         s += "\nFailed (their logs):\n";
