@@ -34,7 +34,7 @@ pub fn run_layers(run_dir: &Path, layers: &[Layer], cache: &Path, jobs: usize, q
             while running.len() < jobs.max(1)
                 && let Some(i) = todo.pop()
             {
-                let log = logs.join(format!("{}-{i:04}.log", layer.stage));
+                let log = crate::shards::log_path(run_dir, &layer.stage, i);
                 let out = std::fs::File::create(&log).with_context(|| format!("{}: cannot create", log.display()))?;
                 let err = out.try_clone()?;
                 let child = Command::new(&exe)
@@ -60,7 +60,7 @@ pub fn run_layers(run_dir: &Path, layers: &[Layer], cache: &Path, jobs: usize, q
                 match running[k].1.try_wait()? {
                     Some(status) => {
                         let (i, _) = running.swap_remove(k);
-                        let log = logs.join(format!("{}-{i:04}.log", layer.stage));
+                        let log = crate::shards::log_path(run_dir, &layer.stage, i);
                         if !status.success() {
                             failed.push((i, log));
                         }

@@ -198,6 +198,12 @@ pub fn run_shard(
     Ok(())
 }
 
+/// A shard's log in the run directory, `logs/<stage>-<index in 4 digits>.log`, whichever
+/// executor ran it (the Slurm scripts name it with `%4a`).
+pub fn log_path(run_dir: &Path, stage: &str, index: usize) -> PathBuf {
+    run_dir.join("logs").join(format!("{stage}-{index:04}.log"))
+}
+
 /// What a shard's log says it took: `(seconds, peak memory in MiB)` from the line
 /// [`run_shard`] ends it with, when it got there.
 pub fn taken(log: &str, stage: &str, index: usize) -> Option<(f64, Option<u64>)> {

@@ -156,9 +156,10 @@ pub fn status_text(registry: &Registry, run_dir: &std::path::Path, choice: &crat
         // The largest time and memory a finished shard's log reports (for sizing resources).
         let (mut longest, mut most): (Option<f64>, Option<u64>) = (None, None);
         for (i, d) in done.iter().enumerate() {
+            let log = crate::shards::log_path(&dir, &layer.stage, i);
             if *d {
-                let log = std::fs::read_to_string(dir.join(format!("logs/{}-{i:04}.log", layer.stage)));
-                if let Some((secs, mib)) = log.ok().and_then(|l| crate::shards::taken(&l, &layer.stage, i)) {
+                let text = std::fs::read_to_string(&log);
+                if let Some((secs, mib)) = text.ok().and_then(|l| crate::shards::taken(&l, &layer.stage, i)) {
                     longest = Some(longest.map_or(secs, |x| x.max(secs)));
                     most = most.max(mib);
                 }
@@ -166,9 +167,7 @@ pub fn status_text(registry: &Registry, run_dir: &std::path::Path, choice: &crat
             }
             match states.get(&(layer.stage.clone(), i)).map(String::as_str) {
                 Some("RUNNING") | Some("COMPLETING") | Some("CONFIGURING") => running += 1,
-                Some("PENDING") | None if !dir.join(format!("logs/{}-{i:04}.log", layer.stage)).is_file() => {
-                    pending += 1
-                }
+                Some("PENDING") | None if !log.is_file() => pending += 1,
                 Some("PENDING") => pending += 1,
                 other => {
                     failed += 1;
@@ -177,7 +176,7 @@ pub fn status_text(registry: &Registry, run_dir: &std::path::Path, choice: &crat
                         layer.stage,
                         layer.shards[i],
                         other.unwrap_or("not done"),
-                        dir.join(format!("logs/{}-{i:04}.log", layer.stage)).display()
+                        log.display()
                     ));
                 }
             }
