@@ -631,7 +631,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
         ours: format!(
             "{:.0}; {:.1}%; {}",
             report.proposals_per_frame,
-            100.0 * report.recall_at_05.get("avg").copied().unwrap_or(f64::NAN),
+            100.0 * report.recall("avg").unwrap_or(f64::NAN),
             pct(mh, mn)
         ),
         theirs: "-".into(),

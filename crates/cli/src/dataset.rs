@@ -53,7 +53,8 @@ fn dense_points(scene_dir: &Path, poses_file: &Path, intrinsics: &Intrinsics) ->
             return Err(bad());
         }
         let v: Vec<f64> = f[1..].iter().map(|x| x.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| bad())?;
-        let pose = Pose::from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]);
+        let pose = Pose::try_from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
+            .map_err(|e| anyhow::anyhow!("{} line {}: {e}", poses_file.display(), n + 1))?;
         let number = f[0].trim_start_matches("rgb_");
         let depth_path = scene_dir.join("Depths").join(format!("depth_{number}.png"));
         let depth = DepthImage::read_png_u16(&depth_path, 1000.0)?;

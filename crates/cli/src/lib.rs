@@ -155,8 +155,8 @@ pub enum Command {
         /// Mean-shift radii in metres, comma separated.
         #[arg(long, default_value = "0.03,0.05,0.08")]
         radii_m: String,
-        /// At most this many proposals.
-        #[arg(long, default_value_t = 3000)]
+        /// At most this many proposals (1 to 1000000).
+        #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
         max_proposals: u64,
         /// Boxes drawn in proposals.png (largest clusters first).
         #[arg(long, default_value_t = 30)]
@@ -294,8 +294,22 @@ pub fn main_with(registry: Registry) -> ExitCode {
         default_hook(info);
     }));
     let cli = Cli::parse();
+    if matches!(cli.command, Command::Run { .. } | Command::Shard { .. }) {
+        // Ctrl-C: stop at the next stage boundary, leaving the run resumable.
+        let announce = "stopping after the stage being computed (Ctrl-C again to stop at once)";
+        if let Err(e) = countertop_runner::interrupt::install(announce) {
+            eprintln!("warning: cannot handle Ctrl-C ({e}); it will stop the run as a kill would");
+        }
+    }
     match execute(&registry, cli) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if countertop_runner::interrupt::is_interrupted(&e) => {
+            eprintln!("{e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  ({cause})");
+            }
+            ExitCode::from(countertop_runner::interrupt::EXIT_CODE as u8)
+        }
         Err(e) => {
             eprintln!("error: {e}");
             for cause in e.chain().skip(1) {
@@ -350,9 +364,13 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             println!("run written to {}", out.dir.display());
             if let Some(p) = out.results.get("proposals").and_then(|p| p.as_object()) {
                 for (method, rep) in p {
-                    let avg = rep.pointer("/recall_at_0.5/avg").and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
                     let ppf = rep.get("proposals_per_frame").and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
-                    println!("  {method}: recall@0.5 {:.1}% with {ppf:.0} proposals per frame", 100.0 * avg);
+                    match rep.pointer("/recall_at_0.5/avg").and_then(|v| v.as_f64()) {
+                        Some(avg) => {
+                            println!("  {method}: recall@0.5 {:.1}% with {ppf:.0} proposals per frame", 100.0 * avg)
+                        }
+                        None => println!("  {method}: no ground truth (recall n/a), {ppf:.0} proposals per frame"),
+                    }
                 }
             }
             if let Some(d) = out.results.get("detection").and_then(|d| d.as_object()) {
@@ -566,15 +584,20 @@ fn propose(
     out: &Path,
 ) -> Result<()> {
     use countertop_core::{Frame, FrameSource, Intrinsics, Scene};
-    if depth_units_per_m.is_nan() || depth_units_per_m <= 0.0 {
-        bail!("--depth-units-per-m {depth_units_per_m}: expected a positive number");
+    // Depth units per metre: 1 (metres) to 1e6 (micrometres); 1000 for millimetres.
+    if !(depth_units_per_m.is_finite() && (1.0..=1e6).contains(&depth_units_per_m)) {
+        bail!(
+            "--depth-units-per-m {depth_units_per_m}: expected a number from 1 (metres) to 1000000 (1000 for millimetres, 5000 for TUM)"
+        );
     }
     let k = parse_list(intrinsics, "--intrinsics", Some(4))?;
     let radii = parse_list(radii_m, "--radii-m", None)?;
     let (w, h) = countertop_core::Rgb8Image::read(color).map(|c| (c.width, c.height))?;
+    let intrinsics = Intrinsics::pinhole(w, h, k[0], k[1], k[2], k[3]);
+    intrinsics.validate().map_err(|e| anyhow::anyhow!("--intrinsics: {e}"))?;
     let frame = Frame {
         name: color.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into()),
-        intrinsics: Intrinsics::pinhole(w, h, k[0], k[1], k[2], k[3]),
+        intrinsics,
         world_from_camera: Some(countertop_core::Pose::identity()),
         source: FrameSource::Files { color_path: color.to_owned(), depth_path: depth.to_owned(), depth_units_per_m },
     };
@@ -779,6 +802,13 @@ fn bench_render(frames: usize) -> Result<()> {
 fn inspect(path: &Path, json: bool) -> Result<()> {
     if path.is_file() && path.extension().is_some_and(|e| e == "rrd") {
         let tree = countertop_record::inspect::entity_tree(path)?;
+        if !countertop_record::inspect::has_footer(path)? {
+            eprintln!(
+                "warning: {}: no stream footer: the recording was cut short (a killed run, or a copy in progress); \
+                 what follows is what was written up to there",
+                path.display()
+            );
+        }
         if json {
             println!("{}", serde_json::to_string_pretty(&tree)?);
         } else {

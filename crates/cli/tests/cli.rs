@@ -62,11 +62,43 @@ fn wrong_types_are_refused_with_key_and_value() {
 fn out_of_range_values_are_refused_with_key_value_and_range() {
     let e = assert_rejected("planes.ransac.distance_threshold_m=-0.5", "planes.ransac.distance_threshold_m", "-0.5");
     assert_rejected("planes.distance_threshold_m=0.01", "planes.distance_threshold_m", "either directly");
-    assert!(e.contains("> 0"), "the allowed range is said: {e}");
+    assert!(e.contains("to 10 m"), "the allowed range is said: {e}");
     assert_rejected("fusion.voxel_size_m=0", "fusion.voxel_size_m", "0");
     assert_rejected("proposals.radii_m=[0.02, -1.0]", "proposals.radii_m[1]", "-1");
     assert_rejected("evaluation.min_visible_fraction=1.5", "evaluation.min_visible_fraction", "1.5");
     assert_rejected("experiment.name=\"a b\"", "experiment.name", "a b");
+}
+
+/// Sizes that used to wrap, saturate or abort on allocation: each is refused with its range,
+/// also in the subtable of a kind that is not the active one (it is validated all the same).
+#[test]
+fn sizes_beyond_memory_or_their_integer_type_are_refused() {
+    let e = assert_rejected("fusion.pixel_stride=4294967297", "fusion.pixel_stride", "4294967297");
+    assert!(e.contains("from 1 to 1024"), "{e}");
+    let e = assert_rejected("fusion.voxel_size_m=1e-11", "fusion.voxel_size_m", "0.00000000001");
+    assert!(e.contains("from 0.0001 m"), "{e}");
+    assert_rejected("planes.hough.rho_step_m=1e-300", "planes.hough.rho_step_m", "from 0.0001 m");
+    assert_rejected("planes.hough.phi_num=1000000000000", "planes.hough.phi_num", "1000000000000");
+    assert_rejected("planes.hough.theta_num=4000000000", "planes.hough.theta_num", "from 4 to 100000");
+    assert_rejected("proposals.max_per_frame=18446744073709551615", "proposals.max_per_frame", "18446744073709551615");
+    assert_rejected("recording.max_points=1000000000000", "recording.max_points", "1000000000000");
+}
+
+/// BigBird's turntable views cannot be fused (depth not registered, no poses): a run is
+/// refused at validation with the reason, not failed on reading `.h5` depth as PNG.
+#[test]
+fn a_dataset_a_run_cannot_use_is_refused_with_the_reason() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = tmp.path().join("bb.toml");
+    let smoke_toml = std::fs::read_to_string(smoke()).unwrap();
+    let bigbird = format!("[dataset]\nkind = \"bigbird\"\npath = {:?}\n", tmp.path().display());
+    std::fs::write(&exp, smoke_toml.replace("[dataset]\nkind = \"builtin\"\npreset = \"tiny\"\n", &bigbird)).unwrap();
+    assert!(std::fs::read_to_string(&exp).unwrap().contains("bigbird"));
+    let out = tmp.path().join("run");
+    let o = countertop().arg("run").arg(&exp).arg("--quiet").arg("--out").arg(&out).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("dataset.kind") && e.contains("not registered"), "{e}");
+    assert!(!out.exists() && !tmp.path().join("run.partial").exists());
 }
 
 #[test]
@@ -199,6 +231,22 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     let o = countertop().arg("inspect").arg(out.join("run.rrd")).arg("--json").output().unwrap();
     let tree: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(tree.get("world/gmu_scene_001/fused").is_some(), "{tree}");
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"), "a finished recording has its footer");
+
+    // A recording that is empty or cut short is said to be so, not listed as a smaller tree.
+    let whole = std::fs::read(out.join("run.rrd")).unwrap();
+    for (name, len) in [("empty.rrd", 0), ("ten.rrd", 10)] {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, &whole[..len]).unwrap();
+        let o = countertop().arg("inspect").arg(&p).output().unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && e.contains(name) && e.contains("not a recording"), "{name}: {e}");
+    }
+    let cut = tmp.path().join("cut.rrd");
+    std::fs::write(&cut, &whole[..whole.len() / 2]).unwrap();
+    let o = countertop().arg("inspect").arg(&cut).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("cut.rrd") && e.contains("cut short"), "a truncated recording is not passed off as whole: {e}");
 }
 
 #[test]
@@ -319,6 +367,28 @@ fn propose_on_a_users_rgbd_pair() {
     assert!(out.join("proposals.png").is_file());
     let o = args("131.0,131.4", &scene.join("Depths/depth_6.png"));
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--intrinsics"));
+    // Values that used to give 0 proposals with exit 0, or an error about a TOML line the
+    // user never wrote.
+    let flag = |extra: &[&str]| {
+        let mut c = countertop();
+        c.arg("propose")
+            .arg("--color")
+            .arg(scene.join("Images/rgb_6.png"))
+            .arg("--depth")
+            .arg(scene.join("Depths/depth_6.png"));
+        c.args(["--intrinsics", "131.0,131.4,119.5,66.6", "--out"]).arg(&out).args(extra);
+        let o = c.output().unwrap();
+        assert!(!o.status.success(), "{extra:?} was accepted");
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    for v in ["inf", "1e-30", "NaN", "0"] {
+        let e = flag(&["--depth-units-per-m", v]);
+        assert!(e.contains("--depth-units-per-m") && e.contains("1000000"), "{v}: {e}");
+    }
+    let e = flag(&["--max-proposals", "18446744073709551615"]);
+    assert!(e.contains("--max-proposals") && !e.contains("TOML"), "{e}");
+    let e = flag(&["--max-proposals", "0"]);
+    assert!(e.contains("--max-proposals"), "{e}");
     let o = args("131.0,131.4,119.5,66.6", &scene.join("Depths/missing.png"));
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("missing.png"));
     // A colour image given as depth is refused with what was expected.

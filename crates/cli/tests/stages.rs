@@ -154,6 +154,53 @@ fn a_killed_run_resumes_and_ends_as_an_uninterrupted_one() {
     assert!(!tmp.path().join("killed.partial").exists());
 }
 
+/// Ctrl-C (SIGINT): the run stops after the stage being computed, exits 130 saying where the
+/// run is, and leaves a recording that verifies; the same command continues it to the results
+/// of an uninterrupted run.
+#[test]
+fn ctrl_c_stops_at_a_stage_boundary_and_the_same_command_continues() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = experiment("smoke.toml");
+    let whole = tmp.path().join("whole");
+    run(&exp, &whole, &["--cache", tmp.path().join("cache-a").to_str().unwrap()]);
+    let stopped = tmp.path().join("stopped");
+    let cache = tmp.path().join("cache-b");
+    let mut child = countertop()
+        .arg("run")
+        .arg(&exp)
+        .arg("--out")
+        .arg(&stopped)
+        .arg("--cache")
+        .arg(&cache)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut seen = Vec::new();
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        let first = line.starts_with("stage ") && line.contains(": done");
+        seen.push(line);
+        if first {
+            break;
+        }
+    }
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    seen.extend(lines.map_while(Result::ok));
+    let status = child.wait().unwrap();
+    let text = seen.join("\n");
+    assert_eq!(status.code(), Some(130), "{text}");
+    assert!(text.contains("stopped; the run stays in") && text.contains("stopped.partial"), "{text}");
+    assert!(!stopped.exists() && tmp.path().join("stopped.partial").is_dir(), "the run stays .partial");
+    rrd_verify(&tmp.path().join("stopped.partial/run.rrd"));
+
+    let stderr = run(&exp, &stopped, &["--cache", cache.to_str().unwrap()]);
+    assert!(stderr.contains("continuing the interrupted run"), "{stderr}");
+    assert!(loaded(&stopped) > 0, "the continued run loads what the stopped one finished");
+    assert_eq!(comparable(results(&stopped)), comparable(results(&whole)), "the continued run's results differ");
+}
+
 /// Two TUM-layout sequences of four 32x24 frames each: a from-disk dataset whose files a
 /// test can touch.
 fn tum_dataset(root: &Path) {

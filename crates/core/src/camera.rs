@@ -97,6 +97,28 @@ pub const KINECT_V2_COLOR_1080P: Intrinsics = Intrinsics {
 };
 
 impl Intrinsics {
+    /// Check intrinsics read from a file: positive image size, finite positive focal
+    /// lengths, a finite principal point. The message names the bad value; readers add the
+    /// file and line.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!("image size {}x{}: width and height must be positive", self.width, self.height));
+        }
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(f.is_finite() && f > 0.0 && f <= MAX_FOCAL_PX) {
+                return Err(format!(
+                    "focal length {name} = {f:?}: expected a positive finite number of pixels (at most {MAX_FOCAL_PX})"
+                ));
+            }
+        }
+        for (name, c) in [("cx", self.cx), ("cy", self.cy)] {
+            if !(c.is_finite() && c.abs() <= MAX_FOCAL_PX) {
+                return Err(format!("principal point {name} = {c:?}: expected a finite number of pixels"));
+            }
+        }
+        Ok(())
+    }
+
     /// An undistorted pinhole camera.
     pub fn pinhole(width: u32, height: u32, fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
         Self { width, height, fx, fy, cx, cy, distortion: Distortion::None }
@@ -140,6 +162,35 @@ impl Intrinsics {
     }
 }
 
+/// Largest focal length (and principal point offset) accepted from a file, in pixels: a
+/// 1e6-pixel focal length is a field of view of 0.2 degrees on a 4K image.
+pub const MAX_FOCAL_PX: f64 = 1e6;
+
+/// How far from 1 the norm of a quaternion read from a file may be. Files round their
+/// quaternions (TUM's to 4 decimals, a norm error of about 1e-4); a norm further from 1 is a
+/// corrupt or mis-ordered field, not a rotation.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-2;
+
+/// How far from orthonormal (largest entry of `R^T R - I`) a rotation matrix read from a file
+/// may be before it is refused; within it, the nearest rotation is used.
+pub const ROTATION_TOLERANCE: f64 = 1e-2;
+
+/// Largest translation component accepted from a file, in the file's units (metres, or an
+/// SfM model's arbitrary scale): 1000 km. Larger values are corrupt fields.
+pub const MAX_TRANSLATION: f64 = 1e6;
+
+/// Refuse a translation read from a file that is not finite or beyond [`MAX_TRANSLATION`].
+pub fn check_translation(t: [f64; 3]) -> Result<(), String> {
+    for (name, v) in ["tx", "ty", "tz"].iter().zip(t) {
+        if !(v.is_finite() && v.abs() <= MAX_TRANSLATION) {
+            return Err(format!(
+                "translation {name} = {v:?}: expected a finite value of at most {MAX_TRANSLATION:e} in magnitude"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// A rigid transform, used as `world_from_camera` (camera frame to world frame).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Pose(pub Isometry3<f64>);
@@ -154,6 +205,47 @@ impl Pose {
     pub fn from_quaternion_translation(q_wxyz: [f64; 4], t: [f64; 3]) -> Self {
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q_wxyz[0], q_wxyz[1], q_wxyz[2], q_wxyz[3]));
         Self(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), q))
+    }
+
+    /// [`Pose::from_quaternion_translation`] for values read from a file: refuses a
+    /// non-finite quaternion or translation, a quaternion whose norm is not 1 within
+    /// [`QUATERNION_NORM_TOLERANCE`], and translations beyond [`MAX_TRANSLATION`]. The message
+    /// names the bad value; readers add the file and line.
+    pub fn try_from_quaternion_translation(q_wxyz: [f64; 4], t: [f64; 3]) -> Result<Self, String> {
+        let [w, x, y, z] = q_wxyz;
+        let norm = (w * w + x * x + y * y + z * z).sqrt();
+        if !norm.is_finite() || q_wxyz.iter().any(|v| !v.is_finite()) {
+            return Err(format!("quaternion (w x y z) = ({w:?} {x:?} {y:?} {z:?}) is not finite"));
+        }
+        if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+            return Err(format!(
+                "quaternion (w x y z) = ({w:?} {x:?} {y:?} {z:?}) has norm {norm:?}: a rotation's quaternion has norm 1 (within {QUATERNION_NORM_TOLERANCE})"
+            ));
+        }
+        check_translation(t)?;
+        Ok(Self::from_quaternion_translation(q_wxyz, t))
+    }
+
+    /// [`Pose::from_rotation_rows_translation`] for values read from a file: refuses
+    /// non-finite entries, a matrix further than [`ROTATION_TOLERANCE`] from orthonormal or
+    /// with a negative determinant (a reflection), and translations beyond
+    /// [`MAX_TRANSLATION`].
+    pub fn try_from_rotation_rows_translation(r: [[f64; 3]; 3], t: [f64; 3]) -> Result<Self, String> {
+        if r.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(format!("rotation {r:?} has a non-finite entry"));
+        }
+        let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+        let off = (m.transpose() * m - nalgebra::Matrix3::identity()).abs().max();
+        if off > ROTATION_TOLERANCE {
+            return Err(format!(
+                "rotation {r:?} is not orthonormal: R^T R differs from the identity by {off:.3e} (at most {ROTATION_TOLERANCE})"
+            ));
+        }
+        if m.determinant() <= 0.0 {
+            return Err(format!("rotation {r:?} has determinant {:.4}: a reflection, not a rotation", m.determinant()));
+        }
+        check_translation(t)?;
+        Ok(Self::from_rotation_rows_translation(r, t))
     }
 
     /// From a row-major 3x3 rotation matrix and a translation. The rotation is

@@ -33,11 +33,23 @@ impl Rgb8Image {
         self.data[k..k + 3].copy_from_slice(&rgb);
     }
 
-    /// Read a PNG or JPEG file.
+    /// Read a PNG or JPEG file. A JPEG cut short is an error: the decoder would fill the
+    /// missing rows with grey and say nothing.
     pub fn read(path: &Path) -> Result<Self, CoreError> {
         crate::deps::note(path);
-        let img = image::open(path)
-            .map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?
+        let err = |message: String| CoreError::Image { path: path.to_owned(), message };
+        let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        if bytes.starts_with(&[0xFF, 0xD8]) && !jpeg_is_complete(&bytes) {
+            return Err(err(format!(
+                "JPEG cut short: no end-of-image marker (FF D9) after its last scan ({} bytes); the file is truncated",
+                bytes.len()
+            )));
+        }
+        let img = image::ImageReader::new(std::io::Cursor::new(&bytes))
+            .with_guessed_format()
+            .map_err(|e| err(e.to_string()))?
+            .decode()
+            .map_err(|e| err(e.to_string()))?
             .to_rgb8();
         Ok(Self { width: img.width(), height: img.height(), data: img.into_raw() })
     }
@@ -198,6 +210,16 @@ pub fn write_gray8(path: &Path, width: u32, height: u32, data: Vec<u8>) -> Resul
     img.save(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })
 }
 
+/// Whether a JPEG's last scan is followed by its end-of-image marker. Inside entropy-coded
+/// data an `FF` byte is always followed by `00` or a restart marker (`D0`..`D7`), so `FF D9`
+/// after the last start-of-scan (`FF DA`) is the image's end; an embedded EXIF thumbnail's
+/// markers all come before the main image's scan.
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    let last_sos = bytes.windows(2).rposition(|w| w == [0xFF, 0xDA]);
+    let last_eoi = bytes.windows(2).rposition(|w| w == [0xFF, 0xD9]);
+    matches!((last_sos, last_eoi), (Some(s), Some(e)) if e > s)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -216,5 +238,22 @@ mod tests {
         assert!(!path.exists(), "nothing written for a malformed image");
         let err = bad.write(&dir.path().join("bad.png")).unwrap_err().to_string();
         assert!(err.contains("bad.png"), "{err}");
+    }
+
+    /// The JPEG decoder fills a cut-off image with grey: a truncated file must be an error.
+    #[test]
+    fn a_truncated_jpeg_is_an_error_naming_the_file() {
+        let mut img = Rgb8Image::new(64, 48);
+        img.data.iter_mut().enumerate().for_each(|(i, v)| *v = (i * 13 % 251) as u8);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("frame.jpg");
+        let bytes = img.to_jpeg(90).unwrap();
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(Rgb8Image::read(&path).unwrap().width, 64);
+        for cut in [bytes.len() / 2, bytes.len() - 2, bytes.len() - 1] {
+            std::fs::write(&path, &bytes[..cut]).unwrap();
+            let err = Rgb8Image::read(&path).unwrap_err().to_string();
+            assert!(err.contains("frame.jpg") && err.contains("JPEG cut short"), "cut at {cut}: {err}");
+        }
     }
 }

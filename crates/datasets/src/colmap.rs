@@ -123,7 +123,11 @@ pub fn read_cameras(path: &Path) -> Result<BTreeMap<i64, Camera>, DatasetError> 
                 format!("camera model {model} takes {np} parameters, found {}", params.len()),
             ));
         }
-        out.insert(id, Camera { intrinsics: intrinsics(&model, w, h, &params), model });
+        let k = intrinsics(&model, w, h, &params);
+        k.validate().map_err(|e| DatasetError::format(path, Some(n), format!("camera {id}: {e}")))?;
+        if out.insert(id, Camera { intrinsics: k, model }).is_some() {
+            return Err(DatasetError::format(path, Some(n), format!("camera {id} is listed twice")));
+        }
     }
     Ok(out)
 }
@@ -145,10 +149,8 @@ pub fn read_images(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError> {
         }
         let camera_id: i64 = parse(path, n, "CAMERA_ID", f.next())?;
         let name = f.next().ok_or_else(|| DatasetError::format(path, Some(n), "missing field NAME"))?.to_string();
-        let qn = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]).sqrt();
-        if !(qn > 0.5 && qn < 1.5) {
-            return Err(DatasetError::format(path, Some(n), format!("quaternion of norm {qn} is not a rotation")));
-        }
+        let cam_from_world = Pose::try_from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
+            .map_err(|e| DatasetError::format(path, Some(n), format!("image {id} ({name}): {e}")))?;
         let (n2, pts_line) = lines.next().unwrap_or((n + 1, ""));
         let vals: Vec<&str> = pts_line.split_whitespace().collect();
         if !vals.len().is_multiple_of(3) {
@@ -161,8 +163,9 @@ pub fn read_images(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError> {
             let pid: i64 = parse(path, n2, "POINT3D_ID", Some(t[2]))?;
             points2d.push(([x, y], pid));
         }
-        let cam_from_world = Pose::from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]);
-        out.insert(id, Image { cam_from_world, camera_id, name, points2d });
+        if out.insert(id, Image { cam_from_world, camera_id, name, points2d }).is_some() {
+            return Err(DatasetError::format(path, Some(n), format!("image id {id} is listed twice")));
+        }
     }
     Ok(out)
 }
@@ -197,16 +200,37 @@ pub fn read_text_model(dir: &Path) -> Result<Model, DatasetError> {
         images: read_images(&dir.join("images.txt"))?,
         points: read_points(&dir.join("points3D.txt"))?,
     };
+    check_model(&model, &dir.join("images.txt"), "cameras.txt")?;
+    Ok(model)
+}
+
+/// What both formats must hold across files: every image's camera exists, and no image name
+/// is listed twice (a second entry would silently replace the first frame's pose).
+fn check_model(model: &Model, images_path: &Path, cameras_file: &str) -> Result<(), DatasetError> {
+    let mut by_name: BTreeMap<&str, i64> = BTreeMap::new();
     for (id, im) in &model.images {
         if !model.cameras.contains_key(&im.camera_id) {
             return Err(DatasetError::format(
-                &dir.join("images.txt"),
+                images_path,
                 None,
-                format!("image {id} ({}) refers to camera {}, which cameras.txt does not have", im.name, im.camera_id),
+                format!(
+                    "image {id} ({}) refers to camera {}, which {cameras_file} does not have",
+                    im.name, im.camera_id
+                ),
+            ));
+        }
+        if let Some(first) = by_name.insert(&im.name, *id) {
+            return Err(DatasetError::format(
+                images_path,
+                None,
+                format!(
+                    "images {first} and {id} have the same name {:?}: each image file may be registered once",
+                    im.name
+                ),
             ));
         }
     }
-    Ok(model)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -248,7 +272,7 @@ mod tests {
             (ok_c, "1 1 0 0 0 0 0 0 2 a.png\n\n", ok_p, "images.txt", "camera 2"),
             (ok_c, "1 1 0 0 0 0 0 x 1 a.png\n\n", ok_p, "line 1", "TZ"),
             (ok_c, "1 1 0 0 0 0 0 0 1 a.png\n1.0 2.0\n", ok_p, "line 2", "triples"),
-            (ok_c, "1 0 0 0 0 0 0 0 1 a.png\n\n", ok_p, "images.txt", "not a rotation"),
+            (ok_c, "1 0 0 0 0 0 0 0 1 a.png\n\n", ok_p, "images.txt", "has norm 0.0"),
             (ok_c, ok_i, "1 0 0\n", "points3D.txt", "missing field Z"),
             (ok_c, ok_i, "1 0 0 0 300 2 3 0.1\n", "points3D.txt", "field R"),
         ];
@@ -366,7 +390,11 @@ pub fn read_cameras_bin(path: &Path) -> Result<BTreeMap<i64, Camera>, DatasetErr
         if w == 0 || h == 0 || w > u32::MAX as u64 || h > u32::MAX as u64 {
             return Err(DatasetError::format(path, None, format!("camera {id}: size {w}x{h} is not plausible")));
         }
-        out.insert(id, Camera { intrinsics: intrinsics(model, w as u32, h as u32, &params), model: model.to_string() });
+        let k = intrinsics(model, w as u32, h as u32, &params);
+        k.validate().map_err(|e| DatasetError::format(path, None, format!("camera {id}: {e}")))?;
+        if out.insert(id, Camera { intrinsics: k, model: model.to_string() }).is_some() {
+            return Err(DatasetError::format(path, None, format!("camera {id} is listed twice")));
+        }
     }
     b.done()?;
     Ok(out)
@@ -403,16 +431,11 @@ pub fn read_images_bin(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError
             let pid = b.i64("point3d_id")?;
             points2d.push(([x, y], pid));
         }
-        let qn = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]).sqrt();
-        if !(qn > 0.5 && qn < 1.5) {
-            return Err(DatasetError::format(
-                path,
-                None,
-                format!("image {id} ({name}): quaternion of norm {qn} is not a rotation"),
-            ));
+        let cam_from_world = Pose::try_from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
+            .map_err(|e| DatasetError::format(path, None, format!("image {id} ({name}): {e}")))?;
+        if out.insert(id, Image { cam_from_world, camera_id, name, points2d }).is_some() {
+            return Err(DatasetError::format(path, None, format!("image id {id} is listed twice")));
         }
-        let cam_from_world = Pose::from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]);
-        out.insert(id, Image { cam_from_world, camera_id, name, points2d });
     }
     b.done()?;
     Ok(out)
@@ -446,6 +469,7 @@ pub fn read_model(dir: &Path) -> Result<(Model, &'static str), DatasetError> {
             images: read_images_bin(&dir.join("images.bin"))?,
             points: read_points_bin(&dir.join("points3D.bin"))?,
         };
+        check_model(&model, &dir.join("images.bin"), "cameras.bin")?;
         return Ok((model, "binary"));
     }
     Ok((read_text_model(dir)?, "text"))

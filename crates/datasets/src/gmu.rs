@@ -84,6 +84,7 @@ fn intrinsics(root: &Path, width: u32, height: u32, notes: &mut LoadNotes) -> Re
     notes.found.push(format!("calibration {} ({:?})", path.display(), c.variant));
     let (cw, ch) = c.size.unwrap_or((KINECT_V2_COLOR_1080P.width, KINECT_V2_COLOR_1080P.height));
     let k = Intrinsics::pinhole(cw, ch, c.fx, c.fy, c.cx, c.cy);
+    k.validate().map_err(|e| DatasetError::format(&path, None, e))?;
     if (cw, ch) != (width, height) {
         notes.found.push(format!("calibration is for {cw}x{ch}, images are {width}x{height}: scaled"));
         return Ok(k.scaled_to(width, height));
@@ -166,7 +167,9 @@ pub fn load_scene(
                     }
                 };
                 // GMU Kitchens has each product once per scene: its class is its instance.
-                boxes.push(GtBox { instance: id.0 as u32, class: id, bbox: o.bbox, visible_fraction: None });
+                if let Some(bbox) = crate::gt_box_in_image(o.bbox, w, h, &xml, &o.name, &mut notes.warnings) {
+                    boxes.push(GtBox { instance: id.0 as u32, class: id, bbox, visible_fraction: None });
+                }
             }
         }
         boxes_per_frame.push(boxes);
@@ -196,12 +199,12 @@ pub fn load_scene(
         for (fi, n) in numbers.iter().enumerate() {
             for b in by_number.get(n).map_or(&[][..], |v| v.as_slice()) {
                 let id = class_of(&mut classes, b, &format!("{name} rgb_{n}"), &mut notes);
-                boxes_per_frame[fi].push(GtBox {
-                    instance: id.0 as u32,
-                    class: id,
-                    bbox: b.bbox,
-                    visible_fraction: None,
-                });
+                let file = root.join("gmu-kitchens_info/scene_annotation/bboxes");
+                let object = format!("{} in frame rgb_{n} of {name}", b.category);
+                let Some(bbox) = crate::gt_box_in_image(b.bbox, w, h, &file, &object, &mut notes.warnings) else {
+                    continue;
+                };
+                boxes_per_frame[fi].push(GtBox { instance: id.0 as u32, class: id, bbox, visible_fraction: None });
             }
         }
     }
@@ -324,6 +327,7 @@ pub fn read_poses(path: &Path) -> Result<AuthorsPoses, DatasetError> {
                 }
             }
         }
+        countertop_core::camera::check_translation([t[0], t[1], t[2]]).map_err(|e| at(format!("Tw2c: {e}")))?;
         out.push(AuthorsPose { frame_number: image_number(&img_name), img_name, r_w2c, t_w2c: [t[0], t[1], t[2]] });
     }
     Ok(AuthorsPoses { entries: out, variant })
@@ -383,11 +387,14 @@ pub fn read_scale(path: &Path, scene: u32) -> Result<Option<f64>, DatasetError> 
             format!("{:?} is not a number (scene {scene}'s scale)", line.trim()),
         )
     })?;
-    if !v.is_finite() || v.abs() < 1e-9 {
+    // The published scales are 2.7 to 7.7 SfM units per metre.
+    if !(v.is_finite() && (1e-6..=1e6).contains(&v.abs())) {
         return Err(DatasetError::format(
             path,
             Some(scene as usize),
-            format!("scale {v} (must be finite and non-zero)"),
+            format!(
+                "scene {scene}'s scale {v:?}: expected a finite magnitude between 1e-6 and 1e6 (SfM units per metre)"
+            ),
         ));
     }
     Ok(Some(v))

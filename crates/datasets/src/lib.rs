@@ -61,6 +61,70 @@ pub enum DatasetError {
     },
 }
 
+/// `dir/relative` for a file name read from a dataset's own list (TUM's `rgb.txt`, ...):
+/// refused when it is absolute or climbs out with `..`, so a list cannot make countertop open
+/// files outside the dataset's folder.
+pub fn confined(dir: &Path, relative: &str) -> Result<PathBuf, String> {
+    use std::path::Component;
+    let p = Path::new(relative);
+    if relative.is_empty() || p.components().any(|c| !matches!(c, Component::Normal(_) | Component::CurDir)) {
+        return Err(format!(
+            "file {relative:?} is not a path inside the dataset folder (absolute, empty or with `..`); \
+             list files relative to {}",
+            dir.display()
+        ));
+    }
+    Ok(dir.join(p))
+}
+
+/// How far a ground-truth box may reach beyond the image and still be clipped to it: 5% of
+/// the image's width (height), at least 4 pixels. Annotation tools leave boxes a few pixels
+/// over the edge; a box further out is a wrong box, not a loose one.
+pub const GT_OVERHANG_FRACTION: f32 = 0.05;
+
+/// A ground-truth box of an image of `width x height` as it is used: inside, as given;
+/// overhanging by at most [`GT_OVERHANG_FRACTION`], clipped (a warning says by how much);
+/// anything else (not finite, empty, or further out) refused with a warning naming `file` and
+/// `object`. Both kinds of warning go to the dataset's notes and from there to results.json.
+pub fn gt_box_in_image(
+    bbox: countertop_core::Box2,
+    width: u32,
+    height: u32,
+    file: &Path,
+    object: &str,
+    warnings: &mut Vec<String>,
+) -> Option<countertop_core::Box2> {
+    let (w, h) = (width as f32, height as f32);
+    let c = [bbox.min_x, bbox.min_y, bbox.max_x, bbox.max_y];
+    let refuse = |why: String, warnings: &mut Vec<String>| {
+        warnings.push(format!("{}: ground-truth box of {object} {c:?} {why}; left out", file.display()));
+        None
+    };
+    if c.iter().any(|v| !v.is_finite()) || bbox.max_x <= bbox.min_x || bbox.max_y <= bbox.min_y {
+        return refuse("is not a box (not finite, or empty)".into(), warnings);
+    }
+    let over_x = (-bbox.min_x).max(bbox.max_x - w).max(0.0);
+    let over_y = (-bbox.min_y).max(bbox.max_y - h).max(0.0);
+    if over_x == 0.0 && over_y == 0.0 {
+        return Some(bbox);
+    }
+    let (tol_x, tol_y) = ((GT_OVERHANG_FRACTION * w).max(4.0), (GT_OVERHANG_FRACTION * h).max(4.0));
+    if over_x > tol_x || over_y > tol_y {
+        return refuse(
+            format!(
+                "reaches {over_x:.1} px (x) and {over_y:.1} px (y) beyond the {width}x{height} image (more than {tol_x:.0} x {tol_y:.0} px)"
+            ),
+            warnings,
+        );
+    }
+    let clipped = bbox.clip(width, height)?;
+    warnings.push(format!(
+        "{}: ground-truth box of {object} {c:?} overhangs the {width}x{height} image by {over_x:.1} px (x), {over_y:.1} px (y); clipped",
+        file.display()
+    ));
+    Some(clipped)
+}
+
 impl DatasetError {
     pub(crate) fn format(path: &Path, line: Option<usize>, message: impl Into<String>) -> Self {
         Self::Format { path: path.to_owned(), line, message: message.into() }

@@ -25,6 +25,24 @@ use std::path::Path;
 const MAX_DEPTH: usize = 64;
 /// Largest inflated size of one compressed variable (a guard against zip bombs).
 const MAX_INFLATED: u64 = 1 << 30;
+/// Largest inflated size of all compressed variables of one file together, unless the
+/// environment variable [`MAX_FILE_INFLATED_ENV`] says otherwise: many small compressed
+/// elements must not add up to more memory than a per-variable cap allows (the authors'
+/// largest `.mat` files inflate to a few MB).
+pub const DEFAULT_MAX_FILE_INFLATED: u64 = 1 << 30;
+/// The environment variable that sets the per-file inflation cap in bytes.
+pub const MAX_FILE_INFLATED_ENV: &str = "COUNTERTOP_MAT_MAX_INFLATED";
+
+/// The per-file inflation cap: [`MAX_FILE_INFLATED_ENV`] when set to a number of bytes, else
+/// [`DEFAULT_MAX_FILE_INFLATED`].
+fn max_file_inflated(path: &Path) -> Result<u64, DatasetError> {
+    match std::env::var(MAX_FILE_INFLATED_ENV) {
+        Err(_) => Ok(DEFAULT_MAX_FILE_INFLATED),
+        Ok(v) => v.trim().parse().map_err(|_| {
+            DatasetError::format(path, None, format!("{MAX_FILE_INFLATED_ENV}={v:?}: expected a number of bytes"))
+        }),
+    }
+}
 /// The HDF5 signature (MAT-file v7.3 has it at byte 512).
 const HDF5_SIGNATURE: [u8; 8] = [0x89, b'H', b'D', b'F', b'\r', b'\n', 0x1a, b'\n'];
 
@@ -377,6 +395,11 @@ pub fn read(path: &Path) -> Result<MatFile, DatasetError> {
 
 /// Parse the bytes of a MAT-file; `path` is used in error messages.
 pub fn parse(path: &Path, bytes: &[u8]) -> Result<MatFile, DatasetError> {
+    parse_with_limit(path, bytes, max_file_inflated(path)?)
+}
+
+/// [`parse`] with an explicit cap on the bytes all compressed variables may inflate to.
+pub fn parse_with_limit(path: &Path, bytes: &[u8], max_file_inflated: u64) -> Result<MatFile, DatasetError> {
     let err = |m: String| DatasetError::format(path, None, m);
     if bytes.starts_with(&HDF5_SIGNATURE) || bytes.get(512..520) == Some(&HDF5_SIGNATURE[..]) {
         return Err(err(v73_message()));
@@ -411,6 +434,7 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<MatFile, DatasetError> {
     }
     let mut cur = Cursor { bytes, pos: 128 };
     let mut variables = Vec::new();
+    let mut inflated_total = 0u64;
     while cur.pos < bytes.len() {
         let at = cur.pos;
         let wrap = |m: String| err(format!("variable {} at byte {at}: {m}", variables.len() + 1));
@@ -418,7 +442,18 @@ pub fn parse(path: &Path, bytes: &[u8]) -> Result<MatFile, DatasetError> {
         let (name, value) = match ty {
             MI_MATRIX => matrix(data, 0).map_err(wrap)?,
             MI_COMPRESSED => {
-                let inflated = inflate(data).map_err(wrap)?;
+                let left = max_file_inflated.saturating_sub(inflated_total);
+                let inflated = inflate(data, MAX_INFLATED.min(left)).map_err(|m| {
+                    if left < MAX_INFLATED && m.contains("inflates to more than") {
+                        wrap(format!(
+                            "the file's compressed variables inflate to more than {max_file_inflated} bytes in all \
+                             (the per-file cap; set {MAX_FILE_INFLATED_ENV} to allow more)"
+                        ))
+                    } else {
+                        wrap(m)
+                    }
+                })?;
+                inflated_total += inflated.len() as u64;
                 let mut inner = Cursor { bytes: &inflated, pos: 0 };
                 let (ty, data) = inner.element().map_err(|m| wrap(format!("in the inflated data: {m}")))?;
                 if ty != MI_MATRIX {
@@ -439,14 +474,14 @@ fn v73_message() -> String {
         .into()
 }
 
-fn inflate(data: &[u8]) -> Result<Vec<u8>, String> {
+fn inflate(data: &[u8], max: u64) -> Result<Vec<u8>, String> {
     let mut out = Vec::new();
     flate2::read::ZlibDecoder::new(data)
-        .take(MAX_INFLATED + 1)
+        .take(max + 1)
         .read_to_end(&mut out)
         .map_err(|e| format!("compressed variable does not inflate: {e}"))?;
-    if out.len() as u64 > MAX_INFLATED {
-        return Err(format!("compressed variable inflates to more than {MAX_INFLATED} bytes"));
+    if out.len() as u64 > max {
+        return Err(format!("compressed variable inflates to more than {max} bytes"));
     }
     Ok(out)
 }

@@ -41,13 +41,25 @@ fn read_le(t: &str, b: &[u8]) -> f64 {
 pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
     countertop_core::deps::note(path);
     let data = std::fs::read(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })?;
-    let end = data
-        .windows(11)
-        .position(|w| w == b"end_header\n")
-        .ok_or_else(|| DatasetError::format(path, None, "no `end_header` line"))?;
+    // The header ends with `end_header` and LF, or CRLF (files written on Windows).
+    let lf = data.windows(11).position(|w| w == b"end_header\n");
+    let crlf = data.windows(12).position(|w| w == b"end_header\r\n");
+    let (end, skip) = match (lf, crlf) {
+        (Some(a), Some(b)) if b < a => (b, 12),
+        (Some(a), _) => (a, 11),
+        (None, Some(b)) => (b, 12),
+        (None, None) => {
+            let hint = if data.windows(10).any(|w| w == b"end_header") {
+                "an `end_header` not followed by a line end"
+            } else {
+                "no `end_header` line (a PLY header ends with one)"
+            };
+            return Err(DatasetError::format(path, None, hint));
+        }
+    };
     let header =
         std::str::from_utf8(&data[..end]).map_err(|_| DatasetError::format(path, None, "header is not text"))?;
-    let body = &data[end + 11..];
+    let body = &data[end + skip..];
     let mut lines = header.lines();
     if lines.next().map(str::trim) != Some("ply") {
         return Err(DatasetError::format(path, Some(1), "not a PLY file (first line is not `ply`)"));
@@ -196,5 +208,9 @@ mod tests {
         assert!(read(&p).unwrap_err().to_string().contains("vertex 0"));
         std::fs::write(&p, "nope").unwrap();
         assert!(read(&p).unwrap_err().to_string().contains("end_header"));
+        // Windows line ends: read as the same file.
+        std::fs::write(&p, "ply\r\nformat ascii 1.0\r\nelement vertex 2\r\nproperty float x\r\nproperty float y\r\nproperty float z\r\nend_header\r\n1 2 3\r\n4 5 6\r\n").unwrap();
+        let crlf = read(&p).unwrap();
+        assert_eq!(crlf.positions, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
     }
 }

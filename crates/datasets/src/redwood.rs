@@ -118,9 +118,17 @@ pub fn read_log(path: &Path) -> Result<Vec<LogEntry>, DatasetError> {
         }
         out.push(LogEntry {
             metadata,
-            world_from_camera: Pose::from_rotation_rows_translation(r, [m[0][3], m[1][3], m[2][3]]),
+            world_from_camera: Pose::try_from_rotation_rows_translation(r, [m[0][3], m[1][3], m[2][3]])
+                .map_err(|e| DatasetError::format(path, Some(lines[k + 1].0), e))?,
         });
         k += 5;
+    }
+    if out.is_empty() {
+        return Err(DatasetError::format(
+            path,
+            None,
+            "no pose blocks: the trajectory is empty (expected `i j k` and four matrix rows per frame)",
+        ));
     }
     Ok(out)
 }

@@ -81,13 +81,20 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<TimedPose>, DatasetError> {
         for (k, s) in f.iter().enumerate() {
             v[k] = number(path, line, FIELDS[k], s)?;
         }
-        let norm = (v[4] * v[4] + v[5] * v[5] + v[6] * v[6] + v[7] * v[7]).sqrt();
-        if norm < 1e-6 {
-            return Err(DatasetError::format(path, Some(line), "the quaternion qx qy qz qw is zero"));
+        if !v[0].is_finite() {
+            return Err(DatasetError::format(path, Some(line), format!("timestamp {} is not finite", v[0])));
         }
         // The file's order is x y z w; Pose takes w x y z.
-        let pose = Pose::from_quaternion_translation([v[7], v[4], v[5], v[6]], [v[1], v[2], v[3]]);
+        let pose = Pose::try_from_quaternion_translation([v[7], v[4], v[5], v[6]], [v[1], v[2], v[3]])
+            .map_err(|e| DatasetError::format(path, Some(line), e))?;
         out.push(TimedPose { timestamp: v[0], world_from_camera: pose });
+    }
+    if out.is_empty() {
+        return Err(DatasetError::format(
+            path,
+            None,
+            "no poses: the trajectory is empty (expected `timestamp tx ty tz qx qy qz qw` lines)",
+        ));
     }
     Ok(out)
 }
@@ -117,7 +124,8 @@ pub fn read_file_list(path: &Path) -> Result<Vec<TimedFile>, DatasetError> {
                 format!("{} fields, expected 2 (timestamp filename)", f.len()),
             ));
         }
-        out.push(TimedFile { timestamp: number(path, line, "timestamp", f[0])?, path: dir.join(f[1]) });
+        let file = crate::confined(dir, f[1]).map_err(|m| DatasetError::format(path, Some(line), m))?;
+        out.push(TimedFile { timestamp: number(path, line, "timestamp", f[0])?, path: file });
     }
     Ok(out)
 }

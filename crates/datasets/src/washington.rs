@@ -109,7 +109,10 @@ pub fn load_scene(path: &Path, name: &str, max_frames: Option<usize>) -> Result<
                 format!("{} values, expected 7 (qw qx qy qz tx ty tz)", v.len()),
             ));
         }
-        poses.push(Pose::from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]]));
+        poses.push(
+            Pose::try_from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
+                .map_err(|e| DatasetError::format(&pose_path, Some(n + 1), e))?,
+        );
     }
     let k = Intrinsics::pinhole(640, 480, 525.0, 525.0, 319.5, 239.5);
     let mut frames = Vec::new();

@@ -152,17 +152,17 @@ fn box_file_reads_entries_in_order() {
     assert_eq!(b[2][0].bbox, Box2::new(2.0, 1.0, 25.0, 20.0));
 }
 
-/// A GMU_Kitchens folder with scene `dir_name`, images rgb_1, rgb_3, rgb_5 (8x6), depth.
+/// A GMU_Kitchens folder with scene `dir_name`, images rgb_1, rgb_3, rgb_5 (64x48: the boxes fit), depth.
 fn scene_folder(tmp: &Path, dir_name: &str) -> PathBuf {
     let root = tmp.join("GMU_Kitchens");
     let scene = root.join(dir_name);
     std::fs::create_dir_all(scene.join("Images")).expect("mkdir");
     std::fs::create_dir_all(scene.join("Depths")).expect("mkdir");
     for n in [1, 3, 5] {
-        image::RgbImage::from_pixel(8, 6, image::Rgb([n as u8, 2, 3]))
+        image::RgbImage::from_pixel(64, 48, image::Rgb([n as u8, 2, 3]))
             .save(scene.join(format!("Images/rgb_{n}.png")))
             .expect("png");
-        image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(8, 6, image::Luma([1000 + n]))
+        image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(64, 48, image::Luma([1000 + n]))
             .save(scene.join(format!("Depths/depth_{n}.png")))
             .expect("png");
     }

@@ -312,3 +312,29 @@ fn agrees_with_scipy_loadmat_on_random_nested_values() {
         assert!(kinds.contains(k), "random.txt has no {k}: {kinds:?}");
     }
 }
+
+/// Many small compressed variables that inflate to more than the per-file cap together:
+/// the file is refused as a whole (an 8 MB file of such elements reached 7.5 GB before).
+#[test]
+fn compressed_variables_are_capped_per_file_not_only_per_variable() {
+    use std::io::Write;
+    let zeros = vec![0u8; 1 << 20]; // 1 MiB of doubles, each variable
+    let mut f = header(b"IM", 0x0100);
+    for k in 0..8 {
+        let m = matrix(6, &[1, (zeros.len() / 8) as i32], &format!("v{k}"), &element(9, &zeros));
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::best());
+        z.write_all(&m).expect("compress");
+        // A compressed element is not padded to 8 bytes.
+        let data = z.finish().expect("compress");
+        f.extend(15u32.to_le_bytes());
+        f.extend((data.len() as u32).to_le_bytes());
+        f.extend(data);
+    }
+    assert!(f.len() < 64 << 10, "the file itself is small: {} bytes", f.len());
+    let path = Path::new("bomb.mat");
+    let e = mat::parse_with_limit(path, &f, 4 << 20).expect_err("8 MiB inflated against a 4 MiB cap").to_string();
+    assert!(e.contains("bomb.mat") && e.contains("more than 4194304 bytes in all"), "{e}");
+    assert!(e.contains(mat::MAX_FILE_INFLATED_ENV), "the error says how to allow more: {e}");
+    let m = mat::parse_with_limit(path, &f, 16 << 20).expect("8 MiB inflated within a 16 MiB cap");
+    assert_eq!(m.get("v7").map(|v| v.numel()), Some(zeros.len() / 8));
+}

@@ -8,7 +8,8 @@
 //!                                the input files it depends on (size, modification time)
 //!     part.rrd                   what the stage recorded while it ran (a Rerun recording)
 //!     ...                        the artifact: JSON, .safetensors, .ply, .png (see README)
-//!   work/<key>/                  resumable state of a stage being computed (checkpoints)
+//!   work/<key>/                  resumable state of a stage being computed (checkpoints),
+//!                                and generated turntables shared by runs and shards
 //!   locks/<key>.lock             held while a process computes that key
 //!   tmp/                         entries being written
 //! ```

@@ -441,11 +441,11 @@ impl ExperimentFile {
                 expected: "a non-empty name of letters, digits, `_` and `-`".into(),
             });
         }
-        check::positive("fusion.voxel_size_m", self.fusion.voxel_size_m)?;
-        check::positive("fusion.max_depth_m", self.fusion.max_depth_m)?;
-        check::at_least("fusion.pixel_stride", self.fusion.pixel_stride, 1)?;
+        check::length_m("fusion.voxel_size_m", self.fusion.voxel_size_m, 1e-4, 1.0)?;
+        check::length_m("fusion.max_depth_m", self.fusion.max_depth_m, 0.01, 100.0)?;
+        check::count("fusion.pixel_stride", self.fusion.pixel_stride, 1, 1024)?;
         check::in_range("evaluation.min_visible_fraction", self.evaluation.min_visible_fraction, 0.0, 1.0)?;
-        check::at_least("recording.max_points", self.recording.max_points, 1)?;
+        check::count("recording.max_points", self.recording.max_points, 1, 100_000_000)?;
         check::in_range("executor.jobs", self.executor.jobs as f64, 1.0, 1024.0)?;
         let sl = &self.executor.slurm;
         check::in_range("executor.slurm.max_parallel", sl.max_parallel as f64, 1.0, 100_000.0)?;

@@ -170,8 +170,8 @@ impl DetectionSection {
         use countertop_traits::check;
         check::in_range("detection.nms_iou", self.nms_iou, 0.0, 1.0)?;
         check::in_range("detection.context_px", self.context_px, 0.0, 100.0)?;
-        check::at_least("detection.test_frame_step", self.test_frame_step, 1)?;
-        check::at_least("detection.max_proposals_per_frame", self.max_proposals_per_frame, 1)?;
+        check::count("detection.test_frame_step", self.test_frame_step, 1, 1_000_000)?;
+        check::count("detection.max_proposals_per_frame", self.max_proposals_per_frame, 1, 1_000_000)?;
         check::non_empty("detection.baseline", &self.baseline)?;
         self.objects().map(|_| ())?;
         for (i, b) in self.baseline.iter().enumerate() {
@@ -185,7 +185,7 @@ impl DetectionSection {
                 });
             }
             if let Folds::Count(n) = b.folds {
-                check::at_least(&format!("detection.baseline[{i}].folds"), n, 2)?;
+                check::count(&format!("detection.baseline[{i}].folds"), n, 2, 1000)?;
             }
             check::in_range(&format!("detection.baseline[{i}].replicates"), b.replicates as f64, 1.0, 1000.0)?;
             registry.classifiers.build(&format!("detection.baseline[{i}].classifier"), &b.classifier)?;
@@ -497,7 +497,8 @@ pub fn run_all(
     let classes = evaluated_classes(&first.scene);
     let names: Vec<String> = runs.iter().map(|r| r.scene.name.clone()).collect();
     let scenes: Vec<&Scene> = runs.iter().map(|r| &r.scene).collect();
-    let data = training::DetectionData { runs, classes: &classes, scratch: scratch.to_path_buf() };
+    let data =
+        training::DetectionData { runs, classes: &classes, scratch: scratch.to_path_buf(), cache: rc.cache.clone() };
     let seed = crate::stages::stage_seed(plan.seed(), "detection", 0);
     let min_visible = plan.file.evaluation.min_visible_fraction;
     let max_logged = plan.file.recording.max_frames_logged as usize;

@@ -154,28 +154,68 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         };
         let layers = crate::shards::layers(&plan)?;
         write_file(&dir.file("shards.json"), serde_json::to_string_pretty(&layers)?.as_bytes())?;
-        crate::local::run_layers(&dir.partial, &layers, c.root(), plan.file.executor.jobs as usize, opts.quiet)?;
+        if let Err(e) =
+            crate::local::run_layers(&dir.partial, &layers, c.root(), plan.file.executor.jobs as usize, opts.quiet)
+        {
+            rec.finish()?;
+            return Err(stopped(e, &dir));
+        }
     }
     let mut rc = RunCtx::new(cache, Some(rec), &dir.partial, scratch.clone(), opts.quiet)?;
+    match run_stages(&mut rc, registry, &plan, &scratch) {
+        Ok((runs, recall, matches_csv, detection)) => {
+            // 4. The report.
+            let json = crate::report::write(&rc, &plan, &dir, runs, recall, &matches_csv, detection, started)?;
+            if let Some(rec) = rc.rec.take() {
+                rec.finish()?;
+            }
+            let dir = dir.finish()?;
+            Ok(RunOutput { dir, results: json, submitted: None })
+        }
+        Err(e) => {
+            // Stopped (Ctrl-C) or failed: what was recorded up to here stays a complete,
+            // readable recording; the run directory stays `.partial`, resumable.
+            if let Some(rec) = rc.rec.take() {
+                rec.finish()?;
+            }
+            Err(stopped(e, &dir))
+        }
+    }
+}
+
+/// An interrupted run's error says where the run is and how to go on.
+fn stopped(e: anyhow::Error, dir: &RunDir) -> anyhow::Error {
+    if !crate::interrupt::is_interrupted(&e) {
+        return e;
+    }
+    let done = "stages finished so far are in the cache";
+    e.context(format!(
+        "stopped; the run stays in {} ({done}): run the same command again to continue it",
+        dir.partial.display()
+    ))
+}
+
+type StagesOut = (
+    Vec<scene::SceneRun>,
+    Vec<RecallAccumulator>,
+    String,
+    Option<std::collections::BTreeMap<String, crate::detection::BaselineResult>>,
+);
+
+/// The stages of every scene, then detection.
+fn run_stages(rc: &mut RunCtx, registry: &Registry, plan: &Plan, scratch: &Path) -> Result<StagesOut> {
     let mut recall = vec![RecallAccumulator::default(); plan.methods.len() * plan.datasets.len()];
     let mut matches_csv = String::from(evaluation::MATCHES_HEADER);
     let mut runs = Vec::with_capacity(plan.scenes.len());
     for si in 0..plan.scenes.len() {
-        if let Some(r) = scene::run_scene(&mut rc, &plan, si, Until::All, &mut recall, &mut matches_csv)? {
+        if let Some(r) = scene::run_scene(rc, plan, si, Until::All, &mut recall, &mut matches_csv)? {
             runs.push(r);
         }
     }
     let detection = match &plan.file.detection {
-        Some(section) => Some(crate::detection::run_all(&mut rc, registry, &plan, section, &runs, &scratch, None)?),
+        Some(section) => Some(crate::detection::run_all(rc, registry, plan, section, &runs, scratch, None)?),
         None => None,
     };
-    let _ = std::fs::remove_dir_all(&scratch);
-
-    // 4. The report.
-    let json = crate::report::write(&rc, &plan, &dir, runs, recall, &matches_csv, detection, started)?;
-    if let Some(rec) = rc.rec.take() {
-        rec.finish()?;
-    }
-    let dir = dir.finish()?;
-    Ok(RunOutput { dir, results: json, submitted: None })
+    let _ = std::fs::remove_dir_all(scratch);
+    Ok((runs, recall, matches_csv, detection))
 }

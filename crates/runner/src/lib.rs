@@ -27,6 +27,7 @@ pub mod cache;
 pub mod config;
 pub mod detection;
 pub mod experiment;
+pub mod interrupt;
 pub mod local;
 pub mod paper;
 pub mod plan;

@@ -30,8 +30,11 @@ pub fn run_layers(run_dir: &Path, layers: &[Layer], cache: &Path, jobs: usize, q
         let mut todo: Vec<usize> = (0..layer.shards.len()).rev().collect();
         let mut running: Vec<(usize, Child)> = Vec::new();
         let mut failed: Vec<(usize, PathBuf)> = Vec::new();
-        while !todo.is_empty() || !running.is_empty() {
+        while (!todo.is_empty() && !crate::interrupt::requested()) || !running.is_empty() {
+            // Asked to stop: no new shard starts; the running ones get the signal too and stop
+            // after their stage.
             while running.len() < jobs.max(1)
+                && !crate::interrupt::requested()
                 && let Some(i) = todo.pop()
             {
                 let log = crate::shards::log_path(run_dir, &layer.stage, i);
@@ -68,6 +71,11 @@ pub fn run_layers(run_dir: &Path, layers: &[Layer], cache: &Path, jobs: usize, q
                     None => k += 1,
                 }
             }
+        }
+        if crate::interrupt::requested() {
+            return Err(
+                crate::interrupt::Interrupted { stage: layer.stage.clone(), shard: "(local executor)".into() }.into()
+            );
         }
         if !failed.is_empty() {
             let list: Vec<String> = failed

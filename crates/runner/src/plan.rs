@@ -232,6 +232,13 @@ fn build_datasets(registry: &Registry, value: &toml::Value) -> Result<Vec<Datase
             }
         }
         let built = registry.datasets.build(&section, &toml::Value::Table(t))?;
+        if let Some(why) = built.plugin.unrunnable() {
+            return Err(ConfigError::Invalid {
+                field: format!("{section}.kind"),
+                value: format!("\"{}\"", built.plugin.name()),
+                expected: format!("a dataset a run can use: {why}"),
+            });
+        }
         #[derive(serde::Deserialize)]
         #[serde(deny_unknown_fields)]
         struct Selection {
@@ -244,10 +251,10 @@ fn build_datasets(registry: &Registry, value: &toml::Value) -> Result<Vec<Datase
         }
         let sel: Selection = countertop_traits::parse_params(&section, &toml::Value::Table(selection.clone()))?;
         if let Some(n) = sel.max_scenes {
-            check::at_least(&format!("{section}.max_scenes"), n, 1)?;
+            check::count(&format!("{section}.max_scenes"), n, 1, 1_000_000)?;
         }
         if let Some(n) = sel.max_frames {
-            check::at_least(&format!("{section}.max_frames"), n, 1)?;
+            check::count(&format!("{section}.max_frames"), n, 1, 100_000_000)?;
         }
         let mut resolved = built.resolved;
         resolved.extend(selection);
@@ -384,7 +391,7 @@ mod tests {
     }
 
     #[test]
-    fn tum_redwood_and_bigbird_kinds_load_their_scenes() {
+    fn tum_and_redwood_load_their_scenes_and_bigbird_is_refused_for_runs() {
         let tmp = tempfile::tempdir().unwrap();
         let root = tmp.path();
         // Two TUM sequences of three frames, with ground truth.
@@ -460,30 +467,12 @@ mod tests {
         .unwrap();
         assert_eq!(load_scenes(&f, true).unwrap().0[0].frames.len(), 1);
 
-        // BigBird: one scene per object, boxes from the masks.
-        for obj in ["red_bull", "pringles_bbq"] {
-            let d = root.join("BigBird").join(obj);
-            std::fs::create_dir_all(d.join("masks")).unwrap();
-            for a in [0, 3] {
-                image::RgbImage::new(32, 24).save(d.join(format!("NP1_{a}.jpg"))).unwrap();
-                std::fs::write(d.join(format!("masks/NP1_{a}_mask.pbm")), "P1\n2 2\n0 1\n0 0\n").unwrap();
-            }
-        }
+        // BigBird: turntable views without registered depth or poses, which a run cannot
+        // fuse: refused at validation with the reason (its loader is tested in
+        // countertop-datasets and by the dataset conformance suite).
         let bb = format!("kind = \"bigbird\"\npath = {:?}", root.display().to_string());
-        let f = experiment(root, &format!("{bb}\nobjects = [\"red_bull\"]")).unwrap();
-        let (scenes, _) = load_scenes(&f, true).unwrap();
-        assert_eq!(scenes.len(), 1);
-        assert_eq!(scenes[0].frames.len(), 2);
-        let gt = scenes[0].ground_truth.as_ref().unwrap();
-        // The 2x2 mask's one object pixel is (1, 0); the mask is scaled to the 32x24 image.
-        assert_eq!(gt.boxes_per_frame[0][0].bbox, countertop_core::Box2::new(16.0, 0.0, 32.0, 12.0));
-        let e = format!("{:#}", experiment(root, &format!("{bb}\nobjects = [\"coke\"]")).err().unwrap());
-        assert!(e.contains("dataset.objects") && e.contains("coke"), "{e}");
-        // `scenes` picks objects too, as for every kind.
-        let f = experiment(root, &format!("{bb}\nscenes = [\"red_bull\"]")).unwrap();
-        assert_eq!(load_scenes(&f, true).unwrap().0.len(), 1);
-        let f = experiment(root, &format!("{bb}\nmax_scenes = 5")).unwrap();
-        assert_eq!(load_scenes(&f, true).unwrap().0.len(), 2);
+        let e = format!("{:#}", experiment(root, &format!("{bb}\nobjects = [\"red_bull\"]")).err().unwrap());
+        assert!(e.contains("dataset.kind") && e.contains("not registered"), "{e}");
     }
 
     #[test]

@@ -217,12 +217,12 @@ pub fn results_markdown(r: &Results) -> String {
     for (method, rep) in &r.proposals {
         s += &format!("| {method} (ours) |");
         for name in BIGBIRD_OBJECTS {
-            s += &format!(" {} |", pct(rep.recall_at_05.get(name).copied()));
+            s += &format!(" {} |", pct(rep.recall(name)));
         }
         s += &format!(
             " {} | {} | {:.0} |\n",
-            pct(rep.recall_at_05.get("avg").copied()),
-            pct(rep.recall_at_05.get("avg_without_transparent").copied()),
+            pct(rep.recall("avg")),
+            pct(rep.recall("avg_without_transparent")),
             rep.proposals_per_frame
         );
         if let Some(row) = paper::table2_row(method) {
@@ -233,14 +233,19 @@ pub fn results_markdown(r: &Results) -> String {
             s += " ~3000 |\n";
         }
     }
-    s += "\n– : no ground-truth box of that object in these scenes.\n\n";
+    s += "\n– : no ground-truth box of that object in these scenes.\n";
+    let without: Vec<&str> =
+        r.proposals.iter().filter(|(_, rep)| !rep.has_ground_truth()).map(|(m, _)| m.as_str()).collect();
+    if !without.is_empty() {
+        s += &format!(
+            "\n**No ground truth** for {}: the dataset has no boxes of evaluated objects, so there is no recall (n/a, `null` in results.json), not 0%.\n",
+            without.join(", ")
+        );
+    }
+    s += "\n";
     s += "## Recall / proposals per frame (the paper's Table 3)\n\n| method | recall at IoU 0.5, % | proposals per frame |\n|---|---|---|\n";
     for (method, rep) in &r.proposals {
-        s += &format!(
-            "| {method} (ours) | {} | {:.0} |\n",
-            pct(rep.recall_at_05.get("avg").copied()),
-            rep.proposals_per_frame
-        );
+        s += &format!("| {method} (ours) | {} | {:.0} |\n", pct(rep.recall("avg")), rep.proposals_per_frame);
     }
     s +=
         "| single_view on WRGB-D Scenes (paper) | 89.3 | 17 |\n| single_view on the kitchens (paper) | 62.4 | 2989 |\n";

@@ -244,6 +244,14 @@ pub fn wait(cfg: &SlurmSection, sub: &Submission, run_dir: &Path, final_dir: &Pa
             let _ = slurm(cfg, "scancel", &ids);
             break;
         }
+        if crate::interrupt::requested() {
+            pb.finish_and_clear();
+            anyhow::bail!(
+                "stopped following the jobs (Ctrl-C); they go on on the cluster: `countertop status {}`, or `scancel {}` to stop them",
+                run_dir.display(),
+                ids.join(" ")
+            );
+        }
         std::thread::sleep(std::time::Duration::from_secs(2));
     }
     pb.finish_and_clear();

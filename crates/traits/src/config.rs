@@ -7,7 +7,7 @@ use serde::de::DeserializeOwned;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ConfigError {
     /// A key the section does not know.
-    #[error("unknown key `{field}` (value {value}); allowed keys here: {allowed}")]
+    #[error("unknown key `{}` (value {}); allowed keys here: {allowed}", cut(.field), cut(.value))]
     UnknownKey {
         /// Dotted path of the key.
         field: String,
@@ -17,7 +17,7 @@ pub enum ConfigError {
         allowed: String,
     },
     /// A `kind` no plugin is registered under.
-    #[error("`{field}` = \"{value}\" is not a known kind; known kinds: {known}")]
+    #[error("`{}` = \"{}\" is not a known kind; known kinds: {known}", cut(.field), cut(.value))]
     UnknownKind {
         /// Dotted path of the `kind` key.
         field: String,
@@ -27,7 +27,7 @@ pub enum ConfigError {
         known: String,
     },
     /// A value of the wrong type or out of its allowed range.
-    #[error("`{field}` = {value}: expected {expected}")]
+    #[error("`{}` = {}: expected {expected}", cut(.field), cut(.value))]
     Invalid {
         /// Dotted path.
         field: String,
@@ -44,6 +44,17 @@ pub enum ConfigError {
         /// What it should hold.
         expected: String,
     },
+}
+
+/// At most 120 characters of a key or value a user wrote, for messages: a 10 MB key is not
+/// echoed whole.
+fn cut(s: &str) -> String {
+    const MAX: usize = 120;
+    if s.chars().count() <= MAX {
+        return s.to_string();
+    }
+    let head: String = s.chars().take(MAX).collect();
+    format!("{head}... ({} bytes in all)", s.len())
 }
 
 impl ConfigError {
@@ -204,6 +215,34 @@ pub mod check {
         }
     }
 
+    /// `min <= value <= max` for counts and sizes: the upper bound keeps what is allocated
+    /// from a parameter within memory and what is cast to a narrower integer exact.
+    pub fn count(field: &str, value: u64, min: u64, max: u64) -> Result<(), ConfigError> {
+        if (min..=max).contains(&value) {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid {
+                field: field.into(),
+                value: value.to_string(),
+                expected: format!("an integer from {min} to {max}"),
+            })
+        }
+    }
+
+    /// A physical length in metres within `[lo, hi]` (both > 0): a voxel of a picometre
+    /// overflows the voxel keys, a kilometre one holds the whole scene.
+    pub fn length_m(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
+        if value.is_finite() && value >= lo && value <= hi {
+            Ok(())
+        } else {
+            Err(ConfigError::Invalid {
+                field: field.into(),
+                value: value.to_string(),
+                expected: format!("a length from {lo} m to {hi} m"),
+            })
+        }
+    }
+
     /// A non-empty list.
     pub fn non_empty<T>(field: &str, values: &[T]) -> Result<(), ConfigError> {
         if values.is_empty() {
@@ -247,6 +286,18 @@ mod tests {
         assert!(msg.contains("radus") && msg.contains('2') && msg.contains("radius_m"), "{msg}");
         let e = parse_params::<P>("c", &val("radius_m = 1.0\n[inner]\ncont = 3")).unwrap_err();
         assert_eq!(e.field(), "c.inner.cont", "{e}");
+    }
+
+    /// A float where an integer goes names the key; a huge key is cut in the message.
+    #[test]
+    fn messages_name_the_key_and_cut_what_is_huge() {
+        let e = parse_params::<P>("c", &val("radius_m = 1.0\ninner = { count = 1e30 }")).unwrap_err();
+        assert_eq!(e.field(), "c.inner.count", "{e}");
+        assert!(e.to_string().contains("c.inner.count") && e.to_string().contains("integer"), "{e}");
+        let key = "k".repeat(10 << 20);
+        let e = parse_params::<P>("c", &val(&format!("radius_m = 1.0\n{key} = 1"))).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.len() < 1000 && msg.contains("bytes in all"), "{} bytes", msg.len());
     }
 
     #[test]

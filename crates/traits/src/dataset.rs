@@ -45,6 +45,12 @@ pub trait DatasetSource: Send + Sync {
     }
     /// The scenes, in order.
     fn scenes(&self) -> Result<Vec<String>, PluginError>;
+    /// Why this dataset's scenes cannot go through a run's stages (fusion and proposals need
+    /// depth registered to the colour frames and camera poses), when they cannot: a run
+    /// refuses the dataset at validation with this reason. `None` (the default) when they can.
+    fn unrunnable(&self) -> Option<String> {
+        None
+    }
     /// Load scene `name` (one of [`DatasetSource::scenes`]).
     fn load(&self, name: &str, max_frames: Option<usize>, ctx: &Context) -> Result<LoadedScene, PluginError>;
     /// The turntable objects and backgrounds that go with this dataset, written into `dir` if

@@ -248,9 +248,9 @@ impl AlexNet {
             return Err(invalid(f("dropout"), params.dropout, "a probability in [0, 1)"));
         }
         check::positive(&f("pixel_scale"), params.pixel_scale)?;
-        check::at_least(&f("iterations"), params.iterations, 1)?;
-        check::at_least(&f("batch_size"), params.batch_size, 1)?;
-        check::at_least(&f("checkpoint_every"), params.checkpoint_every, 1)?;
+        check::count(&f("iterations"), params.iterations, 1, 1_000_000_000)?;
+        check::count(&f("batch_size"), params.batch_size, 1, 65_536)?;
+        check::count(&f("checkpoint_every"), params.checkpoint_every, 1, 1_000_000_000)?;
         for s in &params.pretrained_skip {
             if !layer_names().contains(&s.as_str()) {
                 return Err(invalid(

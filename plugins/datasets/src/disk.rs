@@ -52,8 +52,8 @@ impl IntrinsicsParams {
 
     fn validate(&self, section: &str) -> Result<(), ConfigError> {
         let f = |k: &str| format!("{section}.intrinsics.{k}");
-        check::at_least(&f("width"), self.width as u64, 1)?;
-        check::at_least(&f("height"), self.height as u64, 1)?;
+        check::count(&f("width"), self.width as u64, 1, 100_000)?;
+        check::count(&f("height"), self.height as u64, 1, 100_000)?;
         check::positive(&f("fx"), self.fx)?;
         check::positive(&f("fy"), self.fy)?;
         for (k, v) in [("cx", self.cx), ("cy", self.cy)] {
@@ -238,6 +238,14 @@ struct BigBird(BigBirdParams);
 impl DatasetSource for BigBird {
     fn name(&self) -> &str {
         "bigbird"
+    }
+    fn unrunnable(&self) -> Option<String> {
+        Some(
+            "BigBird objects are turntable views, not scenes: their depth (`.h5`, 640x480) is not registered to the \
+             colour views and the views have no world poses, so there is nothing to fuse or to propose from; \
+             a run needs a scene dataset (builtin, gmu_kitchens, washington_v2, tum_rgbd, redwood)"
+                .into(),
+        )
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
         let mut names = bigbird::object_names(&self.0.path).map_err(|e| external(self.name(), e))?;

@@ -29,7 +29,7 @@ pub struct Euclidean {
 impl Euclidean {
     /// Check parameters and build.
     pub fn new(section: &str, params: EuclideanParams) -> Result<Self, ConfigError> {
-        check::at_least(&format!("{section}.min_points"), params.min_points, 1)?;
+        check::count(&format!("{section}.min_points"), params.min_points, 1, 1_000_000_000)?;
         Ok(Self { params })
     }
 }

@@ -232,34 +232,34 @@ impl HmpSvm {
     pub fn new(section: &str, params: HmpSvmParams) -> Result<Self, ConfigError> {
         let f = |k: &str| format!("{section}.{k}");
         let invalid = |k: &str, v: String, e: &str| ConfigError::Invalid { field: f(k), value: v, expected: e.into() };
-        check::at_least(&f("layer1_patch"), params.layer1_patch.into(), 1)?;
-        check::at_least(&f("layer1_atoms"), params.layer1_atoms.into(), 1)?;
-        check::at_least(&f("layer1_sparsity"), params.layer1_sparsity.into(), 1)?;
+        check::count(&f("layer1_patch"), params.layer1_patch.into(), 1, 64)?;
+        check::count(&f("layer1_atoms"), params.layer1_atoms.into(), 1, 65_536)?;
+        check::count(&f("layer1_sparsity"), params.layer1_sparsity.into(), 1, 1024)?;
         if params.layer1_sparsity > params.layer1_atoms {
             return Err(invalid("layer1_sparsity", params.layer1_sparsity.to_string(), "at most layer1_atoms"));
         }
-        check::at_least(&f("layer1_pool"), params.layer1_pool.into(), 1)?;
-        check::at_least(&f("layer2_patch"), params.layer2_patch.into(), 1)?;
-        check::at_least(&f("layer2_atoms"), params.layer2_atoms.into(), 1)?;
-        check::at_least(&f("layer2_sparsity"), params.layer2_sparsity.into(), 1)?;
+        check::count(&f("layer1_pool"), params.layer1_pool.into(), 1, 256)?;
+        check::count(&f("layer2_patch"), params.layer2_patch.into(), 1, 64)?;
+        check::count(&f("layer2_atoms"), params.layer2_atoms.into(), 1, 65_536)?;
+        check::count(&f("layer2_sparsity"), params.layer2_sparsity.into(), 1, 1024)?;
         if params.layer2_sparsity > params.layer2_atoms {
             return Err(invalid("layer2_sparsity", params.layer2_sparsity.to_string(), "at most layer2_atoms"));
         }
         check::positive(&f("layer2_norm_floor"), params.layer2_norm_floor)?;
         check::non_empty(&f("pyramid"), &params.pyramid)?;
         for (i, &l) in params.pyramid.iter().enumerate() {
-            check::at_least(&f(&format!("pyramid.{i}")), l.into(), 1)?;
+            check::count(&f(&format!("pyramid.{i}")), l.into(), 1, 64)?;
         }
         if !params.gray && !params.rgb {
             return Err(invalid("rgb", "false".into(), "true when gray is false (at least one channel)"));
         }
-        check::at_least(&f("ksvd_iterations"), params.ksvd_iterations.into(), 1)?;
+        check::count(&f("ksvd_iterations"), params.ksvd_iterations.into(), 1, 10_000)?;
         let max_atoms = params.layer1_atoms.max(params.layer2_atoms);
-        check::at_least(&f("ksvd_samples"), params.ksvd_samples.into(), max_atoms.into())?;
-        check::at_least(&f("dictionary_images"), params.dictionary_images.into(), 1)?;
+        check::count(&f("ksvd_samples"), params.ksvd_samples.into(), max_atoms.into(), 100_000_000)?;
+        check::count(&f("dictionary_images"), params.dictionary_images.into(), 1, 100_000)?;
         check::positive(&f("c"), params.c)?;
         check::positive(&f("tolerance"), params.tolerance)?;
-        check::at_least(&f("max_iterations"), params.max_iterations, 1)?;
+        check::count(&f("max_iterations"), params.max_iterations, 1, 1_000_000_000)?;
         let config = HmpConfig {
             patch_size: params.patch_size as usize,
             channels: [(params.gray, Channel::Gray), (params.rgb, Channel::Rgb)]

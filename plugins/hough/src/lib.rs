@@ -155,15 +155,27 @@ impl Hough {
     /// Check parameters and build.
     pub fn new(section: &str, p: HoughParams) -> Result<Self, ConfigError> {
         let f = |k: &str| format!("{section}.{k}");
-        check::positive(&f("rho_step_m"), p.rho_step_m)?;
-        check::positive(&f("rho_max_m"), p.rho_max_m)?;
-        check::at_least(&f("phi_num"), p.phi_num, 4)?;
-        check::at_least(&f("theta_num"), p.theta_num, 4)?;
-        check::at_least(&f("accumulator_max"), p.accumulator_max, 1)?;
-        check::positive(&f("max_point_plane_dist_m"), p.max_point_plane_dist_m)?;
-        check::positive(&f("component_cell_m"), p.component_cell_m)?;
-        check::at_least(&f("min_plane_size"), p.min_plane_size, 3)?;
-        check::in_range(&f("min_dist_m"), p.min_dist_m, 0.0, f64::MAX)?;
+        check::length_m(&f("rho_step_m"), p.rho_step_m, 1e-4, 10.0)?;
+        check::length_m(&f("rho_max_m"), p.rho_max_m, 0.01, 10_000.0)?;
+        // The accumulator's cells are indexed by u32 (rho) and held per ring (phi).
+        check::count(&f("phi_num"), p.phi_num, 4, 100_000)?;
+        check::count(&f("theta_num"), p.theta_num, 4, 100_000)?;
+        if p.rho_max_m / p.rho_step_m > 1e8 {
+            return Err(ConfigError::Invalid {
+                field: f("rho_step_m"),
+                value: p.rho_step_m.to_string(),
+                expected: format!(
+                    "at most 1e8 distance bins up to rho_max_m = {} (a step of at least {} m)",
+                    p.rho_max_m,
+                    p.rho_max_m / 1e8
+                ),
+            });
+        }
+        check::count(&f("accumulator_max"), p.accumulator_max, 1, u64::from(u32::MAX))?;
+        check::length_m(&f("max_point_plane_dist_m"), p.max_point_plane_dist_m, 1e-5, 10.0)?;
+        check::length_m(&f("component_cell_m"), p.component_cell_m, 1e-4, 10.0)?;
+        check::count(&f("min_plane_size"), p.min_plane_size, 3, 1_000_000_000)?;
+        check::in_range(&f("min_dist_m"), p.min_dist_m, 0.0, 1000.0)?;
         if p.max_dist_m <= p.min_dist_m {
             return Err(ConfigError::Invalid {
                 field: f("max_dist_m"),
@@ -171,10 +183,10 @@ impl Hough {
                 expected: format!("a distance greater than min_dist_m = {}", p.min_dist_m),
             });
         }
-        check::at_least(&f("max_planes"), p.max_planes, 1)?;
-        check::at_least(&f("trash_max"), p.trash_max, 1)?;
+        check::count(&f("max_planes"), p.max_planes, 1, 100_000)?;
+        check::count(&f("trash_max"), p.trash_max, 1, 1_000_000_000)?;
         check::in_range(&f("stop_fraction"), p.stop_fraction, 0.0, 1.0)?;
-        check::at_least(&f("max_samples"), p.max_samples, 1)?;
+        check::count(&f("max_samples"), p.max_samples, 1, 100_000_000_000)?;
         let ring_cells = (0..p.phi_num)
             .map(|i| {
                 let phi = (i as f64 + 0.5) * PI / p.phi_num as f64;

@@ -72,10 +72,10 @@ pub struct MeanShift {
 impl MeanShift {
     /// Check parameters and build.
     pub fn new(section: &str, params: MeanShiftParams) -> Result<Self, ConfigError> {
-        check::at_least(&format!("{section}.min_bin_freq"), params.min_bin_freq, 1)?;
-        check::positive(&format!("{section}.bin_size_factor"), params.bin_size_factor)?;
-        check::at_least(&format!("{section}.max_iterations"), params.max_iterations, 1)?;
-        check::at_least(&format!("{section}.min_points"), params.min_points, 1)?;
+        check::count(&format!("{section}.min_bin_freq"), params.min_bin_freq, 1, 1_000_000_000)?;
+        check::in_range(&format!("{section}.bin_size_factor"), params.bin_size_factor, 1e-3, 100.0)?;
+        check::count(&format!("{section}.max_iterations"), params.max_iterations, 1, 1_000_000)?;
+        check::count(&format!("{section}.min_points"), params.min_points, 1, 1_000_000_000)?;
         Ok(Self { params })
     }
 

@@ -217,6 +217,44 @@ fn default_min_registered_colmap() -> f64 {
     0.9
 }
 
+/// The marker file `colmap_run` leaves in each scene's work folder: only a folder holding it
+/// is ever emptied and reused.
+pub const WORK_FOLDER_MARKER: &str = ".countertop-colmap-run";
+
+/// A scene's work folder name: its name with anything but ASCII letters, digits, `-`, `_` and
+/// `.` replaced by `_`, and `scene` when that leaves nothing or only dots (a dataset at
+/// `path = "."` has an empty scene name; joined as is, the work folder would be `work_dir`
+/// itself).
+pub fn work_folder_name(scene: &str) -> String {
+    let s: String =
+        scene.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.".contains(c) { c } else { '_' }).collect();
+    if s.chars().all(|c| c == '.') { "scene".into() } else { s }
+}
+
+/// Make `work` ready for a fresh COLMAP run: a folder this plugin made before (it holds
+/// [`WORK_FOLDER_MARKER`]) is emptied; an empty or missing one is used; any other folder is
+/// left as it is and refused (it may hold a user's files).
+fn prepare_work_folder(work: &std::path::Path) -> Result<(), String> {
+    if work.join(WORK_FOLDER_MARKER).is_file() {
+        std::fs::remove_dir_all(work).map_err(|e| format!("cannot empty {}: {e}", work.display()))?;
+    } else if work.exists() {
+        let mut entries = std::fs::read_dir(work).map_err(|e| format!("{}: {e}", work.display()))?;
+        if entries.next().is_some() {
+            return Err(format!(
+                "{} exists and was not made by colmap_run (no {WORK_FOLDER_MARKER} in it): it is left as it is; \
+                 set poses.colmap_run.work_dir to another folder, or remove this one",
+                work.display()
+            ));
+        }
+    }
+    std::fs::create_dir_all(work).map_err(|e| format!("{}: {e}", work.display()))?;
+    std::fs::write(
+        work.join(WORK_FOLDER_MARKER),
+        "COLMAP work folder of countertop's colmap_run; emptied by the next run\n",
+    )
+    .map_err(|e| format!("{}: {e}", work.join(WORK_FOLDER_MARKER).display()))
+}
+
 /// Runs the real COLMAP (feature extraction with the known intrinsics, matching, mapping) and
 /// keeps its largest model. Poses are at COLMAP's unknown scale; the runner estimates it.
 #[derive(Debug, Clone)]
@@ -260,14 +298,15 @@ impl PoseSource for ColmapRun {
             .frames
             .first()
             .ok_or_else(|| PluginError::bad_input(self.name(), format!("scene {} has no frames", scene.name)))?;
+        let folder = work_folder_name(&scene.name);
         let work = if self.params.work_dir.is_empty() {
-            std::env::temp_dir().join(format!("countertop-colmap-{}-{}-{}", scene.name, ctx.seed, std::process::id()))
+            std::env::temp_dir().join(format!("countertop-colmap-{folder}-{}-{}", ctx.seed, std::process::id()))
         } else {
-            std::path::PathBuf::from(&self.params.work_dir).join(&scene.name)
+            std::path::PathBuf::from(&self.params.work_dir).join(&folder)
         };
         let images = work.join("images");
         let sparse = work.join("sparse");
-        let _ = std::fs::remove_dir_all(&work);
+        prepare_work_folder(&work).map_err(err)?;
         for d in [&images, &sparse] {
             std::fs::create_dir_all(d).map_err(|e| err(format!("{}: {e}", d.display())))?;
         }
@@ -622,6 +661,41 @@ mod tests {
 
     fn table(s: &str) -> toml::Value {
         toml::Value::Table(toml::from_str(s).unwrap())
+    }
+
+    /// A dataset at `path = "."` has an empty scene name: the work folder must not be
+    /// `work_dir` itself, and a folder colmap_run did not make is never emptied.
+    #[test]
+    fn colmap_run_never_empties_a_folder_it_did_not_make() {
+        let tmp = tempfile::tempdir().unwrap();
+        let work_dir = tmp.path().join("work");
+        std::fs::create_dir_all(&work_dir).unwrap();
+        std::fs::write(work_dir.join("notes.txt"), "a user's file").unwrap();
+        // The frames are missing, so the run stops after preparing its folder.
+        let mut s = scene(tmp.path(), &["a"]);
+        s.name = String::new();
+        let toml =
+            format!("kind = \"colmap_run\"\nwork_dir = {:?}\ncolmap = \"/nonexistent/colmap\"", work_dir.display());
+        let p = build(table(&toml)).unwrap();
+        assert!(p.estimate(&s, &Context::new(0)).is_err());
+        assert_eq!(std::fs::read_to_string(work_dir.join("notes.txt")).unwrap(), "a user's file");
+        assert!(work_dir.join("scene").join(WORK_FOLDER_MARKER).is_file(), "the scene's own folder is work/scene");
+        // A scene folder with a user's files in it is refused, not emptied.
+        s.name = "kitchen 1/../x".into();
+        let own = work_dir.join(work_folder_name(&s.name));
+        assert_eq!(own, work_dir.join("kitchen_1_.._x"));
+        std::fs::create_dir_all(&own).unwrap();
+        std::fs::write(own.join("keep.txt"), "mine").unwrap();
+        let e = p.estimate(&s, &Context::new(0)).err().expect("refused").to_string();
+        assert!(e.contains("was not made by colmap_run") && e.contains("kitchen_1_.._x"), "{e}");
+        assert_eq!(std::fs::read_to_string(own.join("keep.txt")).unwrap(), "mine");
+        // Its own folder is emptied and reused.
+        std::fs::write(work_dir.join("scene/old.db"), "stale").unwrap();
+        s.name = String::new();
+        assert!(p.estimate(&s, &Context::new(0)).is_err());
+        assert!(!work_dir.join("scene/old.db").exists());
+        assert_eq!(work_folder_name(".."), "scene");
+        assert_eq!(work_folder_name("gmu_scene_001"), "gmu_scene_001");
     }
 
     #[test]

@@ -148,24 +148,24 @@ impl Proposals3dParams {
         }
         check::non_empty(&format!("{s}.radii_m"), &self.radii_m)?;
         for (i, r) in self.radii_m.iter().enumerate() {
-            check::positive(&format!("{s}.radii_m[{i}]"), *r)?;
+            check::length_m(&format!("{s}.radii_m[{i}]"), *r, 1e-3, 10.0)?;
         }
-        check::at_least(&format!("{s}.min_cluster_points"), self.min_cluster_points, 1)?;
-        check::at_least(&format!("{s}.max_cluster_points"), self.max_cluster_points, self.min_cluster_points)?;
-        check::positive(&format!("{s}.max_extent_m"), self.max_extent_m)?;
+        check::count(&format!("{s}.min_cluster_points"), self.min_cluster_points, 1, 1_000_000_000)?;
+        check::count(&format!("{s}.max_cluster_points"), self.max_cluster_points, self.min_cluster_points, u64::MAX)?;
+        check::length_m(&format!("{s}.max_extent_m"), self.max_extent_m, 1e-3, 100.0)?;
         check::in_range(&format!("{s}.cuboid_min_fraction"), self.cuboid_min_fraction, 1e-6, 1.0)?;
         check::in_range(&format!("{s}.duplicate_iou"), self.duplicate_iou, 0.0, 1.0)?;
-        check::at_least(&format!("{s}.max_per_frame"), self.max_per_frame, 1)?;
-        check::positive(&format!("{s}.depth_tolerance_m"), self.depth_tolerance_m)?;
-        check::at_least(&format!("{s}.min_visible_points"), self.min_visible_points, 1)?;
+        check::count(&format!("{s}.max_per_frame"), self.max_per_frame, 1, 1_000_000)?;
+        check::length_m(&format!("{s}.depth_tolerance_m"), self.depth_tolerance_m, 1e-4, 10.0)?;
+        check::count(&format!("{s}.min_visible_points"), self.min_visible_points, 1, 1_000_000_000)?;
         for (i, r) in self.component_links_m.iter().enumerate() {
-            check::positive(&format!("{s}.component_links_m[{i}]"), *r)?;
+            check::length_m(&format!("{s}.component_links_m[{i}]"), *r, 1e-4, 10.0)?;
         }
-        check::positive(&format!("{s}.grouping_adjacency_m"), self.grouping_adjacency_m)?;
+        check::length_m(&format!("{s}.grouping_adjacency_m"), self.grouping_adjacency_m, 1e-4, 10.0)?;
         check::in_range(&format!("{s}.grouping_colour_weight"), self.grouping_colour_weight, 0.0, 100.0)?;
-        check::positive(&format!("{s}.ranking_thickness_m"), self.ranking_thickness_m)?;
-        check::positive(&format!("{s}.frame_voxel_size_m"), self.frame_voxel_size_m)?;
-        check::positive(&format!("{s}.max_depth_m"), self.max_depth_m)
+        check::length_m(&format!("{s}.ranking_thickness_m"), self.ranking_thickness_m, 1e-4, 10.0)?;
+        check::length_m(&format!("{s}.frame_voxel_size_m"), self.frame_voxel_size_m, 1e-4, 1.0)?;
+        check::length_m(&format!("{s}.max_depth_m"), self.max_depth_m, 0.01, 100.0)
     }
 
     fn cluster_params(&self) -> ClusterProposalParams {

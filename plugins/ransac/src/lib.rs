@@ -62,10 +62,10 @@ pub struct Ransac {
 impl Ransac {
     /// Check parameters and build.
     pub fn new(section: &str, params: RansacParams) -> Result<Self, ConfigError> {
-        check::positive(&format!("{section}.distance_threshold_m"), params.distance_threshold_m)?;
-        check::at_least(&format!("{section}.iterations"), params.iterations, 1)?;
-        check::at_least(&format!("{section}.min_inliers"), params.min_inliers, 3)?;
-        check::at_least(&format!("{section}.max_planes"), params.max_planes, 1)?;
+        check::length_m(&format!("{section}.distance_threshold_m"), params.distance_threshold_m, 1e-5, 10.0)?;
+        check::count(&format!("{section}.iterations"), params.iterations, 1, 1_000_000_000)?;
+        check::count(&format!("{section}.min_inliers"), params.min_inliers, 3, 1_000_000_000)?;
+        check::count(&format!("{section}.max_planes"), params.max_planes, 1, 100_000)?;
         Ok(Self { params })
     }
 }

@@ -125,12 +125,12 @@ impl SelectiveSearchParams {
         let ks = self.effective_ks();
         check::non_empty(&format!("{section}.ks"), &ks)?;
         for (i, k) in ks.iter().enumerate() {
-            check::positive(&format!("{section}.ks[{i}]"), *k)?;
+            check::in_range(&format!("{section}.ks[{i}]"), *k, 1e-3, 1e6)?;
         }
-        check::positive(&format!("{section}.sigma"), self.sigma)?;
-        check::at_least(&format!("{section}.budget_per_frame"), self.budget_per_frame, 1)?;
+        check::in_range(&format!("{section}.sigma"), self.sigma, 1e-3, 100.0)?;
+        check::count(&format!("{section}.budget_per_frame"), self.budget_per_frame, 1, 1_000_000)?;
         if let Some(h) = self.resize_to_height {
-            check::at_least(&format!("{section}.resize_to_height"), h, 8)?;
+            check::count(&format!("{section}.resize_to_height"), h, 8, 20_000)?;
         }
         if self.min_size > u64::from(u32::MAX) {
             return Err(ConfigError::Invalid {

@@ -98,8 +98,10 @@ pub struct DetectionData<'a> {
     pub runs: &'a [crate::stages::scene::SceneRun],
     /// The evaluated classes (the classifiers' classes).
     pub classes: &'a ClassSet,
-    /// Scratch space of the run (generated turntables go there).
+    /// Scratch space of the run (generated turntables go there without a cache).
     pub scratch: PathBuf,
+    /// The stage cache, where generated turntables are kept once for every run and shard.
+    pub cache: Option<crate::cache::Cache>,
 }
 
 fn layout_named(s: &str) -> Result<countertop_detect::ObjectsLayout> {
@@ -129,14 +131,42 @@ fn turntable_identity(plan: &Plan, section: &DetectionSection) -> Result<serde_j
 }
 
 /// Turntable objects and background folder: the configured ones, or the dataset's own
-/// (generated into the run's scratch space for the built-in data).
-fn turntable_data(plan: &Plan, section: &DetectionSection, scratch: &Path) -> Result<(TurntableObjects, PathBuf)> {
+/// (generated for the built-in data: once into the stage cache, shared by every run and shard
+/// that needs the same ones; without a cache, into the run's scratch space).
+fn turntable_data(
+    plan: &Plan,
+    section: &DetectionSection,
+    data: &DetectionData<'_>,
+) -> Result<(TurntableObjects, PathBuf)> {
     if let Some(configured) = section.objects()? {
         return Ok(configured);
     }
     let ctx = Context::new(plan.seed());
-    let dir = scratch.join("turntables");
-    match plan.datasets[0].source.turntables(turntable_preset(section).as_deref(), &dir, &ctx)? {
+    let source = &plan.datasets[0].source;
+    let preset = turntable_preset(section);
+    let dir = match (&data.cache, source.turntables_key(preset.as_deref(), &ctx)) {
+        (Some(cache), Some(id)) => {
+            // One process generates them (the key's lock), into the cache's work folder of
+            // the key; `.complete` is written last, so a generation cut off is done again.
+            let key = Key::of("turntables", 1, &serde_json::json!({ "turntables": id }));
+            let _lock = cache.lock(&key)?;
+            let shared = cache.work_dir(&key);
+            let dir = shared.join("turntables");
+            if !shared.join(".complete").is_file() {
+                if shared.exists() {
+                    std::fs::remove_dir_all(&shared)
+                        .with_context(|| format!("{}: cannot clear a cut-off generation", shared.display()))?;
+                }
+                std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+                source.turntables(preset.as_deref(), &dir, &ctx)?;
+                std::fs::write(shared.join(".complete"), id.as_bytes())
+                    .with_context(|| format!("{}: cannot write", shared.join(".complete").display()))?;
+            }
+            dir
+        }
+        _ => data.scratch.join("turntables"),
+    };
+    match source.turntables(preset.as_deref(), &dir, &ctx)? {
         Some(t) => Ok((TurntableObjects { path: t.objects, layout: layout_named(&t.layout)? }, t.backgrounds)),
         None => bail!(
             "detection: the Turntable regimes need detection.objects_path (one folder per class; \
@@ -209,11 +239,11 @@ fn build_set(
 ) -> Result<TrainingSet> {
     Ok(match b.training {
         Training::Turntable => {
-            let (objects, bg) = turntable_data(plan, section, &data.scratch)?;
+            let (objects, bg) = turntable_data(plan, section, data)?;
             countertop_detect::turntable_from(&objects, data.classes, &bg, &b.turntable, fold_seed)?
         }
         Training::TurntableBackground => {
-            let (objects, bg) = turntable_data(plan, section, &data.scratch)?;
+            let (objects, bg) = turntable_data(plan, section, data)?;
             countertop_detect::turntable_background_from(
                 &objects,
                 data.classes,

@@ -201,6 +201,7 @@ impl RunCtx {
         {
             return self.load_only(stage, shard, key, t);
         }
+        crate::interrupt::check(stage, shard)?;
         let cache = self.cache.clone().filter(|_| cacheable);
         let Some(cache) = cache else {
             self.parts += 1;
@@ -244,6 +245,7 @@ impl RunCtx {
         compute: impl FnOnce() -> Result<A>,
     ) -> Result<Done<A>> {
         let t = Instant::now();
+        crate::interrupt::check(stage, shard)?;
         let value = compute()?;
         Ok(self.finish(stage, shard, key.clone(), false, t, value))
     }
