@@ -25,20 +25,20 @@ fn gmu_root(path: &Path) -> PathBuf {
     if path.join("GMU_Kitchens").is_dir() { path.join("GMU_Kitchens") } else { path.to_path_buf() }
 }
 
-fn count_files(dir: &Path, prefix: &str, ext: &str) -> usize {
-    std::fs::read_dir(dir).map_or(0, |rd| {
-        rd.filter_map(|e| e.ok())
-            .filter(|e| {
-                let n = e.file_name().to_string_lossy().into_owned();
-                n.starts_with(prefix) && n.ends_with(ext)
-            })
-            .count()
-    })
-}
-
-fn count_data_lines(path: &Path) -> Option<usize> {
-    let text = std::fs::read_to_string(path).ok()?;
-    Some(text.lines().filter(|l| !l.trim().is_empty() && !l.starts_with('#')).count())
+/// Files `prefix*ext` in `dir` that hold something, and the empty ones (0 bytes: not frames).
+fn count_files(dir: &Path, prefix: &str, ext: &str) -> (usize, Vec<PathBuf>) {
+    let (mut n, mut empty) = (0, Vec::new());
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(prefix) && name.ends_with(ext) {
+            if e.metadata().is_ok_and(|m| m.len() > 0) {
+                n += 1;
+            } else {
+                empty.push(e.path());
+            }
+        }
+    }
+    (n, empty)
 }
 
 /// Fuse a scene's depth maps with metric poses (`name qw qx qy qz tx ty tz` per line) at 1 cm.
@@ -80,7 +80,7 @@ pub fn table1(path: &Path) -> Result<Vec<SceneRow>> {
     for dir in scenes {
         let scene = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let seg_dir = root.join("gmu-kitchens_info/scene_annotation/objects3D").join(&scene);
-        let mut objects = count_files(&seg_dir, "object", ".ply");
+        let mut objects = count_files(&seg_dir, "object", ".ply").0;
         if objects == 0 {
             // Fall back on distinct object names in the VOC annotations.
             let mut names = std::collections::BTreeSet::new();
@@ -103,13 +103,23 @@ pub fn table1(path: &Path) -> Result<Vec<SceneRow>> {
         } else {
             None
         };
-        rows.push(SceneRow {
-            objects,
-            frames: count_files(&dir.join("Images"), "rgb_", ".png") + count_files(&dir.join("Images"), "rgb_", ".jpg"),
-            dense_points: dense,
-            sparse_points: count_data_lines(&dir.join("sparse/0/points3D.txt")),
-            scene,
-        });
+        let (png, mut empty) = count_files(&dir.join("Images"), "rgb_", ".png");
+        let (jpg, empty_jpg) = count_files(&dir.join("Images"), "rgb_", ".jpg");
+        empty.extend(empty_jpg);
+        if !empty.is_empty() {
+            empty.sort();
+            eprintln!(
+                "warning: {}: {} empty image files (0 bytes) not counted as frames: {}",
+                dir.join("Images").display(),
+                empty.len(),
+                empty.iter().take(5).map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+            );
+        }
+        // The sparse model's points are read (and checked), not its lines counted.
+        let points = dir.join("sparse/0/points3D.txt");
+        let sparse_points =
+            if points.is_file() { Some(countertop_datasets::colmap::read_points(&points)?.len()) } else { None };
+        rows.push(SceneRow { objects, frames: png + jpg, dense_points: dense, sparse_points, scene });
     }
     Ok(rows)
 }

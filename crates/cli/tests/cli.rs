@@ -292,6 +292,19 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
     assert!(rows[0]["sparse_points"].as_u64().unwrap() > 100);
     let o = countertop().arg("inspect").arg(&out).output().unwrap();
     assert!(String::from_utf8_lossy(&o.stdout).contains("| gmu_scene_001 |"));
+    // An empty image is not a frame (a warning names it); a garbage sparse model is an error
+    // naming the file, not a blank cell.
+    let scene = out.join("GMU_Kitchens/gmu_scene_001");
+    std::fs::write(scene.join("Images/rgb_999.png"), "").unwrap();
+    let o = countertop().arg("inspect").arg(&out).arg("--json").output().unwrap();
+    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(rows[0]["frames"], 12);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("rgb_999.png") && e.contains("empty"), "{e}");
+    std::fs::write(scene.join("sparse/0/points3D.txt"), "1 garbage\n").unwrap();
+    let o = countertop().arg("inspect").arg(&out).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("points3D.txt"), "{e}");
     let o = countertop().args(["synth", "--preset", "huge", "--out"]).arg(tmp.path().join("x")).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("tiny"));
 }
