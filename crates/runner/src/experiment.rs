@@ -162,25 +162,17 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         }
     }
     let mut rc = RunCtx::new(cache, Some(rec), &dir.partial, scratch.clone(), opts.quiet)?;
-    match run_stages(&mut rc, registry, &plan, &scratch) {
-        Ok((runs, recall, matches_csv, detection)) => {
-            // 4. The report.
-            let json = crate::report::write(&rc, &plan, &dir, runs, recall, &matches_csv, detection, started)?;
-            if let Some(rec) = rc.rec.take() {
-                rec.finish()?;
-            }
-            let dir = dir.finish()?;
-            Ok(RunOutput { dir, results: json, submitted: None })
-        }
-        Err(e) => {
-            // Stopped (Ctrl-C) or failed: what was recorded up to here stays a complete,
-            // readable recording; the run directory stays `.partial`, resumable.
-            if let Some(rec) = rc.rec.take() {
-                rec.finish()?;
-            }
-            Err(stopped(e, &dir))
-        }
+    // 4. The report. Stopped (Ctrl-C) or failed, what was recorded up to there is finished
+    // all the same (a readable recording) and the run directory stays `.partial`, resumable.
+    let outcome = run_stages(&mut rc, registry, &plan, &scratch).and_then(|(runs, recall, csv, detection)| {
+        crate::report::write(&rc, &plan, &dir, runs, recall, &csv, detection, started)
+    });
+    if let Some(rec) = rc.rec.take() {
+        rec.finish()?;
     }
+    let json = outcome.map_err(|e| stopped(e, &dir))?;
+    let dir = dir.finish()?;
+    Ok(RunOutput { dir, results: json, submitted: None })
 }
 
 /// An interrupted run's error says where the run is and how to go on.

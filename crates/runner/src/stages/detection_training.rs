@@ -144,6 +144,7 @@ fn turntable_data(
     let ctx = Context::new(plan.seed());
     let source = &plan.datasets[0].source;
     let preset = turntable_preset(section);
+    let mut made = None;
     let dir = match (&data.cache, source.turntables_key(preset.as_deref(), &ctx)) {
         (Some(cache), Some(id)) => {
             // One process generates them (the key's lock), into the cache's work folder of
@@ -158,7 +159,7 @@ fn turntable_data(
                         .with_context(|| format!("{}: cannot clear a cut-off generation", shared.display()))?;
                 }
                 std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-                source.turntables(preset.as_deref(), &dir, &ctx)?;
+                made = Some(source.turntables(preset.as_deref(), &dir, &ctx)?);
                 std::fs::write(shared.join(".complete"), id.as_bytes())
                     .with_context(|| format!("{}: cannot write", shared.join(".complete").display()))?;
             }
@@ -166,7 +167,12 @@ fn turntable_data(
         }
         _ => data.scratch.join("turntables"),
     };
-    match source.turntables(preset.as_deref(), &dir, &ctx)? {
+    // Generated just now, or there already (the source then only names its folders).
+    let made = match made {
+        Some(m) => m,
+        None => source.turntables(preset.as_deref(), &dir, &ctx)?,
+    };
+    match made {
         Some(t) => Ok((TurntableObjects { path: t.objects, layout: layout_named(&t.layout)? }, t.backgrounds)),
         None => bail!(
             "detection: the Turntable regimes need detection.objects_path (one folder per class; \
