@@ -75,7 +75,7 @@ fn out_of_range_values_are_refused_with_key_value_and_range() {
 fn sizes_beyond_memory_or_their_integer_type_are_refused() {
     let e = assert_rejected("fusion.pixel_stride=4294967297", "fusion.pixel_stride", "4294967297");
     assert!(e.contains("from 1 to 1024"), "{e}");
-    let e = assert_rejected("fusion.voxel_size_m=1e-11", "fusion.voxel_size_m", "0.00000000001");
+    let e = assert_rejected("fusion.voxel_size_m=1e-11", "fusion.voxel_size_m", "= 1e-11:");
     assert!(e.contains("from 0.0001 m"), "{e}");
     assert_rejected("planes.hough.rho_step_m=1e-300", "planes.hough.rho_step_m", "from 0.0001 m");
     assert_rejected("planes.hough.phi_num=1000000000000", "planes.hough.phi_num", "1000000000000");

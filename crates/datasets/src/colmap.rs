@@ -183,9 +183,40 @@ pub fn read_points(path: &Path) -> Result<BTreeMap<i64, Point3d>, DatasetError> 
         let r: u8 = parse(path, n, "R", f.next())?;
         let g: u8 = parse(path, n, "G", f.next())?;
         let b: u8 = parse(path, n, "B", f.next())?;
-        out.insert(id, Point3d { xyz: [x, y, z], rgb: [r, g, b] });
+        let _error: f64 = parse(path, n, "ERROR", f.next())?;
+        // TRACK[] as (IMAGE_ID, POINT2D_IDX) pairs.
+        let track: Vec<&str> = f.collect();
+        if track.len() % 2 != 0 {
+            return Err(DatasetError::format(
+                path,
+                Some(n),
+                format!("point {id}: TRACK[] has {} values, expected IMAGE_ID POINT2D_IDX pairs", track.len()),
+            ));
+        }
+        for (k, v) in track.iter().enumerate() {
+            let _: i64 = parse(path, n, if k % 2 == 0 { "TRACK IMAGE_ID" } else { "TRACK POINT2D_IDX" }, Some(*v))?;
+        }
+        let xyz = [x, y, z];
+        check_point(id, xyz).map_err(|m| DatasetError::format(path, Some(n), m))?;
+        if out.insert(id, Point3d { xyz, rgb: [r, g, b] }).is_some() {
+            return Err(DatasetError::format(path, Some(n), format!("point id {id} is listed twice")));
+        }
     }
     Ok(out)
+}
+
+/// A sparse point's position: finite, and within 1e6 of the origin like a camera's
+/// translation (a NaN point used to pass and make the depth-scale estimate say no sparse
+/// point falls on valid depth).
+fn check_point(id: i64, xyz: [f64; 3]) -> Result<(), String> {
+    if xyz.iter().all(|v| v.is_finite() && v.abs() <= 1e6) {
+        Ok(())
+    } else {
+        Err(format!(
+            "point {id}: position ({:?} {:?} {:?}): expected finite coordinates of at most 1e6 in magnitude",
+            xyz[0], xyz[1], xyz[2]
+        ))
+    }
 }
 
 /// Read a text model from its folder (e.g. `sparse/0`).
@@ -454,7 +485,10 @@ pub fn read_points_bin(path: &Path) -> Result<BTreeMap<i64, Point3d>, DatasetErr
         let _error = b.f64("error")?;
         let track = b.count(&format!("point {id}: track length"), 8)?;
         b.take(track * 8, "track")?;
-        out.insert(id, Point3d { xyz, rgb });
+        check_point(id, xyz).map_err(|m| DatasetError::format(path, None, m))?;
+        if out.insert(id, Point3d { xyz, rgb }).is_some() {
+            return Err(DatasetError::format(path, None, format!("point id {id} is listed twice")));
+        }
     }
     b.done()?;
     Ok(out)

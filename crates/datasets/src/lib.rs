@@ -77,6 +77,11 @@ pub fn confined(dir: &Path, relative: &str) -> Result<PathBuf, String> {
     Ok(dir.join(p))
 }
 
+/// A pixel distance for a message: one decimal, or powers of ten for a far-out value.
+fn px(v: f32) -> String {
+    if v.abs() < 1e6 { format!("{v:.1}") } else { format!("{v:e}") }
+}
+
 /// How far a ground-truth box may reach beyond the image and still be clipped to it: 5% of
 /// the image's width (height), at least 4 pixels. Annotation tools leave boxes a few pixels
 /// over the edge; a box further out is a wrong box, not a loose one.
@@ -112,7 +117,9 @@ pub fn gt_box_in_image(
     if over_x > tol_x || over_y > tol_y {
         return refuse(
             format!(
-                "reaches {over_x:.1} px (x) and {over_y:.1} px (y) beyond the {width}x{height} image (more than {tol_x:.0} x {tol_y:.0} px)"
+                "reaches {} px (x) and {} px (y) beyond the {width}x{height} image (more than {tol_x:.0} x {tol_y:.0} px)",
+                px(over_x),
+                px(over_y)
             ),
             warnings,
         );

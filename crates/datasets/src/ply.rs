@@ -66,6 +66,9 @@ pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
     }
     let (mut format, mut count, mut props, mut in_vertex, mut seen_vertex) =
         (String::new(), 0usize, Vec::new(), false, false);
+    // Elements after the vertices (a mesh's faces) follow their data; one before them would
+    // make the vertex data start somewhere this reader does not compute.
+    let mut elements_after = false;
     for (n, l) in lines.enumerate() {
         let f: Vec<&str> = l.split_whitespace().collect();
         match f.as_slice() {
@@ -77,7 +80,17 @@ pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
                 in_vertex = true;
                 seen_vertex = true;
             }
-            ["element", ..] => in_vertex = false,
+            ["element", name, ..] => {
+                if !seen_vertex {
+                    return Err(DatasetError::format(
+                        path,
+                        Some(n + 2),
+                        format!("element {name:?} comes before `element vertex`: not supported (vertices first)"),
+                    ));
+                }
+                in_vertex = false;
+                elements_after = true;
+            }
             ["property", "list", ..] if in_vertex => {
                 return Err(DatasetError::format(path, Some(n + 2), "list properties on vertices are not supported"));
             }
@@ -114,6 +127,17 @@ pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
                     format!("header claims {count} vertices of {stride} bytes, but only {} bytes follow", body.len()),
                 ));
             }
+            if !elements_after && body.len() != count * stride {
+                return Err(DatasetError::format(
+                    path,
+                    None,
+                    format!(
+                        "{} bytes after the {count} vertices of {stride} bytes, and no other element is declared: \
+                         the vertex count in the header is too small, or the file has something appended",
+                        body.len() - count * stride
+                    ),
+                ));
+            }
             positions.reserve(count);
             let mut offsets = Vec::with_capacity(props.len());
             let mut o = 0;
@@ -133,12 +157,13 @@ pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
             let text =
                 std::str::from_utf8(body).map_err(|_| DatasetError::format(path, None, "ASCII body is not text"))?;
             let header_lines = header.lines().count() + 1;
-            for (n, l) in text.lines().filter(|l| !l.trim().is_empty()).take(count).enumerate() {
+            let mut data_lines = text.lines().filter(|l| !l.trim().is_empty());
+            for (n, l) in data_lines.by_ref().take(count).enumerate() {
                 let v: Vec<f64> =
                     l.split_whitespace().map(|x| x.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| {
                         DatasetError::format(path, Some(header_lines + n + 1), "a vertex value is not a number")
                     })?;
-                if v.len() < props.len() {
+                if v.len() != props.len() {
                     return Err(DatasetError::format(
                         path,
                         Some(header_lines + n + 1),
@@ -149,6 +174,16 @@ pub fn read(path: &Path) -> Result<PlyPoints, DatasetError> {
                 if let (Some(c), Some(cols)) = (colour, colors.as_mut()) {
                     cols.push(c.map(|k| v[k].clamp(0.0, 255.0) as u8));
                 }
+            }
+            if !elements_after && positions.len() == count && data_lines.next().is_some() {
+                return Err(DatasetError::format(
+                    path,
+                    None,
+                    format!(
+                        "more data lines than the {count} vertices the header declares, and no other element: \
+                         the vertex count in the header is too small"
+                    ),
+                ));
             }
         }
         other => {

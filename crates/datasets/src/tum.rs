@@ -127,6 +127,13 @@ pub fn read_file_list(path: &Path) -> Result<Vec<TimedFile>, DatasetError> {
         let file = crate::confined(dir, f[1]).map_err(|m| DatasetError::format(path, Some(line), m))?;
         out.push(TimedFile { timestamp: number(path, line, "timestamp", f[0])?, path: file });
     }
+    if out.is_empty() {
+        return Err(DatasetError::format(
+            path,
+            None,
+            "no files listed (empty, or comments only): expected `timestamp filename` lines",
+        ));
+    }
     Ok(out)
 }
 

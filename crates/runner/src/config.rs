@@ -264,12 +264,13 @@ impl Default for RecordingSection {
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
     /// The file cannot be read.
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {message}")]
     Io {
         /// The file.
         path: String,
-        /// Why.
-        source: std::io::Error,
+        /// Why (the I/O error's message: kept as text, not as a source, so that printing the
+        /// error with its causes does not say it twice).
+        message: String,
     },
     /// The file is not valid TOML.
     #[error("{path}: not valid TOML: {message}")]
@@ -398,7 +399,7 @@ fn set_path(table: &mut toml::Table, parts: &[&str], i: usize, value: &toml::Val
 /// The `experiment.reduced` overrides of an experiment file (empty when it has none).
 pub fn reduced_overrides(path: &Path) -> Result<Vec<String>, LoadError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io { path: p.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|e| LoadError::Io { path: p.clone(), message: e.to_string() })?;
     let table: toml::Table =
         toml::from_str(&text).map_err(|e| LoadError::Syntax { path: p.clone(), message: e.to_string() })?;
     let Some(v) = table.get("experiment").and_then(|e| e.get("reduced")) else { return Ok(Vec::new()) };
@@ -418,7 +419,7 @@ pub fn reduced_overrides(path: &Path) -> Result<Vec<String>, LoadError> {
 /// checked when built, see [`crate::experiment`]).
 pub fn load_experiment(path: &Path, overrides: &[String]) -> Result<(ExperimentFile, toml::Table), LoadError> {
     let p = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| LoadError::Io { path: p.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|e| LoadError::Io { path: p.clone(), message: e.to_string() })?;
     let mut table: toml::Table =
         toml::from_str(&text).map_err(|e| LoadError::Syntax { path: p.clone(), message: e.to_string() })?;
     for o in overrides {

@@ -158,7 +158,7 @@ impl Plan {
             "proposals".into(),
             if file.proposals.is_array() { toml::Value::Array(resolved_methods) } else { resolved_methods[0].clone() },
         );
-        let scenes = list_scenes(&datasets)?;
+        let scenes = list_scenes(&datasets).with_context(|| format!("{}: [dataset]", experiment.display()))?;
         Ok(Self {
             file,
             experiment: experiment.to_path_buf(),

@@ -159,7 +159,12 @@ fn classify(section: &str, path: &str, root: &toml::Value, message: &str) -> Con
         if key.as_deref() == Some("kind") || field.ends_with(".kind") || field == "kind" {
             return ConfigError::UnknownKind { field, value: variant.to_string(), known: expected };
         }
-        return ConfigError::Invalid { field, value: format!("\"{variant}\""), expected: format!("one of {expected}") };
+        // serde says "expected one of `a`, `b`" for several variants, "expected `a`" for one.
+        let expected = match expected.strip_prefix("one of ") {
+            Some(list) => format!("one of {list}"),
+            None => expected,
+        };
+        return ConfigError::Invalid { field, value: format!("\"{variant}\""), expected };
     }
     let value = lookup(root, path).map_or_else(|| "?".into(), show);
     let expected = message.split_once(", expected ").map_or_else(|| message.to_string(), |(_, e)| e.to_string());
@@ -196,7 +201,7 @@ pub mod check {
         } else {
             Err(ConfigError::Invalid {
                 field: field.into(),
-                value: value.to_string(),
+                value: format!("{value:?}"),
                 expected: format!("a number in [{lo}, {hi}]"),
             })
         }
@@ -237,7 +242,7 @@ pub mod check {
         } else {
             Err(ConfigError::Invalid {
                 field: field.into(),
-                value: value.to_string(),
+                value: format!("{value:?}"),
                 expected: format!("a length from {lo} m to {hi} m"),
             })
         }

@@ -1,0 +1,1 @@
+<annotation><size><width>100</width><height>80</height></size><object><name>red_bull</name><bndbox><xmin>1</xmin><ymin>1</ymin><xmax>1e30</xmax><ymax>10</ymax></bndbox></object></annotation>

@@ -1,0 +1,1 @@
+<annotation><size><width>100</width><height>80</height></size><object><name>red_bull</name><bndbox><xmin>11</xmin><ymin>11</ymin><xmax>30</xmax><ymax>40</ymax></bndbox></object></annotation>

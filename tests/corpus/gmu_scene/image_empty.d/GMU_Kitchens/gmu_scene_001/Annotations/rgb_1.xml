@@ -1,0 +1,1 @@
+<annotation><size><width>100</width><height>80</height></size></annotation>

@@ -1,0 +1,1 @@
+<annotation><size><width>64</width><height>48</height></size><object><name>red_bull</name><bndbox><xmin>1</xmin><ymin>2</ymin><xmax>0</xmax><ymax>40</ymax></bndbox></object></annotation>

@@ -1,0 +1,1 @@
+<annotation><size><width>64</width><height>48</height></size><object><name>red_bull</name></object></annotation>

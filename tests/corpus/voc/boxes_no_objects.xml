@@ -1,0 +1,1 @@
+<annotation><size><width>64</width><height>48</height></size></annotation>
