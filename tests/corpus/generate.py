@@ -133,6 +133,9 @@ variants("colmap_text", "images", "txt", IMAGES_TXT, "colmap_images_txt", [
     ("few_fields", "3 1 0 0 0 0.5 0 0 1 rgb_1.png", "3 1 0 0 0 0.5 0 0", "error", ["line 2"],
      "an image line without camera id and name"),
     ("points2d_text", "10.5 20.5 7", "10.5 twenty 7", "error", ["line 3"], "a 2D point that is not a number"),
+    ("points2d_nan", "10.5 20.5 7", "NaN 20.5 7", "error", ["line 3", "2D point 0", "not a finite pixel position"],
+     "a NaN keypoint (found by the fuzz target: it was read into the model)"),
+    ("points2d_inf", "11 12 -1", "11 inf -1", "error", ["line 3", "2D point 1"], "an infinite keypoint"),
     ("points2d_odd", "10.5 20.5 7 11 12 -1", "10.5 20.5 7 11 12", "error", ["line 3"],
      "a points2D line whose length is not a multiple of 3"),
     ("id_huge", "3 1 0 0 0 0.5", "99999999999999999999999 1 0 0 0 0.5", "error", ["line 2"], "an image id past i64"),
@@ -213,6 +216,8 @@ case(f"{g}/images_t_inf.bin", images_bin(image_rec(t=(0, float("inf"), 0))), "co
      ["ty = inf"], "an infinite translation")
 case(f"{g}/images_duplicate_id.bin", images_bin(image_rec(), image_rec(name=b"rgb_2.png\0")), "colmap_images_bin",
      "error", ["twice"], "two images with id 3")
+case(f"{g}/images_points2d_nan.bin", images_bin(image_rec())[:-48] + le("ddq", float("nan"), 20.5, 7) + le("ddq", 1.0, 2.0, 7),
+     "colmap_images_bin", "error", ["2D point 0", "not a finite pixel position"], "a NaN keypoint")
 case(f"{g}/images_cut.bin", images_bin(image_rec())[:-10], "colmap_images_bin", "error", ["only 38 bytes follow"],
      "cut in the last 2D point")
 case(f"{g}/points3D_good.bin", points_bin(), "colmap_points_bin", "accepted", "one point with a track of 2")

@@ -15,6 +15,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
+#[path = "corpus/fuzz.rs"]
+mod fuzz;
+
 #[derive(Deserialize)]
 struct Manifest {
     case: Vec<Case>,
@@ -46,17 +49,33 @@ enum Expect {
 /// What a reader did: `Ok(warnings)` or `Err(message)`.
 type Outcome = Result<Vec<String>, String>;
 
-fn ok<T>(r: Result<T, impl std::fmt::Display>) -> Outcome {
-    // `{:#}`: the whole chain of an anyhow error, as the CLI prints it.
-    r.map(|_| Vec::new()).map_err(|e| format!("{e:#}"))
+/// What a reader returned: its warnings and, for the fuzz targets' checks, its value as
+/// `{:?}` (empty where the value is large or has no `Debug`).
+#[derive(Debug, Default)]
+struct Read {
+    warnings: Vec<String>,
+    value: String,
 }
 
-fn with_notes<T>(r: Result<(T, gmu::LoadNotes), impl std::fmt::Display>) -> Outcome {
-    r.map(|(_, notes)| notes.warnings).map_err(|e| format!("{e:#}"))
+fn ok<T: std::fmt::Debug>(r: Result<T, impl std::fmt::Display>) -> Result<Read, String> {
+    // `{:#}`: the whole chain of an anyhow error, as the CLI prints it.
+    r.map(|v| Read { warnings: Vec::new(), value: format!("{v:?}") }).map_err(|e| format!("{e:#}"))
+}
+
+fn ok_opaque<T>(r: Result<T, impl std::fmt::Display>) -> Result<Read, String> {
+    r.map(|_| Read::default()).map_err(|e| format!("{e:#}"))
+}
+
+fn with_notes<T>(r: Result<(T, gmu::LoadNotes), impl std::fmt::Display>) -> Result<Read, String> {
+    r.map(|(_, notes)| Read { warnings: notes.warnings, value: String::new() }).map_err(|e| format!("{e:#}"))
+}
+
+fn read(reader: &str, path: &Path) -> Outcome {
+    read_value(reader, path).map(|r| r.warnings)
 }
 
 /// The readers the corpus reaches, by the name the manifest uses.
-fn read(reader: &str, path: &Path) -> Outcome {
+fn read_value(reader: &str, path: &Path) -> Result<Read, String> {
     match reader {
         "colmap_cameras_txt" => ok(colmap::read_cameras(path)),
         "colmap_images_txt" => ok(colmap::read_images(path)),
@@ -66,7 +85,7 @@ fn read(reader: &str, path: &Path) -> Outcome {
         "colmap_points_bin" => ok(colmap::read_points_bin(path)),
         "colmap_model" => ok(colmap::read_model(path)),
         "ply" => ok(ply::read(path)),
-        "mat" => ok(mat::read(path)),
+        "mat" => ok_opaque(mat::read(path)),
         "gmu_poses" => ok(gmu::read_poses(path)),
         "gmu_boxes" => ok(gmu::read_boxes(path)),
         "gmu_scale" => ok(gmu::read_scale(path, 1)),
@@ -83,9 +102,9 @@ fn read(reader: &str, path: &Path) -> Outcome {
             &redwood::RedwoodOptions { trajectory: Some(path.join("trajectory.log")), ..Default::default() },
         )),
         "pbm" => ok(bigbird::read_pbm(path)),
-        "rgb_image" => ok(countertop_core::Rgb8Image::read(path)),
-        "depth_image" => ok(countertop_core::DepthImage::read(path, 1000.0)),
-        "experiment" => ok(countertop_runner::plan::Plan::build(
+        "rgb_image" => ok_opaque(countertop_core::Rgb8Image::read(path)),
+        "depth_image" => ok_opaque(countertop_core::DepthImage::read(path, 1000.0)),
+        "experiment" => ok_opaque(countertop_runner::plan::Plan::build(
             &countertop_runner::builtin_registry(),
             path,
             Vec::new(),
@@ -162,9 +181,13 @@ fn case_paths(root: &Path) -> Vec<String> {
     out
 }
 
+fn workspace_corpus() -> std::path::PathBuf {
+    countertop_tests::workspace().join("tests").join("corpus")
+}
+
 #[test]
 fn every_malformed_input_is_refused_or_warned_and_every_good_one_read() {
-    let root = countertop_tests::workspace().join("tests").join("corpus");
+    let root = workspace_corpus();
     let text = std::fs::read_to_string(root.join("expected.toml")).expect("tests/corpus/expected.toml");
     let manifest: Manifest = toml::from_str(&text).expect("expected.toml parses");
 

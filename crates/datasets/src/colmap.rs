@@ -161,6 +161,7 @@ pub fn read_images(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError> {
             let x: f64 = parse(path, n2, "X", Some(t[0]))?;
             let y: f64 = parse(path, n2, "Y", Some(t[1]))?;
             let pid: i64 = parse(path, n2, "POINT3D_ID", Some(t[2]))?;
+            check_point2d(id, points2d.len(), [x, y]).map_err(|m| DatasetError::format(path, Some(n2), m))?;
             points2d.push(([x, y], pid));
         }
         if out.insert(id, Image { cam_from_world, camera_id, name, points2d }).is_some() {
@@ -203,6 +204,16 @@ pub fn read_points(path: &Path) -> Result<BTreeMap<i64, Point3d>, DatasetError> 
         }
     }
     Ok(out)
+}
+
+/// A keypoint's pixel position: finite (found by the fuzz target of `images.txt`: a NaN was
+/// read into the model without a word).
+fn check_point2d(image: i64, k: usize, xy: [f64; 2]) -> Result<(), String> {
+    if xy.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(format!("image {image}: 2D point {k} at ({:?}, {:?}) is not a finite pixel position", xy[0], xy[1]))
+    }
 }
 
 /// A sparse point's position: finite, and within 1e6 of the origin like a camera's
@@ -460,6 +471,7 @@ pub fn read_images_bin(path: &Path) -> Result<BTreeMap<i64, Image>, DatasetError
             let x = b.f64("x")?;
             let y = b.f64("y")?;
             let pid = b.i64("point3d_id")?;
+            check_point2d(id, points2d.len(), [x, y]).map_err(|m| DatasetError::format(path, None, m))?;
             points2d.push(([x, y], pid));
         }
         let cam_from_world = Pose::try_from_quaternion_translation([v[0], v[1], v[2], v[3]], [v[4], v[5], v[6]])
