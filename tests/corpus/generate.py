@@ -343,7 +343,8 @@ def struct_array(fields, rows):
 def mat_bytes(d):
     buf = io.BytesIO()
     savemat(buf, d)
-    return buf.getvalue()
+    # scipy's header text holds the time of writing: a fixed one keeps the files stable.
+    return b"MATLAB 5.0 MAT-file, written by tests/corpus/generate.py".ljust(116) + buf.getvalue()[116:]
 
 
 def frames(rows):

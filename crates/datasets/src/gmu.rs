@@ -60,8 +60,8 @@ pub fn scene_dirs(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     dirs.sort();
     if dirs.is_empty() {
         return Err(DatasetError::Missing {
+            what: format!("gmu_scene_*/Images folders (the GMU Kitchens layout){}", crate::unreachable_entries(&root)),
             path: root,
-            what: "gmu_scene_*/Images folders (the GMU Kitchens layout)".into(),
         });
     }
     Ok(dirs)

@@ -61,6 +61,31 @@ pub enum DatasetError {
     },
 }
 
+/// What a "missing" error adds when `dir` has entries that cannot be looked into (a symlink
+/// loop, a dangling link, a folder without permission): without it a loop reads as an absent
+/// folder. Empty when there are none; at most five are named.
+pub(crate) fn unreachable_entries(dir: &Path) -> String {
+    let Ok(rd) = std::fs::read_dir(dir) else { return String::new() };
+    let mut bad: Vec<String> = rd
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let p = e.path();
+            match std::fs::metadata(&p) {
+                Err(err) => Some(format!("{}: {err}", p.display())),
+                Ok(m) if m.is_dir() => std::fs::read_dir(&p).err().map(|err| format!("{}: {err}", p.display())),
+                Ok(_) => None,
+            }
+        })
+        .collect();
+    if bad.is_empty() {
+        return String::new();
+    }
+    bad.sort();
+    let n = bad.len();
+    bad.truncate(5);
+    format!("; {n} entries there cannot be looked into: {}", bad.join("; "))
+}
+
 /// `dir/relative` for a file name read from a dataset's own list (TUM's `rgb.txt`, ...):
 /// refused when it is absolute or climbs out with `..`, so a list cannot make countertop open
 /// files outside the dataset's folder.

@@ -208,7 +208,10 @@ pub fn sequence_dirs(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     if dirs.is_empty() {
         return Err(DatasetError::Missing {
             path: path.to_owned(),
-            what: "image/ (or color/) and depth/ folders (the Redwood RGB-D layout)".into(),
+            what: format!(
+                "image/ (or color/) and depth/ folders (the Redwood RGB-D layout){}",
+                crate::unreachable_entries(path)
+            ),
         });
     }
     Ok(dirs)

@@ -234,7 +234,10 @@ pub fn sequence_dirs(path: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     if dirs.is_empty() {
         return Err(DatasetError::Missing {
             path: path.to_owned(),
-            what: "rgb.txt, or sequence folders holding rgb.txt (the TUM RGB-D layout)".into(),
+            what: format!(
+                "rgb.txt, or sequence folders holding rgb.txt (the TUM RGB-D layout){}",
+                crate::unreachable_entries(path)
+            ),
         });
     }
     Ok(dirs)

@@ -235,3 +235,23 @@ fn empty_trajectories_are_named() {
     let e = tum::read_trajectory(&gt).expect_err("empty").to_string();
     assert!(e.contains("groundtruth.txt") && e.contains("empty"), "{e}");
 }
+
+/// A symlink loop where the scenes should be used to say only "missing ... folders"; the
+/// error now names the entries it could not look into and why.
+#[cfg(unix)]
+#[test]
+fn a_symlink_loop_is_named_not_reported_as_missing_folders() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let root = dir.path().join("GMU_Kitchens");
+    std::fs::create_dir_all(&root).expect("mkdir");
+    std::os::unix::fs::symlink(root.join("gmu_scene_002"), root.join("gmu_scene_001")).expect("link");
+    std::os::unix::fs::symlink(root.join("gmu_scene_001"), root.join("gmu_scene_002")).expect("link");
+    for e in [
+        gmu::scene_dirs(dir.path()).expect_err("no scenes").to_string(),
+        tum::sequence_dirs(&root).expect_err("no sequences").to_string(),
+        redwood::sequence_dirs(&root).expect_err("no sequences").to_string(),
+    ] {
+        assert!(e.contains("2 entries there cannot be looked into") && e.contains("gmu_scene_001"), "{e}");
+        assert!(e.to_lowercase().contains("symbolic links"), "{e}");
+    }
+}
