@@ -17,6 +17,8 @@ use std::time::Duration;
 
 #[path = "corpus/fuzz.rs"]
 mod fuzz;
+#[path = "corpus/properties.rs"]
+mod properties;
 
 #[derive(Deserialize)]
 struct Manifest {

@@ -67,6 +67,23 @@ impl PluginError {
     pub fn bad_input(plugin: &str, message: impl Into<String>) -> Self {
         Self::BadInput { plugin: plugin.to_string(), message: message.into() }
     }
+
+    /// A cloud with a NaN or infinite point, refused: plane detectors and clusterers answer
+    /// from finite points only (fusion drops invalid depth, so such a point comes from a
+    /// plugin's or a file's bug; answering from it gave planes and clusters without a word).
+    pub fn check_finite_cloud(plugin: &str, cloud: &countertop_core::PointCloud) -> Result<(), Self> {
+        match cloud.positions_m.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+            None => Ok(()),
+            Some(i) => Err(Self::bad_input(
+                plugin,
+                format!(
+                    "point {i} of {} is {:?}: not finite (the cloud must hold finite points)",
+                    cloud.positions_m.len(),
+                    cloud.positions_m[i]
+                ),
+            )),
+        }
+    }
 }
 
 /// Things every stage may use: the seed its random choices derive from, the recording sink

@@ -48,6 +48,7 @@ impl Clusterer for Euclidean {
         if !(radius_m > 0.0 && radius_m.is_finite()) {
             return Err(PluginError::bad_input(self.name(), format!("radius must be > 0 metres, got {radius_m}")));
         }
+        PluginError::check_finite_cloud(self.name(), cloud)?;
         let pts = &cloud.positions_m;
         if pts.is_empty() {
             return Ok(Vec::new());

@@ -279,6 +279,7 @@ impl PlaneDetector for Hough {
     }
 
     fn detect(&self, cloud: &PointCloud, ctx: &Context) -> Result<Vec<Plane>, PluginError> {
+        PluginError::check_finite_cloud(self.name(), cloud)?;
         let p = &self.params;
         let pts = &cloud.positions_m;
         if (pts.len() as u64) < p.min_plane_size.max(3) {

@@ -160,6 +160,7 @@ impl Clusterer for MeanShift {
         if !(radius_m > 0.0 && radius_m.is_finite()) {
             return Err(PluginError::bad_input(self.name(), format!("radius must be > 0 metres, got {radius_m}")));
         }
+        PluginError::check_finite_cloud(self.name(), cloud)?;
         let pts = &cloud.positions_m;
         let centres = self.centres(pts, radius_m);
         if centres.is_empty() {

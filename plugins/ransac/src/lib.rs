@@ -112,6 +112,7 @@ impl PlaneDetector for Ransac {
     }
 
     fn detect(&self, cloud: &PointCloud, ctx: &Context) -> Result<Vec<Plane>, PluginError> {
+        PluginError::check_finite_cloud(self.name(), cloud)?;
         let p = &self.params;
         let thr = p.distance_threshold_m as f32;
         let pts = &cloud.positions_m;
