@@ -1,4 +1,4 @@
-//! The `countertop` command line (`run`, `synth`, `inspect`, `propose`, `bench`), as a library so that a user's own `main` can register
+//! The `countertop` command line (`run`, `status`, `shard`, `cache`, `synth`, `propose`, `bench`, `inspect`), as a library so that a user's own `main` can register
 //! plugins and then offer the very same commands:
 //!
 //! ```no_run

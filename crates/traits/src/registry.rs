@@ -40,6 +40,19 @@ impl<T: ?Sized> KindRegistry<T> {
         self.factories.keys().map(String::as_str).collect()
     }
 
+    /// The registered kind `name` is most likely a misspelling of (`meanshift` for
+    /// `mean_shift`), when one is close enough.
+    fn closest_kind(&self, name: &str) -> Option<&str> {
+        let plain = |s: &str| s.to_lowercase().replace(['_', '-'], "");
+        self.kinds()
+            .into_iter()
+            .filter(|k| *k != name)
+            .map(|k| (k, strsim::normalized_damerau_levenshtein(&plain(k), &plain(name))))
+            .filter(|(_, sim)| *sim >= 0.75)
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(k, _)| k)
+    }
+
     /// Build the plugin named by `section.kind`.
     ///
     /// Its parameters are either the section's other keys, or the subtable named after the
@@ -71,7 +84,7 @@ impl<T: ?Sized> KindRegistry<T> {
         let factory = self.factories.get(&kind).ok_or_else(|| ConfigError::UnknownKind {
             field: kind_field,
             value: kind.clone(),
-            known,
+            known: known.clone(),
         })?;
         let is_kind_table = |k: &str, v: &toml::Value| v.is_table() && self.factories.contains_key(k);
         let mut top = t.clone();
@@ -79,6 +92,19 @@ impl<T: ?Sized> KindRegistry<T> {
         top.retain(|k, v| !is_kind_table(k, v));
         let others: toml::Table =
             t.iter().filter(|(k, v)| *k != &kind && is_kind_table(k, v)).map(|(k, v)| (k.clone(), v.clone())).collect();
+        // A table named almost like a kind is a misspelt kind subtable (`[clusterer.meanshift]`):
+        // say so, instead of reporting it as a parameter in the wrong place.
+        for (key, value) in &top {
+            if let (true, Some(near)) = (value.is_table(), self.closest_kind(key)) {
+                return Err(ConfigError::Invalid {
+                    field: format!("{section}.{key}"),
+                    value: crate::config::show(value),
+                    expected: format!(
+                        "the subtable of a kind: did you mean [{section}.{near}]? (kinds here: {known})"
+                    ),
+                });
+            }
+        }
         let (params_section, params) = match t.get(&kind) {
             Some(sub @ toml::Value::Table(_)) => {
                 if let Some(key) = top.keys().next() {
