@@ -215,6 +215,20 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     let env: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("env.json")).unwrap()).unwrap();
     assert_eq!(env["seed"], 0);
     assert!(env["command_line"].as_array().unwrap().len() > 2);
+    // Built in a git checkout, env.json names its commit (it was always null); elsewhere null.
+    let head = Command::new("git")
+        .args(["-C", env!("CARGO_MANIFEST_DIR"), "rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    match (&head, env["git_commit"].as_str()) {
+        (Some(sha), Some(commit)) => {
+            assert!(commit == sha || commit == format!("{sha}+modified"), "git_commit {commit:?}, HEAD {sha}")
+        }
+        (None, None) => {}
+        (h, c) => panic!("HEAD {h:?} but env.json's git_commit is {c:?}"),
+    }
 
     // The real Rerun tooling accepts the recording.
     let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(out.join("run.rrd")).output().unwrap();
