@@ -227,6 +227,7 @@ pub enum CacheCommand {
 pub enum BenchCommand {
     /// Rendering speed of the built-in benchmark at each preset's resolution, on one thread
     /// and on all.
+    #[command(after_help = "Example:\n  countertop bench render --frames 8")]
     Render {
         /// Frames rendered per resolution (a quarter of them at 1920x1080).
         #[arg(long, default_value_t = 8)]
@@ -235,6 +236,9 @@ pub enum BenchCommand {
     /// Our mean shift against scikit-learn's `MeanShift(bin_seeding=True)` on the same cloud
     /// (a `small` kitchen, planes removed): time ratio and agreement of the labels (adjusted
     /// Rand index). Needs `python3` with scikit-learn (`pip install scikit-learn`).
+    #[command(
+        after_help = "Example:\n  countertop bench meanshift --points 20000 --bandwidth-m 0.05\n\nEnvironment:\n  PYTHON  the Python interpreter that has scikit-learn (default: python3)"
+    )]
     Meanshift {
         /// Points clustered (a uniform subsample of the cloud).
         #[arg(long, default_value_t = 20000)]
@@ -249,7 +253,7 @@ pub enum BenchCommand {
     /// points found), Selective Search vs OpenCV's (recall at IoU 0.5), and the whole
     /// pipeline's time. Peers that are not installed get a row saying so.
     #[command(
-        after_help = "Example:\n  countertop bench proposals --scene 0 --frames 6\n\nPeers: pip install scikit-learn open3d opencv-contrib-python-headless"
+        after_help = "Example:\n  countertop bench proposals --scene 0 --frames 6\n\nPeers: pip install scikit-learn open3d opencv-contrib-python-headless\n\nEnvironment:\n  PYTHON  the Python interpreter that has the peers (default: python3)"
     )]
     Proposals {
         /// Which `small` kitchen (0 to 8).
@@ -268,6 +272,7 @@ pub enum BenchCommand {
     },
     /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
     /// beside back-projection alone (the floor any fusion pays).
+    #[command(after_help = "Example:\n  countertop bench fusion --frames 60")]
     Fusion {
         /// Frames fused.
         #[arg(long, default_value_t = 60)]
