@@ -15,11 +15,15 @@ import shutil
 import struct
 import zlib
 
+import sys
+
 import numpy as np
 from scipy.io import savemat
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
 FIXTURES = os.path.join(ROOT, "..", "..", "crates", "datasets", "tests", "fixtures", "mat")
+sys.path.insert(0, os.path.dirname(FIXTURES))
+from make_mat_fixtures import struct_array  # noqa: E402  (the MAT fixtures' own struct writer)
 CASES = []
 # Rewritten from scratch each time: the case folders (this script's own output) go first.
 for _name in os.listdir(ROOT):
@@ -330,14 +334,6 @@ case(f"{g}/random.mat", fixture("random.mat"), "mat", "accepted", "random arrays
 
 # GMU pose and box files, written with scipy like the authors' MATLAB files.
 g = "gmu"
-
-
-def struct_array(fields, rows):
-    arr = np.zeros((1, len(rows)), dtype=[(f, "O") for f in fields])
-    for i, r in enumerate(rows):
-        for f in fields:
-            arr[0, i][f] = r[f]
-    return arr
 
 
 def mat_bytes(d):

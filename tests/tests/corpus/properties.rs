@@ -11,26 +11,23 @@ fn cloud(points: Vec<[f32; 3]>) -> PointCloud {
     PointCloud { positions_m: points, ..Default::default() }
 }
 
-fn detectors() -> Vec<Box<dyn PlaneDetector>> {
-    let r = countertop_runner::builtin_registry();
-    ["hough", "ransac"]
+/// The built-in plugins of `kinds` with their default parameters.
+fn built<T: ?Sized>(registry: &countertop_traits::KindRegistry<T>, section: &str, kinds: &[&str]) -> Vec<Box<T>> {
+    kinds
         .iter()
         .map(|k| {
             let t: toml::Table = toml::from_str(&format!("kind = \"{k}\"")).unwrap();
-            r.plane_detectors.build("planes", &toml::Value::Table(t)).expect("builds").plugin
+            registry.build(section, &toml::Value::Table(t)).expect("builds").plugin
         })
         .collect()
 }
 
+fn detectors() -> Vec<Box<dyn PlaneDetector>> {
+    built(&countertop_runner::builtin_registry().plane_detectors, "planes", &["hough", "ransac"])
+}
+
 fn clusterers() -> Vec<Box<dyn Clusterer>> {
-    let r = countertop_runner::builtin_registry();
-    ["mean_shift", "euclidean"]
-        .iter()
-        .map(|k| {
-            let t: toml::Table = toml::from_str(&format!("kind = \"{k}\"")).unwrap();
-            r.clusterers.build("clusterer", &toml::Value::Table(t)).expect("builds").plugin
-        })
-        .collect()
+    built(&countertop_runner::builtin_registry().clusterers, "clusterer", &["mean_shift", "euclidean"])
 }
 
 /// What a valid answer of a detector is: unit normals, finite distances, inliers ascending,
