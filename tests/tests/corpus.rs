@@ -8,6 +8,10 @@
 //! The files are made by `tests/corpus/generate.py` (run it after adding a case; it rewrites
 //! the files and the manifest). README's "Malformed-input corpus" table is checked against
 //! the counts per reader here, so it cannot go stale.
+//!
+//! The same binary holds the readers' fuzz targets (`corpus/fuzz.rs`, seeded from these
+//! files) and the property tests of projection, plane detection and clustering
+//! (`corpus/properties.rs`): one test binary to link instead of three.
 
 use countertop_datasets::{bigbird, calib, colmap, gmu, mat, ply, redwood, tum, voc, washington};
 use serde::Deserialize;

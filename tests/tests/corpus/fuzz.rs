@@ -7,7 +7,7 @@
 //! Each input must give, within a second: an error naming the file, or a value with no NaN
 //! or infinity in it (for the readers of poses, cameras, points, boxes and masks). A panic, a
 //! slow input or a silent non-finite value fails the target with the smallest input proptest
-//! finds, written to `target/fuzz-failures/<reader>.<ext>` to become a corpus case.
+//! finds, written to `target/tmp/fuzz-failures/<reader>.<ext>` to become a corpus case.
 //!
 //! CI runs each target for `COUNTERTOP_FUZZ_SECS` seconds (default 3: about a minute for
 //! all); a long run is `COUNTERTOP_FUZZ_SECS=600 cargo test -p countertop-tests --test corpus
