@@ -404,6 +404,8 @@ case(f"{g}/v1_instance_negative.mat", v1([[box(inst=-1.0)]]), "washington_v1_box
 case(f"{g}/v1_instance_fraction.mat", v1([[box(inst=1.5)]]), "washington_v1_boxes", "error", ["instance"],
      "an instance number of 1.5")
 case(f"{g}/v1_top_nan.mat", v1([[box(top=float("nan"))]]), "washington_v1_boxes", "error", ["top"], "a NaN edge")
+case(f"{g}/v1_top_1e308.mat", v1([[box(top=1.34826985e308)]]), "washington_v1_boxes", "error", ["beyond 1e6 pixels"],
+     "a top edge of 1.3e308: finite as a double, infinite as the f32 box (found by the fuzz target)")
 case(f"{g}/v1_category_number.mat", v1([[box(cat=3.0)]]), "washington_v1_boxes", "error", ["category"],
      "a category that is a number")
 case(f"{g}/v1_no_bboxes.mat", mat_bytes({"boxes": np.zeros(3)}), "washington_v1_boxes", "error", ["bboxes"],

@@ -450,6 +450,12 @@ pub fn read_boxes(path: &Path) -> Result<Vec<Vec<AuthorsBox>>, DatasetError> {
                         })
                     };
                     let (top, left, bottom, right) = (num("top")?, num("left")?, num("bottom")?, num("right")?);
+                    // Found by the fuzz target: 1.3e308 is finite as f64 and infinite as f32.
+                    if [top, bottom, left, right].iter().any(|v| v.abs() > 1e6) {
+                        return Err(at(format!(
+                            "box edges top {top:?} bottom {bottom:?} left {left:?} right {right:?}: beyond 1e6 pixels, not pixel positions"
+                        )));
+                    }
                     let category = r.get("category").and_then(MatScalar::text).unwrap_or("").trim().to_string();
                     let label = r.get("label").and_then(MatScalar::num).map(|l| l as i64);
                     if category.is_empty() && label.is_none() {

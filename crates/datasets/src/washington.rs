@@ -237,6 +237,12 @@ pub fn read_v1_boxes(path: &Path) -> Result<Vec<Vec<V1Box>>, DatasetError> {
                         return Err(at(format!("instance {instance} is not a non-negative integer")));
                     }
                     let (top, bottom, left, right) = (num("top")?, num("bottom")?, num("left")?, num("right")?);
+                    // Found by the fuzz target: 1.3e308 is finite as f64 and infinite as f32.
+                    if [top, bottom, left, right].iter().any(|v| v.abs() > 1e6) {
+                        return Err(at(format!(
+                            "box edges top {top:?} bottom {bottom:?} left {left:?} right {right:?}: beyond 1e6 pixels, not pixel positions"
+                        )));
+                    }
                     let bbox = Box2::from_one_based_inclusive(left as f32, top as f32, right as f32, bottom as f32);
                     Ok(V1Box { category, instance: instance as u32, bbox })
                 })
