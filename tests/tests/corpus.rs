@@ -110,11 +110,9 @@ fn read_value(reader: &str, path: &Path) -> Result<Read, String> {
         "pbm" => ok(bigbird::read_pbm(path)),
         "rgb_image" => ok_opaque(countertop_core::Rgb8Image::read(path)),
         "depth_image" => ok_opaque(countertop_core::DepthImage::read(path, 1000.0)),
-        "experiment" => ok_opaque(countertop_runner::plan::Plan::build(
-            &countertop_runner::builtin_registry(),
-            path,
-            Vec::new(),
-        )),
+        "experiment" => {
+            ok_opaque(countertop_runner::plan::Plan::build(&countertop_runner::builtin_registry(), path, Vec::new()))
+        }
         other => Err(format!("the corpus names an unknown reader `{other}`")),
     }
 }
@@ -172,7 +170,8 @@ fn run_case(root: &Path, case: &Case, limit: Duration) -> Result<Outcome, String
 /// folders directly below a group whose name ends in `.d` (a dataset folder is one case).
 fn case_paths(root: &Path) -> Vec<String> {
     let mut out = Vec::new();
-    let mut groups: Vec<_> = std::fs::read_dir(root).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
+    let mut groups: Vec<_> =
+        std::fs::read_dir(root).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_dir()).collect();
     groups.sort();
     for g in groups {
         let mut entries: Vec<_> = std::fs::read_dir(&g).unwrap().map(|e| e.unwrap().path()).collect();
@@ -187,6 +186,12 @@ fn case_paths(root: &Path) -> Vec<String> {
     out
 }
 
+/// The corpus's manifest, `expected.toml`.
+fn manifest(root: &Path) -> Manifest {
+    let text = std::fs::read_to_string(root.join("expected.toml")).expect("tests/corpus/expected.toml");
+    toml::from_str(&text).expect("expected.toml parses")
+}
+
 fn workspace_corpus() -> std::path::PathBuf {
     countertop_tests::workspace().join("tests").join("corpus")
 }
@@ -194,8 +199,7 @@ fn workspace_corpus() -> std::path::PathBuf {
 #[test]
 fn every_malformed_input_is_refused_or_warned_and_every_good_one_read() {
     let root = workspace_corpus();
-    let text = std::fs::read_to_string(root.join("expected.toml")).expect("tests/corpus/expected.toml");
-    let manifest: Manifest = toml::from_str(&text).expect("expected.toml parses");
+    let manifest = manifest(&root);
 
     // The manifest and the folder agree: no case without an expectation, none missing.
     let listed: std::collections::BTreeSet<&str> = manifest.case.iter().map(|c| c.path.as_str()).collect();
@@ -203,7 +207,10 @@ fn every_malformed_input_is_refused_or_warned_and_every_good_one_read() {
     let on_disk = case_paths(&root);
     let unlisted: Vec<_> = on_disk.iter().filter(|p| !listed.contains(p.as_str())).collect();
     let missing: Vec<_> = listed.iter().filter(|p| !on_disk.iter().any(|d| d == *p)).collect();
-    assert!(unlisted.is_empty() && missing.is_empty(), "not in expected.toml: {unlisted:?}; listed but absent: {missing:?}");
+    assert!(
+        unlisted.is_empty() && missing.is_empty(),
+        "not in expected.toml: {unlisted:?}; listed but absent: {missing:?}"
+    );
 
     let dump = std::env::var_os("CORPUS_DUMP").is_some();
     let mut failures = Vec::new();
@@ -253,4 +260,3 @@ fn every_malformed_input_is_refused_or_warned_and_every_good_one_read() {
     let readme = std::fs::read_to_string(countertop_tests::workspace().join("README.md")).unwrap();
     assert!(readme.contains(&table), "README's corpus table is not the corpus's; it should read:\n{table}");
 }
-

@@ -99,9 +99,7 @@ impl<T: ?Sized> KindRegistry<T> {
                 return Err(ConfigError::Invalid {
                     field: format!("{section}.{key}"),
                     value: crate::config::show(value),
-                    expected: format!(
-                        "the subtable of a kind: did you mean [{section}.{near}]? (kinds here: {known})"
-                    ),
+                    expected: format!("the subtable of a kind: did you mean [{section}.{near}]? (kinds here: {known})"),
                 });
             }
         }

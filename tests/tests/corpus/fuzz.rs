@@ -22,9 +22,38 @@ use std::time::{Duration, Instant};
 
 /// Values that broke readers before, as text tokens.
 const NASTY_TOKENS: &[&str] = &[
-    "NaN", "nan", "inf", "-inf", "1e300", "-1e300", "1e-300", "0", "-0", "-1", "2", "0.5", "1e30",
-    "4294967297", "18446744073709551616", "9223372036854775807", "-9223372036854775808", "", "\"\"", "#", "\r\n",
-    "[", "]", "<", ">", "{", "=", "..", "/etc/passwd", "../../x", "\u{0}", "é",
+    "NaN",
+    "nan",
+    "inf",
+    "-inf",
+    "1e300",
+    "-1e300",
+    "1e-300",
+    "0",
+    "-0",
+    "-1",
+    "2",
+    "0.5",
+    "1e30",
+    "4294967297",
+    "18446744073709551616",
+    "9223372036854775807",
+    "-9223372036854775808",
+    "",
+    "\"\"",
+    "#",
+    "\r\n",
+    "[",
+    "]",
+    "<",
+    ">",
+    "{",
+    "=",
+    "..",
+    "/etc/passwd",
+    "../../x",
+    "\u{0}",
+    "é",
 ];
 
 /// ... and as little-endian binary words.
@@ -201,9 +230,7 @@ fn non_finite(debug: &str) -> Option<String> {
 
 fn seeds(reader: &str) -> Vec<Vec<u8>> {
     let root = workspace_corpus();
-    let text = std::fs::read_to_string(root.join("expected.toml")).expect("expected.toml");
-    let manifest: super::Manifest = toml::from_str(&text).expect("expected.toml parses");
-    manifest
+    super::manifest(&root)
         .case
         .iter()
         .filter(|c| c.reader == reader && root.join(&c.path).is_file())
@@ -215,13 +242,8 @@ fn seeds(reader: &str) -> Vec<Vec<u8>> {
 fn fuzz(t: &Target, secs: f64) -> u64 {
     let seeds = seeds(t.reader);
     assert!(!seeds.is_empty(), "{}: no corpus files to start from", t.reader);
-    let n = seeds.len();
-    let strategy = (0..n, prop::collection::vec(mutation(), 1..6))
-        .prop_map(move |(k, ms)| (k, ms))
-        .prop_map({
-            let seeds = seeds.clone();
-            move |(k, ms)| ms.iter().fold(seeds[k].clone(), apply)
-        });
+    let strategy = (0..seeds.len(), prop::collection::vec(mutation(), 1..6))
+        .prop_map(move |(k, ms)| ms.iter().fold(seeds[k].clone(), apply));
     let seed: u64 = std::env::var("COUNTERTOP_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
     let mut key = [0u8; 32];
     key[..8].copy_from_slice(&seed.to_le_bytes());
@@ -239,11 +261,10 @@ fn fuzz(t: &Target, secs: f64) -> u64 {
         let result = runner.run_one(tree, |input| check(t, &path, &input));
         tried += 1;
         if let Err(e) = result {
-            let failure = match &e {
-                proptest::test_runner::TestError::Fail(why, input) => Some((why.to_string(), input.clone())),
-                proptest::test_runner::TestError::Abort(_) => None,
+            let (why, input) = match e {
+                proptest::test_runner::TestError::Fail(why, input) => (why.to_string(), input),
+                abort => (abort.to_string(), Vec::new()),
             };
-            let (why, input) = failure.unwrap_or_else(|| (e.to_string(), Vec::new()));
             let out = failure_dir().join(format!(
                 "{}.{}",
                 t.reader,
@@ -312,8 +333,8 @@ macro_rules! targets {
 }
 
 mod fuzz_targets {
-    use super::run_target;
     use super::TARGETS;
+    use super::run_target;
     targets!(
         colmap_cameras_txt,
         colmap_images_txt,

@@ -36,7 +36,10 @@ fn check_planes(name: &str, n: usize, planes: &[countertop_traits::Plane]) -> Re
     for (k, p) in planes.iter().enumerate() {
         let norm = p.normal.iter().map(|v| v * v).sum::<f32>().sqrt();
         if (norm - 1.0).abs() > 1e-3 || !p.distance_m.is_finite() {
-            return Err(format!("{name}: plane {k} has normal {:?} (norm {norm}), distance {}", p.normal, p.distance_m));
+            return Err(format!(
+                "{name}: plane {k} has normal {:?} (norm {norm}), distance {}",
+                p.normal, p.distance_m
+            ));
         }
         if p.inliers.windows(2).any(|w| w[0] >= w[1]) || p.inliers.iter().any(|&i| i as usize >= n) {
             return Err(format!("{name}: plane {k}'s inliers are not ascending, unique indices below {n}"));
@@ -85,12 +88,15 @@ fn clouds_with_a_non_finite_point_are_refused() {
         let c = cloud(points.clone());
         let ctx = Context::new(7);
         for d in detectors() {
-            let e = d.detect(&c, &ctx).err().unwrap_or_else(|| panic!("{}: answered from a cloud with {bad}", d.name()));
+            let e =
+                d.detect(&c, &ctx).err().unwrap_or_else(|| panic!("{}: answered from a cloud with {bad}", d.name()));
             assert!(e.to_string().contains("point 123"), "{}: {e}", d.name());
         }
         for k in clusterers() {
-            let e =
-                k.cluster(&c, 0.1, &ctx).err().unwrap_or_else(|| panic!("{}: answered from a cloud with {bad}", k.name()));
+            let e = k
+                .cluster(&c, 0.1, &ctx)
+                .err()
+                .unwrap_or_else(|| panic!("{}: answered from a cloud with {bad}", k.name()));
             assert!(e.to_string().contains("point 123"), "{}: {e}", k.name());
         }
     }
