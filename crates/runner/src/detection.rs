@@ -499,7 +499,7 @@ pub fn run_all(
     let scenes: Vec<&Scene> = runs.iter().map(|r| &r.scene).collect();
     let data =
         training::DetectionData { runs, classes: &classes, scratch: scratch.to_path_buf(), cache: rc.cache.clone() };
-    let seed = crate::stages::stage_seed(plan.seed(), "detection", 0);
+    let seed = crate::stages::named_seed(plan.seed(), &["detection"]);
     let min_visible = plan.file.evaluation.min_visible_fraction;
     let max_logged = plan.file.recording.max_frames_logged as usize;
     let plans = fold_plans(section, &names)?;

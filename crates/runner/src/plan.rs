@@ -22,6 +22,8 @@ pub struct DatasetSpec {
     pub max_frames: Option<u64>,
     /// Its name in results when the run has several datasets.
     pub label: String,
+    /// The source's own label (`label` before labels alike are numbered by their place).
+    pub source_label: String,
     /// Where it is in the file (`dataset` or `dataset[1]`), for messages.
     pub section: String,
 }
@@ -63,6 +65,10 @@ pub struct PlannedScene {
     pub source_name: String,
     /// Which dataset (index into [`Plan::datasets`]).
     pub dataset: usize,
+    /// What its seeds are made from: its dataset's label (before labels alike are numbered)
+    /// and its name in the dataset, so that a scene's results do not change when other scenes
+    /// or datasets are added to the run or left out of it.
+    pub seed_name: String,
 }
 
 /// One proposal method of the experiment.
@@ -265,6 +271,7 @@ fn build_datasets(registry: &Registry, value: &toml::Value) -> Result<Vec<Datase
             scenes: sel.scenes,
             max_scenes: sel.max_scenes,
             max_frames: sel.max_frames,
+            source_label: label.clone(),
             label,
             section,
         });
@@ -303,7 +310,8 @@ fn list_scenes(datasets: &[DatasetSpec]) -> Result<Vec<PlannedScene>> {
         }
         for n in names {
             let name = if out.iter().any(|o| o.name == n) { format!("{}_{n}", d.label) } else { n.clone() };
-            out.push(PlannedScene { name, source_name: n, dataset: di });
+            let seed_name = format!("{}/{n}", d.source_label);
+            out.push(PlannedScene { name, source_name: n, dataset: di, seed_name });
         }
     }
     Ok(out)

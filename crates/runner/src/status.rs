@@ -65,7 +65,7 @@ pub fn probe(registry: &Registry, plan: &Plan, cache: &Cache) -> Result<Probe> {
         };
         let names: Vec<String> = plan.scenes.iter().map(|s| s.name.clone()).collect();
         let plans = crate::detection::fold_plans(section, &names)?;
-        let seed = crate::stages::stage_seed(plan.seed(), "detection", 0);
+        let seed = crate::stages::named_seed(plan.seed(), &["detection"]);
         let keys: Option<Vec<(String, Key, Key)>> =
             (0..n).map(|si| Some((names[si].clone(), ds[si].clone()?, props[si][k].clone()?))).collect();
         let (mut train, mut score) = (Vec::new(), Vec::new());

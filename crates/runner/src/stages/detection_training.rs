@@ -222,16 +222,18 @@ pub fn key(
             "regime": regime,
             "classifier": toml_json(&toml::Value::Table(classifier)),
             "fold": fold,
-            "seed": replicate_seed(fold_seed(seed, bi, fold), r),
+            "seed": replicate_seed(fold_seed(seed, &b.name, fold), r),
             "data": source,
             "classes": classes,
         }),
     ))
 }
 
-/// The seed of a baseline's fold (see [`replicate_seed`] for its replicates).
-pub fn fold_seed(seed: u64, bi: usize, fold: usize) -> u64 {
-    seed ^ ((bi as u64 + 1) << 32) ^ fold as u64
+/// The seed of fold `fold` of the baseline named `baseline` (see [`replicate_seed`] for its
+/// replicates): from the detection seed, the baseline's name and the fold's number, not the
+/// baseline's place in the file, so that a baseline gives the same AP alone or beside others.
+pub fn fold_seed(seed: u64, baseline: &str, fold: usize) -> u64 {
+    super::named_seed(seed, &[baseline, &format!("fold{}", fold + 1)])
 }
 
 /// Build fold `fold`'s training set of baseline `b`.
@@ -308,7 +310,7 @@ pub fn run_fold(
     let b = &section.baseline[bi];
     let field = format!("detection.baseline[{bi}].classifier");
     let replicates = b.replicates.max(1) as usize;
-    let fold_seed = fold_seed(seed, bi, fold);
+    let fold_seed = fold_seed(seed, &b.name, fold);
     let cacheable = registry.classifiers.build(&field, &b.classifier)?.plugin.can_save();
     let mut set: Option<(TrainingSet, f64)> = None;
     let mut out = Vec::with_capacity(replicates);

@@ -26,6 +26,7 @@ pub mod proposals;
 pub mod scene;
 
 use crate::cache::{Cache, Dep, Key, Lookup};
+use crate::plan::PlannedScene;
 use anyhow::{Context as _, Result};
 use countertop_record::{Recorder, Scope, ScopedSink};
 use countertop_traits::Sink;
@@ -285,14 +286,24 @@ fn record_part<A: Artifact>(
     Ok((value, deps))
 }
 
-/// The seed of stage `stage` for the scene at `scene` in the run: FNV-1a over the stage's
-/// name, mixed with the experiment's seed and the scene's index.
-pub fn stage_seed(seed: u64, stage: &str, scene: usize) -> u64 {
+/// A seed made from the experiment's seed and stable names (a stage, a scene, a baseline, a
+/// fold), never from where something sits in the experiment file or the run: a result depends
+/// only on its own configuration, so a scene gives the same proposals alone or among others,
+/// and a baseline the same AP alone or beside others. FNV-1a over the names, each ended by a
+/// 0xFF byte (which UTF-8 never holds, so `["ab", "c"]` and `["a", "bc"]` differ), mixed with
+/// the seed by [`countertop_traits::mix_seeds`].
+pub fn named_seed(seed: u64, names: &[&str]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in stage.bytes() {
+    for b in names.iter().flat_map(|n| n.bytes().chain([0xFF])) {
         h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
     }
-    h ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (scene as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9)
+    countertop_traits::mix_seeds(seed, h)
+}
+
+/// The seed of stage `stage` for `scene`: from the experiment's seed, the stage's name and the
+/// scene's [`PlannedScene::seed_name`] (its dataset's label and its name there).
+pub fn stage_seed(seed: u64, stage: &str, scene: &PlannedScene) -> u64 {
+    named_seed(seed, &[stage, &scene.seed_name])
 }
 
 /// Which of `n` items (frames) to show in the recording: at most `max`, spread evenly.

@@ -53,7 +53,7 @@ pub fn key(plan: &Plan, scene_index: usize, dataset: &Key) -> Key {
         VERSION,
         &serde_json::json!({
             "poses": toml_json(&toml::Value::Table(plan.poses.resolved.clone())),
-            "seed": stage_seed(plan.seed(), STAGE, scene_index),
+            "seed": stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]),
             "dataset": dataset,
         }),
     )
@@ -115,7 +115,7 @@ pub fn compute(plan: &Plan, scene: &Scene, ctx: &Context) -> Result<Poses> {
 /// frustum per frame.
 pub fn run(rc: &mut RunCtx, plan: &Plan, scene_index: usize, scene: &Scene, dataset: &Key) -> Result<Done<Poses>> {
     let key = key(plan, scene_index, dataset);
-    let seed = stage_seed(plan.seed(), STAGE, scene_index);
+    let seed = stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]);
     let done = rc.stage(STAGE, &scene.name, &key, Scope::scene(&scene.name), true, |io| {
         compute(plan, scene, &Context::new(seed).with_sink(io.sink))
     })?;

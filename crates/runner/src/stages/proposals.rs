@@ -50,7 +50,7 @@ pub fn key(plan: &Plan, method: &Method, scene_index: usize, poses: &Key, fusion
             "generator": t(&method.resolved),
             "planes": uses.plane_detector.then(|| t(&plan.planes.resolved)),
             "clusterer": uses.clusterer.then(|| t(&plan.clusterer.resolved)),
-            "seed": stage_seed(plan.seed(), STAGE, scene_index),
+            "seed": stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]),
             "input": if uses.fused_cloud { fusion } else { poses },
         }),
     )
@@ -93,7 +93,7 @@ pub fn run(
     fusion: &Key,
 ) -> Result<Done<Proposals>> {
     let key = key(plan, method, scene_index, poses, fusion);
-    let seed = stage_seed(plan.seed(), STAGE, scene_index);
+    let seed = stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]);
     let shard = format!("{}/{}", method.name, scene.name);
     rc.stage(STAGE, &shard, &key, Scope::method(&scene.name, &method.name), true, |io| {
         let ctx = Context::new(seed).with_sink(io.sink);
