@@ -20,8 +20,10 @@ pub fn rerun_cli() -> PathBuf {
 /// Run `rerun rrd verify` on a file; panics with its output when it fails.
 pub fn rrd_verify(path: &std::path::Path) {
     let out = std::process::Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).output().expect("rerun runs");
+    // It exits 0 on a file that holds no recording at all ("0 files verified"), so its
+    // verdict is read too.
     assert!(
-        out.status.success(),
+        out.status.success() && String::from_utf8_lossy(&out.stderr).contains("1 file verified without error"),
         "rerun rrd verify {} failed:\n{}\n{}",
         path.display(),
         String::from_utf8_lossy(&out.stdout),

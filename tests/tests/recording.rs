@@ -60,3 +60,44 @@ fn a_small_recording_verifies_and_has_the_documented_entity_tree() {
     let tree = inspect::entity_tree(&file).unwrap();
     insta::assert_yaml_snapshot!("entity_tree", tree);
 }
+
+/// A file recording is complete, footer included, after every flush, not only once closed: a
+/// process killed later (here the recorder is leaked, so nothing ever closes it) leaves a file
+/// that `rerun rrd verify` accepts, with what was logged up to the last flush and nothing after.
+/// (Rerun's own file sink writes the footer only on close: such a file failed with "Missing
+/// RRD footer".)
+#[test]
+fn a_file_recording_is_complete_after_every_flush_even_if_never_closed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("killed.rrd");
+    let layout = countertop_record::blueprint(&["a".to_string(), "b".to_string()], &[]);
+    let rec = Recorder::to_file(&file, "test-flushes", 1000, Some(layout)).unwrap();
+    let cloud = PointCloud::from_positions((0..3000).map(|i| [i as f32 * 1e-3, 0.0, 1.0]).collect());
+    rec.cloud(&paths::fused("a"), &cloud, 0.01).unwrap();
+    rec.flush().unwrap();
+    assert!(inspect::has_footer(&file).unwrap());
+    countertop_tests::rrd_verify(&file);
+    let first = inspect::entity_tree(&file).unwrap();
+    assert!(first.contains_key(&paths::fused("a")), "{first:?}");
+
+    for (i, p) in [Pose::identity(), Pose::look_at([1.0, 0.0, 0.0], [0.0; 3], [0.0, 0.0, 1.0])].iter().enumerate() {
+        rec.set_frame(i);
+        rec.camera(&paths::camera("b"), &Intrinsics::pinhole(32, 24, 30.0, 30.0, 15.5, 11.5), p).unwrap();
+        rec.rgb(&paths::rgb("b"), &Rgb8Image::new(32, 24)).unwrap();
+    }
+    rec.reset_time();
+    rec.cloud(&paths::fused("b"), &cloud, 0.01).unwrap();
+    rec.flush().unwrap();
+    countertop_tests::rrd_verify(&file);
+    let second = inspect::entity_tree(&file).unwrap();
+    for p in [paths::fused("a"), paths::fused("b"), paths::rgb("b")] {
+        assert!(second.contains_key(&p), "{p} missing: {second:?}");
+    }
+
+    // Logged, never flushed, never closed.
+    rec.markdown(paths::SUMMARY, "# after the last flush").unwrap();
+    std::mem::forget(rec);
+    countertop_tests::rrd_verify(&file);
+    let last = inspect::entity_tree(&file).unwrap();
+    assert_eq!(last, second, "only what was flushed is in the file");
+}

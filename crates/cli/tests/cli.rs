@@ -231,13 +231,7 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     }
 
     // The real Rerun tooling accepts the recording.
-    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(out.join("run.rrd")).output().unwrap();
-    assert!(
-        v.status.success(),
-        "rerun rrd verify failed:\n{}\n{}",
-        String::from_utf8_lossy(&v.stdout),
-        String::from_utf8_lossy(&v.stderr)
-    );
+    countertop_tests_rrd_verify(&out.join("run.rrd"));
 
     // `inspect` reads the run directory and the recording.
     let o = countertop().arg("inspect").arg(&out).output().unwrap();
@@ -325,7 +319,14 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
 
 fn countertop_tests_rrd_verify(path: &Path) {
     let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).output().unwrap();
-    assert!(v.status.success(), "rerun rrd verify {} failed: {}", path.display(), String::from_utf8_lossy(&v.stderr));
+    // It exits 0 on a file that holds no recording ("0 files verified"): its verdict is read.
+    let verdict = String::from_utf8_lossy(&v.stderr).contains("1 file verified without error");
+    assert!(
+        v.status.success() && verdict,
+        "rerun rrd verify {} failed: {}",
+        path.display(),
+        String::from_utf8_lossy(&v.stderr)
+    );
 }
 
 #[test]

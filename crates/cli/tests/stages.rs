@@ -46,7 +46,14 @@ fn entity_paths(rrd: &Path) -> Vec<String> {
 
 fn rrd_verify(path: &Path) {
     let o = Command::new("rerun").args(["rrd", "verify"]).arg(path).output().expect("the rerun CLI (scripts/setup.sh)");
-    assert!(o.status.success(), "rerun rrd verify {}:\n{}", path.display(), String::from_utf8_lossy(&o.stderr));
+    // It exits 0 on a file that holds no recording ("0 files verified"): its verdict is read.
+    let verdict = String::from_utf8_lossy(&o.stderr).contains("1 file verified without error");
+    assert!(
+        o.status.success() && verdict,
+        "rerun rrd verify {}:\n{}",
+        path.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
@@ -144,6 +151,13 @@ fn a_killed_run_resumes_and_ends_as_an_uninterrupted_one() {
     let _ = child.wait();
     assert!(seen.iter().any(|l| l.starts_with("stage detection_training")), "no training stage finished:\n{seen:#?}");
     assert!(!killed.exists() && tmp.path().join("killed.partial").is_dir(), "the killed run must stay .partial");
+    // The killed run's recording is complete up to its last stage (it is flushed, footer and
+    // all, after each): it verifies, and holds a part of the whole run's entities.
+    let partial = tmp.path().join("killed.partial/run.rrd");
+    rrd_verify(&partial);
+    let (some, all) = (entity_paths(&partial), entity_paths(&whole.join("run.rrd")));
+    assert!(some.iter().any(|p| p.starts_with("world/")), "{some:#?}");
+    assert!(some.iter().all(|p| all.contains(p)), "{some:#?}");
 
     let stderr = run(&exp, &killed, &["--reduced", "--cache", cache.to_str().unwrap()]);
     assert!(stderr.contains("continuing the interrupted run"), "{stderr}");
@@ -353,4 +367,32 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
         }
     }
     out
+}
+
+/// A file without `[cache]` and a command line without `--cache` use the default cache
+/// (`$COUNTERTOP_CACHE` here), as `run --help` says: the second run loads every stage. (A
+/// derived default once turned the cache off for such files.)
+#[test]
+fn without_cache_flags_or_section_the_default_cache_is_used() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = experiment("smoke.toml");
+    assert!(!std::fs::read_to_string(&exp).unwrap().contains("[cache]"));
+    let cache = tmp.path().join("default-cache");
+    for out in ["first", "second"] {
+        let o = countertop()
+            .env("COUNTERTOP_CACHE", &cache)
+            .args(["run", "-q"])
+            .arg(&exp)
+            .arg("--out")
+            .arg(tmp.path().join(out))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(cache.is_dir(), "no cache at {}", cache.display());
+    let second = tmp.path().join("second");
+    assert!(computed(&second).is_empty(), "computed again: {:?}", computed(&second));
+    assert!(loaded(&second) >= 4, "{}", results(&second)["stages"]);
+    let env: Value = serde_json::from_str(&std::fs::read_to_string(second.join("env.json")).unwrap()).unwrap();
+    assert_eq!(env["cache"].as_str().map(PathBuf::from), Some(cache), "{env}");
 }

@@ -38,6 +38,7 @@ use countertop_core::{Box2, Cuboid, DepthImage, Intrinsics, PointCloud, Pose, Rg
 use std::path::Path;
 
 pub mod inspect;
+mod rrd_file;
 pub mod sink;
 
 pub use sink::{Scope, ScopedSink};
@@ -267,9 +268,11 @@ impl Recorder {
         if let Some(b) = layout {
             builder = builder.with_blueprint(b);
         }
-        let rec = builder
-            .save(path)
-            .map_err(|e| RecordError::Io { path: path.display().to_string(), message: e.to_string() })?;
+        // Complete (footer included) after every flush, not only when it closes: see rrd_file.
+        let sink = rrd_file::CheckpointedFileSink::create(path)
+            .map_err(|message| RecordError::Io { path: path.display().to_string(), message })?;
+        let sinks: Vec<Box<dyn rerun::sink::LogSink>> = vec![Box::new(sink)];
+        let rec = builder.set_sinks(sinks).map_err(stream_err)?;
         let r = Self { rec, max_points };
         r.init()?;
         Ok(r)
@@ -489,7 +492,9 @@ impl Recorder {
         self.rec.log(paths::LOG, &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::WARN)).map_err(stream_err)
     }
 
-    /// Write everything out (call before reading the file).
+    /// Write everything out (call before reading the file). A file recording is then complete,
+    /// its footer included, and stays so until the next flush: a run flushes after each stage,
+    /// so a run killed later leaves a recording `rerun rrd verify` accepts.
     pub fn flush(&self) -> Result<(), RecordError> {
         self.rec.flush_blocking().map_err(stream_err)
     }

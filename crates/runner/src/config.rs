@@ -172,7 +172,7 @@ pub struct ExperimentSection {
 
 /// `[cache]`: where stage results are kept between runs (see [`crate::cache`]). The
 /// command line's `--cache DIR` and `--no-cache` win over it; neither changes a result.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CacheSection {
     /// The cache folder (default: `$COUNTERTOP_CACHE`, else the user's cache folder,
@@ -186,6 +186,13 @@ pub struct CacheSection {
 
 fn d_true() -> bool {
     true
+}
+
+/// A file without `[cache]` uses the cache (a derived default would turn it off).
+impl Default for CacheSection {
+    fn default() -> Self {
+        Self { dir: None, enabled: true }
+    }
 }
 
 /// `[fusion]`.

@@ -148,6 +148,8 @@ impl RunCtx {
     fn append(&self, part: &Path) -> Result<()> {
         if let Some(rec) = &self.rec {
             rec.append_part(part)?;
+            // The recording on disk is complete up to this stage (see Recorder::flush).
+            rec.flush()?;
         }
         Ok(())
     }
