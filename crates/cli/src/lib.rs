@@ -372,7 +372,21 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                     let ppf = rep.get("proposals_per_frame").and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
                     match rep.pointer("/recall_at_0.5/avg").and_then(|v| v.as_f64()) {
                         Some(avg) => {
-                            println!("  {method}: recall@0.5 {:.1}% with {ppf:.0} proposals per frame", 100.0 * avg)
+                            // The figure without the transparent object (no depth on glass),
+                            // and the paper's for a method it has (on its real kitchens).
+                            let without = rep
+                                .pointer("/recall_at_0.5/avg_without_transparent")
+                                .and_then(|v| v.as_f64())
+                                .map_or(String::new(), |w| {
+                                    format!(" ({:.1}% without the transparent object)", 100.0 * w)
+                                });
+                            let paper = countertop_runner::paper::table2_row(method).map_or(String::new(), |r| {
+                                format!("; the paper, on GMU Kitchens: {:.1}% ({:.1}%)", r[11], r[12])
+                            });
+                            println!(
+                                "  {method}: recall@0.5 {:.1}%{without} with {ppf:.0} proposals per frame{paper}",
+                                100.0 * avg
+                            )
                         }
                         None => println!("  {method}: no ground truth (recall n/a), {ppf:.0} proposals per frame"),
                     }
@@ -390,6 +404,10 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                     println!("  {baseline}: mAP {:.1}%{spread}", 100.0 * map);
                 }
             }
+            if out.results.get("reduced").and_then(|v| v.as_bool()) == Some(true) {
+                println!("  (the reduced schedule: a quick check, not comparable with a full run or the paper)");
+            }
+            println!("every table: {}", out.dir.join("results.md").display());
             println!("look at it with: rerun {}", out.dir.join("run.rrd").display());
             Ok(())
         }

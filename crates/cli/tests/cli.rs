@@ -204,6 +204,41 @@ fn smoke_experiment_writes_a_complete_run_directory() {
         serde_json::from_str(&std::fs::read_to_string(again.join("results.json")).unwrap()).unwrap();
     assert_eq!(a["proposals"], b["proposals"], "same config, same numbers");
 
+    // The terminal's summary: the figure without the transparent object, the paper's, and
+    // where every table is.
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for s in ["without the transparent object", "the paper, on GMU Kitchens: 85.8% (90.8%)", "every table: "] {
+        assert!(stdout.contains(s), "{s:?} missing:\n{stdout}");
+    }
+    assert!(stdout.contains(&again.join("results.md").display().to_string()), "{stdout}");
+    assert!(a.get("reduced").is_none() && !stdout.contains("reduced schedule"), "{stdout}");
+
+    // The recording's id names the configuration: the same for the same configuration, another
+    // for a changed value (two runs opened together stay two recordings); its name, the run.
+    let id = |rrd: &Path| {
+        let o = Command::new(rerun_cli()).args(["rrd", "print"]).arg(rrd).output().unwrap();
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        text.lines().find(|l| l.contains("\"smoke-seed0")).map(|l| l.trim().to_string()).unwrap_or(text)
+    };
+    let other = tmp.path().join("other");
+    let o = countertop()
+        .args(["run", "--quiet", "--set", "clusterer.mean_shift.min_points=25", "--out"])
+        .arg(&other)
+        .arg(smoke())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (first, same, changed) = (id(&out.join("run.rrd")), id(&again.join("run.rrd")), id(&other.join("run.rrd")));
+    assert!(first.starts_with("\"smoke-seed0-") && first.len() == "\"smoke-seed0-\",".len() + 12, "{first}");
+    assert_eq!(first, same);
+    assert_ne!(first, changed);
+    let tree = countertop_record::inspect::entity_tree(&other.join("run.rrd")).unwrap();
+    assert!(
+        tree.keys().any(|k| k.contains("__properties")),
+        "no recording name: {:?}",
+        tree.keys().take(5).collect::<Vec<_>>()
+    );
+
     // results.json has the documented fields, with recall as fractions.
     assert_eq!(a["schema_version"], 1);
     let mv = &a["proposals"]["multi_view"];
@@ -496,4 +531,10 @@ fn a_second_run_into_the_same_directory_fails_at_once_naming_the_first() {
     assert!(stderr.contains(&format!("pid {}", first.id())), "{stderr}");
     assert!(first.wait().unwrap().success(), "the first run is unharmed");
     assert!(out.join("results.json").is_file());
+    // A reduced run says so, in results.json and above its tables.
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(r["reduced"], true);
+    let md = std::fs::read_to_string(out.join("results.md")).unwrap();
+    assert!(md.contains("**The reduced schedule**") && md.contains("not comparable with"), "{md}");
 }

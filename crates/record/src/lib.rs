@@ -487,6 +487,11 @@ impl Recorder {
         self.rec.log_static(path, &rerun::TextDocument::from_markdown(markdown)).map_err(stream_err)
     }
 
+    /// The recording's name, as the viewer lists it (else `<unknown>`).
+    pub fn set_name(&self, name: &str) -> Result<(), RecordError> {
+        self.rec.send_recording_name(name).map_err(stream_err)
+    }
+
     /// A warning at the current time, under `log`.
     pub fn warning(&self, text: &str) -> Result<(), RecordError> {
         self.rec.log(paths::LOG, &rerun::TextLog::new(text).with_level(rerun::TextLogLevel::WARN)).map_err(stream_err)

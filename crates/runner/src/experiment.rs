@@ -88,7 +88,8 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     // 1. Everything that can be wrong with the configuration is found before any output.
     let mut overrides = if opts.reduced { crate::config::reduced_overrides(experiment)? } else { Vec::new() };
     overrides.extend(opts.overrides.iter().cloned());
-    let plan = Plan::build(registry, experiment, overrides)?;
+    let mut plan = Plan::build(registry, experiment, overrides)?;
+    plan.reduced = opts.reduced;
     let cache = open_cache(&plan, &opts.cache)?;
 
     // 2. The run directory: new, or the interrupted run of this configuration.
@@ -133,12 +134,17 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
 
     // 3. The recording (its layout has a tab per scene), then the stages.
     let scene_names: Vec<String> = plan.scenes.iter().map(|s| s.name.clone()).collect();
+    // Its id names the configuration (a changed `--set` is another recording, so two runs
+    // opened together stay apart in the viewer; a resumed run keeps its id), and its name the
+    // run directory (the viewer's Sources panel).
     let rec = Recorder::to_file(
         &dir.file("run.rrd"),
-        &format!("{name}-seed{}", plan.seed()),
+        &format!("{name}-seed{}-{}", plan.seed(), &marker.config_key[..12]),
         plan.file.recording.max_points as usize,
         Some(countertop_record::blueprint(&scene_names, &[RECALL_PLOT])),
     )?;
+    let run_name = dir.final_dir.file_name().map_or_else(|| name.clone(), |n| n.to_string_lossy().into_owned());
+    rec.set_name(&format!("{name} {run_name}"))?;
     // Scratch space (generated turntables, parts without a cache) is the run's own: what an
     // interrupted run left there may be half written, so it starts empty.
     let scratch = dir.file("scratch");

@@ -89,6 +89,8 @@ pub struct Plan {
     pub experiment: PathBuf,
     /// The overrides applied (the reduced schedule's first).
     pub overrides: Vec<String>,
+    /// Whether this is the file's reduced schedule (`--reduced`): results.md says so.
+    pub reduced: bool,
     /// The datasets.
     pub datasets: Vec<DatasetSpec>,
     /// The scenes, in run order.
@@ -169,6 +171,7 @@ impl Plan {
             file,
             experiment: experiment.to_path_buf(),
             overrides,
+            reduced: false,
             datasets,
             scenes,
             poses,

@@ -47,6 +47,9 @@ pub struct Results {
     pub description: String,
     /// Its seed.
     pub seed: u64,
+    /// Whether it ran the file's reduced schedule (`--reduced`); absent when not.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub reduced: bool,
     /// The dataset (or datasets), as configured.
     pub dataset: serde_json::Value,
     /// The scenes.
@@ -194,6 +197,11 @@ pub fn results_markdown(r: &Results) -> String {
         None => show(&r.dataset),
     };
     let mut s = format!("# {}\n\n{}\n\nSeed {}. Dataset: {dataset}.\n\n", r.experiment, r.description, r.seed);
+    if r.reduced {
+        s += "**The reduced schedule** (`--reduced`: the file's `experiment.reduced` overrides, a quick check \
+              of the pipeline on fewer scenes, frames and iterations). Its figures are not comparable with \
+              the paper's beside them, nor with a full run's.\n\n";
+    }
     s += "## Scenes (the paper's Table 1)\n\n| scene | objects | frames | registered | 3D points | planes | 3D proposals |\n|---|---|---|---|---|---|---|\n";
     for sc in &r.scenes {
         s += &format!(
@@ -344,6 +352,7 @@ pub fn write(
         experiment: plan.file.experiment.name.clone(),
         description: plan.file.experiment.description.clone(),
         seed: plan.seed(),
+        reduced: plan.reduced,
         dataset,
         scenes: runs.into_iter().map(|r| r.summary).collect(),
         proposals,
