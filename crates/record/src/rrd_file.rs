@@ -55,7 +55,14 @@ struct State {
     error: Option<String>,
     /// Whether the file holds every message sent (nothing pending).
     complete: bool,
+    /// Pending bytes beyond which the next message writes the file out without waiting for a
+    /// flush, so memory stays bounded whatever a stage logs.
+    max_pending: usize,
 }
+
+/// [`State::max_pending`] of a recording: a stage that logs more (a long sequence's images)
+/// writes out, footer and all, every 64 MiB.
+const MAX_PENDING: usize = 64 << 20;
 
 fn text(e: impl std::fmt::Display) -> String {
     e.to_string()
@@ -161,6 +168,11 @@ pub struct CheckpointedFileSink(Mutex<State>);
 impl CheckpointedFileSink {
     /// Create (or truncate) `path`; it holds a complete, empty stream at once.
     pub fn create(path: &Path) -> Result<Self, String> {
+        Self::with_max_pending(path, MAX_PENDING)
+    }
+
+    /// [`Self::create`] with another bound on the bytes kept in memory between flushes.
+    fn with_max_pending(path: &Path, max_pending: usize) -> Result<Self, String> {
         let file = std::fs::File::create(path).map_err(text)?;
         let options = EncodingOptions::PROTOBUF_COMPRESSED;
         let mut pending = Vec::new();
@@ -176,6 +188,7 @@ impl CheckpointedFileSink {
             chunks: Vec::new(),
             error: None,
             complete: false,
+            max_pending,
         };
         state.flush()?;
         Ok(Self(Mutex::new(state)))
@@ -194,6 +207,10 @@ impl rerun::sink::LogSink for CheckpointedFileSink {
         {
             s.error = Some(e);
         }
+        if s.pending.len() > s.max_pending {
+            // A failure is kept in `error` and reported by the next flush.
+            let _ = s.flush();
+        }
     }
 
     fn flush_blocking(&self, _timeout: std::time::Duration) -> Result<(), rerun::sink::SinkFlushError> {
@@ -207,5 +224,49 @@ impl Drop for CheckpointedFileSink {
     fn drop(&mut self) {
         // What was sent since the last flush (normally nothing: `Recorder::finish` flushes).
         let _ = self.state().flush();
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
+mod tests {
+    use super::*;
+    use rerun::sink::LogSink as _;
+
+    /// The messages of an `.rrd` file, decoded; an error if it does not end with a footer.
+    fn decoded(path: &Path) -> usize {
+        assert!(crate::inspect::has_footer(path).unwrap(), "{}: no footer", path.display());
+        let file = std::io::BufReader::new(std::fs::File::open(path).unwrap());
+        re_log_encoding::DecoderApp::decode_eager(file).unwrap().map(|m| m.unwrap()).count()
+    }
+
+    #[test]
+    fn more_than_the_bound_pending_is_written_out_complete_without_a_flush() {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("bounded.rrd");
+        let (rec, storage) = crate::Recorder::memory("bounded", 100_000).unwrap();
+        let cloud = countertop_core::PointCloud::from_positions((0..2000).map(|i| [i as f32, 0.0, 0.0]).collect());
+        rec.cloud("world/a", &cloud, 0.01).unwrap();
+        rec.cloud("world/b", &cloud, 0.01).unwrap();
+        rec.flush().unwrap();
+        let messages = storage.take();
+        assert!(messages.len() >= 3, "{}", messages.len());
+        // A bound smaller than one message: each one is written out as it comes.
+        let sink = CheckpointedFileSink::with_max_pending(&path, 16).unwrap();
+        for (k, m) in messages.iter().enumerate() {
+            sink.send(m.clone());
+            assert_eq!(decoded(&path), k + 1, "after message {k}");
+        }
+        // With the default bound, nothing reaches the file before a flush.
+        let path2 = tmp.path().join("default.rrd");
+        let sink2 = CheckpointedFileSink::create(&path2).unwrap();
+        for m in &messages {
+            sink2.send(m.clone());
+        }
+        let before = std::fs::metadata(&path2).unwrap().len();
+        sink2.flush_blocking(std::time::Duration::MAX).unwrap();
+        assert!(std::fs::metadata(&path2).unwrap().len() > before);
+        assert_eq!(decoded(&path2), messages.len());
+        drop((sink, sink2));
     }
 }

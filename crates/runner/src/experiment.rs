@@ -95,12 +95,18 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     // 2. The run directory: new, or the interrupted run of this configuration.
     let name = plan.file.experiment.name.clone();
     let stamp = chrono::Utc::now().format("%Y-%m-%dT%H-%M-%SZ").to_string();
-    let marker = Marker { config_key: config_key(&plan), experiment: name.clone(), started_utc: stamp.clone() };
+    let marker = Marker {
+        config_key: config_key(&plan),
+        experiment: name.clone(),
+        started_utc: stamp.clone(),
+        reduced: opts.reduced,
+    };
     let parent = PathBuf::from("recordings").join(&name);
     let final_dir = opts.out.clone().unwrap_or_else(|| {
         RunDir::find_interrupted(&parent, &marker.config_key).unwrap_or_else(|| parent.join(&stamp))
     });
     let dir = RunDir::create(final_dir, &marker)?;
+    plan.reduced = dir.reduced;
     if dir.resumed && !opts.quiet {
         eprintln!("continuing the interrupted run in {}", dir.partial.display());
     }

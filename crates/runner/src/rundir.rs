@@ -20,6 +20,10 @@ pub struct Marker {
     pub experiment: String,
     /// When the run was first started (UTC).
     pub started_utc: String,
+    /// Whether it runs the file's reduced schedule (`--reduced`): a run that continues it (a
+    /// Slurm join, which runs the resolved config.toml) reports it as reduced too.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub reduced: bool,
 }
 
 /// A run directory being written.
@@ -30,6 +34,9 @@ pub struct RunDir {
     pub final_dir: PathBuf,
     /// Whether this continues an interrupted run.
     pub resumed: bool,
+    /// Whether it is a reduced-schedule run (this process's `--reduced`, or the marker's of the
+    /// run it continues).
+    pub reduced: bool,
     _lock: std::fs::File,
 }
 
@@ -119,7 +126,7 @@ impl RunDir {
         let m = if resumed { read_marker(&partial).unwrap_or_else(|| marker.clone()) } else { marker.clone() };
         std::fs::write(partial.join(MARKER), serde_json::to_vec_pretty(&m)?)
             .with_context(|| format!("{}: cannot write", partial.join(MARKER).display()))?;
-        Ok(Self { partial, final_dir, resumed, _lock: lock })
+        Ok(Self { partial, final_dir, resumed, reduced: m.reduced || marker.reduced, _lock: lock })
     }
 
     /// Path of a file inside the run directory being written.

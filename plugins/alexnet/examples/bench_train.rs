@@ -9,7 +9,8 @@
 //! Measured on the shared 2-core build machine under a load average of about 10 (other
 //! builds running), `-- 2`, 2026-12-14: alexnet_small batch 32: burn 52.5 img/s, PyTorch
 //! 2.15.0 14.3 img/s; alexnet batch 8: burn 2.2 img/s, PyTorch 2.3 img/s. Unloaded figures
-//! of similar AlexNet-shaped networks are in ../shared/API_NOTES.md (burn 157 / 8.5, PyTorch 513 / 30).
+//! of similar AlexNet-shaped networks, measured earlier on the same kind of machine: burn `flex`
+//! 157 img/s (64x64, half widths) and 8.5 (full AlexNet), PyTorch CPU 513 and 30.
 
 #![allow(clippy::expect_used)] // a benchmark: a failed run has nothing to report
 
