@@ -2,6 +2,9 @@
 //! message naming the key and the value, `--help` is useful, and the smoke experiment writes
 //! a complete run directory whose recording the real Rerun tooling accepts.
 
+mod common;
+
+use common::{rerun_cli, rrd_verify};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -169,16 +172,6 @@ fn help_is_useful_on_every_subcommand() {
     assert!(s.contains("run") && s.contains("synth") && s.contains("inspect"));
 }
 
-/// Path of the `rerun` CLI (from `pip install rerun-sdk==0.36.3`), which the checks of our
-/// recordings need. Missing it is a failure, not a skip: run `scripts/setup.sh`.
-pub fn rerun_cli() -> PathBuf {
-    let found = std::env::var_os("PATH")
-        .and_then(|paths| std::env::split_paths(&paths).map(|p| p.join("rerun")).find(|p| p.is_file()));
-    found.expect(
-        "the `rerun` CLI is not on PATH: install it with `pip install rerun-sdk==0.36.3` (scripts/setup.sh does)",
-    )
-}
-
 #[test]
 fn smoke_experiment_writes_a_complete_run_directory() {
     let tmp = tempfile::tempdir().unwrap();
@@ -266,7 +259,7 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     }
 
     // The real Rerun tooling accepts the recording.
-    countertop_tests_rrd_verify(&out.join("run.rrd"));
+    rrd_verify(&out.join("run.rrd"));
 
     // `inspect` reads the run directory and the recording.
     let o = countertop().arg("inspect").arg(&out).output().unwrap();
@@ -314,7 +307,7 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
     }
     assert!(out.join("truth/gmu_scene_001/poses.txt").is_file());
     assert!(out.join("truth/gmu_scene_001/masks/mask_12.png").is_file());
-    countertop_tests_rrd_verify(&out.join("synth.rrd"));
+    rrd_verify(&out.join("synth.rrd"));
     for f in [
         "BigBird/red_bull/NP1_0.jpg",
         "BigBird/red_bull/NP5_330.jpg",
@@ -350,18 +343,6 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
     assert!(!o.status.success() && e.contains("points3D.txt"), "{e}");
     let o = countertop().args(["synth", "--preset", "huge", "--out"]).arg(tmp.path().join("x")).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("tiny"));
-}
-
-fn countertop_tests_rrd_verify(path: &Path) {
-    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).output().unwrap();
-    // It exits 0 on a file that holds no recording ("0 files verified"): its verdict is read.
-    let verdict = String::from_utf8_lossy(&v.stderr).contains("1 file verified without error");
-    assert!(
-        v.status.success() && verdict,
-        "rerun rrd verify {} failed: {}",
-        path.display(),
-        String::from_utf8_lossy(&v.stderr)
-    );
 }
 
 #[test]

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{comparable, countertop, results, workspace};
+use common::{comparable, countertop, results, rrd_verify, workspace};
 use serde_json::Value;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -42,18 +42,6 @@ fn entity_paths(rrd: &Path) -> Vec<String> {
     let o = countertop().arg("inspect").arg(rrd).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     String::from_utf8_lossy(&o.stdout).lines().map(str::to_string).collect()
-}
-
-fn rrd_verify(path: &Path) {
-    let o = Command::new("rerun").args(["rrd", "verify"]).arg(path).output().expect("the rerun CLI (scripts/setup.sh)");
-    // It exits 0 on a file that holds no recording ("0 files verified"): its verdict is read.
-    let verdict = String::from_utf8_lossy(&o.stderr).contains("1 file verified without error");
-    assert!(
-        o.status.success() && verdict,
-        "rerun rrd verify {}:\n{}",
-        path.display(),
-        String::from_utf8_lossy(&o.stderr)
-    );
 }
 
 #[test]

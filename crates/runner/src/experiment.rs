@@ -89,7 +89,6 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     let mut overrides = if opts.reduced { crate::config::reduced_overrides(experiment)? } else { Vec::new() };
     overrides.extend(opts.overrides.iter().cloned());
     let mut plan = Plan::build(registry, experiment, overrides)?;
-    plan.reduced = opts.reduced;
     let cache = open_cache(&plan, &opts.cache)?;
 
     // 2. The run directory: new, or the interrupted run of this configuration.
@@ -106,6 +105,7 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         RunDir::find_interrupted(&parent, &marker.config_key).unwrap_or_else(|| parent.join(&stamp))
     });
     let dir = RunDir::create(final_dir, &marker)?;
+    // This run's `--reduced`, or that of the run it continues (a Slurm join).
     plan.reduced = dir.reduced;
     if dir.resumed && !opts.quiet {
         eprintln!("continuing the interrupted run in {}", dir.partial.display());

@@ -38,3 +38,26 @@ pub fn comparable(mut v: Value) -> Value {
     }
     v
 }
+
+/// Path of the `rerun` CLI (from `pip install rerun-sdk==0.36.3`), which the checks of our
+/// recordings need. Missing it is a failure, not a skip: run `scripts/setup.sh`.
+pub fn rerun_cli() -> PathBuf {
+    let found = std::env::var_os("PATH")
+        .and_then(|paths| std::env::split_paths(&paths).map(|p| p.join("rerun")).find(|p| p.is_file()));
+    found.expect(
+        "the `rerun` CLI is not on PATH: install it with `pip install rerun-sdk==0.36.3` (scripts/setup.sh does)",
+    )
+}
+
+/// `rerun rrd verify` accepts the recording at `path`.
+pub fn rrd_verify(path: &Path) {
+    let v = Command::new(rerun_cli()).args(["rrd", "verify"]).arg(path).output().unwrap();
+    // It exits 0 on a file that holds no recording ("0 files verified"): its verdict is read.
+    let verdict = String::from_utf8_lossy(&v.stderr).contains("1 file verified without error");
+    assert!(
+        v.status.success() && verdict,
+        "rerun rrd verify {} failed: {}",
+        path.display(),
+        String::from_utf8_lossy(&v.stderr)
+    );
+}
