@@ -1,4 +1,4 @@
-//! The `countertop` command line (`run`, `status`, `shard`, `cache`, `synth`, `propose`, `bench`, `inspect`), as a library so that a user's own `main` can register
+//! The `countertop` command line (`run`, `status`, `shard`, `cache`, `synth`, `propose`, `bench`, `inspect`, `compare`), as a library so that a user's own `main` can register
 //! plugins and then offer the very same commands:
 //!
 //! ```no_run
@@ -11,6 +11,7 @@
 
 use anyhow::{Context as _, Result, bail};
 use clap::{Parser, Subcommand};
+use countertop_runner::stages::Progress;
 use countertop_runner::{CacheChoice, RunOptions, run};
 use countertop_synth::Preset;
 use countertop_traits::Registry;
@@ -19,7 +20,9 @@ use std::process::ExitCode;
 
 pub mod bench_proposals;
 pub mod cache_cmd;
+pub mod compare;
 pub mod dataset;
+pub mod propose;
 
 use cache_cmd::cache_command;
 
@@ -30,6 +33,10 @@ pub struct Cli {
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
+    /// Threads for the work (default: every core, or RAYON_NUM_THREADS); worker processes of
+    /// the `local` executor share them out.
+    #[arg(long, global = true, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=4096))]
+    pub threads: Option<u64>,
 }
 
 /// The subcommands.
@@ -134,10 +141,10 @@ pub enum Command {
         out: PathBuf,
     },
     /// Single-view 3D proposals for one RGB-D pair of your own: its cloud, planes (Hough),
-    /// mean-shift clusters, cuboids, boxes. Writes proposals.json and proposals.png (the best
-    /// boxes drawn) into --out.
+    /// mean-shift clusters, cuboids, boxes. Writes proposals.json (boxes, cuboids, planes),
+    /// proposals.png (the best boxes drawn) and propose.rrd (a recording of it all) into --out.
     #[command(
-        after_help = "Example:\n  countertop propose --color rgb_1.png --depth depth_1.png --depth-units-per-m 1000 \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props"
+        after_help = "Examples:\n  countertop propose --color rgb_1.png --depth depth_1.png --depth-units-per-m 1000 \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n  countertop propose --config experiments/smoke.toml --color rgb_1.png --depth depth_1.png \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n\nThen: rerun /tmp/props/propose.rrd"
     )]
     Propose {
         /// Colour image (PNG or JPEG).
@@ -152,13 +159,18 @@ pub enum Command {
         /// Colour intrinsics `fx,fy,cx,cy` in pixels (OpenCV convention).
         #[arg(long, value_name = "FX,FY,CX,CY")]
         intrinsics: String,
-        /// Mean-shift radii in metres, comma separated.
-        #[arg(long, default_value = "0.03,0.05,0.08")]
-        radii_m: String,
-        /// At most this many proposals (1 to 1000000).
-        #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
-        max_proposals: u64,
-        /// Boxes drawn in proposals.png (largest clusters first).
+        /// An experiment file whose `[planes]`, `[clusterer]` and `[proposals]` are used (its
+        /// single-view method, or its multi-view one's parameters on this one frame).
+        #[arg(long, value_name = "EXPERIMENT")]
+        config: Option<PathBuf>,
+        /// Mean-shift radii in metres, comma separated (default: the experiment's, else
+        /// 0.03,0.05,0.08).
+        #[arg(long)]
+        radii_m: Option<String>,
+        /// At most this many proposals (1 to 1000000; default: the experiment's, else 3000).
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+        max_proposals: Option<u64>,
+        /// Boxes drawn in proposals.png and shown in the recording (best first).
         #[arg(long, default_value_t = 30)]
         draw: usize,
         /// Output directory (created).
@@ -171,6 +183,20 @@ pub enum Command {
         /// What to measure.
         #[command(subcommand)]
         what: BenchCommand,
+    },
+    /// Compare two finished runs: the configuration keys that differ (as `--set` names them), and
+    /// each method's recall and each baseline's mAP in both, with the change in points (B minus A).
+    #[command(
+        after_help = "Examples:\n  countertop compare recordings/smoke/<timestamp A> recordings/smoke/<timestamp B>\n  countertop compare /tmp/run1 /tmp/run2 --json"
+    )]
+    Compare {
+        /// Run A (the reference).
+        a: PathBuf,
+        /// Run B.
+        b: PathBuf,
+        /// Print JSON instead of Markdown.
+        #[arg(long)]
+        json: bool,
     },
     /// Describe a run directory, a recording (.rrd), or a dataset in the GMU Kitchens layout
     /// (the paper's Table 1: scene, objects, frames, 3D points).
@@ -299,6 +325,12 @@ pub fn main_with(registry: Registry) -> ExitCode {
         default_hook(info);
     }));
     let cli = Cli::parse();
+    if let Some(n) = cli.threads
+        && let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n as usize).build_global()
+    {
+        eprintln!("error: --threads {n}: {e}");
+        return ExitCode::FAILURE;
+    }
     if matches!(cli.command, Command::Run { .. } | Command::Shard { .. }) {
         // Ctrl-C: stop at the next stage boundary, leaving the run resumable.
         let announce = "stopping after the stage being computed (Ctrl-C again to stop at once)";
@@ -414,8 +446,30 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         Command::Synth { preset, seed, out } => synth(&preset, seed, &out),
         Command::Cache { what } => cache_command(what),
         Command::Inspect { path, json } => inspect(&path, json),
-        Command::Propose { color, depth, depth_units_per_m, intrinsics, radii_m, max_proposals, draw, out } => {
-            propose(registry, &color, &depth, depth_units_per_m, &intrinsics, &radii_m, max_proposals, draw, &out)
+        Command::Compare { a, b, json } => {
+            let c = compare::compare(&a, &b)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&c)?);
+            } else {
+                print!("{}", compare::markdown(&c));
+            }
+            Ok(())
+        }
+        Command::Propose { color, depth, depth_units_per_m, intrinsics, config, radii_m, max_proposals, draw, out } => {
+            propose::propose(
+                registry,
+                &propose::ProposeArgs {
+                    color,
+                    depth,
+                    depth_units_per_m,
+                    intrinsics,
+                    config,
+                    radii_m,
+                    max_proposals,
+                    draw,
+                    out,
+                },
+            )
         }
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
@@ -465,7 +519,7 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
         .with_context(|| format!("writing {}", partial.join(MARKER).display()))?;
     let scenes = countertop_synth::generate(preset, seed);
     let total: u64 = scenes.iter().map(|s| s.poses.len() as u64).sum();
-    let pb = indicatif::ProgressBar::new(total).with_message("rendering kitchens");
+    let pb = Progress::new(total, "rendering kitchens".into(), false);
     let started = std::time::Instant::now();
     let mut stats = Vec::new();
     for s in &scenes {
@@ -475,25 +529,24 @@ fn synth(preset: &str, seed: u64, out: &Path) -> Result<()> {
     let kitchen_secs = started.elapsed().as_secs_f64();
     record_synth(&scenes, &partial.join("synth.rrd"))?;
     let (tw, th, step) = countertop_synth::turntable::turntable_dimensions(preset);
-    let pb = indicatif::ProgressBar::new(11 * 5 * (360 / step) as u64).with_message("rendering turntables");
+    let pb = Progress::new(11 * 5 * (360 / step) as u64, "rendering turntables".into(), false);
     let turntable_images = countertop_synth::turntable::write_turntables(preset, &partial, || pb.inc(1))?;
     pb.finish_and_clear();
     let (nb, _, _) = countertop_synth::turntable::background_dimensions(preset);
-    let pb = indicatif::ProgressBar::new(nb as u64).with_message("rendering backgrounds");
+    let pb = Progress::new(nb as u64, "rendering backgrounds".into(), false);
     let backgrounds = countertop_synth::turntable::write_backgrounds(preset, seed, &partial, || pb.inc(1))?;
     pb.finish_and_clear();
     let (ne, fe) = countertop_synth::washington::easy_dimensions(preset);
-    let pb = indicatif::ProgressBar::new((ne * fe) as u64).with_message("rendering easy scenes");
+    let pb = Progress::new((ne * fe) as u64, "rendering easy scenes".into(), false);
     let easy_scenes = countertop_synth::washington::write_easy_scenes(preset, seed, &partial, || pb.inc(1))?;
     pb.finish_and_clear();
     let per_video = countertop_synth::washington_objects::frames_per_video(preset);
     let n_instances = countertop_synth::washington_objects::washington_instances().len();
-    let pb = indicatif::ProgressBar::new((n_instances * 3 * per_video as usize) as u64)
-        .with_message("rendering easy-scene objects");
+    let pb = Progress::new((n_instances * 3 * per_video as usize) as u64, "rendering easy-scene objects".into(), false);
     let object_views = countertop_synth::washington_objects::write_washington_objects(preset, &partial, || pb.inc(1))?;
     pb.finish_and_clear();
     let (nt, _, _) = countertop_synth::washington_objects::table_background_dimensions(preset);
-    let pb = indicatif::ProgressBar::new(nt as u64).with_message("rendering table tops");
+    let pb = Progress::new(nt as u64, "rendering table tops".into(), false);
     let table_backgrounds =
         countertop_synth::washington_objects::write_table_backgrounds(preset, seed, &partial, || pb.inc(1))?;
     pb.finish_and_clear();
@@ -577,7 +630,7 @@ fn record_synth(scenes: &[countertop_synth::SynthScene], path: &Path) -> Result<
     Ok(())
 }
 
-fn parse_list(arg: &str, what: &str, n: Option<usize>) -> Result<Vec<f64>> {
+pub(crate) fn parse_list(arg: &str, what: &str, n: Option<usize>) -> Result<Vec<f64>> {
     let v: Vec<f64> = arg
         .split(',')
         .map(|x| x.trim().parse::<f64>())
@@ -592,109 +645,6 @@ fn parse_list(arg: &str, what: &str, n: Option<usize>) -> Result<Vec<f64>> {
         bail!("{what} {arg:?}: expected positive numbers");
     }
     Ok(v)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn propose(
-    registry: &Registry,
-    color: &Path,
-    depth: &Path,
-    depth_units_per_m: f32,
-    intrinsics: &str,
-    radii_m: &str,
-    max_proposals: u64,
-    draw: usize,
-    out: &Path,
-) -> Result<()> {
-    use countertop_core::{Frame, FrameSource, Intrinsics, Scene};
-    // Depth units per metre: 1 (metres) to 1e6 (micrometres); 1000 for millimetres.
-    if !(depth_units_per_m.is_finite() && (1.0..=1e6).contains(&depth_units_per_m)) {
-        bail!(
-            "--depth-units-per-m {depth_units_per_m}: expected a number from 1 (metres) to 1000000 (1000 for millimetres, 5000 for TUM)"
-        );
-    }
-    let k = parse_list(intrinsics, "--intrinsics", Some(4))?;
-    let radii = parse_list(radii_m, "--radii-m", None)?;
-    let (w, h) = countertop_core::Rgb8Image::read(color).map(|c| (c.width, c.height))?;
-    let intrinsics = Intrinsics::pinhole(w, h, k[0], k[1], k[2], k[3]);
-    intrinsics.validate().map_err(|e| anyhow::anyhow!("--intrinsics: {e}"))?;
-    let frame = Frame {
-        name: color.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into()),
-        intrinsics,
-        world_from_camera: Some(countertop_core::Pose::identity()),
-        source: FrameSource::Files { color_path: color.to_owned(), depth_path: depth.to_owned(), depth_units_per_m },
-    };
-    let images = frame.load().with_context(|| format!("reading {} and {}", color.display(), depth.display()))?;
-    let scene = Scene {
-        name: "propose".into(),
-        frames: vec![frame],
-        classes: countertop_core::ClassSet::default(),
-        ground_truth: None,
-        sparse: None,
-        source_dir: None,
-        poses_metric: true,
-    };
-    let table = |s: &str| -> Result<toml::Value> { Ok(toml::Value::Table(toml::from_str(s)?)) };
-    let planes = registry.plane_detectors.build("planes", &table("kind = \"hough\"")?)?;
-    let clusterer = registry.clusterers.build("clusterer", &table("kind = \"mean_shift\"")?)?;
-    let radii_toml = radii.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", ");
-    let generator = registry.proposal_generators.build(
-        "proposals",
-        &table(&format!("kind = \"single_view\"\nradii_m = [{radii_toml}]\nmax_per_frame = {max_proposals}"))?,
-    )?;
-    // The run's own proposal stage, on one frame.
-    let method = countertop_runner::plan::Method {
-        name: "single_view".into(),
-        plugin: generator.plugin,
-        resolved: generator.resolved,
-    };
-    let set = countertop_runner::stages::proposals::compute(
-        &method,
-        planes.plugin.as_ref(),
-        clusterer.plugin.as_ref(),
-        &scene,
-        None,
-        &countertop_traits::Context::new(0),
-    )?;
-    let props = set.per_frame.into_iter().next().unwrap_or_default();
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let json = serde_json::json!({
-        "color": color.display().to_string(),
-        "depth": depth.display().to_string(),
-        "pixel_convention": "(0, 0) is the top-left corner of the top-left pixel; boxes are [min, max)",
-        "proposals": props.iter().map(|p| serde_json::json!({"bbox": p.bbox, "score": p.score})).collect::<Vec<_>>(),
-    });
-    std::fs::write(out.join("proposals.json"), serde_json::to_string_pretty(&json)?)
-        .with_context(|| format!("writing {}", out.join("proposals.json").display()))?;
-    let mut img = images.color.clone();
-    for (n, p) in props.iter().take(draw).enumerate() {
-        draw_box(&mut img, &p.bbox, countertop_record::palette(n));
-    }
-    img.write(&out.join("proposals.png"))?;
-    println!(
-        "{} proposals written to {} ({} drawn in proposals.png)",
-        props.len(),
-        out.display(),
-        draw.min(props.len())
-    );
-    Ok(())
-}
-
-/// Draw a 2-pixel rectangle outline (no crate needed for four lines).
-fn draw_box(img: &mut countertop_core::Rgb8Image, b: &countertop_core::Box2, rgb: [u8; 3]) {
-    let Some(b) = b.clip(img.width, img.height) else { return };
-    let (x0, y0) = (b.min_x as u32, b.min_y as u32);
-    let (x1, y1) = ((b.max_x as u32).saturating_sub(1), (b.max_y as u32).saturating_sub(1));
-    for t in 0..2u32 {
-        for x in x0..=x1 {
-            img.put(x, (y0 + t).min(y1), rgb);
-            img.put(x, y1.saturating_sub(t).max(y0), rgb);
-        }
-        for y in y0..=y1 {
-            img.put((x0 + t).min(x1), y, rgb);
-            img.put(x1.saturating_sub(t).max(x0), y, rgb);
-        }
-    }
 }
 
 fn bench_fusion(frames: usize) -> Result<()> {

@@ -188,9 +188,18 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     let resolved = std::fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(resolved.contains("min_visible_points"), "plugin defaults are written out:\n{resolved}");
     let again = tmp.path().join("again");
-    let o =
-        countertop().arg("run").arg(out.join("config.toml")).arg("--quiet").arg("--out").arg(&again).output().unwrap();
+    // On one thread (`--threads 1`), with the same numbers.
+    let o = countertop()
+        .arg("run")
+        .arg(out.join("config.toml"))
+        .args(["--quiet", "--threads", "1", "--out"])
+        .arg(&again)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let env: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(again.join("env.json")).unwrap()).unwrap();
+    assert_eq!(env["threads"], 1, "{env}");
     let a: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
     let b: serde_json::Value =
@@ -215,12 +224,23 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     };
     let other = tmp.path().join("other");
     let o = countertop()
-        .args(["run", "--quiet", "--set", "clusterer.mean_shift.min_points=25", "--out"])
+        .args(["run", "--set", "proposals.radii_m=[0.05]", "--out"])
         .arg(&other)
         .arg(smoke())
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Not --quiet, with stderr not a terminal (a batch job's log): a line as each stage starts
+    // computing and as it ends, and progress lines instead of bars.
+    let log = String::from_utf8_lossy(&o.stderr);
+    for s in [
+        "stage proposals multi_view/gmu_scene_001: computing",
+        "stage proposals multi_view/gmu_scene_001: done (",
+        "stage fusion gmu_scene_001: loaded from the cache",
+    ] {
+        assert!(log.contains(s), "{s:?} missing from stderr:\n{log}");
+    }
+    assert!(!log.contains('\r') && !log.contains("\x1b["), "no bar drawn into a log:\n{log}");
     let (first, same, changed) = (id(&out.join("run.rrd")), id(&again.join("run.rrd")), id(&other.join("run.rrd")));
     assert!(first.starts_with("\"smoke-seed0-") && first.len() == "\"smoke-seed0-\",".len() + 12, "{first}");
     assert_eq!(first, same);
@@ -231,6 +251,45 @@ fn smoke_experiment_writes_a_complete_run_directory() {
         "no recording name: {:?}",
         tree.keys().take(5).collect::<Vec<_>>()
     );
+
+    // `compare` names exactly the key that differs, and each figure's change is B minus A.
+    let o = countertop().args(["compare", "--json"]).arg(&out).arg(&other).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let c: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let keys: Vec<&str> = c["config"].as_array().unwrap().iter().map(|k| k["key"].as_str().unwrap()).collect();
+    // (The resolved configuration's name of it: a kind's parameters are in its subtable.)
+    assert_eq!(keys, ["proposals.multi_view.radii_m"], "{c}");
+    assert_eq!(c["overrides"], serde_json::json!([[], ["proposals.radii_m=[0.05]"]]), "{c}");
+    assert_eq!(c["config"][0]["a"], "[0.03, 0.05, 0.08]");
+    assert_eq!(c["config"][0]["b"], "[0.05]");
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(other.join("results.json")).unwrap()).unwrap();
+    let mv = c["proposals"].as_array().unwrap().iter().find(|m| m["method"] == "multi_view").unwrap();
+    let (ra, rb) = (
+        a["proposals"]["multi_view"]["recall_at_0.5"]["avg"].as_f64().unwrap(),
+        b["proposals"]["multi_view"]["recall_at_0.5"]["avg"].as_f64().unwrap(),
+    );
+    assert_eq!(mv["recall_at_05"]["delta"].as_f64(), Some(rb - ra));
+    let (pa, pb) = (
+        a["proposals"]["multi_view"]["proposals_per_frame"].as_f64().unwrap(),
+        b["proposals"]["multi_view"]["proposals_per_frame"].as_f64().unwrap(),
+    );
+    assert!(pb < pa, "one radius gives fewer proposals: {pa} against {pb}");
+    assert_eq!(mv["proposals_per_frame"]["delta"].as_f64(), Some(pb - pa));
+    let o = countertop().arg("compare").arg(&out).arg(&other).output().unwrap();
+    let md = String::from_utf8_lossy(&o.stdout);
+    let delta = format!("{:+.1}", 100.0 * (rb - ra));
+    for s in
+        ["1 configuration key differs", "`proposals.multi_view.radii_m`", "`--set proposals.radii_m=[0.05]`", &delta]
+    {
+        assert!(md.contains(s), "{s:?} missing:\n{md}");
+    }
+    let o = countertop().arg("compare").arg(&out).arg(&again).output().unwrap();
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(md.contains("The configurations are the same.") && md.contains("+0.0"), "{md}");
+    let o = countertop().arg("compare").arg(&out).arg(tmp.path().join("nowhere")).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("nowhere") && e.contains("no such run directory"), "{e}");
 
     // results.json has the documented fields, with recall as fractions.
     assert_eq!(a["schema_version"], 1);
@@ -267,6 +326,10 @@ fn smoke_experiment_writes_a_complete_run_directory() {
     let o = countertop().arg("inspect").arg(out.join("run.rrd")).arg("--json").output().unwrap();
     let tree: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(tree.get("world/gmu_scene_001/fused").is_some(), "{tree}");
+    // The curated cuboids the default view shows: the best per object and the best-ranked.
+    for e in ["world/gmu_scene_001/curated/multi_view/best", "world/gmu_scene_001/curated/multi_view/top"] {
+        assert!(tree.get(e).is_some_and(|c| c.to_string().contains("Boxes3D")), "{e}: {tree}");
+    }
     assert!(!String::from_utf8_lossy(&o.stderr).contains("warning"), "a finished recording has its footer");
 
     // A recording that is empty or cut short is said to be so, not listed as a smaller tree.
@@ -409,6 +472,56 @@ fn propose_on_a_users_rgbd_pair() {
         assert!(b["min_x"].as_f64().unwrap() >= 0.0 && b["max_x"].as_f64().unwrap() <= 240.0);
     }
     assert!(out.join("proposals.png").is_file());
+    // Every box names its cuboid; the score and the frame are documented; planes are listed.
+    let cuboids = j["cuboids"].as_array().unwrap();
+    assert!(!cuboids.is_empty() && !j["planes"].as_array().unwrap().is_empty(), "{j}");
+    for p in props {
+        let c = p["cuboid"].as_u64().expect("a box without its cuboid") as usize;
+        assert!(c < cuboids.len());
+        assert!(p["score"].as_f64().unwrap() <= cuboids[c]["points"].as_f64().unwrap(), "{p}");
+    }
+    assert!(j["score"].as_str().unwrap().contains("points") && j["camera_frame"].is_string(), "{j}");
+    // The recording of it: the frame's cloud, planes, clusters, cuboids and boxes.
+    rrd_verify(&out.join("propose.rrd"));
+    let tree = countertop_record::inspect::entity_tree(&out.join("propose.rrd")).unwrap();
+    for e in ["world/propose/fused", "world/propose/planes", "world/propose/proposals3d/single_view"] {
+        assert!(tree.contains_key(e), "{e} missing: {:?}", tree.keys().collect::<Vec<_>>());
+    }
+    assert!(tree.keys().any(|k| k.starts_with("world/propose/clusters/")), "{:?}", tree.keys().collect::<Vec<_>>());
+    // An experiment file's settings: its radii are used, and a flag overrides them.
+    let smoke_text = std::fs::read_to_string(smoke()).unwrap();
+    let one_radius = tmp.path().join("one_radius.toml");
+    std::fs::write(&one_radius, smoke_text.replace("radii_m = [0.03, 0.05, 0.08]", "radii_m = [0.05]")).unwrap();
+    let with = |extra: &[&str], to: &Path| -> serde_json::Value {
+        let mut c = countertop();
+        c.arg("propose").arg("--color").arg(scene.join("Images/rgb_6.png"));
+        c.arg("--depth").arg(scene.join("Depths/depth_6.png"));
+        c.args(["--intrinsics", "131.0,131.4,119.5,66.6", "--out"]).arg(to).args(extra);
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_str(&std::fs::read_to_string(to.join("proposals.json")).unwrap()).unwrap()
+    };
+    let from_file = with(&["--config", one_radius.to_str().unwrap()], &tmp.path().join("p1"));
+    let by_flag = with(&["--config", smoke().to_str().unwrap(), "--radii-m", "0.05"], &tmp.path().join("p2"));
+    assert_eq!(from_file["proposals"], by_flag["proposals"]);
+    assert_eq!(from_file["parameters"]["proposals"]["multi_view"]["radii_m"], serde_json::json!([0.05]));
+    assert!(from_file["cuboids"].as_array().unwrap().len() < cuboids.len(), "one radius, fewer cuboids");
+    let image_only = tmp.path().join("ss.toml");
+    std::fs::write(&image_only, smoke_text.replace("kind = \"multi_view\"", "kind = \"selective_search\"")).unwrap();
+    let o = countertop()
+        .arg("propose")
+        .arg("--config")
+        .arg(&image_only)
+        .arg("--color")
+        .arg(scene.join("Images/rgb_6.png"))
+        .arg("--depth")
+        .arg(scene.join("Depths/depth_6.png"))
+        .args(["--intrinsics", "131.0,131.4,119.5,66.6", "--out"])
+        .arg(tmp.path().join("p3"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("ss.toml") && e.contains("no 3D method"), "{e}");
     let o = args("131.0,131.4", &scene.join("Depths/depth_6.png"));
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--intrinsics"));
     // Values that used to give 0 proposals with exit 0, or an error about a TOML line the

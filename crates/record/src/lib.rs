@@ -12,7 +12,10 @@
 //! | `world/{scene}/sparse` | the sparse SfM points, scaled to metres | `Points3D` |
 //! | `world/{scene}/planes` | plane inliers, one colour per plane | `Points3D` |
 //! | `world/{scene}/clusters/{setting}` | clusters per removal level and radius | `Points3D` |
-//! | `world/{scene}/proposals3d/{method}` | 3D proposal cuboids | `Boxes3D` |
+//! | `world/{scene}/levels/{level}` | the points left at each plane-removal level | `Points3D` |
+//! | `world/{scene}/proposals3d/{method}` | 3D proposal cuboids (all of them) | `Boxes3D` |
+//! | `world/{scene}/curated/{method}/best` | the cuboid that best gave each ground-truth object | `Boxes3D` |
+//! | `world/{scene}/curated/{method}/top` | the best-ranked cuboids | `Boxes3D` |
 //! | `world/{scene}/path` | the camera path | `LineStrips3D` |
 //! | `world/{scene}/cameras/{frame}` | a frustum per frame (static) | `Transform3D` + `Pinhole` |
 //! | `world/{scene}/camera` | the current camera (on timeline `frame`) | `Transform3D` + `Pinhole` |
@@ -30,6 +33,9 @@
 //!
 //! A default layout (blueprint) comes with each recording: one tab per scene (the 3D world
 //! beside the camera with its boxes), then a `results` tab (figures, curves, summary, log).
+//! A scene's 3D view shows the fused cloud, the ground truth, the camera and the curated
+//! cuboids; its planes, levels, clusters and every proposal are in the `everything` tab beside
+//! it (one click away).
 //!
 //! Scene, frame and object names are used as single path parts; [`part`] makes any string
 //! safe for that.
@@ -115,6 +121,11 @@ pub mod paths {
     /// 3D proposals of one method.
     pub fn proposals3d(scene: &str, method: &str) -> String {
         format!("{}/proposals3d/{}", self::scene(scene), part(method))
+    }
+    /// The curated 3D proposals of one method (`best`: per ground-truth object; `top`: the
+    /// best-ranked), shown by default where the rest are not.
+    pub fn curated(scene: &str, method: &str) -> String {
+        format!("{}/curated/{}", self::scene(scene), part(method))
     }
     /// Camera path.
     pub fn path(scene: &str) -> String {
@@ -237,7 +248,20 @@ pub fn blueprint(scenes: &[String], plots: &[&str]) -> rerun::blueprint::Bluepri
     for s in scenes {
         tabs.push(
             Horizontal::new([
-                Spatial3DView::new(s.as_str()).with_origin(paths::scene(s)).into(),
+                // What reads at a glance, and beside it everything (planes, levels, clusters,
+                // all the cuboids), one click away.
+                Tabs::new([
+                    ContainerLike::from(Spatial3DView::new(s.as_str()).with_origin(paths::scene(s)).with_contents([
+                        "$origin/**",
+                        "- $origin/fused_by_class",
+                        "- $origin/planes",
+                        "- $origin/levels/**",
+                        "- $origin/clusters/**",
+                        "- $origin/proposals3d/**",
+                    ])),
+                    Spatial3DView::new(format!("{s}: everything")).with_origin(paths::scene(s)).into(),
+                ])
+                .into(),
                 // Depth is there but hidden at first, so the boxes read over the colour image.
                 Spatial2DView::new(format!("{s} camera"))
                     .with_origin(paths::camera(s))

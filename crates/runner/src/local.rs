@@ -23,7 +23,8 @@ pub fn run_layers(run_dir: &Path, layers: &[Layer], cache: &Path, jobs: usize, q
     let exe = shard_program()?;
     let logs = run_dir.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // The run's own thread count (`--threads`, RAYON_NUM_THREADS, else every core), shared out.
+    let cores = rayon::current_num_threads();
     let threads = (cores / jobs.max(1)).max(1);
     for layer in layers {
         let t = Instant::now();

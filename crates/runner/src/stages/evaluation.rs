@@ -143,3 +143,63 @@ pub fn log_frames(
     rec.reset_time();
     Ok(())
 }
+
+/// How many best-ranked cuboids a scene's default view shows per method.
+pub const TOP_CUBOIDS_SHOWN: usize = 20;
+
+/// The curated cuboids of one method on a scene, which the default 3D view shows (the rest are
+/// one tab away): per ground-truth object, the cuboid whose box matched it best over the
+/// frames (IoU >= 0.5, labelled with the object and the IoU), and the [`TOP_CUBOIDS_SHOWN`]
+/// best-ranked cuboids.
+pub fn log_curated(
+    rec: &Recorder,
+    scene: &Scene,
+    gt: &[Vec<GtBox>],
+    method: &str,
+    set: &countertop_traits::ProposalSet,
+) -> Result<()> {
+    use std::collections::BTreeMap;
+    if set.proposals3d.is_empty() {
+        return Ok(());
+    }
+    // (class, instance) -> (best IoU, cuboid).
+    let mut best: BTreeMap<(String, String), (f32, u32)> = BTreeMap::new();
+    // cuboid -> its ranking score (the same in every frame).
+    let mut score: BTreeMap<u32, f32> = BTreeMap::new();
+    for (fi, props) in set.per_frame.iter().enumerate() {
+        for p in props {
+            if let Some(k) = p.proposal3d {
+                score.entry(k).or_insert(p.score);
+            }
+        }
+        for g in gt.get(fi).into_iter().flatten() {
+            let Some((iou, k)) = props
+                .iter()
+                .filter_map(|p| Some((g.bbox.iou(&p.bbox), p.proposal3d?)))
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+            else {
+                continue;
+            };
+            let e = best.entry((scene.classes.short_name(g.class), g.instance.to_string())).or_insert((0.0, k));
+            if iou >= 0.5 && iou > e.0 {
+                *e = (iou, k);
+            }
+        }
+    }
+    let cuboid = |k: u32| set.proposals3d.get(k as usize).map(|p| p.cuboid);
+    let (mut boxes, mut labels) = (Vec::new(), Vec::new());
+    for ((class, instance), (iou, k)) in &best {
+        if let (true, Some(c)) = (*iou >= 0.5, cuboid(*k)) {
+            boxes.push(c);
+            labels.push(format!("{class}_{instance} IoU {iou:.2}"));
+        }
+    }
+    let root = paths::curated(&scene.name, method);
+    rec.cuboids(&format!("{root}/best"), &boxes, &labels, colors::CORRECT)?;
+    let mut ranked: Vec<(u32, f32)> = score.into_iter().collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let top: Vec<_> = ranked.iter().take(TOP_CUBOIDS_SHOWN).filter_map(|(k, _)| cuboid(*k)).collect();
+    let labels: Vec<String> = (1..=top.len()).map(|r| format!("#{r}")).collect();
+    rec.cuboids(&format!("{root}/top"), &top, &labels, colors::PROPOSAL)?;
+    Ok(())
+}

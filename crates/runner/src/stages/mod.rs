@@ -181,6 +181,14 @@ impl RunCtx {
         }
     }
 
+    /// In a log (stderr not a terminal), a line when a stage starts computing: a batch job's
+    /// log shows what it is doing, not only what it did.
+    fn computing(&self, stage: &str, shard: &str) {
+        if !self.quiet && !std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+            eprintln!("stage {stage} {shard}: computing");
+        }
+    }
+
     fn warn(&mut self, line: String) {
         eprintln!("warning: {line}");
         self.warnings.push(line);
@@ -206,7 +214,9 @@ impl RunCtx {
         }
         crate::interrupt::check(stage, shard)?;
         let cache = self.cache.clone().filter(|_| cacheable);
+
         let Some(cache) = cache else {
+            self.computing(stage, shard);
             self.parts += 1;
             let part = self.scratch.join(format!("{:04}-{stage}.rrd", self.parts));
             let (value, deps) = record_part(&part, key, scope, None, &self.not_inputs, compute)?;
@@ -228,6 +238,7 @@ impl RunCtx {
             Lookup::Invalid(why) => self.warn(format!("stage cache: {why}; computing it again")),
             Lookup::Miss => {}
         }
+        self.computing(stage, shard);
         let pending = cache.begin(stage, shard, key)?;
         let work = cache.work_dir(key);
         std::fs::create_dir_all(&work).with_context(|| format!("{}: cannot create", work.display()))?;
@@ -319,14 +330,113 @@ pub fn logged_frames(n: usize, max: usize) -> Vec<usize> {
     (0..max).map(|k| k * (n - 1) / (max - 1).max(1)).collect()
 }
 
-/// A progress bar (hidden when quiet).
-pub fn bar(len: u64, msg: String, quiet: bool) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
+/// Progress of a long piece of work: on a terminal, a bar with the time taken and the time
+/// left; elsewhere (a batch job's log, a pipe), a line at every tenth of the work and one at
+/// the end, so that a log shows where the run is; nothing when quiet.
+#[derive(Debug)]
+pub struct Progress {
+    bar: indicatif::ProgressBar,
+    msg: String,
+    /// Lines instead of a bar (stderr is not a terminal).
+    lines: bool,
+    /// The position at which the next line is printed.
+    next_line: std::sync::atomic::AtomicU64,
+    started: Instant,
+}
+
+impl Progress {
+    /// `len` steps of work called `msg`.
+    pub fn new(len: u64, msg: String, quiet: bool) -> Self {
+        use std::io::IsTerminal as _;
+        let lines = !quiet && !std::io::stderr().is_terminal();
+        let bar = if quiet || lines {
+            indicatif::ProgressBar::hidden()
+        } else {
+            let pb = indicatif::ProgressBar::new(len).with_message(msg.clone());
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{spinner} {msg:28} [{bar:30}] {pos}/{len} {elapsed} (about {eta} left)",
+            ) {
+                pb.set_style(style.progress_chars("=> "));
+            }
+            pb
+        };
+        bar.set_length(len);
+        Self {
+            bar,
+            msg,
+            lines,
+            next_line: std::sync::atomic::AtomicU64::new(len.div_ceil(10).max(1)),
+            started: Instant::now(),
+        }
     }
-    let pb = indicatif::ProgressBar::new(len).with_message(msg);
-    if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg:28} [{bar:30}] {pos}/{len} {elapsed}") {
-        pb.set_style(style.progress_chars("=> "));
+
+    /// A spinner for work of unknown length (it turns while the work runs; on a terminal only).
+    pub fn spinner(msg: String, quiet: bool) -> Self {
+        use std::io::IsTerminal as _;
+        let mut p = Self::new(0, msg, true);
+        if !quiet && std::io::stderr().is_terminal() {
+            let pb = indicatif::ProgressBar::new_spinner().with_message(p.msg.clone());
+            if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}") {
+                pb.set_style(style);
+            }
+            pb.enable_steady_tick(std::time::Duration::from_millis(200));
+            p.bar = pb;
+        }
+        p
     }
-    pb
+
+    /// `n` more steps done.
+    pub fn inc(&self, n: u64) {
+        self.bar.inc(n);
+        self.line_if_due();
+    }
+
+    /// `pos` steps done in all.
+    pub fn set_position(&self, pos: u64) {
+        self.bar.set_position(pos);
+        self.line_if_due();
+    }
+
+    fn line_if_due(&self) {
+        use std::sync::atomic::Ordering;
+        if !self.lines {
+            return;
+        }
+        let (pos, len) = (self.bar.position(), self.bar.length().unwrap_or(0));
+        let due = self.next_line.load(Ordering::Relaxed);
+        if pos < due || pos >= len {
+            return;
+        }
+        let step = len.div_ceil(10).max(1);
+        let next = (pos / step + 1) * step;
+        // One thread prints a given tenth.
+        if self.next_line.compare_exchange(due, next, Ordering::Relaxed, Ordering::Relaxed).is_ok() {
+            let secs = self.started.elapsed().as_secs_f64();
+            let left = secs * (len - pos) as f64 / pos.max(1) as f64;
+            eprintln!("{}: {pos}/{len} after {secs:.0} s, about {left:.0} s left", self.msg);
+        }
+    }
+
+    /// The work is done: the bar goes (a line says so in a log).
+    pub fn finish_and_clear(&self) {
+        self.bar.finish_and_clear();
+        if self.lines {
+            let len = self.bar.length().unwrap_or(0);
+            eprintln!("{}: {len}/{len} in {:.1} s", self.msg, self.started.elapsed().as_secs_f64());
+        }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        // A spinner (or a bar left behind by an error) goes with its work.
+        if !self.bar.is_finished() {
+            self.bar.finish_and_clear();
+        }
+    }
+}
+
+/// A progress bar for `len` steps (see [`Progress`]; nothing when quiet).
+pub fn bar(len: u64, msg: String, quiet: bool) -> Progress {
+    Progress::new(len, msg, quiet)
 }

@@ -95,8 +95,11 @@ pub fn run(
     let key = key(plan, method, scene_index, poses, fusion);
     let seed = stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]);
     let shard = format!("{}/{}", method.name, scene.name);
+    let quiet = rc.quiet;
     rc.stage(STAGE, &shard, &key, Scope::method(&scene.name, &method.name), true, |io| {
         let ctx = Context::new(seed).with_sink(io.sink);
+        // The generator reports no steps: a spinner shows it is working.
+        let _spin = crate::stages::Progress::spinner(format!("proposals {shard}"), quiet);
         Ok(Proposals(compute(
             method,
             plan.planes.plugin.as_ref(),

@@ -85,6 +85,9 @@ pub fn run_scene(
         let shown: Vec<(&str, &[Vec<Proposal2d>])> =
             plan.methods.iter().zip(&sets).map(|(m, s)| (m.name.as_str(), s.value.0.per_frame.as_slice())).collect();
         evaluation::log_frames(rec, &scene, &gt, &shown, plan.file.recording.max_frames_logged as usize)?;
+        for (m, s) in plan.methods.iter().zip(&sets) {
+            evaluation::log_curated(rec, &scene, &gt, &m.name, &s.value.0)?;
+        }
         for w in &warnings {
             rec.warning(&format!("{}: {w}", scene.name))?;
         }
