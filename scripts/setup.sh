@@ -7,6 +7,8 @@
 #  - numpy and pycocotools (PyPI): countertop-detect's tests check AP against pycocotools and
 #    a port of py-faster-rcnn's voc_eval;
 #  - scikit-learn (PyPI), the reference the HMP plugin's linear SVM solver is tested against;
+#  - Chromium (Debian's `chromium`): the test of `countertop reproduce` renders its HTML report
+#    in a real headless browser;
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
 set -euo pipefail
 RERUN_VERSION=0.36.3
@@ -25,6 +27,19 @@ if ! command -v colmap >/dev/null 2>&1; then
     export DEBIAN_FRONTEND=noninteractive
     $SUDO apt-get update -qq
     $SUDO apt-get install -y -qq --no-install-recommends colmap >/dev/null
+fi
+
+if ! command -v chromium >/dev/null 2>&1; then
+    echo "setup: installing chromium (Debian package; renders reproduce's HTML report in a test)"
+    if [ "$(id -u)" -eq 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo"; else
+        echo "setup: chromium is missing and this user cannot install Debian packages; install the 'chromium' package" >&2
+        exit 1
+    fi
+    export DEBIAN_FRONTEND=noninteractive
+    $SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null || {
+        $SUDO apt-get update -qq
+        $SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null
+    }
 fi
 
 have_rerun() {

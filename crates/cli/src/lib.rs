@@ -1,4 +1,4 @@
-//! The `countertop` command line (`run`, `status`, `shard`, `cache`, `synth`, `propose`, `bench`, `inspect`, `compare`), as a library so that a user's own `main` can register
+//! The `countertop` command line (`run`, `status`, `shard`, `cache`, `synth`, `propose`, `bench`, `inspect`, `compare`, `reproduce`), as a library so that a user's own `main` can register
 //! plugins and then offer the very same commands:
 //!
 //! ```no_run
@@ -23,6 +23,7 @@ pub mod cache_cmd;
 pub mod compare;
 pub mod dataset;
 pub mod propose;
+pub mod reproduce;
 
 use cache_cmd::cache_command;
 
@@ -184,6 +185,38 @@ pub enum Command {
         #[command(subcommand)]
         what: BenchCommand,
     },
+    /// The paper's tables in one command: runs each table's experiment file (through the stage
+    /// cache: a second call loads what the first computed) and writes report.md and report.html
+    /// (every table with the paper's beside ours, each of the paper's findings with whether it
+    /// holds here and by how much, the recall-vs-IoU figures, AP per class, settings, versions).
+    #[command(
+        after_help = "Examples:\n  countertop reproduce --reduced                 # every table, quickly (as CI runs it)\n  countertop reproduce --preset small            # the full schedule on the small benchmark\n  countertop reproduce --tables 2,3 --out /tmp/repro\n\nThen open <out>/report.html (self-contained) or read <out>/report.md."
+    )]
+    Reproduce {
+        /// The paper's tables, comma separated (Table 1 comes with Table 2's run).
+        #[arg(long, default_value = "1,2,3,4,5")]
+        tables: String,
+        /// The built-in benchmark's preset for every table (`tiny`, `small`, `paper`; default:
+        /// each experiment file's own).
+        #[arg(long)]
+        preset: Option<String>,
+        /// Each experiment file's reduced schedule (a quick check, not comparable with the paper).
+        #[arg(long)]
+        reduced: bool,
+        /// The report's folder (default recordings/reproduce/<timestamp>; must not exist or be
+        /// empty, unless an interrupted reproduce with the same arguments made it: it continues).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// The folder of the paper's experiment files.
+        #[arg(long, value_name = "DIR", default_value = "experiments/paper")]
+        experiments: PathBuf,
+        /// The stage cache folder (default: as `run`).
+        #[arg(long, value_name = "DIR")]
+        cache: Option<PathBuf>,
+        /// No progress bars.
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Compare two finished runs: the configuration keys that differ (as `--set` names them), and
     /// each method's recall and each baseline's mAP in both, with the change in points (B minus A).
     #[command(
@@ -331,7 +364,7 @@ pub fn main_with(registry: Registry) -> ExitCode {
         eprintln!("error: --threads {n}: {e}");
         return ExitCode::FAILURE;
     }
-    if matches!(cli.command, Command::Run { .. } | Command::Shard { .. }) {
+    if matches!(cli.command, Command::Run { .. } | Command::Shard { .. } | Command::Reproduce { .. }) {
         // Ctrl-C: stop at the next stage boundary, leaving the run resumable.
         let announce = "stopping after the stage being computed (Ctrl-C again to stop at once)";
         if let Err(e) = countertop_runner::interrupt::install(announce) {
@@ -446,6 +479,21 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         Command::Synth { preset, seed, out } => synth(&preset, seed, &out),
         Command::Cache { what } => cache_command(what),
         Command::Inspect { path, json } => inspect(&path, json),
+        Command::Reproduce { tables, preset, reduced, out, experiments, cache, quiet } => {
+            let args = reproduce::ReproduceArgs {
+                tables: reproduce::parse_tables(&tables)?,
+                preset,
+                reduced,
+                out,
+                experiments,
+                cache: cache.map_or(CacheChoice::FromConfig, CacheChoice::Dir),
+                quiet,
+            };
+            let dir = reproduce::reproduce(registry, &args)?;
+            println!("report written to {}", dir.join("report.md").display());
+            println!("and as one page: {}", dir.join("report.html").display());
+            Ok(())
+        }
         Command::Compare { a, b, json } => {
             let c = compare::compare(&a, &b)?;
             if json {
@@ -485,7 +533,7 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
     }
 }
 
-fn parse_preset(name: &str) -> Result<Preset> {
+pub(crate) fn parse_preset(name: &str) -> Result<Preset> {
     Preset::ALL.iter().find(|(n, _)| *n == name).map(|(_, p)| *p).ok_or_else(|| {
         anyhow::anyhow!(
             "--preset {name:?} is not a preset; known presets: {}",

@@ -632,3 +632,110 @@ fn a_second_run_into_the_same_directory_fails_at_once_naming_the_first() {
     let md = std::fs::read_to_string(out.join("results.md")).unwrap();
     assert!(md.contains("**The reduced schedule**") && md.contains("not comparable with"), "{md}");
 }
+
+/// The headless browser (Debian's chromium, installed by scripts/setup.sh).
+fn chromium() -> Command {
+    let bin = std::env::var_os("CHROMIUM").unwrap_or_else(|| "chromium".into());
+    let mut c = Command::new(bin);
+    c.args(["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]);
+    c
+}
+
+#[test]
+fn reproduce_reduced_writes_a_report_a_real_browser_renders_and_a_second_call_loads_everything() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cache = tmp.path().join("cache");
+    let reproduce = |out: &Path| {
+        let o = countertop()
+            .current_dir(workspace())
+            .args(["reproduce", "--reduced", "--quiet", "--out"])
+            .arg(out)
+            .arg("--cache")
+            .arg(&cache)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out.join("report.md")).unwrap()
+    };
+    let first = tmp.path().join("first");
+    let md = reproduce(&first);
+    for s in [
+        "## The paper's findings",
+        "multi-view 3D proposals recall more than single-view ones (Table 2)",
+        "CNN Scene Folds detects better than Turntable Background (Table 4)",
+        "## Table 1: the data",
+        "## Table 2: proposals on the kitchens",
+        "## Table3",
+        "## Table 4: detection on the kitchens",
+        "## Table 5: detection on the easy scenes",
+        "multi_view (paper)",
+        "**The reduced schedule**",
+        "Rerun SDK 0.36.3",
+    ] {
+        let s = if s == "## Table3" { "## Table 3: easy scenes against the kitchens" } else { s };
+        assert!(md.contains(s), "{s:?} missing from report.md:\n{md}");
+    }
+    // Every finding is judged, none left unmeasured.
+    assert_eq!(md.matches("- **Holds**").count() + md.matches("- **Does not hold here**").count(), 5, "{md}");
+    // Single-view methods keep no scene cuboids: no "single_view: 0" read as a failure.
+    assert!(!md.contains("single_view: 0") && md.contains("– (per frame, not kept)"), "{md}");
+
+    // The HTML page is self-contained: figures embedded, nothing fetched.
+    let html = std::fs::read_to_string(first.join("report.html")).unwrap();
+    assert!(html.matches("data:image/png;base64,").count() >= 3, "the recall figures are embedded");
+    assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "the page fetches nothing");
+    // A real browser renders it: a screenshot that is not blank, and the tables' text in the
+    // page it laid out.
+    let shot = tmp.path().join("report.png");
+    let url = format!("file://{}", first.join("report.html").display());
+    let o = chromium()
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg("--window-size=1280,2400")
+        .arg(&url)
+        .output()
+        .expect("chromium runs (scripts/setup.sh installs Debian's chromium)");
+    assert!(o.status.success() && shot.is_file(), "{}", String::from_utf8_lossy(&o.stderr));
+    let img = image::open(&shot).unwrap().to_rgb8();
+    let dark = img.pixels().filter(|p| p.0.iter().map(|&c| c as u32).sum::<u32>() < 300).count();
+    let colours: std::collections::HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+    assert!(
+        dark * 200 > img.len() / 3 && colours.len() > 50,
+        "a blank page: {dark} dark pixels, {} colours",
+        colours.len()
+    );
+    let o = chromium().arg("--dump-dom").arg(&url).output().unwrap();
+    let dom = String::from_utf8_lossy(&o.stdout);
+    for s in ["<table>", "Table 4: detection on the kitchens", "cnn_scene_folds (ours)", "The paper's findings"] {
+        assert!(dom.contains(s), "{s:?} missing from the rendered page");
+    }
+
+    // A second call computes nothing: every stage comes from the cache, with the same findings.
+    let second = tmp.path().join("second");
+    let again = reproduce(&second);
+    let findings = |m: &str| m[m.find("## The paper's findings").unwrap()..m.find("## Table 1").unwrap()].to_string();
+    assert_eq!(findings(&md), findings(&again));
+    for run in std::fs::read_dir(&second).unwrap().flatten().filter(|e| e.path().is_dir()) {
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(run.path().join("results.json")).unwrap()).unwrap();
+        let computed: Vec<&serde_json::Value> = r["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|s| s["loaded"] == false && s["stage"] != "evaluation")
+            .collect();
+        assert!(computed.is_empty(), "{}: computed again {computed:?}", run.path().display());
+    }
+
+    // Bad arguments and a folder that is not its own are refused, the folder untouched.
+    let o = countertop().current_dir(workspace()).args(["reproduce", "--tables", "2,7"]).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("--tables") && e.contains("1 to 5"), "{e}");
+    let theirs = tmp.path().join("theirs");
+    std::fs::create_dir(&theirs).unwrap();
+    std::fs::write(theirs.join("notes.txt"), "mine").unwrap();
+    let o =
+        countertop().current_dir(workspace()).args(["reproduce", "--reduced", "--out"]).arg(&theirs).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("not empty"), "{e}");
+    assert_eq!(std::fs::read_dir(&theirs).unwrap().count(), 1);
+}

@@ -78,10 +78,13 @@ fn table4_reduced_through_slurm_equals_the_inline_run_and_a_cancelled_shard_is_r
     let exp = exp.to_str().unwrap();
     // Replicate 0 of the first baseline trains long enough to be cancelled while it runs (its
     // other two replicates, as long, would only add a minute of CI).
-    let slow = ["--set", "detection.baseline.0.classifier.iterations=150", "--set", "detection.baseline.0.replicates=1"];
+    let slow =
+        ["--set", "detection.baseline.0.classifier.iterations=150", "--set", "detection.baseline.0.replicates=1"];
     let inline = t("inline");
-    let inline_args: Vec<&str> =
-        [exp, "--reduced", "--quiet", "--no-cache", "--out", inline.to_str().unwrap()].into_iter().chain(slow).collect();
+    let inline_args: Vec<&str> = [exp, "--reduced", "--quiet", "--no-cache", "--out", inline.to_str().unwrap()]
+        .into_iter()
+        .chain(slow)
+        .collect();
     ok(run(&inline_args));
 
     let out = t("slurm");

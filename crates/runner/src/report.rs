@@ -24,9 +24,11 @@ pub struct SceneSummary {
     pub objects: usize,
     /// Points of the fused cloud.
     pub fused_points: usize,
-    /// Planes found (the most any method found).
+    /// Planes found (the most any multi-view method found; 0 without one: single-view methods
+    /// find theirs frame by frame and keep none).
     pub planes: usize,
-    /// 3D proposals per method.
+    /// 3D proposals per method that keeps a scene's (multi-view); single-view and 2D methods
+    /// are not listed.
     pub proposals3d: BTreeMap<String, usize>,
     /// SfM scale estimate, for pose sources at an unknown scale.
     pub scale: Option<countertop_pipeline::scale::ScaleEstimate>,
@@ -204,15 +206,18 @@ pub fn results_markdown(r: &Results) -> String {
     }
     s += "## Scenes (the paper's Table 1)\n\n| scene | objects | frames | registered | 3D points | planes | 3D proposals |\n|---|---|---|---|---|---|---|\n";
     for sc in &r.scenes {
+        // Without a multi-view method, planes and cuboids are made frame by frame and not kept.
+        let (planes, cuboids) = if sc.proposals3d.is_empty() {
+            ("– (per frame)".to_string(), "– (per frame, not kept)".to_string())
+        } else {
+            (
+                sc.planes.to_string(),
+                sc.proposals3d.iter().map(|(m, n)| format!("{m}: {n}")).collect::<Vec<_>>().join(", "),
+            )
+        };
         s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} |\n",
-            sc.name,
-            sc.objects,
-            sc.frames,
-            sc.registered_frames,
-            sc.fused_points,
-            sc.planes,
-            sc.proposals3d.iter().map(|(m, n)| format!("{m}: {n}")).collect::<Vec<_>>().join(", ")
+            "| {} | {} | {} | {} | {} | {planes} | {cuboids} |\n",
+            sc.name, sc.objects, sc.frames, sc.registered_frames, sc.fused_points,
         );
     }
     s += "\n## Proposal recall at IoU 0.5, % (the paper's Table 2)\n\n| method |";

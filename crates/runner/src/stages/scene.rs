@@ -99,10 +99,13 @@ pub fn run_scene(
         objects: scene.ground_truth.as_ref().map_or(0, |g| g.objects.len()),
         fused_points: f.value.0.len(),
         planes: sets.iter().map(|s| s.value.0.planes.len()).max().unwrap_or(0),
+        // Only methods that keep a scene's 3D proposals (multi-view): single-view ones make
+        // theirs frame by frame and keep none, 2D ones have none; a 0 for them read as a failure.
         proposals3d: plan
             .methods
             .iter()
             .zip(&sets)
+            .filter(|(m, _)| m.plugin.uses().fused_cloud)
             .map(|(m, s)| (m.name.clone(), s.value.0.proposals3d.len()))
             .collect(),
         scale: p.value.scale.clone(),
