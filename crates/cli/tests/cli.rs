@@ -47,9 +47,27 @@ fn assert_rejected(set: &str, key: &str, value: &str) -> String {
 fn unknown_keys_are_refused_with_key_and_value() {
     let e = assert_rejected("experiment.colour=7", "experiment.colour", "7");
     assert!(e.contains("seed"), "the allowed keys are listed: {e}");
+    assert!(!e.contains("did you mean"), "nothing is close to `colour`: {e}");
+    // A misspelt section, key or kind: the closest valid name is suggested.
+    let e = assert_rejected("clusterr.kind=euclidean", "clusterr", "{ ... }");
+    assert!(e.contains("did you mean `clusterer`?"), "{e}");
+    let e = assert_rejected("planes.hough.min_plane_sise=3", "planes.hough.min_plane_sise", "3");
+    assert!(e.contains("did you mean `min_plane_size`?"), "{e}");
+    let e = assert_rejected("fusion.voxel=0.02", "fusion.voxel", "0.02");
+    assert!(e.contains("did you mean `voxel_size_m`?"), "{e}");
+    let e = assert_rejected("clusterer.kind=meanshift", "clusterer.kind", "meanshift");
+    assert!(e.contains("did you mean \"mean_shift\"?") && !e.contains("one of one of"), "{e}");
+    // A dataset folder that is not there: where the dataset comes from and its layout.
+    let tmp = tempfile::tempdir().unwrap();
+    let o = run_with(
+        &["--set", "dataset.kind=gmu_kitchens", "--set", "dataset.gmu_kitchens.path=\"/nonexistent/gmu\""],
+        &tmp.path().join("run"),
+    );
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("/nonexistent/gmu: no such folder"), "{e}");
+    assert!(e.contains("cs.gmu.edu") && e.contains("gmu_scene_00k/") && e.contains("countertop synth"), "{e}");
     assert_rejected("clusterer.euclidean.min_pionts=5", "clusterer.euclidean.min_pionts", "5");
     assert_rejected("planes.ransac.distance_treshold_m=0.01", "planes.ransac.distance_treshold_m", "0.01");
-    assert_rejected("fusion.voxel=0.02", "fusion.voxel", "0.02");
     assert_rejected("bogus_section.x=1", "bogus_section", "x");
 }
 

@@ -2,12 +2,45 @@
 
 use serde::de::DeserializeOwned;
 
+/// The candidate `name` is most likely a misspelling of (`meanshift` for `mean_shift`,
+/// `min_plane_sise` for `min_plane_size`), or the one it abbreviates (`voxel` for
+/// `voxel_size_m`), when one is close enough (strsim's normalised Damerau-Levenshtein, as clap
+/// suggests subcommands).
+pub fn closest<'a>(name: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    let plain = |s: &str| s.to_lowercase().replace(['_', '-'], "");
+    let n = plain(name);
+    candidates
+        .into_iter()
+        .filter(|k| *k != name)
+        .map(|k| {
+            let p = plain(k);
+            let prefix = n.len() >= 4 && p.starts_with(&n);
+            (k, if prefix { 1.0 } else { strsim::normalized_damerau_levenshtein(&p, &n) })
+        })
+        .filter(|(_, sim)| *sim >= 0.75)
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(k, _)| k)
+}
+
+/// "did you mean `x`? " for an unknown key whose last part is close to one of `allowed`
+/// (a list of backticked names), else nothing.
+fn did_you_mean(field: &str, allowed: &str) -> String {
+    let last = field.rsplit('.').next().unwrap_or(field);
+    let names = allowed.split('`').skip(1).step_by(2);
+    closest(last, names).map_or(String::new(), |k| format!("did you mean `{k}`? "))
+}
+
+/// "did you mean \"x\"? " for an unknown kind close to one of `known` (comma separated).
+fn did_you_mean_kind(value: &str, known: &str) -> String {
+    closest(value, known.split(", ")).map_or(String::new(), |k| format!("did you mean \"{k}\"? "))
+}
+
 /// A configuration problem, naming the field (as a dotted path from the file's root), the
 /// value found and what is allowed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ConfigError {
     /// A key the section does not know.
-    #[error("unknown key `{}` (value {}); allowed keys here: {allowed}", cut(.field), cut(.value))]
+    #[error("unknown key `{}` (value {}); {}allowed keys here: {allowed}", cut(.field), cut(.value), did_you_mean(.field, .allowed))]
     UnknownKey {
         /// Dotted path of the key.
         field: String,
@@ -17,7 +50,7 @@ pub enum ConfigError {
         allowed: String,
     },
     /// A `kind` no plugin is registered under.
-    #[error("`{}` = \"{}\" is not a known kind; known kinds: {known}", cut(.field), cut(.value))]
+    #[error("`{}` = \"{}\" is not a known kind; {}known kinds: {known}", cut(.field), cut(.value), did_you_mean_kind(.value, .known))]
     UnknownKind {
         /// Dotted path of the `kind` key.
         field: String,

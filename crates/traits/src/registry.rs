@@ -43,14 +43,7 @@ impl<T: ?Sized> KindRegistry<T> {
     /// The registered kind `name` is most likely a misspelling of (`meanshift` for
     /// `mean_shift`), when one is close enough.
     fn closest_kind(&self, name: &str) -> Option<&str> {
-        let plain = |s: &str| s.to_lowercase().replace(['_', '-'], "");
-        self.kinds()
-            .into_iter()
-            .filter(|k| *k != name)
-            .map(|k| (k, strsim::normalized_damerau_levenshtein(&plain(k), &plain(name))))
-            .filter(|(_, sim)| *sim >= 0.75)
-            .max_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(k, _)| k)
+        crate::config::closest(name, self.kinds())
     }
 
     /// Build the plugin named by `section.kind`.

@@ -11,6 +11,46 @@ fn external(kind: &str, e: DatasetError) -> PluginError {
     PluginError::External { plugin: kind.to_string(), message: e.to_string() }
 }
 
+/// Where each real dataset comes from and the layout its reader expects, for the error when
+/// its folder is not there.
+fn origin(kind: &str) -> &'static str {
+    match kind {
+        "gmu_kitchens" => {
+            "GMU Kitchens comes from https://cs.gmu.edu/~robot/gmu-kitchens.html; the reader expects \
+             GMU_Kitchens/gmu_scene_00k/{Images/rgb_N.png, Depths/depth_N.png} and \
+             GMU_Kitchens/gmu-kitchens_info/ (poses, calibration, boxes); `countertop synth --out DIR` \
+             writes the built-in benchmark in that layout"
+        }
+        "washington_v2" => {
+            "Washington RGB-D Scenes v2 comes from https://rgbd-dataset.cs.washington.edu/dataset/rgbd-scenes-v2/; \
+             the reader expects rgbd-scenes-v2/imgs/scene_NN/NNNNN-{color,depth}.png and \
+             rgbd-scenes-v2/pc/NN.{ply,pose,label}; `countertop synth --out DIR` writes easy scenes in that layout"
+        }
+        "tum_rgbd" => {
+            "TUM RGB-D comes from https://cvg.cit.tum.de/data/datasets/rgbd-dataset/download; the reader expects a \
+             sequence folder (or a folder of them) with rgb.txt, depth.txt, rgb/, depth/ and groundtruth.txt"
+        }
+        "redwood" => {
+            "Redwood RGB-D sequences come from http://redwood-data.org/indoor_lidar_rgbd/ (or Open3D's samples); \
+             the reader expects a sequence folder (or a folder of them) with image/ or color/, depth/ and \
+             optionally trajectory.log"
+        }
+        "bigbird" => {
+            "BigBird comes from https://rll.berkeley.edu/bigbird/; the reader expects <object>/NP{1..5}_{angle}.jpg \
+             with masks/ and calibration.h5 per object"
+        }
+        _ => "see the README's dataset table for the layout",
+    }
+}
+
+/// The dataset's folder, or an error naming it, where the dataset comes from and its layout.
+fn existing_root(kind: &str, path: &Path) -> Result<(), PluginError> {
+    if path.exists() {
+        return Ok(());
+    }
+    Err(PluginError::bad_input(kind, format!("{}: no such folder. {}", path.display(), origin(kind))))
+}
+
 fn dir_name(d: &Path) -> String {
     d.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()
 }
@@ -85,6 +125,7 @@ impl DatasetSource for Gmu {
         "gmu_kitchens"
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
         Ok(gmu::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?.iter().map(|d| dir_name(d)).collect())
     }
     fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
@@ -111,6 +152,7 @@ impl DatasetSource for Washington {
         "washington_v2"
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
         washington::scene_names(&self.0.path).map_err(|e| external(self.name(), e))
     }
     fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
@@ -156,6 +198,7 @@ impl DatasetSource for Tum {
         "tum_rgbd"
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
         Ok(tum::sequence_dirs(&self.0.path)
             .map_err(|e| external(self.name(), e))?
             .iter()
@@ -198,6 +241,7 @@ impl DatasetSource for Redwood {
         "redwood"
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
         Ok(redwood::sequence_dirs(&self.0.path)
             .map_err(|e| external(self.name(), e))?
             .iter()
@@ -248,6 +292,7 @@ impl DatasetSource for BigBird {
         )
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
         let mut names = bigbird::object_names(&self.0.path).map_err(|e| external(self.name(), e))?;
         if let Some(want) = &self.0.objects {
             for w in want {
