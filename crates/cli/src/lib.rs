@@ -46,7 +46,7 @@ pub enum Command {
     /// Run an experiment file and write a run directory (run.rrd, config.toml, results.json,
     /// results.md, plots, env.json).
     #[command(
-        after_help = "Examples:\n  countertop run experiments/smoke.toml\n  countertop run experiments/smoke.toml --set clusterer.kind=euclidean --set experiment.seed=3\n  countertop run experiments/smoke.toml --out /tmp/run1\n  countertop run experiments/smoke.toml --cache /scratch/countertop-cache\n\nStages whose inputs did not change are loaded from the stage cache (~/.cache/countertop, or\n$COUNTERTOP_CACHE, or [cache] dir); the same command on an interrupted run continues it.\n\nThen: rerun <run dir>/run.rrd"
+        after_help = "Examples:\n  countertop run experiments/smoke.toml\n  countertop run experiments/smoke.toml --set clusterer.kind=euclidean --set experiment.seed=3\n  countertop run experiments/smoke.toml --out /tmp/run1\n  countertop run experiments/smoke.toml --cache /scratch/countertop-cache\n  countertop run experiments/smoke.toml --spawn          # watch it live in a viewer\n\nStages whose inputs did not change are loaded from the stage cache (~/.cache/countertop, or\n$COUNTERTOP_CACHE, or [cache] dir); the same command on an interrupted run continues it.\n\nThen: rerun <run dir>/run.rrd"
     )]
     Run {
         /// The experiment file (TOML; see experiments/ and the README).
@@ -84,6 +84,14 @@ pub enum Command {
         /// finished (without it, `run` returns once they are submitted and prints their ids).
         #[arg(long)]
         wait: bool,
+        /// Start a Rerun viewer and stream the recording to it as the run goes (run.rrd is
+        /// written all the same).
+        #[arg(long, conflicts_with = "connect")]
+        spawn: bool,
+        /// Stream the recording to a running viewer or server (`HOST:PORT`, e.g. 127.0.0.1:9876,
+        /// or a `rerun+http://HOST:PORT/proxy` URL), besides run.rrd.
+        #[arg(long, value_name = "ADDR")]
+        connect: Option<String>,
     },
     /// How far an unfinished run is: per stage, its shards done (in the stage cache), and for
     /// a run on Slurm, running, pending and failed ones, with each failed shard's log.
@@ -402,7 +410,20 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             print!("{}", countertop_runner::status::status_text(registry, &run_dir, &cache)?);
             Ok(())
         }
-        Command::Run { experiment, mut set, out, quiet, reduced, cache, no_cache, executor, jobs, wait } => {
+        Command::Run {
+            experiment,
+            mut set,
+            out,
+            quiet,
+            reduced,
+            cache,
+            no_cache,
+            executor,
+            jobs,
+            wait,
+            spawn,
+            connect,
+        } => {
             if let Some(kind) = executor {
                 set.push(format!("executor.kind={kind}"));
             }
@@ -422,6 +443,11 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                 reduced,
                 cache,
                 wait,
+                viewer: match (spawn, connect) {
+                    (true, _) => Some(countertop_record::Viewer::Spawn),
+                    (false, Some(addr)) => Some(countertop_record::Viewer::Connect(addr)),
+                    (false, None) => None,
+                },
             };
             let out = run(registry, &experiment, &opts)?;
             if let Some(sub) = &out.submitted {

@@ -153,6 +153,7 @@ pub fn reproduce(registry: &Registry, a: &ReproduceArgs) -> Result<PathBuf> {
                 reduced: a.reduced,
                 cache: a.cache.clone(),
                 wait: false,
+                viewer: None,
             };
             countertop_runner::run(registry, path, &opts).with_context(|| format!("reproduce: {}", path.display()))?;
         }

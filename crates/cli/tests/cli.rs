@@ -757,3 +757,39 @@ fn reproduce_reduced_writes_a_report_a_real_browser_renders_and_a_second_call_lo
     assert!(!o.status.success() && e.contains("not empty"), "{e}");
     assert_eq!(std::fs::read_dir(&theirs).unwrap().count(), 1);
 }
+
+#[test]
+fn connect_streams_the_recording_to_the_address_and_a_viewer_going_away_does_not_stop_the_run() {
+    use std::io::Read as _;
+    // A listener that takes the connection, reads what the run sends, then goes away (a viewer
+    // closed in the middle of a run).
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = listener.local_addr().unwrap();
+    let got = std::thread::spawn(move || {
+        let (mut c, _) = listener.accept().unwrap();
+        c.set_read_timeout(Some(std::time::Duration::from_secs(20))).unwrap();
+        let mut buf = vec![0u8; 64];
+        let mut n = 0;
+        while n < 24 {
+            match c.read(&mut buf[n..]) {
+                Ok(0) | Err(_) => break,
+                Ok(k) => n += k,
+            }
+        }
+        buf.truncate(n);
+        buf
+    });
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("live");
+    let o = run_with(&["--connect", &addr.to_string()], &out);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "a viewer going away stopped the run: {e}");
+    assert!(e.contains("went away") && e.contains(&addr.to_string()), "{e}");
+    // What reached the address is a gRPC (HTTP/2) stream, as Rerun's viewer takes.
+    let bytes = got.join().unwrap();
+    assert!(bytes.starts_with(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"), "{:?}", String::from_utf8_lossy(&bytes));
+    // The file is written all the same.
+    rrd_verify(&out.join("run.rrd"));
+    let o = countertop().args(["run", "--spawn", "--connect", "127.0.0.1:1"]).arg(smoke()).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("cannot be used with"));
+}

@@ -276,6 +276,69 @@ pub fn blueprint(scenes: &[String], plots: &[&str]) -> rerun::blueprint::Bluepri
     Blueprint::new(Tabs::new(tabs)).with_time_panel(TimePanel::new().with_timeline(timeline::FRAME))
 }
 
+/// A viewer to stream a recording to while it is written to its file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Viewer {
+    /// Start a Rerun viewer (the `rerun` executable on PATH, as Rerun's own examples' `--spawn`)
+    /// and stream to it; an already running one on Rerun's default port is reused.
+    Spawn,
+    /// Stream to a running viewer or server at this address: `HOST:PORT` (e.g.
+    /// `127.0.0.1:9876`) or a full `rerun+http://HOST:PORT/proxy` URL.
+    Connect(String),
+}
+
+impl Viewer {
+    /// The gRPC proxy URL of `Connect`'s address.
+    fn url(addr: &str) -> String {
+        if addr.contains("://") { addr.to_string() } else { format!("rerun+http://{addr}/proxy") }
+    }
+}
+
+/// Rerun's gRPC sink, for a viewer that may go away: a viewer closed in the middle of a run
+/// (or one that does not keep up) is a warning, once, and the run goes on writing its file;
+/// Rerun's own sink fails every later flush of the recording ("gRPC connection severed").
+struct LiveSink {
+    inner: rerun::sink::GrpcSink,
+    url: String,
+    gone: std::sync::atomic::AtomicBool,
+}
+
+impl rerun::sink::LogSink for LiveSink {
+    fn send(&self, msg: re_log_types::LogMsg) {
+        if !self.gone.load(std::sync::atomic::Ordering::Relaxed) {
+            self.inner.send(msg);
+        }
+    }
+
+    fn flush_blocking(&self, timeout: std::time::Duration) -> Result<(), rerun::sink::SinkFlushError> {
+        use std::sync::atomic::Ordering;
+        if self.gone.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+        // A viewer gets a few seconds per flush; the file does not wait for it.
+        match self.inner.flush_blocking(timeout.min(std::time::Duration::from_secs(10))) {
+            Ok(()) => Ok(()),
+            Err(rerun::sink::SinkFlushError::Timeout) => {
+                eprintln!("warning: the viewer at {} is not keeping up; the run goes on", self.url);
+                Ok(())
+            }
+            Err(e) => {
+                if !self.gone.swap(true, Ordering::Relaxed) {
+                    eprintln!(
+                        "warning: the viewer at {} went away ({e}); the run goes on, its recording is in run.rrd",
+                        self.url
+                    );
+                }
+                Ok(())
+            }
+        }
+    }
+
+    fn default_batcher_config(&self) -> rerun::log::ChunkBatcherConfig {
+        self.inner.default_batcher_config()
+    }
+}
+
 impl Recorder {
     /// A recording written to `path` (an `.rrd` file). `recording_id` should be derived from
     /// the experiment (name and seed) so the same run gives the same id. Clouds are logged
@@ -287,6 +350,18 @@ impl Recorder {
         max_points: usize,
         layout: Option<rerun::blueprint::Blueprint>,
     ) -> Result<Self, RecordError> {
+        Self::to_file_and_viewer(path, recording_id, max_points, layout, None)
+    }
+
+    /// As [`Recorder::to_file`], and streamed live to `viewer` as well (the file is written
+    /// all the same, complete after every flush).
+    pub fn to_file_and_viewer(
+        path: &Path,
+        recording_id: &str,
+        max_points: usize,
+        layout: Option<rerun::blueprint::Blueprint>,
+        viewer: Option<&Viewer>,
+    ) -> Result<Self, RecordError> {
         let mut builder =
             rerun::RecordingStreamBuilder::new("countertop").recording_id(recording_id).default_enabled(true);
         if let Some(b) = layout {
@@ -295,7 +370,30 @@ impl Recorder {
         // Complete (footer included) after every flush, not only when it closes: see rrd_file.
         let sink = rrd_file::CheckpointedFileSink::create(path)
             .map_err(|message| RecordError::Io { path: path.display().to_string(), message })?;
-        let sinks: Vec<Box<dyn rerun::sink::LogSink>> = vec![Box::new(sink)];
+        let mut sinks: Vec<Box<dyn rerun::sink::LogSink>> = vec![Box::new(sink)];
+        if let Some(v) = viewer {
+            let url = match v {
+                Viewer::Connect(addr) => Viewer::url(addr),
+                Viewer::Spawn => {
+                    let info = rerun::spawn(&rerun::SpawnOptions::default()).map_err(|e| {
+                        RecordError::Stream(format!(
+                            "--spawn: cannot start a Rerun viewer ({e}); install it with pip install rerun-sdk==0.36.3, or write the file only"
+                        ))
+                    })?;
+                    format!("rerun+http://127.0.0.1:{}/proxy", info.port)
+                }
+            };
+            let uri: rerun::external::re_uri::ProxyUri = url.parse().map_err(|e| {
+                RecordError::Stream(format!(
+                    "--connect {url}: not a viewer address ({e}); expected HOST:PORT or rerun+http://HOST:PORT/proxy"
+                ))
+            })?;
+            sinks.push(Box::new(LiveSink {
+                inner: rerun::sink::GrpcSink::new(uri),
+                url,
+                gone: std::sync::atomic::AtomicBool::new(false),
+            }));
+        }
         let rec = builder.set_sinks(sinks).map_err(stream_err)?;
         let r = Self { rec, max_points };
         r.init()?;

@@ -44,6 +44,8 @@ pub struct RunOptions {
     /// With the `slurm` executor: follow the jobs until the run is finished (else `run`
     /// returns once they are submitted).
     pub wait: bool,
+    /// Stream the recording to a viewer too (`--spawn`, `--connect ADDR`), besides run.rrd.
+    pub viewer: Option<countertop_record::Viewer>,
 }
 
 /// What a finished run produced.
@@ -143,11 +145,12 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
     // Its id names the configuration (a changed `--set` is another recording, so two runs
     // opened together stay apart in the viewer; a resumed run keeps its id), and its name the
     // run directory (the viewer's Sources panel).
-    let rec = Recorder::to_file(
+    let rec = Recorder::to_file_and_viewer(
         &dir.file("run.rrd"),
         &format!("{name}-seed{}-{}", plan.seed(), &marker.config_key[..12]),
         plan.file.recording.max_points as usize,
         Some(countertop_record::blueprint(&scene_names, &[RECALL_PLOT])),
+        opts.viewer.as_ref(),
     )?;
     let run_name = dir.final_dir.file_name().map_or_else(|| name.clone(), |n| n.to_string_lossy().into_owned());
     rec.set_name(&format!("{name} {run_name}"))?;
