@@ -7,6 +7,8 @@
 #  - numpy and pycocotools (PyPI): countertop-detect's tests check AP against pycocotools and
 #    a port of py-faster-rcnn's voc_eval;
 #  - scikit-learn (PyPI), the reference the HMP plugin's linear SVM solver is tested against;
+#  - nbconvert, ipykernel, pandas and matplotlib (PyPI): the notebooks under notebooks/ are
+#    executed by a test;
 #  - Chromium (Debian's `chromium`): the test of `countertop reproduce` renders its HTML report
 #    in a real headless browser;
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
@@ -76,6 +78,14 @@ if ! python3 -c "import sklearn" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check scikit-learn
 fi
 python3 -c "import sklearn" >/dev/null 2>&1 || { echo "setup: python3 cannot import sklearn after installing scikit-learn" >&2; exit 1; }
+if ! python3 -c "import nbconvert, ipykernel, pandas, matplotlib" >/dev/null 2>&1; then
+    echo "setup: installing nbconvert, ipykernel, pandas and matplotlib (the notebooks' test)"
+    python3 -m pip install --quiet --disable-pip-version-check nbconvert ipykernel pandas matplotlib
+fi
+python3 -c "import nbconvert, ipykernel, pandas, matplotlib" >/dev/null 2>&1 || {
+    echo "setup: python3 cannot import nbconvert, ipykernel, pandas and matplotlib after installing them" >&2
+    exit 1
+}
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
 rerun_version="$(rerun --version 2>/dev/null || true)"

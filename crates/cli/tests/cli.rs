@@ -793,3 +793,48 @@ fn connect_streams_the_recording_to_the_address_and_a_viewer_going_away_does_not
     let o = countertop().args(["run", "--spawn", "--connect", "127.0.0.1:1"]).arg(smoke()).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("cannot be used with"));
 }
+
+#[test]
+fn notebooks_execute_on_a_smoke_run_and_a_reduced_table4_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (smoke_dir, table4_dir) = (tmp.path().join("smoke"), tmp.path().join("table4"));
+    let o = run_with(&[], &smoke_dir);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = countertop()
+        .arg("run")
+        .arg(workspace().join("experiments/paper/table4_detection.toml"))
+        .args(["--reduced", "--quiet", "--out"])
+        .arg(&table4_dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let runs = format!("{}:{}", smoke_dir.display(), table4_dir.display());
+    let figures = tmp.path().join("figures");
+    for (book, made) in [
+        ("proposals", &["recall_vs_iou.png", "missed_by_size_and_visibility.png"][..]),
+        ("detection", &["ap_per_class.png", "precision_recall_per_class.png", "training_loss.png"][..]),
+        ("recording", &["fused_from_above.png"][..]),
+    ] {
+        // The notebook as a user has it, executed by Jupyter (nbconvert, installed by setup.sh).
+        let o = Command::new("python3")
+            .args(["-m", "jupyter", "nbconvert", "--to", "notebook", "--execute", "--output-dir"])
+            .arg(tmp.path().join("executed"))
+            .arg(workspace().join(format!("notebooks/{book}.ipynb")))
+            .env("COUNTERTOP_RUNS", &runs)
+            .env("COUNTERTOP_FIGURES", &figures)
+            .output()
+            .expect("python3 runs (scripts/setup.sh installs nbconvert)");
+        assert!(o.status.success(), "{book}.ipynb failed:\n{}", String::from_utf8_lossy(&o.stderr));
+        for f in made {
+            let p = figures.join(f);
+            let img = image::open(&p).unwrap_or_else(|e| panic!("{book}: {f}: {e}")).to_rgb8();
+            let colours: std::collections::HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+            assert!(colours.len() > 20, "{book}: {f} is blank");
+        }
+        let executed = std::fs::read_to_string(tmp.path().join(format!("executed/{book}.ipynb"))).unwrap();
+        assert!(!executed.contains("\"output_type\": \"error\""), "{book}: a cell failed");
+    }
+    // The training curves come from the recording: the reduced Table 4 run has some.
+    let executed = std::fs::read_to_string(tmp.path().join("executed/detection.ipynb")).unwrap();
+    assert!(!executed.contains("0 training curves"), "no training curve was read from run.rrd");
+}

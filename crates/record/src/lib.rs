@@ -19,7 +19,7 @@
 //! | `world/{scene}/path` | the camera path | `LineStrips3D` |
 //! | `world/{scene}/cameras/{frame}` | a frustum per frame (static) | `Transform3D` + `Pinhole` |
 //! | `world/{scene}/camera` | the current camera (on timeline `frame`) | `Transform3D` + `Pinhole` |
-//! | `world/{scene}/camera/rgb` | its colour image | `Image` |
+//! | `world/{scene}/camera/rgb` | its colour image (JPEG, quality 90) | `EncodedImage` |
 //! | `world/{scene}/camera/depth` | its depth image (metres) | `DepthImage` |
 //! | `world/{scene}/camera/gt_boxes` | ground-truth boxes | `Boxes2D` |
 //! | `world/{scene}/camera/proposals/{method}` | 2D proposals (best per object) | `Boxes2D` |
@@ -545,8 +545,14 @@ impl Recorder {
 
     /// A colour image at the current time.
     pub fn rgb(&self, path: &str, image: &Rgb8Image) -> Result<(), RecordError> {
+        // JPEG at quality 90: the frames were more than half of a run's recording raw (the
+        // main job's 108 frames: 266 MiB in all), and the viewer decodes JPEG itself.
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+            .encode(&image.data, image.width, image.height, image::ExtendedColorType::Rgb8)
+            .map_err(|e| RecordError::Stream(format!("{path}: encoding the frame as JPEG: {e}")))?;
         self.rec
-            .log(path, &rerun::Image::from_rgb24(image.data.clone(), [image.width, image.height]))
+            .log(path, &rerun::EncodedImage::from_file_contents(jpeg).with_media_type("image/jpeg"))
             .map_err(stream_err)
     }
 
