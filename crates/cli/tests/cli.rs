@@ -164,7 +164,9 @@ fn malformed_files_and_overrides_are_reported() {
     assert!(e.contains("bad.toml") && e.contains("TOML"), "{e}");
     let o = countertop().arg("run").arg(tmp.path().join("missing.toml")).output().unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.toml"));
+    let e = String::from_utf8_lossy(&o.stderr);
+    // Said once (it printed "os error 2" twice, as the error and as its cause).
+    assert!(e.contains("missing.toml") && e.matches("os error 2").count() == 1, "{e}");
     let o = run_with(&["--set", "noequals"], &tmp.path().join("r"));
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("KEY=VALUE"));
@@ -173,11 +175,18 @@ fn malformed_files_and_overrides_are_reported() {
 #[test]
 fn help_is_useful_on_every_subcommand() {
     for (sub, words) in [
-        ("run", &["--set", "--out", "EXPERIMENT"][..]),
+        ("run", &["--set", "--out", "EXPERIMENT", "--spawn", "--connect", "--threads"][..]),
         ("synth", &["--preset", "--seed", "--out"][..]),
         ("inspect", &["--json", ".rrd"][..]),
+        ("compare", &["--json", "B minus A"][..]),
+        ("reproduce", &["--tables", "--preset", "--reduced", "report.html"][..]),
+        ("propose", &["--config", "--radii-m", "propose.rrd"][..]),
+        ("bench render", &["--frames"][..]),
+        ("bench meanshift", &["--points", "PYTHON"][..]),
+        ("bench proposals", &["--scene", "PYTHON"][..]),
+        ("bench fusion", &["--frames"][..]),
     ] {
-        let o = countertop().args([sub, "--help"]).output().unwrap();
+        let o = countertop().args(sub.split(' ')).arg("--help").output().unwrap();
         assert!(o.status.success());
         let s = String::from_utf8_lossy(&o.stdout);
         for w in words {
@@ -185,9 +194,12 @@ fn help_is_useful_on_every_subcommand() {
         }
         assert!(s.contains("Example"), "`countertop {sub} --help` has no example");
     }
+    // The top level names every subcommand (it said "run, synth, inspect").
     let o = countertop().arg("--help").output().unwrap();
     let s = String::from_utf8_lossy(&o.stdout);
-    assert!(s.contains("run") && s.contains("synth") && s.contains("inspect"));
+    for sub in ["run", "status", "shard", "cache", "synth", "propose", "bench", "inspect", "compare", "reproduce"] {
+        assert!(s.lines().any(|l| l.trim_start().starts_with(sub)), "`countertop --help` lacks {sub}:\n{s}");
+    }
 }
 
 #[test]

@@ -228,6 +228,12 @@ fn stream_err(e: impl std::fmt::Display) -> RecordError {
 
 /// The default viewer layout: a tab per scene (3D world beside its camera) and a results tab.
 pub fn blueprint(scenes: &[String], plots: &[&str]) -> rerun::blueprint::Blueprint {
+    blueprint_with_methods(scenes, &[], plots)
+}
+
+/// As [`blueprint`], and with two or more proposal methods, a tab beside each scene's camera
+/// comparing them on the same frame: one image per method, its best boxes over the ground truth.
+pub fn blueprint_with_methods(scenes: &[String], methods: &[String], plots: &[&str]) -> rerun::blueprint::Blueprint {
     use rerun::blueprint::{
         Blueprint, ContainerLike, Horizontal, Spatial2DView, Spatial3DView, Tabs, TextDocumentView, TextLogView,
         TimePanel, TimeSeriesView, Vertical,
@@ -262,11 +268,7 @@ pub fn blueprint(scenes: &[String], plots: &[&str]) -> rerun::blueprint::Bluepri
                     Spatial3DView::new(format!("{s}: everything")).with_origin(paths::scene(s)).into(),
                 ])
                 .into(),
-                // Depth is there but hidden at first, so the boxes read over the colour image.
-                Spatial2DView::new(format!("{s} camera"))
-                    .with_origin(paths::camera(s))
-                    .with_contents(["$origin/**".to_string(), format!("- {}", paths::depth(s))])
-                    .into(),
+                camera_views(s, methods),
             ])
             .with_name(s.as_str())
             .into(),
@@ -337,6 +339,29 @@ impl rerun::sink::LogSink for LiveSink {
     fn default_batcher_config(&self) -> rerun::log::ChunkBatcherConfig {
         self.inner.default_batcher_config()
     }
+}
+
+/// A scene's camera view and, for two or more methods, a tab comparing them on the frame.
+fn camera_views(scene: &str, methods: &[String]) -> rerun::blueprint::ContainerLike {
+    use rerun::blueprint::{ContainerLike, Horizontal, Spatial2DView, Tabs};
+    // Depth is there but hidden at first, so the boxes read over the colour image.
+    let camera = Spatial2DView::new(format!("{scene} camera"))
+        .with_origin(paths::camera(scene))
+        .with_contents(["$origin/**".to_string(), format!("- {}", paths::depth(scene))]);
+    if methods.len() < 2 {
+        return camera.into();
+    }
+    let per_method: Vec<ContainerLike> = methods
+        .iter()
+        .map(|m| {
+            Spatial2DView::new(m.as_str())
+                .with_origin(paths::camera(scene))
+                .with_contents([paths::rgb(scene), paths::gt_boxes(scene), paths::proposals2d(scene, m)])
+                .into()
+        })
+        .collect();
+    Tabs::new([ContainerLike::from(camera), Horizontal::new(per_method).with_name("methods on this frame").into()])
+        .into()
 }
 
 impl Recorder {

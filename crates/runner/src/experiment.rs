@@ -149,7 +149,11 @@ pub fn run(registry: &Registry, experiment: &Path, opts: &RunOptions) -> Result<
         &dir.file("run.rrd"),
         &format!("{name}-seed{}-{}", plan.seed(), &marker.config_key[..12]),
         plan.file.recording.max_points as usize,
-        Some(countertop_record::blueprint(&scene_names, &[RECALL_PLOT])),
+        Some(countertop_record::blueprint_with_methods(
+            &scene_names,
+            &plan.methods.iter().map(|m| m.name.clone()).collect::<Vec<_>>(),
+            &[RECALL_PLOT],
+        )),
         opts.viewer.as_ref(),
     )?;
     let run_name = dir.final_dir.file_name().map_or_else(|| name.clone(), |n| n.to_string_lossy().into_owned());
