@@ -20,29 +20,26 @@ if ! command -v cargo >/dev/null 2>&1; then
     exit 1
 fi
 
-if ! command -v colmap >/dev/null 2>&1; then
-    echo "setup: installing colmap (Debian package)"
-    if [ "$(id -u)" -eq 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo"; else
-        echo "setup: colmap is missing and this user cannot install Debian packages; install the 'colmap' package" >&2
-        exit 1
+# Install Debian package $1 (for $2) unless command $1 is there; the package lists are
+# refreshed once, the first time one is needed.
+APT_UPDATED=""
+apt_install() {
+    command -v "$1" >/dev/null 2>&1 && return 0
+    echo "setup: installing $1 (Debian package; $2)"
+    local sudo=""
+    if [ "$(id -u)" -ne 0 ]; then
+        command -v sudo >/dev/null 2>&1 || {
+            echo "setup: $1 is missing and this user cannot install Debian packages; install the '$1' package" >&2
+            exit 1
+        }
+        sudo="sudo"
     fi
     export DEBIAN_FRONTEND=noninteractive
-    $SUDO apt-get update -qq
-    $SUDO apt-get install -y -qq --no-install-recommends colmap >/dev/null
-fi
-
-if ! command -v chromium >/dev/null 2>&1; then
-    echo "setup: installing chromium (Debian package; renders reproduce's HTML report in a test)"
-    if [ "$(id -u)" -eq 0 ]; then SUDO=""; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo"; else
-        echo "setup: chromium is missing and this user cannot install Debian packages; install the 'chromium' package" >&2
-        exit 1
-    fi
-    export DEBIAN_FRONTEND=noninteractive
-    $SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null || {
-        $SUDO apt-get update -qq
-        $SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null
-    }
-fi
+    if [ -z "$APT_UPDATED" ]; then $sudo apt-get update -qq; APT_UPDATED=1; fi
+    $sudo apt-get install -y -qq --no-install-recommends "$1" >/dev/null
+}
+apt_install colmap "the COLMAP pose source and its tests"
+apt_install chromium "renders reproduce's HTML report in a test"
 
 have_rerun() {
     # The version is read whole, then matched: `rerun --version | grep -q` lets grep exit early,
