@@ -269,6 +269,18 @@ fn points(v: Option<f64>) -> String {
     v.map_or_else(|| "–".into(), |v| format!("{:+.1}", 100.0 * v))
 }
 
+/// "\n{what} per class that changed: a 50.0 → 60.0 (+10.0); ..." (nothing when none did).
+fn class_changes(what: &str, classes: &BTreeMap<String, Delta>) -> String {
+    if classes.is_empty() {
+        return String::new();
+    }
+    let each: Vec<String> = classes
+        .iter()
+        .map(|(class, d)| format!(" {class} {} → {} ({})", pct(d.a), pct(d.b), points(d.delta)))
+        .collect();
+    format!("\n{what} per class that changed:{}\n", each.join(";"))
+}
+
 /// The comparison as Markdown (percentages and points; B minus A).
 pub fn markdown(c: &Comparison) -> String {
     let mut s = format!("# {} (A) against {} (B)\n\n", c.a.display(), c.b.display());
@@ -329,13 +341,8 @@ pub fn markdown(c: &Comparison) -> String {
                 m.proposals_per_frame.b.map_or("–".into(), |v| format!("{v:.0}")),
             );
         }
-        for m in c.proposals.iter().filter(|m| !m.classes.is_empty()) {
-            s += &format!("\n{}: recall@0.5 per class that changed:", m.method);
-            for (class, d) in &m.classes {
-                s += &format!(" {class} {} → {} ({});", pct(d.a), pct(d.b), points(d.delta));
-            }
-            s.pop();
-            s += "\n";
+        for m in &c.proposals {
+            s += &class_changes(&format!("{}: recall@0.5", m.method), &m.classes);
         }
     }
     if !c.detection.is_empty() {
@@ -343,13 +350,8 @@ pub fn markdown(c: &Comparison) -> String {
         for d in &c.detection {
             s += &format!("| {} | {} | {} | {} |\n", d.baseline, pct(d.map.a), pct(d.map.b), points(d.map.delta));
         }
-        for d in c.detection.iter().filter(|d| !d.classes.is_empty()) {
-            s += &format!("\n{}: AP per class that changed:", d.baseline);
-            for (class, x) in &d.classes {
-                s += &format!(" {class} {} → {} ({});", pct(x.a), pct(x.b), points(x.delta));
-            }
-            s.pop();
-            s += "\n";
+        for d in &c.detection {
+            s += &class_changes(&format!("{}: AP", d.baseline), &d.classes);
         }
     }
     s

@@ -214,17 +214,24 @@ impl Finding {
 }
 
 fn findings(runs: &[TableRun]) -> Vec<Finding> {
+    use countertop_runner::paper;
     let run = |file: &str| runs.iter().find(|r| r.file == file);
     let pct = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.1}%", 100.0 * v));
+    // The paper's figures, from the tables results.md uses (average recall; mAP).
+    let recall_paper = |m: &str| paper::table2_row(m).map_or(f64::NAN, |r| r[11]);
+    let map_paper = |b: &str| paper::table4_row(b).map_or(f64::NAN, |r| r[12]);
+    let (p_mv, p_sv, p_easy) = (recall_paper("multi_view"), recall_paper("single_view"), paper::TABLE3_EASY_RECALL);
+    let (p_cnn, p_tb, p_t) = (map_paper("cnn_scene_folds"), map_paper("turntable_background"), map_paper("turntable"));
+    let p_t5 = paper::table5_row("turntable").map_or(f64::NAN, |r| r[6]);
     let mut out = Vec::new();
     if let Some(t2) = run("table2_proposals") {
         let (mv, sv) = (recall(t2, "multi_view"), recall(t2, "single_view"));
         out.push(Finding {
             claim: "multi-view 3D proposals recall more than single-view ones (Table 2)".into(),
             ours: mv.zip(sv).map(|(m, s)| 100.0 * (m - s)),
-            paper: 85.8 - 62.4,
+            paper: p_mv - p_sv,
             figures: format!(
-                "Recall at IoU 0.5: multi-view {}, single-view {} (the paper: 85.8%, 62.4%).",
+                "Recall at IoU 0.5: multi-view {}, single-view {} (the paper: {p_mv:.1}%, {p_sv:.1}%).",
                 pct(mv),
                 pct(sv)
             ),
@@ -235,9 +242,9 @@ fn findings(runs: &[TableRun]) -> Vec<Finding> {
         out.push(Finding {
             claim: "single-view proposals do better on the easy table-top scenes than on the kitchens (Table 3)".into(),
             ours: easy.zip(kitchens).map(|(e, k)| 100.0 * (e - k)),
-            paper: 89.3 - 62.4,
+            paper: p_easy - p_sv,
             figures: format!(
-                "Recall at IoU 0.5: easy scenes {}, kitchens {} (the paper: 89.3%, 62.4%).",
+                "Recall at IoU 0.5: easy scenes {}, kitchens {} (the paper: {p_easy:.1}%, {p_sv:.1}%).",
                 pct(easy),
                 pct(kitchens)
             ),
@@ -246,7 +253,7 @@ fn findings(runs: &[TableRun]) -> Vec<Finding> {
     if let Some(t4) = run("table4_detection") {
         let (t, tb, cnn) = (map(t4, "turntable"), map(t4, "turntable_background"), map(t4, "cnn_scene_folds"));
         let figures = format!(
-            "mAP: CNN Scene Folds {}, Turntable Background {}, Turntable {} (the paper: 41.7, 22.5, 20.1).",
+            "mAP: CNN Scene Folds {}, Turntable Background {}, Turntable {} (the paper: {p_cnn:.1}, {p_tb:.1}, {p_t:.1}).",
             pct(cnn),
             pct(tb),
             pct(t)
@@ -254,13 +261,13 @@ fn findings(runs: &[TableRun]) -> Vec<Finding> {
         out.push(Finding {
             claim: "CNN Scene Folds detects better than Turntable Background (Table 4)".into(),
             ours: cnn.zip(tb).map(|(c, b)| 100.0 * (c - b)),
-            paper: 41.7 - 22.5,
+            paper: p_cnn - p_tb,
             figures: figures.clone(),
         });
         out.push(Finding {
             claim: "Turntable Background detects better than Turntable (Table 4)".into(),
             ours: tb.zip(t).map(|(b, t)| 100.0 * (b - t)),
-            paper: 22.5 - 20.1,
+            paper: p_tb - p_t,
             figures,
         });
         if let Some(t5) = run("table5_easy_turntable") {
@@ -269,8 +276,12 @@ fn findings(runs: &[TableRun]) -> Vec<Finding> {
                 claim: "the Turntable baseline detects better on the easy scenes than on the kitchens (Tables 5 and 4)"
                     .into(),
                 ours: easy.zip(t).map(|(e, k)| 100.0 * (e - k)),
-                paper: 62.6 - 20.1,
-                figures: format!("mAP: easy scenes {}, kitchens {} (the paper: 62.6, 20.1).", pct(easy), pct(t)),
+                paper: p_t5 - p_t,
+                figures: format!(
+                    "mAP: easy scenes {}, kitchens {} (the paper: {p_t5:.1}, {p_t:.1}).",
+                    pct(easy),
+                    pct(t)
+                ),
             });
         }
     }

@@ -32,6 +32,10 @@ pub fn table4_row(baseline: &str) -> Option<&'static [f64; 13]> {
     TABLE4.iter().find(|(m, _)| *m == baseline).map(|(_, r)| r)
 }
 
+/// Table 3: single-view 3D proposals' recall (%) at IoU 0.5 on Washington RGB-D Scenes (its
+/// recall on the kitchens is Table 2's `single_view` average).
+pub const TABLE3_EASY_RECALL: f64 = 89.3;
+
 /// Column names of the five categories of Washington RGB-D Scenes, in
 /// [`countertop_synth::washington::CATEGORIES`] order.
 pub const WASHINGTON_SHORT_NAMES: [&str; 5] = ["bowl", "cap", "cereal box", "coffee mug", "soda can"];

@@ -373,16 +373,17 @@ impl Progress {
     /// A spinner for work of unknown length (it turns while the work runs; on a terminal only).
     pub fn spinner(msg: String, quiet: bool) -> Self {
         use std::io::IsTerminal as _;
-        let mut p = Self::new(0, msg, true);
-        if !quiet && std::io::stderr().is_terminal() {
-            let pb = indicatif::ProgressBar::new_spinner().with_message(p.msg.clone());
+        let bar = if !quiet && std::io::stderr().is_terminal() {
+            let pb = indicatif::ProgressBar::new_spinner().with_message(msg.clone());
             if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {msg} {elapsed}") {
                 pb.set_style(style);
             }
             pb.enable_steady_tick(std::time::Duration::from_millis(200));
-            p.bar = pb;
-        }
-        p
+            pb
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        Self { bar, msg, lines: false, next_line: std::sync::atomic::AtomicU64::new(1), started: Instant::now() }
     }
 
     /// `n` more steps done.
