@@ -4,30 +4,37 @@
 //! One `small` kitchen is generated in memory and fused with the experiment file's `[fusion]`
 //! (experiments/benchmark.toml: 1 cm voxels). Then, on that one cloud:
 //!
-//! 1. mean shift (`[clusterer]` built as `mean_shift`) against scikit-learn's
-//!    `MeanShift(bin_seeding=True)` at 5 cm on the level with the largest half of the planes
-//!    removed: times and the adjusted Rand index of the labels;
+//! 1. mean shift (`[clusterer]` built as `mean_shift`, with the pipeline's `min_bin_freq` and
+//!    `min_points`) at 5 cm on the level with the largest half of the planes removed, against
+//!    a vectorised NumPy/SciPy mean shift of the same algorithm on one thread and on all, and
+//!    against scikit-learn's `MeanShift(bin_seeding=True)` with the faster of `n_jobs=1` and
+//!    `n_jobs=-1`: times and the adjusted Rand index of the labels;
 //! 2. the `[planes]` detector against Open3D's `segment_plane` applied repeatedly (inliers
 //!    removed after each plane) for as many planes as ours found, at the same distance
-//!    threshold: times and the share of the true plane points (fused points within 1.2 cm of a
-//!    large face of the room's boxes, [`true_plane_faces`]) each finds;
+//!    threshold, at equal quality: Open3D's iterations per plane are swept upwards until its
+//!    share of the true plane points (fused points within 1.2 cm of a large face of the room's
+//!    boxes, [`true_plane_faces`]) reaches ours, and that setting is timed on one thread and
+//!    on all, beside ours on one and on all;
 //! 3. Selective Search (`selective_search`, fast mode) against OpenCV's on N frames, one
 //!    thread each: time per image and recall at IoU 0.5;
 //! 4. the `[proposals]` generator (`multi_view`) on the whole scene: seconds and proposals
 //!    per frame (the issue's target: under 30 s per small scene on 2 cores).
 //!
-//! Peers run as Python subprocesses (`PYTHON`, default `python3`) reading the points from temp
-//! files of little-endian f32; a peer that is missing gives a row that says what to install.
+//! Peers run as Python subprocesses ([`crate::peers`]); a peer that is missing gives a row
+//! that says what to install. The caption names the build profile: figures to report come
+//! from `cargo run --release`.
 
 use crate::adjusted_rand_index;
+use crate::peers::{
+    MeanShiftPeer, MeanShiftSettings, Open3dPlanes, Peer, PeerLabels, PeerThreads, cluster_count, drop_small_clusters,
+    mean_shift, open3d_planes, python,
+};
 use anyhow::{Context as _, Result, bail};
 use countertop_core::{Box2, Scene};
 use countertop_plugin_selective_search::opencv::{PeerError, recall, run_opencv};
 use countertop_synth::scene::Placed;
 use countertop_traits::{Context, Plane, ProposalInput, Registry};
-use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::Instant;
 
 /// Options of `countertop bench proposals`.
@@ -53,217 +60,9 @@ pub const TRUE_PLANE_TOLERANCE_M: f32 = 0.012;
 /// floor, walls, counter top and front, shelf top and bottom, the microwave's faces, the
 /// table's; not the 2.5 cm shelf edge (detectors keep planes of 400 points of 1 cm² and more).
 pub const TRUE_PLANE_MIN_AREA_M2: f32 = 0.1;
-/// RANSAC iterations per plane of Open3D's `segment_plane` (its documentation's example).
-const OPEN3D_ITERATIONS: u32 = 1000;
-
-/// Exit status of the embedded scripts when their module cannot be imported.
-const NOT_INSTALLED: i32 = 3;
-
-/// A Python peer's outcome.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Peer<T> {
-    /// It ran.
-    Ran(T),
-    /// It is not installed; what to install.
-    NotInstalled(String),
-    /// It ran and failed.
-    Failed(String),
-    /// `--skip-peers`.
-    Skipped,
-}
-
-impl<T> Peer<T> {
-    /// The table cell for a peer that did not run.
-    pub fn describe(&self) -> String {
-        match self {
-            Peer::Ran(_) => "ran".into(),
-            Peer::NotInstalled(m) => format!("not installed ({m})"),
-            Peer::Failed(m) => format!("failed: {}", m.lines().last().unwrap_or("")),
-            Peer::Skipped => "skipped (--skip-peers)".into(),
-        }
-    }
-}
-
-fn python() -> String {
-    std::env::var("PYTHON").unwrap_or_else(|_| "python3".into())
-}
-
-/// Run `script` with `args`; exit status [`NOT_INSTALLED`] means a module is missing (`pip`
-/// names what to install).
-pub fn run_python(script: &str, args: &[&OsStr], pip: &str) -> Peer<Vec<u8>> {
-    let py = python();
-    let out = match Command::new(&py).arg("-c").arg(script).args(args).stdin(Stdio::null()).output() {
-        Ok(o) => o,
-        Err(e) => return Peer::NotInstalled(format!("cannot run {py}: {e}; then pip install {pip}")),
-    };
-    let stderr = String::from_utf8_lossy(&out.stderr).trim().to_string();
-    if out.status.code() == Some(NOT_INSTALLED) {
-        let why = stderr.lines().last().unwrap_or("").to_string();
-        return Peer::NotInstalled(format!("pip install {pip}: {why}"));
-    }
-    if !out.status.success() {
-        return Peer::Failed(format!("{py} exited with {}: {stderr}", out.status));
-    }
-    Peer::Ran(out.stdout)
-}
-
-/// Write points as little-endian f32 triples (numpy: `np.fromfile(path, '<f4').reshape(-1, 3)`).
-pub fn write_f32_points(path: &Path, points: &[[f32; 3]]) -> Result<()> {
-    let bytes: Vec<u8> = points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
-    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
-}
-
-const SKLEARN_SCRIPT: &str = r#"
-import json, sys, time
-try:
-    import numpy as np
-    from sklearn.cluster import MeanShift
-except ImportError as e:
-    print(e, file=sys.stderr)
-    sys.exit(3)
-X = np.fromfile(sys.argv[1], dtype='<f4').reshape(-1, 3).astype(np.float64)
-bw, mbf, it = float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
-t = time.perf_counter()
-m = MeanShift(bandwidth=bw, bin_seeding=True, min_bin_freq=mbf, max_iter=it, cluster_all=True, n_jobs=-1).fit(X)
-import sklearn
-print(json.dumps({'seconds': time.perf_counter() - t, 'version': sklearn.__version__, 'labels': m.labels_.tolist()}))
-"#;
-
-/// What scikit-learn's `MeanShift` returned.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SklearnMeanShift {
-    /// Seconds of `fit`.
-    pub seconds: f64,
-    /// `sklearn.__version__`.
-    pub version: String,
-    /// A label per point (every point is assigned: `cluster_all=True`).
-    pub labels: Vec<i64>,
-}
-
-/// scikit-learn's `MeanShift(bandwidth, bin_seeding=True, min_bin_freq, max_iter,
-/// cluster_all=True, n_jobs=-1)` on `points`, through a temp file in `dir`.
-pub fn sklearn_mean_shift(
-    points: &[[f32; 3]],
-    bandwidth_m: f64,
-    min_bin_freq: u64,
-    max_iter: u64,
-    dir: &Path,
-) -> Result<Peer<SklearnMeanShift>> {
-    let path = dir.join("meanshift_points.f32");
-    write_f32_points(&path, points)?;
-    let (bw, mbf, it) = (bandwidth_m.to_string(), min_bin_freq.to_string(), max_iter.to_string());
-    let args = [path.as_os_str(), OsStr::new(&bw), OsStr::new(&mbf), OsStr::new(&it)];
-    let out = match run_python(SKLEARN_SCRIPT, &args, "scikit-learn") {
-        Peer::Ran(o) => o,
-        Peer::NotInstalled(m) => return Ok(Peer::NotInstalled(m)),
-        Peer::Failed(m) => return Ok(Peer::Failed(m)),
-        Peer::Skipped => return Ok(Peer::Skipped),
-    };
-    let v: serde_json::Value = serde_json::from_slice(&out).context("reading scikit-learn's output")?;
-    let labels: Vec<i64> =
-        v["labels"].as_array().map(|a| a.iter().filter_map(|x| x.as_i64()).collect()).unwrap_or_default();
-    if labels.len() != points.len() {
-        return Ok(Peer::Failed(format!("scikit-learn gave {} labels for {} points", labels.len(), points.len())));
-    }
-    Ok(Peer::Ran(SklearnMeanShift {
-        seconds: v["seconds"].as_f64().unwrap_or(f64::NAN),
-        version: v["version"].as_str().unwrap_or("?").to_string(),
-        labels,
-    }))
-}
-
-/// Labels of clusters with fewer than `min_points` points become -1 (noise), as our
-/// `mean_shift` does with its `min_points`.
-pub fn drop_small_clusters(labels: &[i64], min_points: u64) -> Vec<i64> {
-    let mut size: std::collections::HashMap<i64, u64> = std::collections::HashMap::new();
-    for &l in labels {
-        *size.entry(l).or_default() += 1;
-    }
-    labels.iter().map(|l| if size[l] >= min_points { *l } else { -1 }).collect()
-}
-
-fn cluster_count(labels: &[i64]) -> usize {
-    labels.iter().filter(|&&l| l >= 0).collect::<std::collections::BTreeSet<_>>().len()
-}
-
-const OPEN3D_SCRIPT: &str = r#"
-import json, sys, time
-try:
-    import numpy as np
-    import open3d as o3d
-except ImportError as e:
-    print(e, file=sys.stderr)
-    sys.exit(3)
-X = np.fromfile(sys.argv[1], dtype='<f4').reshape(-1, 3).astype(np.float64)
-n_planes, thr, iters, seed = int(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6])
-o3d.utility.random.seed(seed)
-pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(X))
-idx = np.arange(len(X))
-labels = np.full(len(X), -1, dtype='<i4')
-t = time.perf_counter()
-for k in range(n_planes):
-    if len(idx) < 3:
-        break
-    model, inl = pcd.segment_plane(distance_threshold=thr, ransac_n=3, num_iterations=iters)
-    inl = np.asarray(inl, dtype=np.int64)
-    if len(inl) == 0:
-        break
-    labels[idx[inl]] = k
-    keep = np.ones(len(idx), dtype=bool)
-    keep[inl] = False
-    idx = idx[keep]
-    pcd = pcd.select_by_index(inl.tolist(), invert=True)
-dt = time.perf_counter() - t
-labels.tofile(sys.argv[2])
-print(json.dumps({'seconds': dt, 'version': o3d.__version__}))
-"#;
-
-/// What Open3D's repeated `segment_plane` returned.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Open3dPlanes {
-    /// Seconds of the `segment_plane` loop.
-    pub seconds: f64,
-    /// `open3d.__version__`.
-    pub version: String,
-    /// Per point, the plane it is an inlier of (0 for the first found), or -1.
-    pub labels: Vec<i32>,
-}
-
-/// Open3D's `segment_plane(threshold, ransac_n=3, iterations)` `n_planes` times, each time on
-/// the points no earlier plane took, through temp files in `dir`.
-pub fn open3d_planes(
-    points: &[[f32; 3]],
-    n_planes: usize,
-    threshold_m: f64,
-    iterations: u32,
-    seed: u64,
-    dir: &Path,
-) -> Result<Peer<Open3dPlanes>> {
-    let path = dir.join("planes_points.f32");
-    let labels_path = dir.join("planes_labels.i32");
-    write_f32_points(&path, points)?;
-    let (n, t, i, s) =
-        (n_planes.to_string(), threshold_m.to_string(), iterations.to_string(), (seed % (1 << 31)).to_string());
-    let args =
-        [path.as_os_str(), labels_path.as_os_str(), OsStr::new(&n), OsStr::new(&t), OsStr::new(&i), OsStr::new(&s)];
-    let out = match run_python(OPEN3D_SCRIPT, &args, "open3d (it needs libusb-1.0-0 on Debian)") {
-        Peer::Ran(o) => o,
-        Peer::NotInstalled(m) => return Ok(Peer::NotInstalled(m)),
-        Peer::Failed(m) => return Ok(Peer::Failed(m)),
-        Peer::Skipped => return Ok(Peer::Skipped),
-    };
-    let v: serde_json::Value = serde_json::from_slice(&out).context("reading Open3D's output")?;
-    let bytes = std::fs::read(&labels_path).with_context(|| format!("reading {}", labels_path.display()))?;
-    if bytes.len() != 4 * points.len() {
-        return Ok(Peer::Failed(format!("Open3D wrote {} bytes of labels for {} points", bytes.len(), points.len())));
-    }
-    let labels = bytes.chunks_exact(4).map(|b| i32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-    Ok(Peer::Ran(Open3dPlanes {
-        seconds: v["seconds"].as_f64().unwrap_or(f64::NAN),
-        version: v["version"].as_str().unwrap_or("?").to_string(),
-        labels,
-    }))
-}
+/// RANSAC iterations per plane of Open3D's `segment_plane`, tried in this order until its
+/// share of the true plane points reaches ours (1000 is its documentation's example).
+const OPEN3D_SWEEP: [u32; 8] = [25, 50, 100, 200, 400, 1000, 2000, 5000];
 
 /// A face of a box of the room, in the box's own frame (origin at its base centre, its yaw
 /// undone): the points with coordinate `coord_m` along `axis` inside the box's extent.
@@ -374,42 +173,74 @@ struct Row {
     theirs: String,
 }
 
-/// Run the benchmark and print its table.
-pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result<()> {
-    use countertop_runner::stages::{dataset, evaluation, fusion, poses, proposals};
-    let cfg = |e| anyhow::anyhow!("{}: {e}", args.experiment.display());
-    // The run's own stages, on the experiment file with the dataset replaced by one `small`
-    // kitchen (the same scene the run would load).
-    let seed = countertop_runner::load_experiment(&args.experiment, &[])
-        .with_context(|| format!("reading the experiment file {}", args.experiment.display()))?
+/// One `small` kitchen through the run's own stages (dataset, poses, fusion) with an
+/// experiment file whose dataset is replaced by that kitchen.
+pub struct FusedKitchen {
+    /// The plan of the experiment file on the one kitchen.
+    pub plan: countertop_runner::plan::Plan,
+    /// The generated kitchen (its room boxes are the true planes).
+    pub synth: countertop_synth::scene::SynthScene,
+    /// The scene with its poses.
+    pub scene: Scene,
+    /// The fused cloud.
+    pub cloud: countertop_core::PointCloud,
+    /// Fusion's parameters and seconds.
+    pub fusion: (countertop_pipeline::fusion::FusionParams, f64),
+    /// The experiment's seed.
+    pub seed: u64,
+}
+
+/// Generate, load and fuse kitchen `scene` of the `small` preset as `experiment` would.
+pub fn fused_kitchen(registry: &Registry, experiment: &Path, scene: usize) -> Result<FusedKitchen> {
+    use countertop_runner::stages::{dataset, fusion, poses};
+    let seed = countertop_runner::load_experiment(experiment, &[])
+        .with_context(|| format!("reading the experiment file {}", experiment.display()))?
         .0
         .experiment
         .seed;
     let mut kitchens = countertop_synth::generate(countertop_synth::Preset::Small, seed);
-    if args.scene >= kitchens.len() {
-        bail!("--scene {}: the small preset has kitchens 0 to {}", args.scene, kitchens.len() - 1);
+    if scene >= kitchens.len() {
+        bail!("--scene {scene}: the small preset has kitchens 0 to {}", kitchens.len() - 1);
     }
-    let synth = kitchens.swap_remove(args.scene);
+    let synth = kitchens.swap_remove(scene);
     let only = format!("dataset={{ kind = \"builtin\", preset = \"small\", scenes = [\"{}\"] }}", synth.name);
-    let plan = countertop_runner::plan::Plan::build(registry, &args.experiment, vec![only])?;
-    let file = &plan.file;
+    let plan = countertop_runner::plan::Plan::build(registry, experiment, vec![only])?;
     let ctx = Context::new(seed);
     eprintln!("rendering {} frames of {} ...", synth.poses.len(), synth.name);
     let loaded = dataset::compute(&plan, &plan.scenes[0], &ctx)?;
     let scene = poses::compute(&plan, &loaded.scene, &ctx)?.apply(&loaded.scene);
     let t = Instant::now();
-    let fp = fusion::params(&file.fusion);
+    let fp = fusion::params(&plan.file.fusion);
     let cloud = fusion::compute(&scene, &fp, true)?;
     let fusion_s = t.elapsed().as_secs_f64();
+    Ok(FusedKitchen { plan, synth, scene, cloud, fusion: (fp, fusion_s), seed })
+}
+
+/// Run the benchmark and print its table.
+pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result<()> {
+    use countertop_runner::stages::{evaluation, proposals};
+    let cfg = |e| anyhow::anyhow!("{}: {e}", args.experiment.display());
+    // The run's own stages, on the experiment file with the dataset replaced by one `small`
+    // kitchen (the same scene the run would load).
+    let FusedKitchen { plan, synth, scene, cloud, fusion: (fp, fusion_s), seed } =
+        fused_kitchen(registry, &args.experiment, args.scene)?;
+    let file = &plan.file;
+    let ctx = Context::new(seed);
     let dir = tempfile::tempdir().context("creating a temporary folder for the peers' data")?;
     let mut rows = Vec::new();
+    let threads = rayon::current_num_threads();
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let mut sweep_lines = Vec::new();
 
-    // 2 first (row 1 needs its planes): planes.
+    // 2 first (row 1 needs its planes): planes, ours on one thread and on all.
     eprintln!("planes ...");
     let planes = &plan.planes;
-    let t = Instant::now();
-    let found = planes.plugin.detect(&cloud, &ctx)?;
-    let hough_s = t.elapsed().as_secs_f64();
+    let timed = |f: &dyn Fn() -> Result<Vec<Plane>, countertop_traits::PluginError>| {
+        let t = Instant::now();
+        f().map(|v| (v, t.elapsed().as_secs_f64()))
+    };
+    let (found, planes_1_s) = one.install(|| timed(&|| planes.plugin.detect(&cloud, &ctx)))?;
+    let (_, planes_all_s) = timed(&|| planes.plugin.detect(&cloud, &ctx))?;
     let kind = planes.resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?").to_string();
     let threshold = planes
         .resolved
@@ -424,42 +255,85 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
         format!("{} ({} of inliers)", pct(found, truth), pct(found, inliers))
     };
     let ours_share = plane_point_share(&on_plane, &inlier_mask(cloud.len(), &found));
-    eprintln!("Open3D ...");
-    let o3d = if args.skip_peers {
-        Peer::Skipped
-    } else {
-        open3d_planes(&cloud.positions_m, found.len(), threshold, OPEN3D_ITERATIONS, seed, dir.path())?
-    };
     let truth = on_plane.iter().filter(|t| **t).count();
-    rows.push(Row {
-        stage: format!(
-            "planes: `{kind}`, {} planes, {:.1} cm, {} points ({truth} on {} true faces)",
+    // Open3D at its best: iterations swept upwards (one thread) until its share of the true
+    // plane points reaches ours; that setting is then timed on one thread and on all.
+    let mut o3d: Peer<(u32, Open3dPlanes)> = Peer::Skipped;
+    if !args.skip_peers {
+        for iterations in OPEN3D_SWEEP {
+            eprintln!("Open3D, {iterations} iterations ...");
+            match open3d_planes(&cloud.positions_m, found.len(), threshold, iterations, seed, Some(1), dir.path())? {
+                Peer::Ran(r) => {
+                    let m: Vec<bool> = r.labels.iter().map(|&l| l >= 0).collect();
+                    let share = plane_point_share(&on_plane, &m);
+                    sweep_lines.push(format!("| {iterations} | {} | {:.3} |", show_share(share), r.seconds));
+                    let reached = share.0 >= ours_share.0;
+                    o3d = Peer::Ran((iterations, r));
+                    if reached {
+                        break;
+                    }
+                }
+                other => {
+                    o3d = match other {
+                        Peer::NotInstalled(m) => Peer::NotInstalled(m),
+                        Peer::Failed(m) => Peer::Failed(m),
+                        _ => Peer::Skipped,
+                    };
+                    break;
+                }
+            }
+        }
+    }
+    let o3d_all = match &o3d {
+        Peer::Ran((it, _)) => {
+            open3d_planes(&cloud.positions_m, found.len(), threshold, *it, seed, None, dir.path())?.ran().cloned()
+        }
+        _ => None,
+    };
+    let plane_stage = |threads: usize| {
+        format!(
+            "planes: `{kind}`, {} planes, {:.1} cm, {} points ({truth} on {} true faces), {threads} thread(s)",
             found.len(),
             100.0 * threshold,
             cloud.len(),
             faces.len()
-        ),
+        )
+    };
+    let o3d_theirs = |r: &Open3dPlanes| {
+        let m: Vec<bool> = r.labels.iter().map(|&l| l >= 0).collect();
+        show_share(plane_point_share(&on_plane, &m))
+    };
+    let measure = "true plane points found (share of inliers on them)".to_string();
+    rows.push(Row {
+        stage: plane_stage(1),
         peer: match &o3d {
-            Peer::Ran(r) => format!("Open3D {} segment_plane x{} ({OPEN3D_ITERATIONS} it.)", r.version, found.len()),
+            Peer::Ran((it, r)) => format!(
+                "Open3D {} segment_plane x{}, {it} it. (the fewest of the sweep below that reach our share), OMP_NUM_THREADS=1",
+                r.version,
+                found.len()
+            ),
             other => format!("Open3D: {}", other.describe()),
         },
-        ours_s: hough_s,
-        peer_s: match &o3d {
-            Peer::Ran(r) => Some(r.seconds),
-            _ => None,
-        },
-        measure: "true plane points found (share of inliers on them)".into(),
+        ours_s: planes_1_s,
+        peer_s: o3d.ran().map(|(_, r)| r.seconds),
+        measure: measure.clone(),
         ours: show_share(ours_share),
-        theirs: match &o3d {
-            Peer::Ran(r) => {
-                let m: Vec<bool> = r.labels.iter().map(|&l| l >= 0).collect();
-                show_share(plane_point_share(&on_plane, &m))
-            }
-            _ => "-".into(),
-        },
+        theirs: o3d.ran().map_or("-".into(), |(_, r)| o3d_theirs(r)),
     });
+    if let (Peer::Ran((it, _)), Some(r)) = (&o3d, &o3d_all) {
+        rows.push(Row {
+            stage: plane_stage(threads),
+            peer: format!("Open3D {} segment_plane x{}, {it} it., every core", r.version, found.len()),
+            ours_s: planes_all_s,
+            peer_s: Some(r.seconds),
+            measure,
+            ours: show_share(ours_share),
+            theirs: o3d_theirs(r),
+        });
+    }
 
-    // 1. Mean shift on the level with the largest half of the planes removed.
+    // 1. Mean shift on the level with the largest half of the planes removed, with the
+    // pipeline's parameters; peers on one thread and on all.
     eprintln!("mean shift ...");
     let mut ms_table = file.clusterer.as_table().cloned().unwrap_or_default();
     ms_table.insert("kind".into(), "mean_shift".into());
@@ -470,43 +344,70 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
         (int("min_bin_freq", 5), int("min_points", 10), int("max_iterations", 300));
     let factor = msp.get("bin_size_factor").and_then(|v| v.as_float()).unwrap_or(1.0);
     let level = cloud.select(&countertop_pipeline::proposals::removal_level(cloud.len(), &found, MEAN_SHIFT_LEVEL))?;
-    let t = Instant::now();
-    let ours = ms.plugin.cluster(&level, MEAN_SHIFT_BANDWIDTH_M as f32, &ctx)?;
-    let ms_s = t.elapsed().as_secs_f64();
-    let ours: Vec<i64> = ours.iter().map(|l| l.map_or(-1, |v| v as i64)).collect();
-    eprintln!("scikit-learn ...");
-    let sk = if args.skip_peers {
-        Peer::Skipped
-    } else {
-        sklearn_mean_shift(&level.positions_m, MEAN_SHIFT_BANDWIDTH_M, min_bin_freq, max_iter, dir.path())?
+    let run_ours = || -> Result<(Vec<i64>, f64)> {
+        let t = Instant::now();
+        let l = ms.plugin.cluster(&level, MEAN_SHIFT_BANDWIDTH_M as f32, &ctx)?;
+        Ok((l.iter().map(|l| l.map_or(-1, |v| v as i64)).collect(), t.elapsed().as_secs_f64()))
     };
-    rows.push(Row {
-        stage: format!(
-            "mean shift {:.0} cm, min_bin_freq {min_bin_freq}, min_points {min_points}{}, {} points (largest half of the planes removed)",
+    let (ours, ms_1_s) = one.install(run_ours)?;
+    let (_, ms_all_s) = run_ours()?;
+    let settings = MeanShiftSettings { bandwidth_m: MEAN_SHIFT_BANDWIDTH_M, min_bin_freq, max_iter };
+    let peer = |which: MeanShiftPeer, t: PeerThreads| -> Result<Peer<PeerLabels>> {
+        if args.skip_peers {
+            return Ok(Peer::Skipped);
+        }
+        eprintln!("{which:?}, {} ...", t.describe());
+        mean_shift(which, &level.positions_m, &settings, t, 1, dir.path())
+    };
+    let ms_stage = |threads: usize| {
+        format!(
+            "mean shift {:.0} cm, min_bin_freq {min_bin_freq}, min_points {min_points}{}, {} points (largest half of the planes removed), {threads} thread(s)",
             100.0 * MEAN_SHIFT_BANDWIDTH_M,
-            if factor != 1.0 { format!(", bin_size_factor {factor} (scikit-learn: 1)") } else { String::new() },
+            if factor != 1.0 { format!(", bin_size_factor {factor} (peers: 1)") } else { String::new() },
             level.len()
-        ),
-        peer: match &sk {
-            Peer::Ran(r) => format!("scikit-learn {} MeanShift(bin_seeding=True, n_jobs=-1)", r.version),
-            other => format!("scikit-learn: {}", other.describe()),
-        },
-        ours_s: ms_s,
-        peer_s: match &sk {
-            Peer::Ran(r) => Some(r.seconds),
-            _ => None,
-        },
-        measure: "clusters; adjusted Rand index vs the peer (its clusters under min_points as noise)".into(),
-        ours: format!("{}", cluster_count(&ours)),
-        theirs: match &sk {
-            Peer::Ran(r) => {
-                let theirs = drop_small_clusters(&r.labels, min_points);
-                format!("{}; ARI {:.4}", cluster_count(&theirs), adjusted_rand_index(&ours, &theirs))
-            }
-            _ => "-".into(),
-        },
-    });
-    rows.swap(0, 1);
+        )
+    };
+    let ms_measure = "clusters; adjusted Rand index vs the peer (its clusters under min_points as noise)".to_string();
+    let agreement = |r: &PeerLabels| {
+        let theirs = drop_small_clusters(&r.labels, min_points);
+        format!("{}; ARI {:.4}", cluster_count(&theirs), adjusted_rand_index(&ours, &theirs))
+    };
+    let mut ms_row = |stage: String, name: &str, p: &Peer<PeerLabels>, ours_s: f64, note: &str| {
+        rows.push(Row {
+            stage,
+            peer: match p {
+                Peer::Ran(r) => format!("{} {name}{note}", r.version),
+                other => format!("{name}: {}", other.describe()),
+            },
+            ours_s,
+            peer_s: p.ran().map(|r| r.seconds),
+            measure: ms_measure.clone(),
+            ours: format!("{}", cluster_count(&ours)),
+            theirs: p.ran().map_or("-".into(), &agreement),
+        })
+    };
+    let np_1 = peer(MeanShiftPeer::NumPy, PeerThreads::One)?;
+    let np_all = peer(MeanShiftPeer::NumPy, PeerThreads::All)?;
+    ms_row(ms_stage(1), "vectorised mean shift (cKDTree, workers=1)", &np_1, ms_1_s, "");
+    ms_row(ms_stage(threads), "vectorised mean shift (cKDTree, workers=-1)", &np_all, ms_all_s, "");
+    // scikit-learn at its best: the faster of n_jobs=1 and n_jobs=-1 (its process pool costs
+    // more than it gives on few cores), against ours on every core.
+    let sk_1 = peer(MeanShiftPeer::Sklearn, PeerThreads::One)?;
+    let sk_all = peer(MeanShiftPeer::Sklearn, PeerThreads::All)?;
+    let (sk, jobs) = match (sk_1.ran(), sk_all.ran()) {
+        (Some(a), Some(b)) if b.seconds < a.seconds => (&sk_all, "-1"),
+        (None, Some(_)) => (&sk_all, "-1"),
+        _ => (&sk_1, "1"),
+    };
+    let note = format!(
+        ", n_jobs={jobs} (the faster of 1: {} s and -1: {} s)",
+        sk_1.ran().map_or("-".into(), |r| format!("{:.2}", r.seconds)),
+        sk_all.ran().map_or("-".into(), |r| format!("{:.2}", r.seconds))
+    );
+    ms_row(ms_stage(threads), "MeanShift(bin_seeding=True)", sk, ms_all_s, &note);
+    // The table lists mean shift first (row 1), then the planes.
+    let n_plane_rows = rows.len() - 3;
+    rows.rotate_left(n_plane_rows);
 
     // 3. Selective search on N frames, one thread each.
     let picked = spread(scene.frames.len(), args.frames.max(1));
@@ -530,7 +431,6 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
     eprintln!("selective search on {} frames ...", picked.len());
     let ss_table: toml::Table = toml::from_str("kind = \"selective_search\"\nmode = \"fast\"")?;
     let ss = registry.proposal_generators.build("proposals", &toml::Value::Table(ss_table)).map_err(cfg)?;
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let t = Instant::now();
     let ss_set = one.install(|| {
         ss.plugin.propose(
@@ -612,7 +512,6 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
     let mv_picked: Vec<Vec<Box2>> = boxes_of(&picked.iter().map(|&f| set.per_frame[f].clone()).collect::<Vec<_>>());
     let (mh, mn) = pooled(&mv_picked);
     let generator_kind = method.resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?");
-    let threads = rayon::current_num_threads();
     rows.push(Row {
         stage: format!(
             "whole pipeline: `{generator_kind}` with `{kind}` and `{}` ({} 3D proposals, projected into {} frames), {threads} threads",
@@ -638,12 +537,13 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
     });
 
     println!(
-        "Multi-view proposal stages against reference implementations on {} (small preset, seed {seed}, {} frames fused in {fusion_s:.1} s with {} cm voxels, every {} pixel(s); {})",
+        "Multi-view proposal stages against reference implementations on {} (small preset, seed {seed}, {} frames fused in {fusion_s:.1} s with {} cm voxels, every {} pixel(s); {}; {}; {threads} threads)",
         scene.name,
         scene.frames.len(),
         100.0 * fp.voxel_size_m,
         fp.pixel_stride,
-        args.experiment.display()
+        args.experiment.display(),
+        crate::peers::build_profile()
     );
     println!("| stage | peer | ours s | peer s | speed-up (peer s / ours s) | measure | ours | peer |");
     println!("|---|---|---|---|---|---|---|---|");
@@ -660,13 +560,23 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
             r.theirs
         );
     }
+    if !sweep_lines.is_empty() {
+        println!();
+        println!(
+            "Open3D's iterations per plane, swept on one thread until its share of the true plane points reached ours"
+        );
+        println!("| iterations | true plane points found (share of inliers on them) | seconds |");
+        println!("|---|---|---|");
+        for l in &sweep_lines {
+            println!("{l}");
+        }
+    }
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use countertop_core::PointCloud;
     use countertop_synth::scene::room_box;
 
     #[test]
@@ -707,49 +617,5 @@ mod tests {
         assert_eq!(drop_small_clusters(&[0, 0, 1, 2, 2, 2], 2), vec![0, 0, -1, 2, 2, 2]);
         assert_eq!(spread(60, 6), vec![0, 11, 23, 35, 47, 59]);
         assert_eq!(spread(3, 6), vec![0, 1, 2]);
-    }
-
-    #[test]
-    fn a_missing_module_is_reported_not_installed() {
-        let r = run_python(
-            "import sys\ntry:\n    import countertop_no_such_module\nexcept ImportError as e:\n    print(e, file=sys.stderr)\n    sys.exit(3)\n",
-            &[],
-            "countertop-no-such-module",
-        );
-        match r {
-            Peer::NotInstalled(m) => assert!(m.contains("pip install countertop-no-such-module"), "{m}"),
-            Peer::Ran(_) | Peer::Failed(_) | Peer::Skipped => panic!("expected NotInstalled, got {r:?}"),
-        }
-    }
-
-    #[test]
-    fn sklearn_agrees_with_our_mean_shift_on_two_blobs() {
-        // Two tight blobs 1 m apart: both implementations find the same two clusters. Skipped
-        // (with a message) where scikit-learn is not installed, as CI does not install it.
-        let mut pts = Vec::new();
-        for i in 0..50 {
-            let d = 0.001 * (i % 7) as f32;
-            pts.push([d, 0.002 * (i % 5) as f32, 0.0]);
-            pts.push([1.0 + d, 0.0, 0.001 * (i % 3) as f32]);
-        }
-        let dir = tempfile::tempdir().unwrap();
-        match sklearn_mean_shift(&pts, 0.05, 1, 300, dir.path()).unwrap() {
-            Peer::Ran(r) => {
-                let reg = countertop_runner::builtin_registry();
-                let t: toml::Table = toml::from_str("kind = \"mean_shift\"\nmin_bin_freq = 1\nmin_points = 1").unwrap();
-                let ms = reg.clusterers.build("clusterer", &toml::Value::Table(t)).unwrap();
-                let ours: Vec<i64> = ms
-                    .plugin
-                    .cluster(&PointCloud::from_positions(pts.clone()), 0.05, &Context::new(0))
-                    .unwrap()
-                    .iter()
-                    .map(|l| l.map_or(-1, |v| v as i64))
-                    .collect();
-                assert_eq!(cluster_count(&r.labels), 2);
-                assert_eq!(adjusted_rand_index(&ours, &r.labels), 1.0);
-            }
-            Peer::NotInstalled(m) => eprintln!("scikit-learn not installed, comparison skipped: {m}"),
-            other => panic!("{other:?}"),
-        }
     }
 }

@@ -18,10 +18,12 @@ use countertop_traits::Registry;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+pub mod bench_meanshift;
 pub mod bench_proposals;
 pub mod cache_cmd;
 pub mod compare;
 pub mod dataset;
+pub mod peers;
 pub mod propose;
 pub mod reproduce;
 
@@ -300,19 +302,30 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 8)]
         frames: usize,
     },
-    /// Our mean shift against scikit-learn's `MeanShift(bin_seeding=True)` on the same cloud
-    /// (a `small` kitchen, planes removed): time ratio and agreement of the labels (adjusted
-    /// Rand index). Needs `python3` with scikit-learn (`pip install scikit-learn`).
+    /// Our mean shift against a vectorised NumPy/SciPy mean shift of the same algorithm and
+    /// scikit-learn's `MeanShift(bin_seeding=True)`, each on one thread and on all, over a
+    /// range of input sizes (a fused `small` kitchen with its larger planes removed, cut or
+    /// copied to each size at the same density), with the pipeline's parameters: times,
+    /// ratios, agreement of the labels (adjusted Rand index) and each side's growth exponent.
     #[command(
-        after_help = "Example:\n  countertop bench meanshift --points 20000 --bandwidth-m 0.05\n\nEnvironment:\n  PYTHON  the Python interpreter that has scikit-learn (default: python3)"
+        after_help = "Examples:\n  cargo run --release -- bench meanshift\n  countertop bench meanshift --sizes 2000,20000 --bandwidth-m 0.08\n\nPeers: pip install numpy scipy scikit-learn\n\nEnvironment:\n  PYTHON  the Python interpreter that has the peers (default: python3)"
     )]
     Meanshift {
-        /// Points clustered (a uniform subsample of the cloud).
-        #[arg(long, default_value_t = 20000)]
-        points: usize,
+        /// Input sizes in points, comma separated.
+        #[arg(long, default_value = "2000,20000,200000,2000000", value_delimiter = ',')]
+        sizes: Vec<usize>,
         /// Bandwidth in metres.
         #[arg(long, default_value_t = 0.05)]
         bandwidth_m: f64,
+        /// scikit-learn runs up to this many points (its time grows past minutes).
+        #[arg(long, default_value_t = 50_000)]
+        sklearn_max_points: usize,
+        /// Run ours only (no Python peers).
+        #[arg(long)]
+        skip_peers: bool,
+        /// Experiment file whose [fusion], [planes] and [clusterer] are used.
+        #[arg(long, default_value = "experiments/benchmark.toml")]
+        experiment: PathBuf,
     },
     /// Each stage of the multi-view 3D proposals against a reference implementation, on one
     /// `small` kitchen fused as in the experiment file, in the same run: mean shift vs
@@ -547,9 +560,12 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         }
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
-        Command::Bench { what: BenchCommand::Meanshift { points, bandwidth_m } } => {
-            bench_meanshift(registry, points, bandwidth_m)
-        }
+        Command::Bench {
+            what: BenchCommand::Meanshift { sizes, bandwidth_m, sklearn_max_points, skip_peers, experiment },
+        } => bench_meanshift::bench_meanshift(
+            registry,
+            &bench_meanshift::MeanshiftBenchArgs { sizes, bandwidth_m, experiment, sklearn_max_points, skip_peers },
+        ),
         Command::Bench { what: BenchCommand::Proposals { scene, frames, skip_peers, experiment } } => {
             bench_proposals::bench_proposals(
                 registry,
@@ -772,51 +788,6 @@ pub fn adjusted_rand_index(a: &[i64], b: &[i64]) -> f64 {
     let expected = sa * sb / c2(n);
     let max = 0.5 * (sa + sb);
     if (max - expected).abs() < 1e-12 { 1.0 } else { (sum_ij - expected) / (max - expected) }
-}
-
-fn bench_meanshift(registry: &Registry, points: usize, bandwidth_m: f64) -> Result<()> {
-    use countertop_pipeline::fusion::{FusionParams, fuse};
-    let mut synth = countertop_synth::generate(countertop_synth::Preset::Small, 0).remove(0);
-    synth.poses.truncate(30);
-    eprintln!("rendering and fusing {} frames of {} ...", synth.poses.len(), synth.name);
-    let scene = countertop_synth::to_scene(&synth);
-    let (cloud, _) =
-        fuse(&scene.frames, &FusionParams { voxel_size_m: 0.01, max_depth_m: 4.0, pixel_stride: 2 }, |_| {})?;
-    let table = |s: &str| -> Result<toml::Value> { Ok(toml::Value::Table(toml::from_str(s)?)) };
-    let planes = registry.plane_detectors.build("planes", &table("kind = \"hough\"")?)?;
-    let found = planes.plugin.detect(&cloud, &countertop_traits::Context::new(0))?;
-    let kept = countertop_pipeline::proposals::removal_level(cloud.len(), &found, 0.5);
-    let step = (kept.len() as f64 / points.max(1) as f64).max(1.0);
-    let idx: Vec<u32> = (0..kept.len().min(points)).map(|k| kept[(k as f64 * step) as usize]).collect();
-    let sub = cloud.select(&idx)?;
-    let n = sub.len();
-    let ms =
-        registry.clusterers.build("clusterer", &table("kind = \"mean_shift\"\nmin_bin_freq = 1\nmin_points = 1")?)?;
-    let t = std::time::Instant::now();
-    let ours = ms.plugin.cluster(&sub, bandwidth_m as f32, &countertop_traits::Context::new(0))?;
-    let ours_s = t.elapsed().as_secs_f64();
-    let ours: Vec<i64> = ours.iter().map(|l| l.map_or(-1, |v| v as i64)).collect();
-    // scikit-learn on the same points, in the same run.
-    let dir = tempfile::tempdir().context("creating a temporary folder")?;
-    let (sk_s, sk) = match bench_proposals::sklearn_mean_shift(&sub.positions_m, bandwidth_m, 1, 300, dir.path())? {
-        bench_proposals::Peer::Ran(r) => (r.seconds, r.labels),
-        other => bail!("scikit-learn: {}", other.describe()),
-    };
-    let k = |l: &[i64]| l.iter().collect::<std::collections::BTreeSet<_>>().len();
-    println!(
-        "Mean shift, flat kernel, bin seeding, bandwidth {bandwidth_m} m, on {n} points of {} (largest half of the planes removed)",
-        scene.name
-    );
-    println!("| implementation | seconds | clusters | speed-up | adjusted Rand index |");
-    println!("|---|---|---|---|---|");
-    println!("| scikit-learn MeanShift (n_jobs=-1) | {sk_s:.2} | {} | 1.00x | 1 |", k(&sk));
-    println!(
-        "| countertop mean_shift | {ours_s:.2} | {} | {:.1}x | {:.4} |",
-        k(&ours),
-        sk_s / ours_s,
-        adjusted_rand_index(&ours, &sk)
-    );
-    Ok(())
 }
 
 fn bench_render(frames: usize) -> Result<()> {

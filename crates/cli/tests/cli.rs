@@ -182,7 +182,7 @@ fn help_is_useful_on_every_subcommand() {
         ("reproduce", &["--tables", "--preset", "--reduced", "report.html"][..]),
         ("propose", &["--config", "--radii-m", "propose.rrd"][..]),
         ("bench render", &["--frames"][..]),
-        ("bench meanshift", &["--points", "PYTHON"][..]),
+        ("bench meanshift", &["--sizes", "--sklearn-max-points", "PYTHON"][..]),
         ("bench proposals", &["--scene", "PYTHON"][..]),
         ("bench fusion", &["--frames"][..]),
     ] {

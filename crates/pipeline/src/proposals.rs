@@ -50,8 +50,7 @@ pub struct GroupingParams {
 /// sorted largest first). The number removed is `round(fraction * planes.len())`, at least
 /// one when there are planes.
 pub fn removal_level(n_points: usize, planes: &[Plane], fraction: f32) -> Vec<u32> {
-    let n_remove =
-        if planes.is_empty() { 0 } else { ((fraction * planes.len() as f32).round() as usize).clamp(1, planes.len()) };
+    let n_remove = planes_removed(planes.len(), fraction);
     let mut removed = vec![false; n_points];
     for plane in &planes[..n_remove] {
         for &i in &plane.inliers {
@@ -61,6 +60,12 @@ pub fn removal_level(n_points: usize, planes: &[Plane], fraction: f32) -> Vec<u3
         }
     }
     (0..n_points as u32).filter(|&i| !removed[i as usize]).collect()
+}
+
+/// How many of `n_planes` planes the removal level at `fraction` removes:
+/// `round(fraction * n_planes)`, at least one when there are planes.
+pub fn planes_removed(n_planes: usize, fraction: f32) -> usize {
+    if n_planes == 0 { 0 } else { ((fraction * n_planes as f32).round() as usize).clamp(1, n_planes) }
 }
 
 /// The tightest axis-aligned cuboid holding at least `min_fraction` of `points`: the one
@@ -131,7 +136,8 @@ pub fn fit_cuboid(points: &[[f32; 3]], min_fraction: f32) -> Option<(Cuboid, Vec
 /// Cluster every removal level at every radius and turn clusters into 3D proposals, whose
 /// `point_indices` refer to `cloud`. Duplicates (3D IoU above `duplicate_iou` with an earlier
 /// proposal) are removed; the order is level by level, radius by radius, larger clusters
-/// first.
+/// first. A level that removes as many planes as an earlier one has the same points and is
+/// skipped (its clusters would all be duplicates); the recording says so.
 pub fn cluster_proposals(
     cloud: &PointCloud,
     planes: &[Plane],
@@ -148,11 +154,27 @@ pub fn cluster_proposals(
         let groups: Vec<&[u32]> = out[from..].iter().map(|p| p.point_indices.as_slice()).collect();
         ctx.log(LogItem::Clusters { setting: &setting, cloud, groups: &groups })
     };
+    // Planes removed -> the first level's name.
+    let mut done: Vec<(usize, String)> = Vec::new();
     for &fraction in &params.removal_fractions {
-        let kept = removal_level(cloud.len(), planes, fraction);
         let pct = fraction * 100.0;
+        let name = format!("removed_{pct:.0}");
+        let n_removed = planes_removed(planes.len(), fraction);
+        if let Some((_, same_as)) = done.iter().find(|(n, _)| *n == n_removed) {
+            if ctx.recording() {
+                ctx.log(LogItem::LevelSkipped {
+                    name: &name,
+                    same_as,
+                    planes_removed: n_removed,
+                    planes: planes.len(),
+                })?;
+            }
+            continue;
+        }
+        done.push((n_removed, name.clone()));
+        let kept = removal_level(cloud.len(), planes, fraction);
         if ctx.recording() {
-            ctx.log(LogItem::Level { name: &format!("removed_{pct:.0}"), cloud, kept: &kept })?;
+            ctx.log(LogItem::Level { name: &name, cloud, kept: &kept })?;
         }
         let level = cloud.select(&kept)?;
         for &link_m in &params.component_links_m {
@@ -491,6 +513,82 @@ pub fn group_clusters(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Connected components at the radius, counting its calls.
+    struct Counting(std::sync::atomic::AtomicUsize);
+
+    impl Clusterer for Counting {
+        fn name(&self) -> &str {
+            "counting"
+        }
+        fn cluster(&self, cloud: &PointCloud, radius_m: f32, _: &Context) -> Result<Vec<Option<u32>>, PluginError> {
+            self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            Ok(connected_components(cloud, radius_m))
+        }
+    }
+
+    #[test]
+    fn levels_that_remove_the_same_planes_are_clustered_once() {
+        // A 1 x 1 m floor and a wall (1 cm lattices), a 5 cm cube on the floor and a 5 cm cube
+        // against the wall. Two planes: fractions 0.5, 0.33 and 0.25 all remove one plane
+        // (round(0.66) = round(0.5) = 1), 1.0 removes both.
+        let mut pts = Vec::new();
+        for i in 0..100 {
+            for j in 0..100 {
+                pts.push([i as f32 * 0.01, j as f32 * 0.01, 0.0]);
+            }
+        }
+        let floor: Vec<u32> = (0..pts.len() as u32).collect();
+        let wall_from = pts.len() as u32;
+        for j in 0..100 {
+            for k in 1..100 {
+                pts.push([-0.01, j as f32 * 0.01, k as f32 * 0.01]);
+            }
+        }
+        let wall: Vec<u32> = (wall_from..pts.len() as u32).collect();
+        for (x0, z0) in [(0.5f32, 0.01f32), (0.01, 0.5)] {
+            for i in 0..5 {
+                for j in 0..5 {
+                    for k in 0..5 {
+                        pts.push([x0 + i as f32 * 0.01, 0.5 + j as f32 * 0.01, z0 + k as f32 * 0.01]);
+                    }
+                }
+            }
+        }
+        let cloud = PointCloud::from_positions(pts);
+        let planes = vec![
+            Plane { normal: [0.0, 0.0, 1.0], distance_m: 0.0, inliers: floor },
+            Plane { normal: [1.0, 0.0, 0.0], distance_m: -0.01, inliers: wall },
+        ];
+        let params = |fractions: Vec<f32>| ClusterProposalParams {
+            removal_fractions: fractions,
+            radii_m: vec![0.012, 0.02],
+            min_cluster_points: 20,
+            max_cluster_points: 1_000_000,
+            max_extent_m: 0.5,
+            cuboid_min_fraction: 0.9,
+            duplicate_iou: 0.9,
+            grouping: None,
+            component_links_m: Vec::new(),
+        };
+        let sink = countertop_traits::MemorySink::default();
+        let ctx = Context::new(0).with_sink(&sink);
+        let counting = Counting(Default::default());
+        let all = cluster_proposals(&cloud, &planes, &counting, &params(vec![0.5, 0.33, 0.25, 1.0]), &ctx).unwrap();
+        // Two distinct levels x two radii.
+        assert_eq!(counting.0.load(std::sync::atomic::Ordering::Relaxed), 4);
+        let distinct =
+            cluster_proposals(&cloud, &planes, &counting, &params(vec![0.5, 1.0]), &Context::new(0)).unwrap();
+        let cuboids = |v: &[Proposal3d]| v.iter().map(|p| p.cuboid).collect::<Vec<_>>();
+        assert_eq!(cuboids(&all), cuboids(&distinct));
+        // The first level (floor removed) gives both cubes at 1.2 cm; every later one only
+        // duplicates.
+        assert_eq!(all.len(), 2, "{:?}", cuboids(&all));
+        let lines = sink.lines();
+        assert!(lines.contains(&"level removed_33 same as removed_50".to_string()), "{lines:?}");
+        assert!(lines.contains(&"level removed_25 same as removed_50".to_string()), "{lines:?}");
+        assert_eq!(lines.iter().filter(|l| l.starts_with("level ") && !l.contains("same as")).count(), 2, "{lines:?}");
+    }
 
     #[test]
     fn grouping_joins_the_pieces_of_one_object_first() {

@@ -90,6 +90,14 @@ impl Sink for ScopedSink<'_> {
                 let level = cloud.select(&idx).map_err(|e| SinkError(e.to_string()))?;
                 self.rec.cloud(&paths::level(scene, name), &level, 0.004).map_err(err)
             }
+            LogItem::LevelSkipped { name, same_as, planes_removed, planes } => {
+                let scene = self.need(&self.scope.scene, "scene", "a level")?;
+                let text = format!(
+                    "Level `{name}` removes the same {planes_removed} of {planes} planes as `{same_as}`: \
+                     it has the same points, so it was not clustered again (see `{same_as}`)."
+                );
+                self.rec.markdown(&paths::level(scene, name), &text).map_err(err)
+            }
             LogItem::Clusters { setting, cloud, groups } => {
                 let scene = self.need(&self.scope.scene, "scene", "clusters")?;
                 let total: usize = groups.iter().map(|g| g.len()).sum();

@@ -35,6 +35,19 @@ pub enum LogItem<'a> {
         /// Indices of the points left.
         kept: &'a [u32],
     },
+    /// A plane-removal level (`name`) that removes the same planes as an earlier one
+    /// (`same_as`): with few planes, several fractions round to the same count. It is not
+    /// clustered again (the same points would give the same clusters, each a duplicate).
+    LevelSkipped {
+        /// The level's name.
+        name: &'a str,
+        /// The earlier level with the same points.
+        same_as: &'a str,
+        /// Planes removed by both.
+        planes_removed: usize,
+        /// Planes there are.
+        planes: usize,
+    },
     /// The point groups of one clustering setting (e.g. `removed_33_r0.050`) that became
     /// proposals, a colour each (indices into `cloud`).
     Clusters {
@@ -104,6 +117,7 @@ impl Sink for MemorySink {
         let line = match item {
             LogItem::Planes { planes, .. } => format!("planes {}", planes.len()),
             LogItem::Level { name, kept, .. } => format!("level {name} {}", kept.len()),
+            LogItem::LevelSkipped { name, same_as, .. } => format!("level {name} same as {same_as}"),
             LogItem::Clusters { setting, groups, .. } => format!("clusters {setting} {}", groups.len()),
             LogItem::Cuboids { cuboids } => format!("cuboids {}", cuboids.len()),
             LogItem::TrainingStep { step, loss, accuracy } => format!("step {step} {loss} {accuracy}"),
