@@ -163,8 +163,20 @@ pub fn depth_sigma_m(z_m: f32) -> f32 {
 pub const GRAZING_COS: f32 = 0.12;
 
 fn first_hit(scene: &SynthScene, origin: [f32; 3], dir: [f32; 3], skip_transparent: bool) -> Option<(usize, Hit)> {
+    first_hit_among(scene, 0..scene.room.len() + scene.objects.len(), origin, dir, skip_transparent)
+}
+
+/// The nearest hit among primitives `among` (in order; a tie goes to the earlier one).
+fn first_hit_among(
+    scene: &SynthScene,
+    among: impl Iterator<Item = usize>,
+    origin: [f32; 3],
+    dir: [f32; 3],
+    skip_transparent: bool,
+) -> Option<(usize, Hit)> {
     let mut best: Option<(usize, Hit)> = None;
-    for (k, p) in scene.all_primitives().enumerate() {
+    for k in among {
+        let p = scene.primitive(k);
         if skip_transparent && p.transparent {
             continue;
         }
@@ -175,6 +187,108 @@ fn first_hit(scene: &SynthScene, origin: [f32; 3], dir: [f32; 3], skip_transpare
         }
     }
     best
+}
+
+/// Which primitives the rays of one camera can hit, pixel by pixel. Each primitive's world
+/// bounding box is projected into the image: when its eight corners are all in front of the
+/// camera, the convex hull of their projections holds the primitive's projection, so its
+/// bounding rectangle (widened by [`CULL_MARGIN_PX`]) holds every pixel whose ray can hit it;
+/// otherwise it may cover any pixel. Each row lists the primitives whose rectangle reaches it,
+/// in the scene's order, so testing a pixel's candidates finds exactly the hit that testing
+/// every primitive finds (ties go to the earlier primitive either way). A primitive wholly
+/// behind the camera is no candidate anywhere.
+///
+/// Our own rather than a BVH (parry3d's, say): a scene is a few dozen analytic primitives and
+/// each frame sees them from elsewhere, so projecting them once per frame is cheaper than
+/// building or traversing a tree per ray, and it keeps the hits bit for bit.
+struct Candidates {
+    /// Per primitive, the columns `[u0, u1]` its rays can pass through.
+    cols: Vec<[f32; 2]>,
+    /// Per row, the primitives whose rows include it.
+    rows: Vec<Vec<u32>>,
+}
+
+/// Pixels added on every side of a projected bounding rectangle.
+const CULL_MARGIN_PX: f64 = 2.0;
+
+impl Candidates {
+    fn new(scene: &SynthScene, k: &Intrinsics, eye: [f32; 3], rot: &nalgebra::Matrix3<f64>) -> Self {
+        let (w, h) = (k.width as f64, k.height as f64);
+        let mut cols = Vec::new();
+        let mut rows = vec![Vec::new(); k.height as usize];
+        for (idx, p) in scene.all_primitives().enumerate() {
+            let (lo, hi) = match p.shape {
+                Shape::Box { size_m } => {
+                    ([-0.5 * size_m[0], -0.5 * size_m[1], 0.0], [0.5 * size_m[0], 0.5 * size_m[1], size_m[2]])
+                }
+                Shape::Cylinder { radius_m, height_m } => ([-radius_m, -radius_m, 0.0], [radius_m, radius_m, height_m]),
+            };
+            let (s, c) = (p.yaw as f64).sin_cos();
+            let (mut u0, mut u1, mut v0, mut v1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+            let (mut everywhere, mut behind) = (false, 0);
+            for corner in 0..8 {
+                let l = [
+                    if corner & 1 == 0 { lo[0] } else { hi[0] } as f64,
+                    if corner & 2 == 0 { lo[1] } else { hi[1] } as f64,
+                    if corner & 4 == 0 { lo[2] } else { hi[2] } as f64,
+                ];
+                let world = [
+                    p.base_m[0] as f64 + c * l[0] - s * l[1] - eye[0] as f64,
+                    p.base_m[1] as f64 + s * l[0] + c * l[1] - eye[1] as f64,
+                    p.base_m[2] as f64 + l[2] - eye[2] as f64,
+                ];
+                // Camera frame: the transpose of world-from-camera's rotation.
+                let cam: [f64; 3] =
+                    std::array::from_fn(|r| rot[(0, r)] * world[0] + rot[(1, r)] * world[1] + rot[(2, r)] * world[2]);
+                if cam[2] <= 1e-3 {
+                    everywhere = true;
+                    behind += (cam[2] <= 0.0) as usize;
+                    continue;
+                }
+                let (u, v) = (k.fx * cam[0] / cam[2] + k.cx, k.fy * cam[1] / cam[2] + k.cy);
+                (u0, u1, v0, v1) = (u0.min(u), u1.max(u), v0.min(v), v1.max(v));
+            }
+            if behind == 8 {
+                // Wholly behind the camera: a ray's points all have positive depth.
+                cols.push([f32::INFINITY, f32::NEG_INFINITY]);
+                continue;
+            }
+            let (u0, u1, v0, v1) = if everywhere {
+                (-1.0, w + 1.0, -1.0, h + 1.0)
+            } else {
+                (u0 - CULL_MARGIN_PX, u1 + CULL_MARGIN_PX, v0 - CULL_MARGIN_PX, v1 + CULL_MARGIN_PX)
+            };
+            cols.push([u0 as f32, u1 as f32]);
+            if u1 < 0.0 || u0 > w || v1 < 0.0 || v0 > h {
+                continue;
+            }
+            for row in rows.iter_mut().take((v1.floor().min(h - 1.0)) as usize + 1).skip(v0.ceil().max(0.0) as usize) {
+                row.push(idx as u32);
+            }
+        }
+        Self { cols, rows }
+    }
+
+    /// The primitives a ray through pixel `(i, j)` can hit, in the scene's order.
+    fn at(&self, i: u32, j: u32) -> impl Iterator<Item = usize> + '_ {
+        let u = i as f32;
+        self.rows[j as usize].iter().map(|&p| p as usize).filter(move |&p| {
+            let c = self.cols[p];
+            u >= c[0] && u <= c[1]
+        })
+    }
+}
+
+/// [`first_hit`] over the candidates of pixel `(i, j)` only (the same hit).
+fn first_hit_at(
+    scene: &SynthScene,
+    cands: &Candidates,
+    (i, j): (u32, u32),
+    origin: [f32; 3],
+    dir: [f32; 3],
+    skip_transparent: bool,
+) -> Option<(usize, Hit)> {
+    first_hit_among(scene, cands.at(i, j), origin, dir, skip_transparent)
 }
 
 fn shade(p: &Placed, h: &Hit, dir: [f32; 3], pos: [f32; 3]) -> [f32; 3] {
@@ -343,13 +457,14 @@ impl DepthSensor {
         // Exact depth, viewing-angle cosine and object (1-based, 0 for the room) per depth
         // pixel; glass gives none.
         let n_room = scene.room.len();
+        let cands = Candidates::new(scene, k, eye, rot);
         let rows: Vec<Vec<(f32, f32, u32)>> = (0..h)
             .into_par_iter()
             .map(|j| {
                 (0..w)
                     .map(|i| {
                         let (dir, len) = pixel_ray(k, rot, i, j);
-                        match first_hit(scene, eye, dir, false) {
+                        match first_hit_at(scene, &cands, (i, j), eye, dir, false) {
                             Some((p, hit)) if !scene.primitive(p).transparent => {
                                 let z = hit.t / len;
                                 let object = if p >= n_room { (p - n_room + 1) as u32 } else { 0 };
@@ -444,6 +559,7 @@ pub fn render_frame(
         inst: u32,
         cos: f32,
     }
+    let cands = Candidates::new(scene, intrinsics, eye, rot);
     let rows: Vec<(Vec<Px>, Vec<u32>)> = (0..h)
         .into_par_iter()
         .map(|j| {
@@ -452,12 +568,12 @@ pub fn render_frame(
                 .map(|i| {
                     let (dir, len) = pixel_ray(intrinsics, rot, i, j);
                     // Coverage of every object on its own, for the visible fraction.
-                    for (k, o) in scene.objects.iter().enumerate() {
-                        if intersect(o, eye, dir).is_some() {
-                            cover[k] += 1;
+                    for k in cands.at(i, j).filter(|&k| k >= n_room) {
+                        if intersect(&scene.objects[k - n_room], eye, dir).is_some() {
+                            cover[k - n_room] += 1;
                         }
                     }
-                    let Some((k, hit)) = first_hit(scene, eye, dir, false) else {
+                    let Some((k, hit)) = first_hit_at(scene, &cands, (i, j), eye, dir, false) else {
                         return Px { rgb: [0, 0, 0], depth: 0.0, exact: 0.0, inst: 0, cos: 0.0 };
                     };
                     let prim = scene.primitive(k);
@@ -467,7 +583,7 @@ pub fn render_frame(
                     let mut depth = z;
                     if prim.transparent {
                         // Glass: the colour is a tint over what is behind; no valid depth.
-                        if let Some((kb, hb)) = first_hit(scene, eye, dir, true) {
+                        if let Some((kb, hb)) = first_hit_at(scene, &cands, (i, j), eye, dir, true) {
                             let behind = shade(scene.primitive(kb), &hb, dir, at(hb.t));
                             rgb = [
                                 0.45 * rgb[0] + 0.55 * behind[0],
@@ -548,6 +664,40 @@ mod tests {
         let k = scene.intrinsics.clone();
         let pose = Pose::look_at([0.0, 0.0, 1.0], [0.0, 2.0, 1.0], [0.0, 0.0, 1.0]);
         (scene, k, pose)
+    }
+
+    #[test]
+    fn culled_rays_hit_exactly_what_testing_every_primitive_hits() {
+        // Every pixel of frames of a generated kitchen, from the colour camera and from the
+        // depth camera beside it: the candidates' first hit is the brute-force first hit.
+        let s = &crate::scene::generate(crate::scene::Preset::Tiny, 5)[0];
+        let sensor = DepthSensor::kinect_v2_for(s.intrinsics.width);
+        let mut hits = 0;
+        for f in [0, s.poses.len() / 2, s.poses.len() - 1] {
+            let pose = &s.poses[f];
+            let rot = pose.0.rotation.to_rotation_matrix();
+            let colour_eye = pose.center().map(|v| v as f32);
+            let depth_eye = pose.transform_point(sensor.offset_m).map(|v| v as f32);
+            for (k, eye) in [(&s.intrinsics, colour_eye), (&sensor.intrinsics, depth_eye)] {
+                let cands = Candidates::new(s, k, eye, rot.matrix());
+                for j in 0..k.height {
+                    for i in 0..k.width {
+                        let (dir, _) = pixel_ray(k, rot.matrix(), i, j);
+                        for skip in [false, true] {
+                            let brute = first_hit(s, eye, dir, skip).map(|(p, h)| (p, h.t));
+                            let culled = first_hit_at(s, &cands, (i, j), eye, dir, skip).map(|(p, h)| (p, h.t));
+                            assert_eq!(
+                                brute, culled,
+                                "frame {f}, pixel ({i}, {j}) of a {}x{} camera",
+                                k.width, k.height
+                            );
+                            hits += brute.is_some() as usize;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(hits > 10_000, "{hits}");
     }
 
     #[test]

@@ -4,7 +4,8 @@ use crate::library::{ObjectKind, Shape, library};
 use crate::render::render_frame;
 use countertop_core::camera::KINECT_V2_COLOR_1080P;
 use countertop_core::{
-    ClassSet, Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics, ObjectClass, Pose, Scene,
+    ClassSet, CoreError, Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics, ObjectClass, Pose,
+    Scene,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -523,24 +524,58 @@ pub fn to_scene(synth: &SynthScene) -> Scene {
 
 /// [`to_scene`] with the class set given (the easy scenes have their own five categories).
 pub fn to_scene_with_classes(synth: &SynthScene, classes: ClassSet) -> Scene {
+    // The frames stay in memory, so nothing can fail.
+    let r = to_scene_via::<std::convert::Infallible>(synth, classes, |_, r| {
+        Ok(FrameSource::InMemory(Arc::new(FrameImages { color: r.color, depth: r.depth })))
+    });
+    match r {
+        Ok(scene) => scene,
+        Err(never) => match never {},
+    }
+}
+
+/// The files [`to_scene_in`] writes frame `k` to, in its folder: the colour as PNG and the
+/// depth as safetensors of float32 metres, exactly as rendered.
+pub fn frame_files(k: usize) -> (String, String) {
+    (format!("{k:05}_color.png"), format!("{k:05}_depth.safetensors"))
+}
+
+/// [`to_scene_with_classes`] with each frame written to `dir` as it is rendered
+/// ([`frame_files`]) and dropped from memory: the scene's frames are those files, and a scene
+/// of any length holds one frame at a time.
+pub fn to_scene_in(synth: &SynthScene, classes: ClassSet, dir: &std::path::Path) -> Result<Scene, CoreError> {
+    std::fs::create_dir_all(dir).map_err(|e| CoreError::Invalid(format!("{}: cannot create: {e}", dir.display())))?;
+    to_scene_via(synth, classes, |k, r| {
+        let (c, d) = frame_files(k);
+        let (color_path, depth_path) = (dir.join(c), dir.join(d));
+        r.color.write(&color_path)?;
+        r.depth.write_safetensors(&depth_path)?;
+        Ok(FrameSource::Files { color_path, depth_path, depth_units_per_m: 1.0 })
+    })
+}
+
+fn to_scene_via<E>(
+    synth: &SynthScene,
+    classes: ClassSet,
+    mut keep: impl FnMut(usize, crate::Render) -> Result<FrameSource, E>,
+) -> Result<Scene, E> {
     let mut frames = Vec::with_capacity(synth.poses.len());
     let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
     let mut measured = MeasuredObjects::new(synth);
-    // The sink never fails (Infallible), so the result carries nothing.
-    let _ = render_frames_with_classes::<std::convert::Infallible>(synth, &classes, |f, r, boxes| {
+    render_frames_with_classes::<E>(synth, &classes, |f, r, boxes| {
         boxes_per_frame.push(boxes);
         measured.add(&r);
         frames.push(Frame {
             name: frame_name(f),
             intrinsics: synth.intrinsics.clone(),
             world_from_camera: Some(synth.poses[f]),
-            source: FrameSource::InMemory(Arc::new(FrameImages { color: r.color, depth: r.depth })),
+            source: keep(f, r)?,
         });
         Ok(())
-    });
+    })?;
     let mut objects = gt_objects(synth, &classes);
     measured.keep_annotated(&mut boxes_per_frame, &mut objects);
-    Scene {
+    Ok(Scene {
         name: synth.name.clone(),
         frames,
         classes: classes.clone(),
@@ -548,13 +583,34 @@ pub fn to_scene_with_classes(synth: &SynthScene, classes: ClassSet) -> Scene {
         sparse: None,
         source_dir: None,
         poses_metric: true,
-    }
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::render::depth_sigma_m;
+
+    #[test]
+    fn a_scene_written_frame_by_frame_equals_the_one_in_memory() {
+        let mut s = generate(Preset::Tiny, 1).remove(0);
+        s.poses.truncate(4);
+        let classes = class_set(&s.library);
+        let in_memory = to_scene_with_classes(&s, classes.clone());
+        let dir = tempfile::tempdir().unwrap();
+        let on_disk = to_scene_in(&s, classes, dir.path()).unwrap();
+        assert_eq!(on_disk.frames.len(), 4);
+        for (a, b) in in_memory.frames.iter().zip(&on_disk.frames) {
+            assert!(matches!(b.source, FrameSource::Files { .. }), "{:?}", b.source);
+            let (a, b) = (a.load().unwrap(), b.load().unwrap());
+            assert_eq!(a.color, b.color);
+            assert_eq!(a.depth, b.depth);
+        }
+        let (ga, gb) = (in_memory.ground_truth.unwrap(), on_disk.ground_truth.unwrap());
+        assert_eq!(ga.boxes_per_frame, gb.boxes_per_frame);
+        assert_eq!(ga.objects.len(), gb.objects.len());
+        assert!(dir.path().join(frame_files(3).0).is_file() && dir.path().join(frame_files(3).1).is_file());
+    }
 
     #[test]
     fn same_seed_same_scene_and_other_seed_differs() {

@@ -13,6 +13,11 @@ pub struct LoadedScene {
     pub notes: Vec<String>,
     /// What it worked around (frames dropped, values clipped), kept in results.json and shown.
     pub warnings: Vec<String>,
+    /// Where the loader wrote frames it made (the built-in benchmark renders into the
+    /// context's work folder, one frame at a time, so that no scene is held in memory): the
+    /// dataset stage moves them into its artifact. `None`: the frames are in memory or are
+    /// the dataset's own files.
+    pub made_dir: Option<PathBuf>,
 }
 
 /// Turntable objects and background images that come with a dataset, for the detection

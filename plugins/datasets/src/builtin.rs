@@ -101,13 +101,23 @@ impl DatasetSource for Builtin {
 
     fn load(&self, name: &str, max_frames: Option<usize>, ctx: &Context) -> Result<LoadedScene, PluginError> {
         let s = self.synth(name, ctx.seed, max_frames)?;
-        let scene = match self.0.set {
-            BuiltinSet::Kitchens => countertop_synth::to_scene(&s),
-            BuiltinSet::Easy => {
-                countertop_synth::scene::to_scene_with_classes(&s, countertop_synth::washington::washington_classes())
-            }
+        let classes = match self.0.set {
+            BuiltinSet::Kitchens => countertop_synth::scene::class_set(&s.library),
+            BuiltinSet::Easy => countertop_synth::washington::washington_classes(),
         };
-        Ok(LoadedScene { scene, notes: Vec::new(), warnings: Vec::new() })
+        // With a work folder (the dataset stage gives one), each frame is written there as it
+        // is rendered, so a scene of any length takes one frame's memory; without one (tests,
+        // benches), in memory.
+        let Some(work) = ctx.work_dir else {
+            let scene = countertop_synth::scene::to_scene_with_classes(&s, classes);
+            return Ok(LoadedScene { scene, notes: Vec::new(), warnings: Vec::new(), made_dir: None });
+        };
+        let dir = work.join("rendered");
+        let scene = countertop_synth::scene::to_scene_in(&s, classes, &dir).map_err(|e| PluginError::External {
+            plugin: "builtin".into(),
+            message: format!("{}: writing the rendered frames: {e}", dir.display()),
+        })?;
+        Ok(LoadedScene { scene, notes: Vec::new(), warnings: Vec::new(), made_dir: Some(dir) })
     }
 
     fn turntables(

@@ -63,7 +63,7 @@ fn find_dir(kind: &str, dirs: Vec<PathBuf>, name: &str, root: &Path) -> Result<P
 }
 
 fn notes(scene: countertop_core::Scene, n: gmu::LoadNotes) -> LoadedScene {
-    LoadedScene { scene, notes: n.found, warnings: n.warnings }
+    LoadedScene { scene, notes: n.found, warnings: n.warnings, made_dir: None }
 }
 
 /// A pinhole colour camera given in the configuration.
@@ -168,6 +168,7 @@ impl DatasetSource for Washington {
             scene,
             notes: vec!["boxes projected from the labelled 3D points (depth test 3 cm)".to_string()],
             warnings: Vec::new(),
+            made_dir: None,
         })
     }
 }

@@ -3,8 +3,11 @@
 //!
 //! Artifact: `scene.json` (names, classes, per frame its intrinsics, pose and image files,
 //! the loader's notes), `ground_truth.safetensors` (objects' 3D segments, boxes per frame) and,
-//! for scenes made in memory (the built-in benchmark), `frames/NNNNN_color.png` and
-//! `frames/NNNNN_depth.safetensors` (float32 metres, exactly as rendered). Frames read from a
+//! for scenes the loader made (the built-in benchmark), `frames/NNNNN_color.png` and
+//! `frames/NNNNN_depth.safetensors` (float32 metres, exactly as rendered). The built-in
+//! benchmark renders each frame into the stage's work folder as it goes and the artifact takes
+//! the files in, so no scene is ever held in memory whole; the stage's value is then read back
+//! from the artifact, as a later run would load it. Frames read from a
 //! dataset on disk stay there: their files are the stage's inputs (fingerprinted), as is every
 //! file the loader read.
 
@@ -60,7 +63,11 @@ pub fn compute(plan: &Plan, scene: &PlannedScene, ctx: &Context) -> Result<Loade
 pub fn run(rc: &mut RunCtx, plan: &Plan, scene: &PlannedScene) -> Result<Done<LoadedScene>> {
     let key = key(plan, scene);
     let done = rc.stage(STAGE, &scene.name, &key, Scope::scene(&scene.name), true, |io| {
-        compute(plan, scene, &Context::new(plan.seed()).with_sink(io.sink))
+        let ctx = Context::new(plan.seed()).with_sink(io.sink);
+        match io.work_dir {
+            Some(w) => compute(plan, scene, &ctx.with_work_dir(w)),
+            None => compute(plan, scene, &ctx),
+        }
     })?;
     if let Some(rec) = rc.rec() {
         log(rec, &done.value.scene)?;
@@ -114,9 +121,35 @@ fn frame_files(k: usize) -> (String, String) {
     (format!("frames/{k:05}_color.png"), format!("frames/{k:05}_depth.safetensors"))
 }
 
+/// Whether frame `f` is one the loader made in `made_dir` (moved into the entry, not an input).
+fn made_here(f: &Frame, made_dir: Option<&Path>) -> bool {
+    match (&f.source, made_dir) {
+        (FrameSource::Files { color_path, depth_path, .. }, Some(m)) => {
+            color_path.starts_with(m) && depth_path.starts_with(m)
+        }
+        _ => false,
+    }
+}
+
+/// Move `from` to `to` (a copy where a rename cannot: another file system).
+fn move_file(from: &Path, to: &Path) -> Result<()> {
+    if std::fs::rename(from, to).is_ok() {
+        return Ok(());
+    }
+    std::fs::copy(from, to).with_context(|| format!("copying {} to {}", from.display(), to.display()))?;
+    let _ = std::fs::remove_file(from);
+    Ok(())
+}
+
 impl Artifact for LoadedScene {
+    /// Frames the loader wrote to its work folder are moved here, so the value is read back.
+    const RELOAD_AFTER_SAVE: bool = true;
+
     fn save(&self, dir: &Path) -> Result<()> {
         let s = &self.scene;
+        let made = self.made_dir.as_deref();
+        let made_frames: Vec<(usize, &Frame)> =
+            s.frames.iter().enumerate().filter(|(_, f)| made_here(f, made)).collect();
         let in_memory: Vec<(usize, &Arc<FrameImages>)> = s
             .frames
             .iter()
@@ -126,8 +159,15 @@ impl Artifact for LoadedScene {
                 FrameSource::Files { .. } => None,
             })
             .collect();
-        if !in_memory.is_empty() {
+        if !in_memory.is_empty() || !made_frames.is_empty() {
             std::fs::create_dir_all(dir.join("frames"))?;
+        }
+        for (k, f) in &made_frames {
+            if let FrameSource::Files { color_path, depth_path, .. } = &f.source {
+                let (c, d) = frame_files(*k);
+                move_file(color_path, &dir.join(c))?;
+                move_file(depth_path, &dir.join(d))?;
+            }
         }
         in_memory.par_iter().try_for_each(|(k, images)| -> Result<()> {
             let (c, d) = frame_files(*k);
@@ -140,19 +180,7 @@ impl Artifact for LoadedScene {
             .iter()
             .enumerate()
             .map(|(k, f)| match &f.source {
-                FrameSource::InMemory(_) => {
-                    let (c, d) = frame_files(k);
-                    FrameDoc {
-                        name: f.name.clone(),
-                        intrinsics: f.intrinsics.clone(),
-                        world_from_camera: f.world_from_camera,
-                        color: c.into(),
-                        depth: d.into(),
-                        depth_units_per_m: 1.0,
-                        in_entry: true,
-                    }
-                }
-                FrameSource::Files { color_path, depth_path, depth_units_per_m } => FrameDoc {
+                FrameSource::Files { color_path, depth_path, depth_units_per_m } if !made_here(f, made) => FrameDoc {
                     name: f.name.clone(),
                     intrinsics: f.intrinsics.clone(),
                     world_from_camera: f.world_from_camera,
@@ -161,6 +189,22 @@ impl Artifact for LoadedScene {
                     depth_units_per_m: *depth_units_per_m,
                     in_entry: false,
                 },
+                // In memory, or made by the loader: in the entry.
+                source => {
+                    let (c, d) = frame_files(k);
+                    FrameDoc {
+                        name: f.name.clone(),
+                        intrinsics: f.intrinsics.clone(),
+                        world_from_camera: f.world_from_camera,
+                        color: c.into(),
+                        depth: d.into(),
+                        depth_units_per_m: match source {
+                            FrameSource::Files { depth_units_per_m, .. } => *depth_units_per_m,
+                            FrameSource::InMemory(_) => 1.0,
+                        },
+                        in_entry: true,
+                    }
+                }
             })
             .collect();
         let doc = SceneDoc {
@@ -211,13 +255,16 @@ impl Artifact for LoadedScene {
             },
             notes: doc.notes,
             warnings: doc.warnings,
+            made_dir: None,
         })
     }
 
     fn inputs(&self) -> Vec<PathBuf> {
+        let made = self.made_dir.as_deref();
         self.scene
             .frames
             .iter()
+            .filter(|f| !made_here(f, made))
             .flat_map(|f| match &f.source {
                 FrameSource::Files { color_path, depth_path, .. } => vec![color_path.clone(), depth_path.clone()],
                 FrameSource::InMemory(_) => Vec::new(),

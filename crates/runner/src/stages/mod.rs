@@ -45,6 +45,9 @@ pub trait Artifact: Sized {
     fn inputs(&self) -> Vec<PathBuf> {
         Vec::new()
     }
+    /// Whether the stage's value is read back from its artifact once saved (saving moved
+    /// files the value referred to, as the dataset stage does with frames rendered to disk).
+    const RELOAD_AFTER_SAVE: bool = false;
 }
 
 /// One row of results.json's `stages`.
@@ -247,6 +250,11 @@ impl RunCtx {
         value.save(pending.dir()).with_context(|| format!("{stage} {shard}: writing its artifact"))?;
         let entry = cache.commit(pending, t.elapsed().as_secs_f64(), deps.clone())?;
         self.append(&entry.file(PART))?;
+        let value = if A::RELOAD_AFTER_SAVE {
+            A::load(&entry.dir).with_context(|| format!("{stage} {shard}: reading back {}", entry.dir.display()))?
+        } else {
+            value
+        };
         Ok(self.finish(stage, shard, key.with_deps(&deps), false, t, value))
     }
 
