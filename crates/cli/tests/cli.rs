@@ -820,6 +820,22 @@ fn notebooks_execute_on_a_smoke_run_and_a_reduced_table4_run() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // results.json keeps each class's precision-recall curve for the notebook, its recall
+    // rising to the class's true positives over its ground truth.
+    let r = common::results(&table4_dir);
+    let curves: Vec<&serde_json::Value> = r["detection"]
+        .as_object()
+        .unwrap()
+        .values()
+        .flat_map(|b| b["report"]["classes"].as_array().unwrap())
+        .filter(|c| c.get("curve").is_some())
+        .collect();
+    assert!(!curves.is_empty(), "no precision-recall curve in results.json");
+    for c in curves {
+        let last = c["curve"].as_array().unwrap().last().unwrap();
+        let want = c["true_positives"].as_f64().unwrap() / c["ground_truth"].as_f64().unwrap();
+        assert!((last[0].as_f64().unwrap() - want).abs() < 1e-6, "{c}");
+    }
     let runs = format!("{}:{}", smoke_dir.display(), table4_dir.display());
     let figures = tmp.path().join("figures");
     for (book, made) in [

@@ -106,7 +106,7 @@ pub struct BackgroundScore {
 }
 
 /// The AP of one class, with the counts behind it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ClassAp {
     /// Class index (`classes.len()` for the background).
     pub class: usize,
@@ -120,6 +120,39 @@ pub struct ClassAp {
     pub true_positives: usize,
     /// False positives among them.
     pub false_positives: usize,
+    /// The precision-recall curve: `[recall, precision]` at each rank where a true positive
+    /// comes (the curve's upper corners), in rank order, thinned to at most [`CURVE_POINTS`]
+    /// (the last one always kept). Empty without ground truth or true positives.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub curve: Vec<[f32; 2]>,
+}
+
+/// Points kept of a class's precision-recall curve in [`ClassAp::curve`].
+pub const CURVE_POINTS: usize = 100;
+
+/// `[recall, precision]` at each true positive of ranked `outcomes` (VOC's precision: ignored
+/// ranks count for neither), thinned evenly to at most [`CURVE_POINTS`], the last kept.
+fn pr_curve(outcomes: &[Outcome], npos: usize) -> Vec<[f32; 2]> {
+    if npos == 0 {
+        return Vec::new();
+    }
+    let (mut tp, mut fp) = (0usize, 0usize);
+    let mut corners = Vec::new();
+    for o in outcomes {
+        match o {
+            Outcome::Tp => {
+                tp += 1;
+                corners.push([(tp as f64 / npos as f64) as f32, (tp as f64 / (tp + fp) as f64) as f32]);
+            }
+            Outcome::Fp => fp += 1,
+            Outcome::Ignored => {}
+        }
+    }
+    if corners.len() <= CURVE_POINTS {
+        return corners;
+    }
+    let n = corners.len();
+    (0..CURVE_POINTS).map(|k| corners[(k + 1) * n / CURVE_POINTS - 1]).collect()
 }
 
 /// AP per class, background AP and mAP.
@@ -261,7 +294,15 @@ fn summarise(class: usize, outcomes: &[Outcome], npos: usize, method: ApMethod) 
     let true_positives = outcomes.iter().filter(|o| **o == Outcome::Tp).count();
     let false_positives = outcomes.iter().filter(|o| **o == Outcome::Fp).count();
     let ap = (npos > 0).then(|| ap_from_outcomes(outcomes, npos, method));
-    ClassAp { class, ap, ground_truth: npos, detections: outcomes.len(), true_positives, false_positives }
+    ClassAp {
+        class,
+        ap,
+        ground_truth: npos,
+        detections: outcomes.len(),
+        true_positives,
+        false_positives,
+        curve: pr_curve(outcomes, npos),
+    }
 }
 
 /// AP from ranked outcomes; `npos > 0`.
@@ -390,7 +431,7 @@ pub fn evaluate(
     let objects: Vec<f64> = classes.iter().filter_map(|c| c.ap).collect();
     let map_objects = mean(objects.clone());
     let mut all = objects;
-    all.extend(background.and_then(|b| b.ap));
+    all.extend(background.as_ref().and_then(|b| b.ap));
     ApReport { method, iou_threshold, classes, background, map: mean(all), map_objects }
 }
 
@@ -437,6 +478,20 @@ mod tests {
         assert!((v11 - 5.5 / 11.0).abs() < 1e-12, "{v11}");
         let coco = class_ap(&dets, &gts, 0, ApMethod::Coco101, 0.5).ap.unwrap();
         assert!((coco - 50.5 / 101.0).abs() < 1e-12, "{coco}");
+        // The curve's corners: at the two true positives (ranks 1 and 4).
+        assert_eq!(area.curve, vec![[1.0 / 3.0, 1.0], [2.0 / 3.0, 0.5]]);
+    }
+
+    #[test]
+    fn long_curves_are_thinned_keeping_the_last_corner() {
+        // 250 true positives among 500 ranked outcomes (TP, FP, TP, FP, ...), npos 250.
+        let outcomes: Vec<Outcome> = (0..500).map(|i| if i % 2 == 0 { Outcome::Tp } else { Outcome::Fp }).collect();
+        let c = pr_curve(&outcomes, 250);
+        assert_eq!(c.len(), CURVE_POINTS);
+        // The last corner: recall 1 at rank 499 (250 TP, 249 FP).
+        assert_eq!(c[CURVE_POINTS - 1], [1.0, (250.0f64 / 499.0) as f32]);
+        assert!(c.windows(2).all(|w| w[0][0] < w[1][0]));
+        assert!(pr_curve(&outcomes, 0).is_empty());
     }
 
     #[test]

@@ -662,7 +662,7 @@ fn ap_by_name(report: &ApReport, classes: &ClassSet) -> BTreeMap<String, f64> {
             ap.insert(classes.name(countertop_core::ClassId(c.class as u16)), v);
         }
     }
-    if let Some(v) = report.background.and_then(|b| b.ap) {
+    if let Some(v) = report.background.as_ref().and_then(|b| b.ap) {
         ap.insert("background".to_string(), v);
     }
     ap
