@@ -4,7 +4,7 @@
 //! The points are a `small` kitchen fused as the experiment file fuses it, with the largest
 //! half of its planes removed (the level the pipeline clusters first). Below that level's
 //! size a contiguous piece of it is taken (its points in order of x), above it copies of it
-//! are laid side by side 20 m apart: every size has the same density, so a linear
+//! are laid side by side 1 m apart: every size has the same density, so a linear
 //! implementation takes time in proportion to the size.
 //!
 //! Both sides use the pipeline's parameters (the experiment file's `[clusterer]` built as
@@ -40,8 +40,9 @@ pub struct MeanshiftBenchArgs {
     pub skip_peers: bool,
 }
 
-/// Gap between the copies of the level (metres): far beyond any bandwidth.
-const TILE_GAP_M: f32 = 20.0;
+/// Gap between the copies of the level (metres): beyond any bandwidth the pipeline uses (at
+/// most 16 cm), and small enough that coordinates keep f32's precision.
+const TILE_GAP_M: f32 = 1.0;
 /// Sizes up to this are timed as the best of [`REPEATS_SMALL`] calls.
 const SMALL: usize = 20_000;
 const REPEATS_SMALL: usize = 3;
@@ -170,6 +171,10 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
             (Some(p), Some(o)) => format!("{:.1}x", p / o),
             _ => "-".to_string(),
         };
+        let best = |t: &Times| match (t.one, t.all) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
         rows.push(format!(
             "| {n} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             cluster_count(&labels),
@@ -180,8 +185,8 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
             s(sk.one),
             s(sk.all),
             x(np.one, ours.one),
-            x(np.all, ours.all),
-            x(sk_best.map(|b| b.1), ours.all),
+            x(best(&np), best(&ours)),
+            x(sk_best.map(|b| b.1), best(&ours)),
             ari(&np_all),
             ari(if sk_best.is_some_and(|b| b.0 == "-1") { &sk_all } else { &sk1 }),
         ));
@@ -204,7 +209,7 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
         build_profile(),
     );
     println!(
-        "| points | clusters | ours, 1 thread | ours, {threads} threads | NumPy/SciPy, 1 thread | NumPy/SciPy, {threads} threads | scikit-learn, n_jobs=1 | scikit-learn, n_jobs=-1 | NumPy / ours, 1 thread | NumPy / ours, {threads} threads | scikit-learn at its best / ours, {threads} threads | ARI vs NumPy | ARI vs scikit-learn |"
+        "| points | clusters | ours, 1 thread | ours, {threads} threads | NumPy/SciPy, 1 thread | NumPy/SciPy, {threads} threads | scikit-learn, n_jobs=1 | scikit-learn, n_jobs=-1 | NumPy / ours, 1 thread | NumPy / ours, each at its best | scikit-learn / ours, each at its best | ARI vs NumPy | ARI vs scikit-learn |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
@@ -220,7 +225,7 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
     );
     println!();
     println!(
-        "Peers: {}. scikit-learn at its best: {}. Growth: the least-squares slope of log time on log points (scikit-learn's at its best).",
+        "Peers: {}. scikit-learn's faster setting: {}. At its best: each side's faster of 1 thread and all. Growth: the least-squares slope of log time on log points (scikit-learn's at its best).",
         if versions.is_empty() { "skipped".to_string() } else { versions.join("; ") },
         if sk_jobs.is_empty() { "-".to_string() } else { sk_jobs.join(", ") }
     );
@@ -237,11 +242,11 @@ mod tests {
         // A piece: the first points in order of x.
         let piece = sized_cloud(&level, 4);
         assert_eq!(piece, vec![[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.02, 0.0, 0.0], [0.03, 0.0, 0.0]]);
-        // Copies: 25 points are two whole copies and half of a third, each 20 m past the last.
+        // Copies: 25 points are two whole copies and half of a third, each 1 m past the last.
         let big = sized_cloud(&level, 25);
         assert_eq!(big.len(), 25);
-        assert!((big[10][0] - (0.09 + TILE_GAP_M)).abs() < 1e-4, "{:?}", big[10]);
-        assert!((big[20][0] - 2.0 * (0.09 + TILE_GAP_M)).abs() < 1e-3, "{:?}", big[20]);
+        assert!((big[10][0] - (0.09 + TILE_GAP_M)).abs() < 1e-5, "{:?}", big[10]);
+        assert!((big[20][0] - 2.0 * (0.09 + TILE_GAP_M)).abs() < 1e-5, "{:?}", big[20]);
         assert!(sized_cloud(&[], 5).is_empty());
     }
 }

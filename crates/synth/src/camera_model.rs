@@ -24,6 +24,7 @@
 use countertop_core::Rgb8Image;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 
 /// One camera's image formation. See the module documentation.
 #[derive(Debug, Clone, PartialEq)]
@@ -169,9 +170,11 @@ fn gaussian_blur(img: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
     let mut k: Vec<f32> = (-r..=r).map(|x| (-(x * x) as f32 / (2.0 * sigma * sigma)).exp()).collect();
     let sum: f32 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= sum);
+    // Rows in parallel: each output value is the same sum in the same order, so the result
+    // does not depend on the threads.
     let pass = |src: &[f32], horizontal: bool| {
         let mut dst = vec![0.0f32; src.len()];
-        for j in 0..h {
+        dst.par_chunks_mut(w * 3).enumerate().for_each(|(j, row)| {
             for i in 0..w {
                 for c in 0..3 {
                     let mut acc = 0.0;
@@ -184,10 +187,10 @@ fn gaussian_blur(img: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
                         };
                         acc += kv * src[(jj * w + ii) * 3 + c];
                     }
-                    dst[(j * w + i) * 3 + c] = acc;
+                    row[i * 3 + c] = acc;
                 }
             }
-        }
+        });
         dst
     };
     pass(&pass(img, true), false)
