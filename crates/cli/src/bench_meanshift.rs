@@ -17,13 +17,12 @@
 use crate::adjusted_rand_index;
 use crate::peers::{
     MeanShiftPeer, MeanShiftSettings, Peer, PeerLabels, PeerThreads, build_profile, cluster_count, drop_small_clusters,
-    growth_exponent, mean_shift,
+    growth_exponent, mean_shift, pipeline_mean_shift, timed,
 };
 use anyhow::{Context as _, Result, bail};
 use countertop_core::PointCloud;
 use countertop_traits::{Context, Registry};
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// Options of `countertop bench meanshift`.
 #[derive(Debug, Clone)]
@@ -92,17 +91,8 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
     let found = k.plan.planes.plugin.detect(&k.cloud, &ctx)?;
     let kept = countertop_pipeline::proposals::removal_level(k.cloud.len(), &found, 0.5);
     let level = k.cloud.select(&kept)?;
-    let mut table = k.plan.file.clusterer.as_table().cloned().unwrap_or_default();
-    table.insert("kind".into(), "mean_shift".into());
-    let ms = registry
-        .clusterers
-        .build("clusterer", &toml::Value::Table(table))
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.experiment.display()))?;
-    let msp = ms.resolved.get("mean_shift").and_then(|t| t.as_table()).cloned().unwrap_or_default();
-    let int = |key: &str, d: i64| msp.get(key).and_then(|v| v.as_integer()).unwrap_or(d).max(1) as u64;
-    let (min_bin_freq, min_points, max_iter) =
-        (int("min_bin_freq", 5), int("min_points", 10), int("max_iterations", 300));
-    let factor = msp.get("bin_size_factor").and_then(|v| v.as_float()).unwrap_or(1.0);
+    let (ms, pms) = pipeline_mean_shift(registry, &k.plan.file.clusterer, &args.experiment)?;
+    let (min_bin_freq, min_points, max_iter) = (pms.min_bin_freq, pms.min_points, pms.max_iter);
     let settings = MeanShiftSettings { bandwidth_m: args.bandwidth_m, min_bin_freq, max_iter };
     let threads = rayon::current_num_threads();
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
@@ -121,10 +111,9 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
             let mut best = f64::INFINITY;
             let mut labels = Vec::new();
             for _ in 0..reps {
-                let t = Instant::now();
-                let l = ms.plugin.cluster(&cloud, args.bandwidth_m as f32, &ctx)?;
-                best = best.min(t.elapsed().as_secs_f64());
-                labels = l.iter().map(|l| l.map_or(-1, |v| v as i64)).collect();
+                let (l, t) = timed(|| ms.plugin.cluster(&cloud, args.bandwidth_m as f32, &ctx));
+                best = best.min(t);
+                labels = l?.iter().map(|l| l.map_or(-1, |v| v as i64)).collect();
             }
             Ok((labels, best))
         };
@@ -151,20 +140,15 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
         }
         let np = Times { one: np1.ran().map(|r| r.seconds), all: np_all.ran().map(|r| r.seconds) };
         let sk = Times { one: sk1.ran().map(|r| r.seconds), all: sk_all.ran().map(|r| r.seconds) };
-        let ari = |p: &Peer<PeerLabels>| {
-            p.ran().map_or("-".to_string(), |r| {
+        let ari = |p: Option<&PeerLabels>| {
+            p.map_or("-".to_string(), |r| {
                 format!("{:.4}", adjusted_rand_index(&labels, &drop_small_clusters(&r.labels, min_points)))
             })
         };
         // scikit-learn at its best: the faster of n_jobs=1 and n_jobs=-1.
-        let sk_best = match (sk.one, sk.all) {
-            (Some(a), Some(b)) => Some(if b < a { ("-1", b) } else { ("1", a) }),
-            (Some(a), None) => Some(("1", a)),
-            (None, Some(b)) => Some(("-1", b)),
-            (None, None) => None,
-        };
+        let sk_best = Peer::faster(&sk1, &sk_all);
         if let Some((jobs, _)) = sk_best {
-            sk_jobs.push(format!("{n}: n_jobs={jobs}"));
+            sk_jobs.push(format!("{n}: n_jobs={}", jobs.jobs()));
         }
         let s = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         let x = |peer: Option<f64>, ours: Option<f64>| match (peer, ours) {
@@ -186,13 +170,13 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
             s(sk.all),
             x(np.one, ours.one),
             x(best(&np), best(&ours)),
-            x(sk_best.map(|b| b.1), best(&ours)),
-            ari(&np_all),
-            ari(if sk_best.is_some_and(|b| b.0 == "-1") { &sk_all } else { &sk1 }),
+            x(sk_best.map(|b| b.1.seconds), best(&ours)),
+            ari(np_all.ran()),
+            ari(sk_best.map(|b| b.1)),
         ));
         ours_t.push((n, ours));
         np_t.push((n, np));
-        sk_t.push((n, Times { one: sk_best.map(|b| b.1), all: None }));
+        sk_t.push((n, Times { one: sk_best.map(|b| b.1.seconds), all: None }));
     }
     let exp = |t: &[(usize, Times)], f: fn(&Times) -> Option<f64>| {
         let pts: Vec<(f64, f64)> = t.iter().filter_map(|(n, t)| f(t).map(|s| (*n as f64, s))).collect();
@@ -201,7 +185,7 @@ pub fn bench_meanshift(registry: &Registry, args: &MeanshiftBenchArgs) -> Result
     println!(
         "Mean shift, flat kernel, bin seeding, bandwidth {} cm, min_bin_freq {min_bin_freq}, min_points {min_points}, max_iterations {max_iter}{} ({}'s [clusterer]); points: {} with the largest half of its {} planes removed ({} points), a piece of it below that size and copies side by side above; {}; {threads} threads; seconds, best of {REPEATS_SMALL} up to {SMALL} points",
         100.0 * args.bandwidth_m,
-        if factor != 1.0 { format!(", bin_size_factor {factor} (peers: 1)") } else { String::new() },
+        pms.factor_note(),
         args.experiment.display(),
         k.scene.name,
         found.len(),

@@ -27,7 +27,7 @@
 use crate::adjusted_rand_index;
 use crate::peers::{
     MeanShiftPeer, MeanShiftSettings, Open3dPlanes, Peer, PeerLabels, PeerThreads, cluster_count, drop_small_clusters,
-    mean_shift, open3d_planes, python,
+    mean_shift, open3d_planes, pipeline_mean_shift, python, timed,
 };
 use anyhow::{Context as _, Result, bail};
 use countertop_core::{Box2, Scene};
@@ -235,12 +235,9 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
     // 2 first (row 1 needs its planes): planes, ours on one thread and on all.
     eprintln!("planes ...");
     let planes = &plan.planes;
-    let timed = |f: &dyn Fn() -> Result<Vec<Plane>, countertop_traits::PluginError>| {
-        let t = Instant::now();
-        f().map(|v| (v, t.elapsed().as_secs_f64()))
-    };
-    let (found, planes_1_s) = one.install(|| timed(&|| planes.plugin.detect(&cloud, &ctx)))?;
-    let (_, planes_all_s) = timed(&|| planes.plugin.detect(&cloud, &ctx))?;
+    let (found, planes_1_s) = one.install(|| timed(|| planes.plugin.detect(&cloud, &ctx)));
+    let found = found?;
+    let planes_all_s = timed(|| planes.plugin.detect(&cloud, &ctx)).1;
     let kind = planes.resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?").to_string();
     let threshold = planes
         .resolved
@@ -264,8 +261,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
             eprintln!("Open3D, {iterations} iterations ...");
             match open3d_planes(&cloud.positions_m, found.len(), threshold, iterations, seed, Some(1), dir.path())? {
                 Peer::Ran(r) => {
-                    let m: Vec<bool> = r.labels.iter().map(|&l| l >= 0).collect();
-                    let share = plane_point_share(&on_plane, &m);
+                    let share = plane_point_share(&on_plane, &r.inliers());
                     sweep_lines.push(format!("| {iterations} | {} | {:.3} |", show_share(share), r.seconds));
                     let reached = share.0 >= ours_share.0;
                     o3d = Peer::Ran((iterations, r));
@@ -274,11 +270,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
                     }
                 }
                 other => {
-                    o3d = match other {
-                        Peer::NotInstalled(m) => Peer::NotInstalled(m),
-                        Peer::Failed(m) => Peer::Failed(m),
-                        _ => Peer::Skipped,
-                    };
+                    o3d = other.map(|r| (iterations, r));
                     break;
                 }
             }
@@ -299,10 +291,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
             faces.len()
         )
     };
-    let o3d_theirs = |r: &Open3dPlanes| {
-        let m: Vec<bool> = r.labels.iter().map(|&l| l >= 0).collect();
-        show_share(plane_point_share(&on_plane, &m))
-    };
+    let o3d_theirs = |r: &Open3dPlanes| show_share(plane_point_share(&on_plane, &r.inliers()));
     let measure = "true plane points found (share of inliers on them)".to_string();
     rows.push(Row {
         stage: plane_stage(1),
@@ -335,19 +324,12 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
     // 1. Mean shift on the level with the largest half of the planes removed, with the
     // pipeline's parameters; peers on one thread and on all.
     eprintln!("mean shift ...");
-    let mut ms_table = file.clusterer.as_table().cloned().unwrap_or_default();
-    ms_table.insert("kind".into(), "mean_shift".into());
-    let ms = registry.clusterers.build("clusterer", &toml::Value::Table(ms_table)).map_err(cfg)?;
-    let msp = ms.resolved.get("mean_shift").and_then(|t| t.as_table()).cloned().unwrap_or_default();
-    let int = |k: &str, d: i64| msp.get(k).and_then(|v| v.as_integer()).unwrap_or(d).max(1) as u64;
-    let (min_bin_freq, min_points, max_iter) =
-        (int("min_bin_freq", 5), int("min_points", 10), int("max_iterations", 300));
-    let factor = msp.get("bin_size_factor").and_then(|v| v.as_float()).unwrap_or(1.0);
+    let (ms, pms) = pipeline_mean_shift(registry, &file.clusterer, &args.experiment)?;
+    let (min_bin_freq, min_points, max_iter) = (pms.min_bin_freq, pms.min_points, pms.max_iter);
     let level = cloud.select(&countertop_pipeline::proposals::removal_level(cloud.len(), &found, MEAN_SHIFT_LEVEL))?;
     let run_ours = || -> Result<(Vec<i64>, f64)> {
-        let t = Instant::now();
-        let l = ms.plugin.cluster(&level, MEAN_SHIFT_BANDWIDTH_M as f32, &ctx)?;
-        Ok((l.iter().map(|l| l.map_or(-1, |v| v as i64)).collect(), t.elapsed().as_secs_f64()))
+        let (l, t) = timed(|| ms.plugin.cluster(&level, MEAN_SHIFT_BANDWIDTH_M as f32, &ctx));
+        Ok((l?.iter().map(|l| l.map_or(-1, |v| v as i64)).collect(), t))
     };
     let (ours, ms_1_s) = one.install(run_ours)?;
     let (_, ms_all_s) = run_ours()?;
@@ -363,7 +345,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
         format!(
             "mean shift {:.0} cm, min_bin_freq {min_bin_freq}, min_points {min_points}{}, {} points (largest half of the planes removed), {threads} thread(s)",
             100.0 * MEAN_SHIFT_BANDWIDTH_M,
-            if factor != 1.0 { format!(", bin_size_factor {factor} (peers: 1)") } else { String::new() },
+            pms.factor_note(),
             level.len()
         )
     };
@@ -394,9 +376,8 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
     // more than it gives on few cores), against ours on every core.
     let sk_1 = peer(MeanShiftPeer::Sklearn, PeerThreads::One)?;
     let sk_all = peer(MeanShiftPeer::Sklearn, PeerThreads::All)?;
-    let (sk, jobs) = match (sk_1.ran(), sk_all.ran()) {
-        (Some(a), Some(b)) if b.seconds < a.seconds => (&sk_all, "-1"),
-        (None, Some(_)) => (&sk_all, "-1"),
+    let (sk, jobs) = match Peer::faster(&sk_1, &sk_all) {
+        Some((PeerThreads::All, _)) => (&sk_all, "-1"),
         _ => (&sk_1, "1"),
     };
     let note = format!(

@@ -46,6 +46,83 @@ impl<T> Peer<T> {
             _ => None,
         }
     }
+
+    /// The same outcome with `f` applied to the value, if it ran.
+    pub fn map<U>(self, f: impl FnOnce(T) -> U) -> Peer<U> {
+        match self {
+            Peer::Ran(v) => Peer::Ran(f(v)),
+            Peer::NotInstalled(m) => Peer::NotInstalled(m),
+            Peer::Failed(m) => Peer::Failed(m),
+            Peer::Skipped => Peer::Skipped,
+        }
+    }
+}
+
+impl Peer<PeerLabels> {
+    /// Of a peer run on one thread and on every core, the faster that ran, with its setting.
+    pub fn faster<'a>(one: &'a Self, all: &'a Self) -> Option<(PeerThreads, &'a PeerLabels)> {
+        match (one.ran(), all.ran()) {
+            (Some(a), Some(b)) if b.seconds < a.seconds => Some((PeerThreads::All, b)),
+            (Some(a), _) => Some((PeerThreads::One, a)),
+            (None, b) => b.map(|b| (PeerThreads::All, b)),
+        }
+    }
+}
+
+/// `f`'s value and the seconds it took.
+pub fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t = std::time::Instant::now();
+    let v = f();
+    (v, t.elapsed().as_secs_f64())
+}
+
+/// The experiment's `[clusterer]` built as `mean_shift`, and the parameters it resolved to
+/// (`min_bin_freq`, `min_points`, `max_iterations`, `bin_size_factor`), so that the benches
+/// run the pipeline's settings.
+pub fn pipeline_mean_shift(
+    registry: &countertop_traits::Registry,
+    clusterer: &toml::Value,
+    experiment: &Path,
+) -> Result<(countertop_traits::Built<dyn countertop_traits::Clusterer>, PipelineMeanShift)> {
+    let mut table = clusterer.as_table().cloned().unwrap_or_default();
+    table.insert("kind".into(), "mean_shift".into());
+    let ms = registry
+        .clusterers
+        .build("clusterer", &toml::Value::Table(table))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", experiment.display()))?;
+    let msp = ms.resolved.get("mean_shift").and_then(|t| t.as_table()).cloned().unwrap_or_default();
+    let int = |key: &str, d: i64| msp.get(key).and_then(|v| v.as_integer()).unwrap_or(d).max(1) as u64;
+    let params = PipelineMeanShift {
+        min_bin_freq: int("min_bin_freq", 5),
+        min_points: int("min_points", 10),
+        max_iter: int("max_iterations", 300),
+        bin_size_factor: msp.get("bin_size_factor").and_then(|v| v.as_float()).unwrap_or(1.0),
+    };
+    Ok((ms, params))
+}
+
+/// The mean-shift parameters a pipeline resolved to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PipelineMeanShift {
+    /// A bin needs this many points to seed.
+    pub min_bin_freq: u64,
+    /// Clusters with fewer points are noise.
+    pub min_points: u64,
+    /// Iterations per seed at most.
+    pub max_iter: u64,
+    /// Bin size as a multiple of the bandwidth (the peers use 1).
+    pub bin_size_factor: f64,
+}
+
+impl PipelineMeanShift {
+    /// The caption's note on a bin size the peers do not share (empty at 1).
+    pub fn factor_note(&self) -> String {
+        if self.bin_size_factor != 1.0 {
+            format!(", bin_size_factor {} (peers: 1)", self.bin_size_factor)
+        } else {
+            String::new()
+        }
+    }
 }
 
 /// The Python interpreter the peers run in.
@@ -114,6 +191,10 @@ pub enum PeerThreads {
 }
 
 impl PeerThreads {
+    /// scikit-learn's `n_jobs` (and SciPy's `workers`) for it.
+    pub fn jobs(self) -> &'static str {
+        self.arg()
+    }
     /// In words, for progress lines.
     pub fn describe(self) -> &'static str {
         match self {
@@ -350,6 +431,13 @@ pub struct Open3dPlanes {
     pub version: String,
     /// Per point, the plane it is an inlier of (0 for the first found), or -1.
     pub labels: Vec<i32>,
+}
+
+impl Open3dPlanes {
+    /// Per point, whether some plane took it.
+    pub fn inliers(&self) -> Vec<bool> {
+        self.labels.iter().map(|&l| l >= 0).collect()
+    }
 }
 
 /// Open3D's `segment_plane(threshold, ransac_n=3, iterations)` `n_planes` times, each time on

@@ -525,13 +525,10 @@ pub fn to_scene(synth: &SynthScene) -> Scene {
 /// [`to_scene`] with the class set given (the easy scenes have their own five categories).
 pub fn to_scene_with_classes(synth: &SynthScene, classes: ClassSet) -> Scene {
     // The frames stay in memory, so nothing can fail.
-    let r = to_scene_via::<std::convert::Infallible>(synth, classes, |_, r| {
+    let Ok(scene) = to_scene_via::<std::convert::Infallible>(synth, classes, |_, r| {
         Ok(FrameSource::InMemory(Arc::new(FrameImages { color: r.color, depth: r.depth })))
     });
-    match r {
-        Ok(scene) => scene,
-        Err(never) => match never {},
-    }
+    scene
 }
 
 /// The files [`to_scene_in`] writes frame `k` to, in its folder: the colour as PNG and the
