@@ -137,6 +137,9 @@ JobAcctGatherType=jobacct_gather/linux
 JobAcctGatherFrequency=task=2
 JobCompType=jobcomp/none
 MinJobAge=300
+# scancel sends SIGTERM, then SIGKILL after KillWait (default 30 s). A shard under SIGTERM
+# finishes the stage it computes; 2 s here makes a cancelled shard of the tests a killed one.
+KillWait=2
 DependencyParameters=kill_invalid_depend
 NodeName=$host CPUs=$cpus RealMemory=$mem State=UNKNOWN
 PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP

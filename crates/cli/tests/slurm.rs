@@ -118,10 +118,11 @@ fn table4_reduced_through_slurm_equals_the_inline_run_and_a_cancelled_shard_is_r
         assert!(started.elapsed() < Duration::from_secs(240), "{task} never ran:\n{}", squeue(&[training.clone()]));
         std::thread::sleep(Duration::from_millis(100));
     }
-    // SIGKILL at once: with scancel's default SIGTERM a shard finishes its current stage (a
-    // run stops at stage boundaries) and, when training is quicker than Slurm's KillWait,
-    // commits it, so nothing would be left to resubmit.
-    assert!(Command::new("scancel").args(["--signal", "KILL"]).arg(&task).status().unwrap().success());
+    // The controller's cancel (not `--signal KILL`, which goes to slurmd and is lost while the
+    // batch step is still being launched): SIGTERM, then SIGKILL after the local cluster's
+    // KillWait of 2 s, well before the 150-iteration training ends; under SIGTERM alone a
+    // shard would finish and commit its stage.
+    assert!(Command::new("scancel").arg(&task).status().unwrap().success());
     // Its dependents can never run: the cluster drops them (kill_invalid_depend).
     let ids = all_ids(&first);
     let started = Instant::now();
