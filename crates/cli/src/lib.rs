@@ -155,21 +155,24 @@ pub enum Command {
     /// mean-shift clusters, cuboids, boxes. Writes proposals.json (boxes, cuboids, planes),
     /// proposals.png (the best boxes drawn) and propose.rrd (a recording of it all) into --out.
     #[command(
-        after_help = "Examples:\n  countertop propose --color rgb_1.png --depth depth_1.png --depth-units-per-m 1000 \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n  countertop propose --config experiments/smoke.toml --color rgb_1.png --depth depth_1.png \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n\nThen: rerun /tmp/props/propose.rrd"
+        after_help = "Examples:\n  countertop propose --color rgb_1.png --depth depth_1.png --depth-units-per-m 1000 \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n  countertop propose --config experiments/smoke.toml --color rgb_1.png --depth depth_1.png \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n  countertop propose --color tests/real/pcl/office/office1.pcd --out /tmp/props   # an organized PCD cloud\n\nThen: rerun /tmp/props/propose.rrd"
     )]
     Propose {
-        /// Colour image (PNG or JPEG).
+        /// Colour image (PNG, JPEG or TIFF), or an organized PCD cloud (colour and depth in
+        /// one file; then --depth and --intrinsics may be left out).
         #[arg(long)]
         color: PathBuf,
-        /// 16-bit depth PNG registered to the colour image.
+        /// 16-bit depth PNG or TIFF registered to the colour image (default: --color when it
+        /// is a .pcd cloud).
         #[arg(long)]
-        depth: PathBuf,
+        depth: Option<PathBuf>,
         /// Depth units per metre (1000 for millimetres, 5000 for TUM).
         #[arg(long, default_value_t = 1000.0)]
         depth_units_per_m: f32,
-        /// Colour intrinsics `fx,fy,cx,cy` in pixels (OpenCV convention).
+        /// Colour intrinsics `fx,fy,cx,cy` in pixels (OpenCV convention); for a .pcd cloud,
+        /// recovered from its grid when left out.
         #[arg(long, value_name = "FX,FY,CX,CY")]
-        intrinsics: String,
+        intrinsics: Option<String>,
         /// An experiment file whose `[planes]`, `[clusterer]` and `[proposals]` are used (its
         /// single-view method, or its multi-view one's parameters on this one frame).
         #[arg(long, value_name = "EXPERIMENT")]
@@ -477,16 +480,23 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                     match rep.pointer("/recall_at_0.5/avg").and_then(|v| v.as_f64()) {
                         Some(avg) => {
                             // The figure without the transparent object (no depth on glass),
-                            // and the paper's for a method it has (on its real kitchens).
+                            // and the paper's for a method it has (on its real kitchens); on
+                            // a dataset's own objects, the figure on the solid ones alone.
+                            let paper_objects = rep.get("gt_boxes").and_then(|g| g.as_object()).is_some_and(|g| {
+                                g.keys().any(|k| countertop_core::BIGBIRD_OBJECTS.contains(&k.as_str()))
+                            });
                             let without = rep
                                 .pointer("/recall_at_0.5/avg_without_transparent")
                                 .and_then(|v| v.as_f64())
-                                .map_or(String::new(), |w| {
-                                    format!(" ({:.1}% without the transparent object)", 100.0 * w)
+                                .map_or(String::new(), |w| match paper_objects {
+                                    true => format!(" ({:.1}% without the transparent object)", 100.0 * w),
+                                    false => format!(" ({:.1}% on the solid objects)", 100.0 * w),
                                 });
-                            let paper = countertop_runner::paper::table2_row(method).map_or(String::new(), |r| {
-                                format!("; the paper, on GMU Kitchens: {:.1}% ({:.1}%)", r[11], r[12])
-                            });
+                            let paper = countertop_runner::paper::table2_row(method)
+                                .filter(|_| paper_objects)
+                                .map_or(String::new(), |r| {
+                                    format!("; the paper, on GMU Kitchens: {:.1}% ({:.1}%)", r[11], r[12])
+                                });
                             println!(
                                 "  {method}: recall@0.5 {:.1}%{without} with {ppf:.0} proposals per frame{paper}",
                                 100.0 * avg

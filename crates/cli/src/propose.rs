@@ -13,12 +13,12 @@ use std::path::{Path, PathBuf};
 pub struct ProposeArgs {
     /// Colour image.
     pub color: PathBuf,
-    /// 16-bit depth image registered to it.
-    pub depth: PathBuf,
+    /// 16-bit depth image registered to it; absent: `color`, when that is a `.pcd` cloud.
+    pub depth: Option<PathBuf>,
     /// Depth units per metre.
     pub depth_units_per_m: f32,
-    /// `fx,fy,cx,cy`.
-    pub intrinsics: String,
+    /// `fx,fy,cx,cy`; absent: recovered from a `.pcd` cloud's grid.
+    pub intrinsics: Option<String>,
     /// An experiment file for `[planes]`, `[clusterer]`, `[proposals]`.
     pub config: Option<PathBuf>,
     /// Radii (comma separated), over the experiment's.
@@ -102,7 +102,20 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
             a.depth_units_per_m
         );
     }
-    let k = parse_list(&a.intrinsics, "--intrinsics", Some(4))?;
+    let is_pcd = countertop_core::images::is_pcd(&a.color);
+    let depth_path = match (&a.depth, is_pcd) {
+        (Some(d), _) => d.clone(),
+        (None, true) => a.color.clone(),
+        (None, false) => bail!("--depth: required unless --color is an organized .pcd cloud ({})", a.color.display()),
+    };
+    let k = match (&a.intrinsics, is_pcd) {
+        (Some(k), _) => Some(parse_list(k, "--intrinsics", Some(4))?),
+        (None, true) => None,
+        (None, false) => bail!(
+            "--intrinsics FX,FY,CX,CY: required unless --color is an organized .pcd cloud (its camera is recovered \
+             from its grid)"
+        ),
+    };
     let radii = a.radii_m.as_deref().map(|r| parse_list(r, "--radii-m", None)).transpose()?;
     // The settings: the experiment file's sections, or the defaults.
     let (planes_t, clusterer_t, mut proposals_t, settings) = match &a.config {
@@ -133,20 +146,34 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
     let generator =
         registry.proposal_generators.build("proposals", &proposals_t).with_context(|| where_("proposals"))?;
 
-    let (w, h) = countertop_core::Rgb8Image::read(&a.color).map(|c| (c.width, c.height))?;
-    let intrinsics = Intrinsics::pinhole(w, h, k[0], k[1], k[2], k[3]);
-    intrinsics.validate().map_err(|e| anyhow::anyhow!("--intrinsics: {e}"))?;
+    let intrinsics = match k {
+        Some(k) => {
+            let (w, h) = countertop_core::Rgb8Image::read(&a.color).map(|c| (c.width, c.height))?;
+            let intrinsics = Intrinsics::pinhole(w, h, k[0], k[1], k[2], k[3]);
+            intrinsics.validate().map_err(|e| anyhow::anyhow!("--intrinsics: {e}"))?;
+            intrinsics
+        }
+        None => {
+            let k = countertop_core::pcd::read(&a.color)?.recover_intrinsics()?;
+            eprintln!(
+                "intrinsics recovered from {}'s grid: fx {:.2} fy {:.2} cx {:.2} cy {:.2}",
+                a.color.display(),
+                k.fx,
+                k.fy,
+                k.cx,
+                k.cy
+            );
+            k
+        }
+    };
+    let depth_units_per_m = if countertop_core::images::is_pcd(&depth_path) { 1.0 } else { a.depth_units_per_m };
     let frame = Frame {
         name: a.color.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into()),
         intrinsics: intrinsics.clone(),
         world_from_camera: Some(Pose::identity()),
-        source: FrameSource::Files {
-            color_path: a.color.clone(),
-            depth_path: a.depth.clone(),
-            depth_units_per_m: a.depth_units_per_m,
-        },
+        source: FrameSource::Files { color_path: a.color.clone(), depth_path: depth_path.clone(), depth_units_per_m },
     };
-    let images = frame.load().with_context(|| format!("reading {} and {}", a.color.display(), a.depth.display()))?;
+    let images = frame.load().with_context(|| format!("reading {} and {}", a.color.display(), depth_path.display()))?;
     // The frame's own cloud, as the single-view method makes it.
     let fp = countertop_pipeline::fusion::FusionParams {
         voxel_size_m: resolved_f64(&generator.resolved, "frame_voxel_size_m").unwrap_or(0.01) as f32,
@@ -154,7 +181,7 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
         pixel_stride: 1,
     };
     let cloud = countertop_pipeline::fusion::frame_cloud(&frame, &fp)
-        .with_context(|| format!("back-projecting {}", a.depth.display()))?;
+        .with_context(|| format!("back-projecting {}", depth_path.display()))?;
     let scene = Scene {
         name: SCENE.into(),
         frames: vec![frame],
@@ -208,7 +235,7 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
 
     let json = serde_json::json!({
         "color": a.color.display().to_string(),
-        "depth": a.depth.display().to_string(),
+        "depth": depth_path.display().to_string(),
         "settings": settings,
         "parameters": {
             "planes": planes.resolved,

@@ -585,6 +585,28 @@ fn propose_on_a_users_rgbd_pair() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
+    // A real organized PCD cloud (PCL's test data) alone: depth and camera come from it.
+    let pcd = workspace().join("tests/real/pcl/floor_bottles/milk_cartoon_all_small_clorox.pcd");
+    let o =
+        countertop().arg("propose").arg("--color").arg(&pcd).arg("--out").arg(tmp.path().join("p4")).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && e.contains("fx 525.00") && e.contains("cx 319.50"), "{e}");
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("p4/proposals.json")).unwrap()).unwrap();
+    assert!(j["proposals"].as_array().is_some_and(|p| !p.is_empty()), "{j}");
+    // Without --intrinsics, a PNG is refused with what to give.
+    let o = countertop()
+        .arg("propose")
+        .arg("--color")
+        .arg(scene.join("Images/rgb_6.png"))
+        .arg("--depth")
+        .arg(scene.join("Depths/depth_6.png"))
+        .arg("--out")
+        .arg(tmp.path().join("p5"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("--intrinsics FX,FY,CX,CY") && e.contains(".pcd"), "{e}");
 }
 
 #[test]

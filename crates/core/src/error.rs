@@ -13,6 +13,14 @@ pub enum CoreError {
         /// What went wrong.
         message: String,
     },
+    /// A data file (a point cloud, a table) that does not hold what its format says.
+    #[error("{path}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, naming the header line or field.
+        message: String,
+    },
     /// Buffers whose sizes disagree (for example colours that do not match positions).
     #[error("{what}: expected {expected} elements, found {found}")]
     SizeMismatch {

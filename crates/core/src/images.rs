@@ -33,9 +33,13 @@ impl Rgb8Image {
         self.data[k..k + 3].copy_from_slice(&rgb);
     }
 
-    /// Read a PNG or JPEG file. A JPEG cut short is an error: the decoder would fill the
-    /// missing rows with grey and say nothing.
+    /// Read a PNG, JPEG or TIFF file, or the colours of an organized PCD cloud (`.pcd`, see
+    /// [`crate::pcd`]). A JPEG cut short is an error: the decoder would fill the missing rows
+    /// with grey and say nothing.
     pub fn read(path: &Path) -> Result<Self, CoreError> {
+        if is_pcd(path) {
+            return crate::pcd::read(path)?.color_image();
+        }
         crate::deps::note(path);
         let err = |message: String| CoreError::Image { path: path.to_owned(), message };
         let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
@@ -129,8 +133,8 @@ impl DepthImage {
         (d.is_finite() && d > 0.0).then_some(d)
     }
 
-    /// Read a 16-bit PNG whose values are `units_per_m` per metre (1000 for millimetres,
-    /// 5000 for TUM). A zero value is "no measurement".
+    /// Read a 16-bit PNG or TIFF whose values are `units_per_m` per metre (1000 for
+    /// millimetres, 5000 for TUM). A zero value is "no measurement".
     pub fn read_png_u16(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
         crate::deps::note(path);
         let img = image::open(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?;
@@ -139,7 +143,10 @@ impl DepthImage {
             other => {
                 return Err(CoreError::Image {
                     path: path.to_owned(),
-                    message: format!("expected a 16-bit single-channel depth PNG, found {:?}", other.color()),
+                    message: format!(
+                        "expected a 16-bit single-channel depth image (PNG or TIFF), found {:?}",
+                        other.color()
+                    ),
                 });
             }
         };
@@ -148,10 +155,15 @@ impl DepthImage {
         Ok(Self { width, height, depth_m })
     }
 
-    /// Read a depth file: a 16-bit PNG ([`DepthImage::read_png_u16`]), or a `.safetensors`
+    /// Read a depth file: a 16-bit PNG or TIFF ([`DepthImage::read_png_u16`]), an organized
+    /// PCD cloud (its points' z, metres), or a `.safetensors`
     /// file holding a `float32` tensor `depth` of shape `[height, width]` (what the stage cache
     /// keeps generated depth in, losslessly); both in `units_per_m` per metre (`1` for metres).
     pub fn read(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
+        if is_pcd(path) {
+            // An organized cloud's z is in metres whatever `units_per_m` says.
+            return crate::pcd::read(path)?.depth_image();
+        }
         if path.extension().is_some_and(|e| e == "safetensors") {
             crate::deps::note(path);
             let file = crate::tensors::TensorFile::read(path)?;
@@ -192,6 +204,11 @@ impl DepthImage {
             .map(|&d| if d.is_finite() && d > 0.0 { (d * units_per_m).round().clamp(0.0, 65535.0) as u16 } else { 0 })
             .collect()
     }
+}
+
+/// Whether `path` names a PCD file (by its extension).
+pub fn is_pcd(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("pcd"))
 }
 
 /// Write 16-bit single-channel pixels (instance masks, raw depth) as a PNG.

@@ -24,6 +24,7 @@ pub mod deps;
 pub mod error;
 pub mod frame;
 pub mod images;
+pub mod pcd;
 pub mod proposals;
 pub mod tensors;
 

@@ -13,6 +13,8 @@
 //! * [`tum`]: TUM RGB-D sequences (`rgb.txt`, `depth.txt`, `groundtruth.txt`), associated by
 //!   timestamp.
 //! * [`redwood`]: Redwood / Open3D RGB-D folders and `trajectory.log` files.
+//! * [`rgbd_folder`]: a folder of one's own RGB-D pairs or organized PCD clouds, with
+//!   optional boxes.
 //! * [`bigbird`]: BigBird turntable objects (views, PBM masks; HDF5 depth with `--features hdf5`).
 
 pub mod bigbird;
@@ -24,6 +26,7 @@ pub mod gmu;
 pub mod mat;
 pub mod ply;
 pub mod redwood;
+pub mod rgbd_folder;
 pub mod tum;
 pub mod voc;
 pub mod washington;

@@ -220,42 +220,11 @@ pub fn results_markdown(r: &Results) -> String {
             sc.name, sc.objects, sc.frames, sc.registered_frames, sc.fused_points,
         );
     }
-    s += "\n## Proposal recall at IoU 0.5, % (the paper's Table 2)\n\n| method |";
-    for n in paper::SHORT_NAMES {
-        s += &format!(" {n} |");
+    if r.proposals.values().any(RecallReport::has_ground_truth) && !r.proposals.values().any(paper_objects) {
+        s += &own_objects_markdown(&r.proposals);
+    } else {
+        s += &table2_markdown(&r.proposals);
     }
-    s += " avg | w/o coca cola | proposals/frame |\n|---|";
-    s += &"---|".repeat(14);
-    s += "\n";
-    for (method, rep) in &r.proposals {
-        s += &format!("| {method} (ours) |");
-        for name in BIGBIRD_OBJECTS {
-            s += &format!(" {} |", pct(rep.recall(name)));
-        }
-        s += &format!(
-            " {} | {} | {:.0} |\n",
-            pct(rep.recall("avg")),
-            pct(rep.recall("avg_without_transparent")),
-            rep.proposals_per_frame
-        );
-        if let Some(row) = paper::table2_row(method) {
-            s += &format!("| {method} (paper) |");
-            for v in row {
-                s += &format!(" {v:.1} |");
-            }
-            s += " ~3000 |\n";
-        }
-    }
-    s += "\n– : no ground-truth box of that object in these scenes.\n";
-    let without: Vec<&str> =
-        r.proposals.iter().filter(|(_, rep)| !rep.has_ground_truth()).map(|(m, _)| m.as_str()).collect();
-    if !without.is_empty() {
-        s += &format!(
-            "\n**No ground truth** for {}: the dataset has no boxes of evaluated objects, so there is no recall (n/a, `null` in results.json), not 0%.\n",
-            without.join(", ")
-        );
-    }
-    s += "\n";
     s += "## Recall / proposals per frame (the paper's Table 3)\n\n| method | recall at IoU 0.5, % | proposals per frame |\n|---|---|---|\n";
     for (method, rep) in &r.proposals {
         s += &format!("| {method} (ours) | {} | {:.0} |\n", pct(rep.recall("avg")), rep.proposals_per_frame);
@@ -373,4 +342,90 @@ pub fn write(
     crate::rundir::write_file(&dir.file("results.md"), md.as_bytes())?;
     rec.markdown(paths::SUMMARY, &md)?;
     Ok(json)
+}
+
+/// Whether a report's ground truth has any of the paper's eleven products (the built-in
+/// benchmark, GMU Kitchens), so that the paper's Table 2 columns apply.
+pub fn paper_objects(rep: &RecallReport) -> bool {
+    rep.gt_boxes.keys().any(|k| BIGBIRD_OBJECTS.contains(&k.as_str()))
+}
+
+/// The paper's Table 2: recall per product, with the paper's row under each of ours.
+fn table2_markdown(proposals: &BTreeMap<String, RecallReport>) -> String {
+    let mut s = String::from("\n## Proposal recall at IoU 0.5, % (the paper's Table 2)\n\n| method |");
+    for n in paper::SHORT_NAMES {
+        s += &format!(" {n} |");
+    }
+    s += " avg | w/o coca cola | proposals/frame |\n|---|";
+    s += &"---|".repeat(14);
+    s += "\n";
+    for (method, rep) in proposals {
+        s += &format!("| {method} (ours) |");
+        for name in BIGBIRD_OBJECTS {
+            s += &format!(" {} |", pct(rep.recall(name)));
+        }
+        s += &format!(
+            " {} | {} | {:.0} |\n",
+            pct(rep.recall("avg")),
+            pct(rep.recall("avg_without_transparent")),
+            rep.proposals_per_frame
+        );
+        if let Some(row) = paper::table2_row(method) {
+            s += &format!("| {method} (paper) |");
+            for v in row {
+                s += &format!(" {v:.1} |");
+            }
+            s += " ~3000 |\n";
+        }
+    }
+    s += "\n– : no ground-truth box of that object in these scenes.\n";
+    let without: Vec<&str> =
+        proposals.iter().filter(|(_, rep)| !rep.has_ground_truth()).map(|(m, _)| m.as_str()).collect();
+    if !without.is_empty() {
+        s += &format!(
+            "\n**No ground truth** for {}: the dataset has no boxes of evaluated objects, so there is no recall (n/a, `null` in results.json), not 0%.\n",
+            without.join(", ")
+        );
+    }
+    s += "\n";
+    s
+}
+
+/// A dataset's own objects (a folder of one's frames, PCL's): the means, then recall per
+/// object and method. "Solid" leaves out what the sensor sees no depth on (transparent, too
+/// close, too thin); flat objects are not evaluated at all.
+fn own_objects_markdown(proposals: &BTreeMap<String, RecallReport>) -> String {
+    let mut s = String::from(
+        "\n## Proposal recall, % (the dataset's own objects)\n\n| method | recall@0.5 | solid objects @0.5 | recall@0.7 | \
+         ground-truth boxes | proposals/frame |\n|---|---|---|---|---|---|\n",
+    );
+    let at = |rep: &RecallReport, t: f64| rep.recall_vs_iou.iter().find(|(x, _)| (x - t).abs() < 1e-6).map(|(_, r)| *r);
+    for (method, rep) in proposals {
+        s += &format!(
+            "| {method} | {} | {} | {} | {} | {:.0} |\n",
+            pct(rep.recall("avg")),
+            pct(rep.recall("avg_without_transparent")),
+            pct(at(rep, 0.7)),
+            rep.gt_boxes.values().sum::<usize>(),
+            rep.proposals_per_frame
+        );
+    }
+    let objects: std::collections::BTreeSet<&String> = proposals.values().flat_map(|r| r.gt_boxes.keys()).collect();
+    s += "\nRecall at IoU 0.5 per object, %:\n\n| object | boxes |";
+    for m in proposals.keys() {
+        s += &format!(" {m} |");
+    }
+    s += "\n|---|---|";
+    s += &"---|".repeat(proposals.len());
+    s += "\n";
+    for o in objects {
+        let boxes = proposals.values().find_map(|r| r.gt_boxes.get(o)).copied().unwrap_or(0);
+        s += &format!("| {o} | {boxes} |");
+        for rep in proposals.values() {
+            s += &format!(" {} |", pct(rep.recall(o)));
+        }
+        s += "\n";
+    }
+    s += "\n";
+    s
 }

@@ -1,8 +1,9 @@
-//! The dataset kinds read from disk: `gmu_kitchens`, `washington_v2`, `tum_rgbd`, `redwood`
-//! and `bigbird`, each a thin [`DatasetSource`] over its reader in `countertop-datasets`.
+//! The dataset kinds read from disk: `gmu_kitchens`, `washington_v2`, `tum_rgbd`, `redwood`,
+//! `rgbd_folder` and `bigbird`, each a thin [`DatasetSource`] over its reader in
+//! `countertop-datasets`.
 
 use countertop_core::Intrinsics;
-use countertop_datasets::{DatasetError, bigbird, gmu, redwood, tum, washington};
+use countertop_datasets::{DatasetError, bigbird, gmu, redwood, rgbd_folder, tum, washington};
 use countertop_traits::{ConfigError, Context, DatasetSource, LoadedScene, PluginError, Registry, check, factory};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -34,6 +35,11 @@ fn origin(kind: &str) -> &'static str {
             "Redwood RGB-D sequences come from http://redwood-data.org/indoor_lidar_rgbd/ (or Open3D's samples); \
              the reader expects a sequence folder (or a folder of them) with image/ or color/, depth/ and \
              optionally trajectory.log"
+        }
+        "rgbd_folder" => {
+            "an RGB-D folder is one's own capture: the reader expects <name>_rgb.<png|jpg|tiff> beside \
+             <name>_depth.<png|tiff> (16-bit) or organized <name>.pcd clouds, in the folder or its subfolders (one \
+             scene each), optionally boxes.toml; tests/real/pcl/ is an example"
         }
         "bigbird" => {
             "BigBird comes from https://rll.berkeley.edu/bigbird/; the reader expects <object>/NP{1..5}_{angle}.jpg \
@@ -266,6 +272,53 @@ impl DatasetSource for Redwood {
     }
 }
 
+/// `kind = "rgbd_folder"`: a folder of one's own RGB-D pairs or organized PCD clouds (or a
+/// folder of such folders, one scene each), with optional `boxes.toml` ground truth; see
+/// [`rgbd_folder`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RgbdFolderParams {
+    /// A folder of frames or a folder of them.
+    pub path: PathBuf,
+    /// The colour camera; absent: a PCL grabber XML beside each frame, or a PCD cloud's grid.
+    #[serde(default)]
+    pub intrinsics: Option<IntrinsicsParams>,
+    /// Depth units per metre of the 16-bit depth images (1000: millimetres).
+    #[serde(default = "d_depth_units")]
+    pub depth_units_per_m: f64,
+}
+
+fn d_depth_units() -> f64 {
+    1000.0
+}
+
+struct RgbdFolder(RgbdFolderParams);
+
+impl DatasetSource for RgbdFolder {
+    fn name(&self) -> &str {
+        "rgbd_folder"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
+        Ok(rgbd_folder::scene_dirs(&self.0.path)
+            .map_err(|e| external(self.name(), e))?
+            .iter()
+            .map(|d| dir_name(d))
+            .collect())
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let dirs = rgbd_folder::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
+        let d = find_dir(self.name(), dirs, name, &self.0.path)?;
+        let opts = rgbd_folder::FolderOptions {
+            intrinsics: self.0.intrinsics.as_ref().map(IntrinsicsParams::to_intrinsics),
+            depth_units_per_m: self.0.depth_units_per_m as f32,
+            max_frames,
+        };
+        let (scene, n) = rgbd_folder::load_scene(&d, &opts).map_err(|e| external(self.name(), e))?;
+        Ok(notes(scene, n))
+    }
+}
+
 /// `kind = "bigbird"`: BigBird turntable objects, one scene per object, its views as frames,
 /// ground-truth boxes from the masks.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -288,7 +341,7 @@ impl DatasetSource for BigBird {
         Some(
             "BigBird objects are turntable views, not scenes: their depth (`.h5`, 640x480) is not registered to the \
              colour views and the views have no world poses, so there is nothing to fuse or to propose from; \
-             a run needs a scene dataset (builtin, gmu_kitchens, washington_v2, tum_rgbd, redwood)"
+             a run needs a scene dataset (builtin, gmu_kitchens, washington_v2, tum_rgbd, redwood, rgbd_folder)"
                 .into(),
         )
     }
@@ -340,6 +393,16 @@ pub fn register(registry: &mut Registry) {
                 k.validate(s)?;
             }
             Ok(Box::new(Redwood(p)) as Box<dyn DatasetSource>)
+        }),
+    );
+    d.register(
+        "rgbd_folder",
+        factory(|s, p: RgbdFolderParams| {
+            check::positive(&format!("{s}.depth_units_per_m"), p.depth_units_per_m)?;
+            if let Some(k) = &p.intrinsics {
+                k.validate(s)?;
+            }
+            Ok(Box::new(RgbdFolder(p)) as Box<dyn DatasetSource>)
         }),
     );
     d.register("bigbird", factory(|_, p: BigBirdParams| Ok(Box::new(BigBird(p)) as Box<dyn DatasetSource>)));

@@ -1,0 +1,92 @@
+//! Real Kinect frames from PCL's test data (tests/real/pcl/, BSD licence): the PCD and TIFF
+//! readers on files no one here wrote, and `experiments/real/pcl.toml` end to end against
+//! the hand-drawn boxes.
+
+use countertop_core::{Frame, pcd};
+use countertop_datasets::rgbd_folder::{FolderOptions, load_scene};
+use countertop_runner::{RunOptions, builtin_registry, run};
+use std::path::PathBuf;
+
+fn real() -> PathBuf {
+    countertop_tests::workspace().join("tests/real/pcl")
+}
+
+fn valid_depth(f: &Frame) -> usize {
+    f.load().unwrap().depth.depth_m.iter().filter(|d| **d > 0.0).count()
+}
+
+#[test]
+fn pcl_clouds_and_tiffs_read_as_pcl_wrote_them() {
+    let opts = FolderOptions { intrinsics: None, depth_units_per_m: 1000.0, max_frames: None };
+    // Points with a finite position: the counts Open3D 0.20 reads from the same files
+    // (`o3d.t.io.read_point_cloud`, np.isfinite(z).sum()).
+    // PCL's OpenNI grabbers projected with the Kinect's nominal 525 px and the image centre,
+    // (319.5, 239.5) or (320, 240) by version.
+    for (scene, points, centre) in [("floor_bottles", 241_407, 319.5), ("office", 254_456, 320.0)] {
+        let (s, notes) = load_scene(&real().join(scene), &opts).unwrap();
+        assert_eq!(s.frames.len(), 1);
+        let k = &s.frames[0].intrinsics;
+        assert_eq!((k.width, k.height), (640, 480));
+        for (got, want) in [(k.fx, 525.0), (k.fy, 525.0), (k.cx, centre), (k.cy, centre - 80.0)] {
+            assert!((got - want).abs() < 0.05, "{scene}: {k:?}");
+        }
+        assert!(notes.found.iter().any(|n| n.contains("recovered from the organized grid")), "{notes:?}");
+        assert_eq!(valid_depth(&s.frames[0]), points, "{scene}");
+        let cloud = pcd::read(&real().join(scene).join(format!("{}.pcd", s.frames[0].name))).unwrap();
+        assert_eq!(cloud.header.data, pcd::PcdData::BinaryCompressed);
+    }
+    // office1.pcd's VIEWPOINT is rotated 180 degrees about x while its points are in the
+    // camera's frame (z > 0): the depth is the points' z as stored.
+    let (s, _) = load_scene(&real().join("office"), &opts).unwrap();
+    let depth = s.frames[0].load().unwrap().depth.clone();
+    assert!((depth.get(300, 200).unwrap() - 5.125).abs() < 1e-3);
+
+    // The TIFF pair: 8-bit RGB and 16-bit millimetres, the camera from the grabber's XML.
+    let (s, notes) = load_scene(&real().join("floor_laptop"), &opts).unwrap();
+    let k = &s.frames[0].intrinsics;
+    assert_eq!((k.fx, k.fy, k.cx, k.cy), (525.0, 525.0, 320.0, 240.0));
+    assert!(notes.found.iter().any(|n| n.contains(".xml")), "{notes:?}");
+    let images = s.frames[0].load().unwrap();
+    let max = images.depth.depth_m.iter().cloned().fold(0.0f32, f32::max);
+    assert!((max - 1.713).abs() < 1e-6, "the file's largest value is 1713 mm: {max}");
+    assert_eq!((images.color.width, images.color.height), (640, 480));
+    // The boxes: 6 objects, the flat and the no-depth ones flagged.
+    let gt = s.ground_truth.as_ref().unwrap();
+    assert_eq!(gt.boxes_per_frame[0].len(), 6);
+}
+
+#[test]
+fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = countertop_tests::workspace().join("experiments/real/pcl.toml");
+    // The experiment names its data relative to the workspace.
+    let text = std::fs::read_to_string(&exp)
+        .unwrap()
+        .replace("path = \"tests/real/pcl\"", &format!("path = {:?}", real().display().to_string()));
+    let file = tmp.path().join("pcl.toml");
+    std::fs::write(&file, text).unwrap();
+    let out = run(
+        &builtin_registry(),
+        &file,
+        &RunOptions { out: Some(tmp.path().join("run")), quiet: true, ..Default::default() },
+    )
+    .unwrap();
+    let p = &out.results["proposals"];
+    for method in ["single_view", "selective_search"] {
+        let rep = &p[method];
+        // 23 boxes are evaluated: 25 objects less the two flat ones; each its own class.
+        let boxes: u64 = rep["gt_boxes"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+        assert_eq!(boxes, 23, "{method}: {rep}");
+        assert!(rep["proposals_per_frame"].as_f64().unwrap() <= 1000.0, "{method}");
+        assert!(rep["gt_boxes"].get("keyboard").is_none(), "flat objects are not evaluated");
+    }
+    let recall = |m: &str, k: &str| p[m]["recall_at_0.5"][k].as_f64().unwrap();
+    // Selective Search with 1000 boxes a frame finds nearly every box (all 23 when measured).
+    assert!(recall("selective_search", "avg") >= 0.9, "{}", p["selective_search"]);
+    // Single-view 3D proposals, as they stand (11 of the 21 solid objects when measured):
+    // a floor under which this must not fall. The target is 70%.
+    assert!(recall("single_view", "avg_without_transparent") >= 0.5, "{}", p["single_view"]);
+    let md = std::fs::read_to_string(out.dir.join("results.md")).unwrap();
+    assert!(md.contains("the dataset's own objects") && md.contains("| laptop | 1 |"), "{md}");
+    assert!(!md.contains("coca cola"), "the paper's product columns do not apply to these objects:\n{md}");
+}
