@@ -28,8 +28,14 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
         let d = if raw.get("dataset").is_some_and(|d| d.is_array()) { "dataset.*" } else { "dataset" };
         // A file with a reduced schedule (`experiment.reduced`) runs that, as `--reduced` does.
         let reduced = raw.get("experiment").and_then(|e| e.get("reduced")).is_some();
+        // A dataset read from disk (experiments/real/) runs on the real-layout fixture its
+        // `path` names relative to the workspace (as the README runs it, from the root).
+        let on_disk = raw.get("dataset").and_then(|d| d.get("path")).and_then(|p| p.as_str());
         let shrink: Vec<String> = if reduced {
             Vec::new()
+        } else if let Some(path) = on_disk {
+            let path = countertop_tests::workspace().join(path);
+            vec![format!("dataset.path={:?}", path.display().to_string()), "dataset.max_scenes=1".into()]
         } else {
             ["preset=tiny", "max_scenes=1", "max_frames=4"].iter().map(|s| format!("{d}.{s}")).collect()
         };
