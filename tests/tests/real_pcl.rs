@@ -83,9 +83,27 @@ fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
     let recall = |m: &str, k: &str| p[m]["recall_at_0.5"][k].as_f64().unwrap();
     // Selective Search with 1000 boxes a frame finds nearly every box (all 23 when measured).
     assert!(recall("selective_search", "avg") >= 0.9, "{}", p["selective_search"]);
-    // Single-view 3D proposals, as they stand (11 of the 21 solid objects when measured):
-    // a floor under which this must not fall. The target is 70%.
-    assert!(recall("single_view", "avg_without_transparent") >= 0.5, "{}", p["single_view"]);
+    // Single-view 3D proposals with the file's settings: 15 of the 21 solid objects when
+    // measured (71.4%, the target 70%); a floor one object below it.
+    assert!(recall("single_view", "avg_without_transparent") >= 0.66, "{}", p["single_view"]);
+    let at_07 = p["single_view"]["recall_vs_iou"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| (r[0].as_f64().unwrap() - 0.7).abs() < 1e-6)
+        .map(|r| r[1].as_f64().unwrap())
+        .unwrap();
+    assert!(at_07 >= 0.35, "recall at IoU 0.7: {at_07} (measured 9 of 23 boxes, 39.1%)");
+    // The recording shows, over each frame, what came closest to every missed object.
+    let tree = countertop_record::inspect::entity_tree(&out.dir.join("run.rrd")).unwrap();
+    for scene in ["floor_bottles", "floor_laptop", "office"] {
+        let path = format!("world/{scene}/camera/misses/single_view");
+        assert!(
+            tree.iter().any(|(k, v)| k.ends_with(&path) && v.iter().any(|c| c.contains("Boxes2D"))),
+            "no {path}: {:?}",
+            tree.keys().collect::<Vec<_>>()
+        );
+    }
     let md = std::fs::read_to_string(out.dir.join("results.md")).unwrap();
     assert!(md.contains("the dataset's own objects") && md.contains("| laptop | 1 |"), "{md}");
     assert!(!md.contains("coca cola"), "the paper's product columns do not apply to these objects:\n{md}");

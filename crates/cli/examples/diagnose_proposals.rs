@@ -29,6 +29,7 @@ fn main() -> anyhow::Result<()> {
         found.iter().map(|p| p.inliers.len()).collect::<Vec<_>>()
     );
     let params = ClusterProposalParams {
+        depth_edges: None,
         removal_fractions: vec![0.5, 0.33, 0.25, 0.15, 0.1],
         radii_m: std::env::var("RADII")
             .map(|v| v.split(',').map(|x| x.parse().unwrap_or(0.05)).collect())

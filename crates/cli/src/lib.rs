@@ -20,6 +20,7 @@ use std::process::ExitCode;
 
 pub mod bench_meanshift;
 pub mod bench_proposals;
+pub mod bench_real;
 pub mod cache_cmd;
 pub mod compare;
 pub mod dataset;
@@ -336,7 +337,7 @@ pub enum BenchCommand {
     /// points found), Selective Search vs OpenCV's (recall at IoU 0.5), and the whole
     /// pipeline's time. Peers that are not installed get a row saying so.
     #[command(
-        after_help = "Example:\n  countertop bench proposals --scene 0 --frames 6\n\nPeers: pip install scikit-learn open3d opencv-contrib-python-headless\n\nEnvironment:\n  PYTHON  the Python interpreter that has the peers (default: python3)"
+        after_help = "Examples:\n  countertop bench proposals --scene 0 --frames 6\n  countertop bench proposals --real tests/real/pcl        # real annotated frames\n\nPeers: pip install scikit-learn open3d opencv-contrib-python-headless\n\nEnvironment:\n  PYTHON  the Python interpreter that has the peers (default: python3)"
     )]
     Proposals {
         /// Which `small` kitchen (0 to 8).
@@ -349,9 +350,15 @@ pub enum BenchCommand {
         #[arg(long)]
         skip_peers: bool,
         /// Experiment file whose [fusion], [planes], [clusterer], [proposals] and [evaluation]
-        /// are used.
-        #[arg(long, default_value = "experiments/benchmark.toml")]
-        experiment: PathBuf,
+        /// are used (default: experiments/benchmark.toml; with --real,
+        /// experiments/real/pcl.toml).
+        #[arg(long)]
+        experiment: Option<PathBuf>,
+        /// A real annotated folder (an rgbd_folder dataset with boxes.toml, e.g.
+        /// tests/real/pcl) instead of a built-in kitchen: per frame, every method's recall
+        /// beside OpenCV's Selective Search, and plane coverage beside Open3D's.
+        #[arg(long, value_name = "DIR")]
+        real: Option<PathBuf>,
     },
     /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
     /// beside back-projection alone (the floor any fusion pays).
@@ -576,7 +583,12 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             registry,
             &bench_meanshift::MeanshiftBenchArgs { sizes, bandwidth_m, experiment, sklearn_max_points, skip_peers },
         ),
-        Command::Bench { what: BenchCommand::Proposals { scene, frames, skip_peers, experiment } } => {
+        Command::Bench { what: BenchCommand::Proposals { real: Some(dir), experiment, skip_peers, .. } } => {
+            let experiment = experiment.unwrap_or_else(bench_real::default_experiment);
+            bench_real::bench_real(registry, &bench_real::RealBenchArgs { dir, experiment, skip_peers })
+        }
+        Command::Bench { what: BenchCommand::Proposals { scene, frames, skip_peers, experiment, real: None } } => {
+            let experiment = experiment.unwrap_or_else(|| PathBuf::from("experiments/benchmark.toml"));
             bench_proposals::bench_proposals(
                 registry,
                 &bench_proposals::ProposalsBenchArgs { scene, frames, skip_peers, experiment },

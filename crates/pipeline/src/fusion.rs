@@ -64,6 +64,48 @@ impl VoxelGrid {
     }
 }
 
+impl VoxelGrid {
+    /// The averaged cloud (as [`VoxelGrid::into_cloud`]) and each voxel's key, in the
+    /// cloud's order.
+    fn into_cloud_and_keys(self) -> (PointCloud, Vec<[i32; 3]>) {
+        let mut keys: Vec<[i32; 3]> = self.cells.keys().copied().collect();
+        keys.sort_unstable();
+        (self.into_cloud(), keys)
+    }
+}
+
+/// No voxel: the pixel has no depth, or depth beyond the limit.
+pub const NO_VOXEL: u32 = u32::MAX;
+
+/// One frame's own cloud (as [`frame_cloud`]) and, per pixel (row-major), the index of the
+/// cloud point its depth went into, or [`NO_VOXEL`]: what lets a single-view method work on
+/// the image grid (depth edges) and still make proposals of cloud points.
+pub fn frame_cloud_indexed(frame: &Frame, params: &FusionParams) -> Result<(PointCloud, Vec<u32>), CoreError> {
+    let images = frame.load()?;
+    let v = params.voxel_size_m;
+    let mut grid = VoxelGrid::new(v);
+    let (w, h) = (images.depth.width, images.depth.height);
+    let mut pixel_keys: Vec<Option<[i32; 3]>> = vec![None; w as usize * h as usize];
+    let stride = params.pixel_stride.max(1);
+    for j in (0..h).step_by(stride as usize) {
+        for i in (0..w).step_by(stride as usize) {
+            let Some(d) = images.depth.get(i, j) else { continue };
+            if d > params.max_depth_m {
+                continue;
+            }
+            let p = frame.intrinsics.backproject_pixel(i, j, d as f64).map(|x| x as f32);
+            grid.add(p, images.color.get(i, j));
+            pixel_keys[(j * w + i) as usize] = Some(p.map(|x| (x / v).floor() as i32));
+        }
+    }
+    let (cloud, keys) = grid.into_cloud_and_keys();
+    let index = pixel_keys
+        .into_iter()
+        .map(|k| k.and_then(|k| keys.binary_search(&k).ok()).map_or(NO_VOXEL, |i| i as u32))
+        .collect();
+    Ok((cloud, index))
+}
+
 /// Back-project a frame's valid depth pixels into `world_from_camera`'s frame (or the camera
 /// frame for the identity), calling `sink` with each point and its colour.
 pub fn for_each_point(

@@ -28,6 +28,103 @@ pub struct ClusterProposalParams {
     /// proposals too (beyond the paper; empty = off): an object that plane removal leaves
     /// standing apart is found whole, whatever the clusterer's bandwidth does to it.
     pub component_links_m: Vec<f32>,
+    /// Depth-edge components (beyond the paper; `None` = off; single view only, where the
+    /// frame's pixels are known): see [`depth_edge_components`].
+    pub depth_edges: Option<DepthEdgeParams>,
+}
+
+/// Depth-edge components of one frame (beyond the paper): at each removal level, the pixels
+/// whose points are left form regions of the image where neighbouring pixels differ in depth
+/// by less than `jump_m + jump_per_m2 * z²` (`z` the nearer of the two): a depth sensor's
+/// noise and quantisation grow with the square of the depth (a Kinect's disparity step is
+/// about 2.85 mm at 1 m and 7 cm at 5 m), so one fixed distance in metres either cuts far
+/// objects into the stripes of their quantised depth or joins near ones to what touches them
+/// in 3D. Regions follow the occlusion boundaries a single view has: a monitor stands out of
+/// the wall behind it, a box out of the box it leans on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DepthEdgeParams {
+    /// The jump allowed at any depth (metres).
+    pub jump_m: f32,
+    /// The jump's growth with depth (metres per square metre of depth).
+    pub jump_per_m2: f32,
+}
+
+/// A frame's pixels as a single-view method sees them: each pixel's depth (0: none) and the
+/// index of the frame cloud's point it went into ([`crate::fusion::NO_VOXEL`]: none).
+#[derive(Debug, Clone, Copy)]
+pub struct PixelView<'a> {
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// Row-major depths, metres.
+    pub depth_m: &'a [f32],
+    /// Row-major cloud indices ([`crate::fusion::frame_cloud_indexed`]).
+    pub point: &'a [u32],
+}
+
+/// The depth-edge regions of `view` among the cloud points marked in `kept` (indexed by
+/// cloud point): 4-connected pixels with a valid point kept, linked when their depths differ
+/// by less than the jump of [`DepthEdgeParams`]; each region as the sorted, distinct cloud
+/// points of its pixels, largest region first.
+pub fn depth_edge_components(view: &PixelView<'_>, kept: &[bool], p: &DepthEdgeParams) -> Vec<Vec<u32>> {
+    let (w, h) = (view.width as usize, view.height as usize);
+    let n = w * h;
+    if view.depth_m.len() != n || view.point.len() != n {
+        return Vec::new();
+    }
+    let ok = |k: usize| {
+        let q = view.point[k];
+        q != crate::fusion::NO_VOXEL && kept.get(q as usize).copied().unwrap_or(false)
+    };
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(parent: &mut [u32], mut i: u32) -> u32 {
+        while parent[i as usize] != i {
+            let next = parent[parent[i as usize] as usize];
+            parent[i as usize] = next;
+            i = next;
+        }
+        i
+    }
+    let linked = |a: usize, b: usize| {
+        let (za, zb) = (view.depth_m[a], view.depth_m[b]);
+        let z = za.min(zb);
+        (za - zb).abs() < p.jump_m + p.jump_per_m2 * z * z
+    };
+    for j in 0..h {
+        for i in 0..w {
+            let a = j * w + i;
+            if !ok(a) {
+                continue;
+            }
+            for b in [(i + 1 < w).then(|| a + 1), (j + 1 < h).then(|| a + w)].into_iter().flatten() {
+                if ok(b) && linked(a, b) {
+                    let (ra, rb) = (find(&mut parent, a as u32), find(&mut parent, b as u32));
+                    if ra != rb {
+                        parent[ra.max(rb) as usize] = ra.min(rb);
+                    }
+                }
+            }
+        }
+    }
+    let mut by_root: rustc_hash::FxHashMap<u32, Vec<u32>> = Default::default();
+    for k in 0..n {
+        if ok(k) {
+            let r = find(&mut parent, k as u32);
+            by_root.entry(r).or_default().push(view.point[k]);
+        }
+    }
+    let mut regions: Vec<(u32, Vec<u32>)> = by_root
+        .into_iter()
+        .map(|(r, mut m)| {
+            m.sort_unstable();
+            m.dedup();
+            (r, m)
+        })
+        .collect();
+    // Largest first; ties by the region's first pixel, so the order is the same every run.
+    regions.sort_by(|a, b| b.1.len().cmp(&a.1.len()).then(a.0.cmp(&b.0)));
+    regions.into_iter().map(|(_, m)| m).collect()
 }
 
 /// Hierarchical grouping of the clusters of one clustering, in the manner of Selective
@@ -145,6 +242,19 @@ pub fn cluster_proposals(
     params: &ClusterProposalParams,
     ctx: &Context,
 ) -> Result<Vec<Proposal3d>, PluginError> {
+    cluster_proposals_in_view(cloud, planes, clusterer, params, None, ctx)
+}
+
+/// [`cluster_proposals`] on one frame's cloud whose pixels are known (`view`), so that
+/// `params.depth_edges` adds each level's depth-edge regions ([`depth_edge_components`]).
+pub fn cluster_proposals_in_view(
+    cloud: &PointCloud,
+    planes: &[Plane],
+    clusterer: &dyn Clusterer,
+    params: &ClusterProposalParams,
+    view: Option<&PixelView<'_>>,
+    ctx: &Context,
+) -> Result<Vec<Proposal3d>, PluginError> {
     let mut out: Vec<Proposal3d> = Vec::new();
     // What became proposals at one setting, for the recording (a colour per proposal).
     let log_setting = |out: &[Proposal3d], from: usize, setting: String| -> Result<(), PluginError> {
@@ -177,6 +287,16 @@ pub fn cluster_proposals(
             ctx.log(LogItem::Level { name: &name, cloud, kept: &kept })?;
         }
         let level = cloud.select(&kept)?;
+        if let (Some(view), Some(edges)) = (view, &params.depth_edges) {
+            let from = out.len();
+            let mut mask = vec![false; cloud.len()];
+            for &k in &kept {
+                mask[k as usize] = true;
+            }
+            let groups = depth_edge_components(view, &mask, edges).into_iter().map(|m| (m, 0));
+            add_proposals(&mut out, cloud, groups.collect(), params, fraction, edges.jump_m);
+            log_setting(&out, from, format!("removed_{pct:.0}_depth_edges"))?;
+        }
         for &link_m in &params.component_links_m {
             let from = out.len();
             let groups = members_of(&connected_components(&level, link_m), &kept).into_iter().map(|m| (m, 0));
@@ -561,6 +681,7 @@ mod tests {
             Plane { normal: [1.0, 0.0, 0.0], distance_m: -0.01, inliers: wall },
         ];
         let params = |fractions: Vec<f32>| ClusterProposalParams {
+            depth_edges: None,
             removal_fractions: fractions,
             radii_m: vec![0.012, 0.02],
             min_cluster_points: 20,
@@ -648,6 +769,30 @@ mod tests {
         assert!((objectness(cube.iter().copied(), 0.01) - 216.0).abs() < 1e-3);
         assert!(objectness(flat.iter().copied(), 0.01) < 1.0);
         assert_eq!(objectness([[0.0; 3]; 3].into_iter(), 0.01), 0.0);
+    }
+
+    #[test]
+    fn depth_edges_split_at_the_depth_jump_that_grows_with_depth() {
+        // 6x2 pixels, each its own cloud point: a ramp of 1 cm steps (one region), a 5 cm
+        // jump at 1 m (an edge: 5 > 2 + 0.6 cm), then the same 5 cm at 3 m (2 + 5.4 cm: no
+        // edge), and a pixel without depth.
+        let depth = [1.00, 1.01, 1.02, 1.07, 3.0, 3.05, 1.00, 1.01, 1.02, 1.07, 3.0, 0.0];
+        let point: Vec<u32> =
+            (0..12).map(|k| if depth[k] > 0.0 { k as u32 } else { crate::fusion::NO_VOXEL }).collect();
+        let view = PixelView { width: 6, height: 2, depth_m: &depth, point: &point };
+        let p = DepthEdgeParams { jump_m: 0.02, jump_per_m2: 0.006 };
+        let all = vec![true; 12];
+        let r = depth_edge_components(&view, &all, &p);
+        assert_eq!(r, vec![vec![0, 1, 2, 6, 7, 8], vec![4, 5, 10], vec![3, 9]], "largest first");
+        // Without the growth, 5 cm at 3 m is an edge too.
+        let flat = DepthEdgeParams { jump_m: 0.02, jump_per_m2: 0.0 };
+        assert_eq!(depth_edge_components(&view, &all, &flat).len(), 4);
+        // Points removed (a plane) cut the region.
+        let mut kept = all.clone();
+        kept[1] = false;
+        kept[7] = false;
+        let r = depth_edge_components(&view, &kept, &p);
+        assert_eq!(r, vec![vec![4, 5, 10], vec![0, 6], vec![2, 8], vec![3, 9]], "ties in pixel order");
     }
 
     #[test]

@@ -155,6 +155,11 @@ pub mod paths {
     pub fn proposals2d(scene: &str, method: &str) -> String {
         format!("{}/proposals/{}", camera(scene), part(method))
     }
+    /// For every object a method missed (best IoU under 0.5), the proposals that came
+    /// closest, over the image (red, labelled with the object and their IoU).
+    pub fn misses2d(scene: &str, method: &str) -> String {
+        format!("{}/misses/{}", camera(scene), part(method))
+    }
     /// Detections of one baseline over the image (correct in green, false in red).
     pub fn detections(scene: &str, baseline: &str) -> String {
         format!("{}/detections/{}", camera(scene), part(baseline))

@@ -6,9 +6,12 @@
 //! * `single_view`: the same on each frame's own cloud (camera frame), for every frame.
 
 use countertop_core::{Frame, PointCloud, Pose, Proposal2d};
-use countertop_pipeline::fusion::{FusionParams, frame_cloud};
+use countertop_pipeline::fusion::{FusionParams, frame_cloud, frame_cloud_indexed};
 use countertop_pipeline::projection::visible_box;
-use countertop_pipeline::proposals::{ClusterProposalParams, GroupingParams, cluster_proposals, objectness};
+use countertop_pipeline::proposals::{
+    ClusterProposalParams, DepthEdgeParams, GroupingParams, PixelView, cluster_proposals, cluster_proposals_in_view,
+    objectness,
+};
 use countertop_traits::{
     ConfigError, Context, LogItem, PluginError, ProposalGenerator, ProposalInput, ProposalSet, ProposalUses, Registry,
     check, factory,
@@ -75,6 +78,25 @@ pub struct Proposals3dParams {
     /// deviation, metres) are discounted in proportion.
     #[serde(default = "d_thickness")]
     pub ranking_thickness_m: f64,
+    /// Single-view only (beyond the paper): each removal level's depth-edge regions are
+    /// proposals too: pixels left by plane removal, joined where neighbours differ in depth by
+    /// less than `depth_edge_jump_m + depth_edge_jump_per_m2 * z²` (a depth sensor's noise
+    /// grows with z²), so objects stand apart from what is behind or beside them in the image.
+    #[serde(default)]
+    pub depth_edges: bool,
+    /// Depth edges: the jump allowed at any depth (metres, > 0).
+    #[serde(default = "d_edge_jump")]
+    pub depth_edge_jump_m: f64,
+    /// Depth edges: the jump's growth with depth, metres per m² (>= 0; 0.006 is about two of a
+    /// Kinect's disparity steps).
+    #[serde(default = "d_edge_quadratic")]
+    pub depth_edge_jump_per_m2: f64,
+    /// Beyond the paper: a box that reaches the edge of the frame's depth (a depth camera's
+    /// field of view is narrower than the colour camera's, so a band along the colour image's
+    /// edges has no depth) is also proposed extended to the image's edge on that side: the
+    /// object it is part of goes on where the sensor measured nothing.
+    #[serde(default)]
+    pub extend_to_depth_border: bool,
     /// Single-view only: voxel size of each frame's own cloud (metres).
     #[serde(default = "d_voxel")]
     pub frame_voxel_size_m: f64,
@@ -133,6 +155,12 @@ fn d_adjacency() -> f64 {
 fn d_colour_weight() -> f64 {
     1.0
 }
+fn d_edge_jump() -> f64 {
+    0.02
+}
+fn d_edge_quadratic() -> f64 {
+    0.006
+}
 fn d_voxel() -> f64 {
     0.01
 }
@@ -164,6 +192,8 @@ impl Proposals3dParams {
         check::length_m(&format!("{s}.grouping_adjacency_m"), self.grouping_adjacency_m, 1e-4, 10.0)?;
         check::in_range(&format!("{s}.grouping_colour_weight"), self.grouping_colour_weight, 0.0, 100.0)?;
         check::length_m(&format!("{s}.ranking_thickness_m"), self.ranking_thickness_m, 1e-4, 10.0)?;
+        check::length_m(&format!("{s}.depth_edge_jump_m"), self.depth_edge_jump_m, 1e-4, 10.0)?;
+        check::in_range(&format!("{s}.depth_edge_jump_per_m2"), self.depth_edge_jump_per_m2, 0.0, 10.0)?;
         check::length_m(&format!("{s}.frame_voxel_size_m"), self.frame_voxel_size_m, 1e-4, 1.0)?;
         check::length_m(&format!("{s}.max_depth_m"), self.max_depth_m, 0.01, 100.0)
     }
@@ -182,6 +212,10 @@ impl Proposals3dParams {
                 adjacency_m: self.grouping_adjacency_m as f32,
                 max_extent_m: self.max_extent_m as f32,
                 colour_weight: self.grouping_colour_weight as f32,
+            }),
+            depth_edges: self.depth_edges.then_some(DepthEdgeParams {
+                jump_m: self.depth_edge_jump_m as f32,
+                jump_per_m2: self.depth_edge_jump_per_m2 as f32,
             }),
         }
     }
@@ -242,9 +276,68 @@ fn project_into(
             Some(Proposal2d { bbox: b, score: scores[k], proposal3d: Some(k as u32) })
         })
         .collect();
+    if let (true, Some(extent)) = (params.extend_to_depth_border, depth_extent(&images.depth)) {
+        let size = (images.depth.width, images.depth.height);
+        let extended: Vec<Proposal2d> =
+            out.iter().filter_map(|p| extended_to_depth_border(p, extent, size, DEPTH_BORDER_PX)).collect();
+        out.extend(extended);
+    }
+    // Stable: an extended box comes right after its own box of equal score.
     out.sort_by(|a, b| b.score.total_cmp(&a.score));
     out.truncate(params.max_per_frame as usize);
     Ok(out)
+}
+
+/// A box within this many pixels of the depth's edge reaches it.
+const DEPTH_BORDER_PX: f32 = 3.0;
+
+/// The extent of a depth image's measured pixels: the first and one past the last column,
+/// and row, that hold any valid depth. `None` without any.
+pub fn depth_extent(depth: &countertop_core::DepthImage) -> Option<[u32; 4]> {
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for j in 0..depth.height {
+        for i in 0..depth.width {
+            if depth.get(i, j).is_some() {
+                x0 = x0.min(i);
+                y0 = y0.min(j);
+                x1 = x1.max(i + 1);
+                y1 = y1.max(j + 1);
+            }
+        }
+    }
+    (x1 > 0).then_some([x0, y0, x1, y1])
+}
+
+/// `p` extended to the edge of an image of `(width, height)` on every side where it reaches
+/// the edge of the measured depth `extent` ([`depth_extent`]) within `tol` pixels and the
+/// depth stops short of the image's edge; `None` when no side does.
+pub fn extended_to_depth_border(
+    p: &Proposal2d,
+    extent: [u32; 4],
+    (width, height): (u32, u32),
+    tol: f32,
+) -> Option<Proposal2d> {
+    let [x0, y0, x1, y1] = extent.map(|v| v as f32);
+    let (w, h) = (width as f32, height as f32);
+    let mut b = p.bbox;
+    let mut changed = false;
+    if x0 > 0.0 && b.min_x <= x0 + tol {
+        b.min_x = 0.0;
+        changed = true;
+    }
+    if y0 > 0.0 && b.min_y <= y0 + tol {
+        b.min_y = 0.0;
+        changed = true;
+    }
+    if x1 < w && b.max_x >= x1 - tol {
+        b.max_x = w;
+        changed = true;
+    }
+    if y1 < h && b.max_y >= y1 - tol {
+        b.max_y = h;
+        changed = true;
+    }
+    changed.then_some(Proposal2d { bbox: b, ..*p })
 }
 
 impl ProposalGenerator for MultiView {
@@ -289,9 +382,22 @@ impl SingleView {
             max_depth_m: self.params.max_depth_m as f32,
             pixel_stride: 1,
         };
-        let cloud = frame_cloud(frame, &fp)?;
+        let params = self.params.cluster_params();
+        let (cloud, pixel_points) = if params.depth_edges.is_some() {
+            let (c, p) = frame_cloud_indexed(frame, &fp)?;
+            (c, Some(p))
+        } else {
+            (frame_cloud(frame, &fp)?, None)
+        };
         let planes = input.plane_detector.detect(&cloud, ctx)?;
-        let props = cluster_proposals(&cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
+        let images = if pixel_points.is_some() { Some(frame.load()?) } else { None };
+        let view = match (&pixel_points, &images) {
+            (Some(point), Some(im)) => {
+                Some(PixelView { width: im.depth.width, height: im.depth.height, depth_m: &im.depth.depth_m, point })
+            }
+            _ => None,
+        };
+        let props = cluster_proposals_in_view(&cloud, &planes, input.clusterer, &params, view.as_ref(), ctx)?;
         let scores = ranking_scores(&cloud, &props, &self.params);
         let mut boxes = project_into(frame, &cloud, &props, &scores, &Pose::identity(), &self.params)?;
         // A frame's own 3D proposals are not kept (the set's `proposals3d` is the scene's), so
@@ -340,6 +446,36 @@ pub fn register(registry: &mut Registry) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn boxes_at_the_edge_of_the_depth_are_extended_to_the_image_edge() {
+        // A 20x10 image whose depth covers columns 2..17 and rows 1..10 (no depth in the top
+        // row and along the left and right bands).
+        let mut depth = countertop_core::DepthImage::new(20, 10);
+        for j in 1..10 {
+            for i in 2..17 {
+                depth.depth_m[(j * 20 + i) as usize] = 1.0;
+            }
+        }
+        let extent = depth_extent(&depth).unwrap();
+        assert_eq!(extent, [2, 1, 17, 10]);
+        let p = |x0, y0, x1, y1| Proposal2d {
+            bbox: countertop_core::Box2::new(x0, y0, x1, y1),
+            score: 1.0,
+            proposal3d: None,
+        };
+        let ext = |q: Proposal2d| extended_to_depth_border(&q, extent, (20, 10), 0.5).map(|e| e.bbox);
+        use countertop_core::Box2;
+        // Reaching the right edge of the depth (17) and its top (1): out to 20 and 0.
+        assert_eq!(ext(p(10.0, 1.0, 17.0, 6.0)), Some(Box2::new(10.0, 0.0, 20.0, 6.0)));
+        // The left edge within the tolerance: out to 0; the bottom is the image's own edge.
+        assert_eq!(ext(p(2.4, 3.0, 8.0, 10.0)), Some(Box2::new(0.0, 3.0, 8.0, 10.0)));
+        // Inside: nothing.
+        assert_eq!(ext(p(5.0, 3.0, 8.0, 6.0)), None);
+        // Depth everywhere: no border to extend to.
+        let full = countertop_core::DepthImage { width: 20, height: 10, depth_m: vec![1.0; 200] };
+        assert_eq!(extended_to_depth_border(&p(0.0, 0.0, 5.0, 5.0), depth_extent(&full).unwrap(), (20, 10), 0.5), None);
+    }
 
     fn registry() -> Registry {
         let mut r = Registry::default();

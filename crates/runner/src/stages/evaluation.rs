@@ -138,10 +138,46 @@ pub fn log_frames(
                 &labels,
                 colors::CORRECT,
             )?;
+            let (boxes, labels) = closest_to_missed(scene, &gt[fi], &per_frame[fi]);
+            rec.boxes2d(&paths::misses2d(&scene.name, name), &boxes, &labels, colors::FALSE)?;
         }
     }
     rec.reset_time();
     Ok(())
+}
+
+/// How many of the closest proposals the recording shows for each missed object.
+pub const CLOSEST_SHOWN: usize = 3;
+
+/// For each ground-truth box of `gt` that no proposal of `props` covers at IoU 0.5, the
+/// [`CLOSEST_SHOWN`] proposals of highest IoU with it (those that overlap it at all), labelled
+/// `"<object>: IoU <iou> (#<k>)"`: what a researcher looks at to see why it was missed (cut in
+/// pieces, joined to its neighbour, or never there).
+pub fn closest_to_missed(
+    scene: &Scene,
+    gt: &[GtBox],
+    props: &[Proposal2d],
+) -> (Vec<countertop_core::Box2>, Vec<String>) {
+    let (mut boxes, mut labels) = (Vec::new(), Vec::new());
+    for g in gt {
+        let mut near: Vec<(f32, countertop_core::Box2)> =
+            props.iter().map(|p| (g.bbox.iou(&p.bbox), p.bbox)).filter(|(iou, _)| *iou > 0.0).collect();
+        near.sort_by(|a, b| b.0.total_cmp(&a.0));
+        if near.first().is_some_and(|(iou, _)| *iou >= 0.5) {
+            continue;
+        }
+        let object = scene.classes.short_name(g.class);
+        if near.is_empty() {
+            // Nothing overlaps it: its own box, so the miss is still listed where it is.
+            boxes.push(g.bbox);
+            labels.push(format!("{object}: no proposal overlaps it"));
+        }
+        for (k, (iou, b)) in near.into_iter().take(CLOSEST_SHOWN).enumerate() {
+            boxes.push(b);
+            labels.push(format!("{object}: IoU {iou:.2} (#{})", k + 1));
+        }
+    }
+    (boxes, labels)
 }
 
 /// How many best-ranked cuboids a scene's default view shows per method.
@@ -164,6 +200,8 @@ pub fn log_curated(
     }
     // (class, instance) -> (best IoU, cuboid).
     let mut best: BTreeMap<(String, String), (f32, u32)> = BTreeMap::new();
+    // (class, instance) -> (highest IoU over the frames, its cuboid), matched or not.
+    let mut closest: BTreeMap<(String, String), (f32, u32)> = BTreeMap::new();
     // cuboid -> its ranking score (the same in every frame).
     let mut score: BTreeMap<u32, f32> = BTreeMap::new();
     for (fi, props) in set.per_frame.iter().enumerate() {
@@ -180,7 +218,12 @@ pub fn log_curated(
             else {
                 continue;
             };
-            let e = best.entry((scene.classes.short_name(g.class), g.instance.to_string())).or_insert((0.0, k));
+            let id = (scene.classes.short_name(g.class), g.instance.to_string());
+            let c = closest.entry(id.clone()).or_insert((iou, k));
+            if iou > c.0 {
+                *c = (iou, k);
+            }
+            let e = best.entry(id).or_insert((0.0, k));
             if iou >= 0.5 && iou > e.0 {
                 *e = (iou, k);
             }
@@ -196,10 +239,68 @@ pub fn log_curated(
     }
     let root = paths::curated(&scene.name, method);
     rec.cuboids(&format!("{root}/best"), &boxes, &labels, colors::CORRECT)?;
+    // The objects no frame matched: the cuboid that came closest, in red.
+    let (mut boxes, mut labels) = (Vec::new(), Vec::new());
+    for ((class, instance), (iou, k)) in &closest {
+        if let (true, Some(c)) = (*iou < 0.5, cuboid(*k)) {
+            boxes.push(c);
+            labels.push(format!("{class}_{instance} missed: closest IoU {iou:.2}"));
+        }
+    }
+    rec.cuboids(&format!("{root}/closest_to_missed"), &boxes, &labels, colors::FALSE)?;
     let mut ranked: Vec<(u32, f32)> = score.into_iter().collect();
     ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let top: Vec<_> = ranked.iter().take(TOP_CUBOIDS_SHOWN).filter_map(|(k, _)| cuboid(*k)).collect();
     let labels: Vec<String> = (1..=top.len()).map(|r| format!("#{r}")).collect();
     rec.cuboids(&format!("{root}/top"), &top, &labels, colors::PROPOSAL)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use countertop_core::{Box2, ClassId, ClassSet, Frame, FrameSource, Intrinsics, ObjectClass};
+    use std::sync::Arc;
+
+    #[test]
+    fn the_closest_proposals_of_each_missed_object_are_listed_best_first() {
+        let mut classes = ClassSet::default();
+        let mug = classes.add(ObjectClass { name: "mug".into(), evaluated: true, transparent: false });
+        let can = classes.add(ObjectClass { name: "can".into(), evaluated: true, transparent: false });
+        let box_ = classes.add(ObjectClass { name: "box".into(), evaluated: true, transparent: false });
+        let frame = Frame {
+            name: "f".into(),
+            intrinsics: Intrinsics::pinhole(100, 100, 50.0, 50.0, 50.0, 50.0),
+            world_from_camera: None,
+            source: FrameSource::InMemory(Arc::new(Default::default())),
+        };
+        let scene = Scene {
+            name: "s".into(),
+            frames: vec![frame],
+            classes,
+            ground_truth: None,
+            sparse: None,
+            source_dir: None,
+            poses_metric: true,
+        };
+        let gt = |c: ClassId, b: Box2| GtBox { instance: c.0 as u32, class: c, bbox: b, visible_fraction: None };
+        let prop = |b: Box2| Proposal2d { bbox: b, score: 1.0, proposal3d: None };
+        // The mug is found (IoU 1); the can (12 px wide) is cut into pieces of 3 and 4 px
+        // (IoU 3/12 and 4/12 by hand); nothing overlaps the box.
+        let gts = [
+            gt(mug, Box2::new(0.0, 0.0, 10.0, 10.0)),
+            gt(can, Box2::new(20.0, 0.0, 32.0, 10.0)),
+            gt(box_, Box2::new(60.0, 60.0, 70.0, 70.0)),
+        ];
+        let props = [
+            prop(Box2::new(0.0, 0.0, 10.0, 10.0)),
+            prop(Box2::new(20.0, 0.0, 23.0, 10.0)),
+            prop(Box2::new(20.0, 0.0, 24.0, 10.0)),
+            prop(Box2::new(40.0, 40.0, 50.0, 50.0)),
+        ];
+        let (boxes, labels) = closest_to_missed(&scene, &gts, &props);
+        assert_eq!(labels, ["can: IoU 0.33 (#1)", "can: IoU 0.25 (#2)", "box: no proposal overlaps it"], "{boxes:?}");
+        assert_eq!(boxes[0], Box2::new(20.0, 0.0, 24.0, 10.0));
+        assert_eq!(boxes[2], gts[2].bbox);
+    }
 }
