@@ -93,7 +93,7 @@ fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
         .find(|r| (r[0].as_f64().unwrap() - 0.7).abs() < 1e-6)
         .map(|r| r[1].as_f64().unwrap())
         .unwrap();
-    assert!(at_07 >= 0.35, "recall at IoU 0.7: {at_07} (measured 9 of 23 boxes, 39.1%)");
+    assert!(at_07 >= 0.35, "recall at IoU 0.7: {at_07} (measured 10 of 23 boxes, 43.5%)");
     // The recording shows, over each frame, what came closest to every missed object.
     let tree = countertop_record::inspect::entity_tree(&out.dir.join("run.rrd")).unwrap();
     for scene in ["floor_bottles", "floor_laptop", "office"] {

@@ -75,6 +75,18 @@ pub struct HoughParams {
     /// Stop after this many triples in all (>= 1).
     #[serde(default = "d_samples")]
     pub max_samples: u64,
+    /// Beyond 3DTK: after a candidate's least-squares refit, this many planes through three
+    /// of the points near it are tried, and the one with the most points within
+    /// `max_point_plane_dist_m` is kept when it has more than the refit (0 = off). On noisy
+    /// depth (a Kinect's steps are centimetres at 3 m and more) the least-squares plane of a
+    /// wall's points is not the one that most of them are close to.
+    #[serde(default)]
+    pub consensus_iterations: u64,
+    /// Beyond 3DTK: a plane keeps all its inliers, not only their largest connected
+    /// component on the `component_cell_m` grid (as Open3D's `segment_plane` does). On a far,
+    /// noisy wall the inliers within a centimetre are stripes that the grid does not connect.
+    #[serde(default)]
+    pub every_component: bool,
 }
 
 fn d_rho_step() -> f64 {
@@ -139,6 +151,8 @@ impl Default for HoughParams {
             trash_max: d_trash(),
             stop_fraction: d_stop(),
             max_samples: d_samples(),
+            consensus_iterations: 0,
+            every_component: false,
         }
     }
 }
@@ -187,6 +201,7 @@ impl Hough {
         check::count(&f("trash_max"), p.trash_max, 1, 1_000_000_000)?;
         check::in_range(&f("stop_fraction"), p.stop_fraction, 0.0, 1.0)?;
         check::count(&f("max_samples"), p.max_samples, 1, 100_000_000_000)?;
+        check::in_range(&f("consensus_iterations"), p.consensus_iterations as f64, 0.0, 1e6)?;
         let ring_cells = (0..p.phi_num)
             .map(|i| {
                 let phi = (i as f64 + 0.5) * PI / p.phi_num as f64;
@@ -368,7 +383,24 @@ impl PlaneDetector for Hough {
                 let n2_64 = n2.map(|x| x as f64);
                 inliers =
                     remaining.iter().copied().filter(|&i| dist(n2_64, d2 as f64, pts[i as usize]) <= thr).collect();
-                let comp = largest_component(pts, &inliers, n2, p.component_cell_m);
+                let (n2, d2) = if p.consensus_iterations > 0 {
+                    let band: Vec<u32> = remaining
+                        .iter()
+                        .copied()
+                        .filter(|&i| dist(n2_64, d2 as f64, pts[i as usize]) <= 3.0 * thr)
+                        .collect();
+                    match best_consensus(pts, &band, thr, p.consensus_iterations, inliers.len(), &mut rng) {
+                        Some((nb, db, members)) => {
+                            inliers = members;
+                            (nb.map(|x| x as f32), db as f32)
+                        }
+                        None => (n2, d2),
+                    }
+                } else {
+                    (n2, d2)
+                };
+                let comp =
+                    if p.every_component { inliers } else { largest_component(pts, &inliers, n2, p.component_cell_m) };
                 if (comp.len() as u64) < p.min_plane_size {
                     trash += 1;
                     continue;
@@ -390,6 +422,57 @@ impl PlaneDetector for Hough {
         }
         Ok(planes)
     }
+}
+
+/// Among `iterations` planes through three random points of `band`, the one with the most
+/// points of `band` within `thr`, if it has more than `to_beat`: its normal, distance and
+/// those points (sorted).
+fn best_consensus(
+    pts: &[[f32; 3]],
+    band: &[u32],
+    thr: f64,
+    iterations: u64,
+    to_beat: usize,
+    rng: &mut ChaCha8Rng,
+) -> Option<([f64; 3], f64, Vec<u32>)> {
+    if band.len() < 3 {
+        return None;
+    }
+    let mut best: Option<([f64; 3], f64, usize)> = None;
+    let mut best_count = to_beat;
+    for _ in 0..iterations {
+        let pick = |rng: &mut ChaCha8Rng| pts[band[rng.random_range(0..band.len())] as usize];
+        let (a, b, c) = (pick(rng), pick(rng), pick(rng));
+        let (ab, ac) = (sub(b, a), sub(c, a));
+        let n = [ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]];
+        let len = norm(n);
+        if len < 1e-12 {
+            continue;
+        }
+        let n = n.map(|x| x / len);
+        let d = n[0] * a[0] as f64 + n[1] * a[1] as f64 + n[2] * a[2] as f64;
+        let count = band
+            .iter()
+            .filter(|&&i| {
+                let q = pts[i as usize];
+                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
+            })
+            .count();
+        if count > best_count {
+            best_count = count;
+            best = Some((n, d, count));
+        }
+    }
+    let (n, d, _) = best?;
+    let members: Vec<u32> = band
+        .iter()
+        .copied()
+        .filter(|&i| {
+            let q = pts[i as usize];
+            (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
+        })
+        .collect();
+    Some((n, d, members))
 }
 
 /// Register `hough`.
@@ -471,6 +554,46 @@ mod tests {
         all.sort_unstable();
         all.dedup();
         assert_eq!(all.len(), n);
+    }
+
+    /// A floor at z = 0 in two patches 40 cm apart (a box stands between them), with
+    /// Kinect-like depth noise: a third of the points 2 cm above or below, in stripes.
+    fn split_noisy_floor() -> PointCloud {
+        let mut pts = Vec::new();
+        for i in 0..140 {
+            if (60..100).contains(&i) {
+                continue;
+            }
+            for j in 0..100 {
+                let z = match (i + 2 * j) % 6 {
+                    0 => 0.02,
+                    3 => -0.02,
+                    _ => 0.0,
+                };
+                pts.push([i as f32 * 0.01, j as f32 * 0.01, z]);
+            }
+        }
+        PointCloud::from_positions(pts)
+    }
+
+    #[test]
+    fn every_component_keeps_both_patches_of_a_split_plane() {
+        let cloud = split_noisy_floor();
+        let detect = |every_component: bool, consensus_iterations: u64| {
+            let p = HoughParams { every_component, consensus_iterations, max_planes: 1, ..HoughParams::default() };
+            Hough::new("planes", p).unwrap().detect(&cloud, &Context::new(2)).unwrap()
+        };
+        // Two thirds of the points lie on z = 0, 60% of them in the left patch.
+        let flat = |p: &[f32; 3]| p[2] == 0.0;
+        let total = cloud.positions_m.iter().filter(|p| flat(p)).count();
+        let left = cloud.positions_m.iter().filter(|p| flat(p) && p[0] < 0.6).count();
+        let largest = detect(false, 0);
+        assert_eq!(largest.len(), 1);
+        let all = detect(true, 200);
+        let on_plane = |pl: &Plane| pl.inliers.iter().filter(|&&i| flat(&cloud.positions_m[i as usize])).count();
+        assert_eq!(on_plane(&largest[0]), left, "the largest component only");
+        assert_eq!(on_plane(&all[0]), total, "both patches");
+        assert!(all[0].distance_m.abs() < 0.005 && all[0].normal[2].abs() > 0.999, "{:?}", all[0]);
     }
 
     #[test]
