@@ -60,6 +60,35 @@ impl Distortion {
     }
 }
 
+impl Distortion {
+    /// The normalised coordinates that [`Distortion::distort`] maps to `(xd, yd)`: by fixed-point
+    /// iteration, as OpenCV's `undistortPoints` does (`x = (xd - tangential(x)) / radial(x)`),
+    /// until the step is below 1e-12 or after 50 rounds; within the image of a real lens it
+    /// converges in a handful. [`Distortion::Other`] is the identity, as in `distort`: readers
+    /// refuse models countertop does not apply, so it only holds what was carried through.
+    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        let (k1, k2, p1, p2, k3) = match *self {
+            Distortion::None | Distortion::Other { .. } => return (xd, yd),
+            Distortion::Radial { k1, k2 } => (k1, k2, 0.0, 0.0, 0.0),
+            Distortion::BrownConrady { k1, k2, p1, p2, k3 } => (k1, k2, p1, p2, k3),
+        };
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..50 {
+            let r2 = x * x + y * y;
+            let radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2;
+            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+            let (nx, ny) = ((xd - dx) / radial, (yd - dy) / radial);
+            let step = (nx - x).abs().max((ny - y).abs());
+            (x, y) = (nx, ny);
+            if step < 1e-12 {
+                break;
+            }
+        }
+        (x, y)
+    }
+}
+
 /// Pinhole intrinsics of one camera.
 ///
 /// `fx, fy, cx, cy` follow the OpenCV / COLMAP convention, in which the centre of the top-left
@@ -150,10 +179,15 @@ impl Intrinsics {
         Some([self.fx * xn + self.cx + 0.5, self.fy * yn + self.cy + 0.5])
     }
 
-    /// Back-project pixel `(i, j)` (its centre) at depth `depth_m` to the camera frame.
-    /// Distortion is ignored (countertop's data is undistorted before use).
+    /// Back-project pixel `(i, j)` (its centre) at depth `depth_m` to the camera frame: the
+    /// inverse of [`Intrinsics::project`], distortion undone ([`Distortion::undistort`]).
     pub fn backproject_pixel(&self, i: u32, j: u32, depth_m: f64) -> [f64; 3] {
-        [(i as f64 - self.cx) * depth_m / self.fx, (j as f64 - self.cy) * depth_m / self.fy, depth_m]
+        let (xd, yd) = ((i as f64 - self.cx) / self.fx, (j as f64 - self.cy) / self.fy);
+        let (x, y) = match self.distortion {
+            Distortion::None => (xd, yd),
+            _ => self.distortion.undistort(xd, yd),
+        };
+        [x * depth_m, y * depth_m, depth_m]
     }
 
     /// Whether a pixel coordinate (countertop convention) lies inside the image.
@@ -305,6 +339,31 @@ impl Pose {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn back_projection_undoes_the_distortion_projection_applies() {
+        let d = Distortion::BrownConrady { k1: 0.09, k2: -0.2, p1: 0.0015, p2: -0.001, k3: 0.08 };
+        let k = Intrinsics { distortion: d, ..Intrinsics::pinhole(1920, 1080, 1050.0, 1052.0, 959.3, 529.1) };
+        for (i, j) in [(0, 0), (1919, 1079), (960, 540), (100, 900), (1700, 50)] {
+            let p = k.backproject_pixel(i, j, 1.7);
+            assert!((p[2] - 1.7).abs() < 1e-12);
+            let uv = k.project(p).unwrap();
+            assert!(
+                (uv[0] - (i as f64 + 0.5)).abs() < 1e-6 && (uv[1] - (j as f64 + 0.5)).abs() < 1e-6,
+                "{i},{j}: {uv:?}"
+            );
+        }
+        // Radial only, and the corner moves: undistorting is not the identity there.
+        let r = Intrinsics { distortion: Distortion::Radial { k1: -0.25, k2: 0.07 }, ..k.clone() };
+        let (p, q) = (
+            r.backproject_pixel(0, 0, 1.0),
+            Intrinsics::pinhole(1920, 1080, 1050.0, 1052.0, 959.3, 529.1).backproject_pixel(0, 0, 1.0),
+        );
+        assert!((p[0] - q[0]).abs() > 0.05, "{p:?} vs {q:?}");
+        let uv = r.project(p).unwrap();
+        assert!((uv[0] - 0.5).abs() < 1e-6 && (uv[1] - 0.5).abs() < 1e-6, "{uv:?}");
+    }
+
     use super::*;
 
     #[test]

@@ -76,6 +76,25 @@ pub fn model_params(model: &str) -> Option<usize> {
     })
 }
 
+/// The camera models whose distortion countertop applies (projection distorts, back-projection
+/// undistorts); a model file with any other is refused.
+pub const APPLIED_MODELS: [&str; 5] = ["SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV"];
+
+/// An error for camera `id` of a model countertop does not apply, naming it: taking a fisheye
+/// or FULL_OPENCV camera as a pinhole would put every projected box and back-projected point
+/// in the wrong place, silently.
+fn unapplied(path: &Path, line: Option<usize>, id: i64, model: &str) -> DatasetError {
+    DatasetError::format(
+        path,
+        line,
+        format!(
+            "camera {id}: model {model} is not applied by countertop (it applies {}); undistort the images first \
+             (`colmap image_undistorter` writes them with a PINHOLE model) and use that model",
+            APPLIED_MODELS.join(", ")
+        ),
+    )
+}
+
 fn intrinsics(model: &str, w: u32, h: u32, p: &[f64]) -> Intrinsics {
     // COLMAP puts pixel centres at +0.5; countertop's intrinsics keep OpenCV's convention.
     let k = |fx: f64, fy: f64, cx: f64, cy: f64, d: Distortion| Intrinsics {
@@ -122,6 +141,9 @@ pub fn read_cameras(path: &Path) -> Result<BTreeMap<i64, Camera>, DatasetError> 
                 Some(n),
                 format!("camera model {model} takes {np} parameters, found {}", params.len()),
             ));
+        }
+        if !APPLIED_MODELS.contains(&model.as_str()) {
+            return Err(unapplied(path, Some(n), id, &model));
         }
         let k = intrinsics(&model, w, h, &params);
         k.validate().map_err(|e| DatasetError::format(path, Some(n), format!("camera {id}: {e}")))?;
@@ -317,6 +339,11 @@ mod tests {
             (ok_c, "1 0 0 0 0 0 0 0 1 a.png\n\n", ok_p, "images.txt", "has norm 0.0"),
             (ok_c, ok_i, "1 0 0\n", "points3D.txt", "missing field Z"),
             (ok_c, ok_i, "1 0 0 0 300 2 3 0.1\n", "points3D.txt", "field R"),
+            // Models countertop does not apply are refused, named, never taken as pinholes.
+            ("1 FULL_OPENCV 640 480 500 500 320 240 0.1 0.01 0 0 0 0 0 0\n", ok_i, ok_p, "line 1", "FULL_OPENCV"),
+            ("1 OPENCV_FISHEYE 640 480 500 500 320 240 0.1 0.01 0 0\n", ok_i, ok_p, "image_undistorter", "FISHEYE"),
+            ("1 FOV 640 480 500 500 320 240 0.9\n", ok_i, ok_p, "cameras.txt", "model FOV is not applied"),
+            ("1 THIN_PRISM_FISHEYE 640 480 500 500 320 240 0 0 0 0 0 0 0 0\n", ok_i, ok_p, "camera 1", "THIN_PRISM"),
         ];
         for (c, i, p, file, msg) in cases {
             write(d.path(), c, i, p);
@@ -431,6 +458,9 @@ pub fn read_cameras_bin(path: &Path) -> Result<BTreeMap<i64, Camera>, DatasetErr
         let params: Vec<f64> = (0..np).map(|_| b.f64("params")).collect::<Result<_, _>>()?;
         if w == 0 || h == 0 || w > u32::MAX as u64 || h > u32::MAX as u64 {
             return Err(DatasetError::format(path, None, format!("camera {id}: size {w}x{h} is not plausible")));
+        }
+        if !APPLIED_MODELS.contains(model) {
+            return Err(unapplied(path, None, id, model));
         }
         let k = intrinsics(model, w as u32, h as u32, &params);
         k.validate().map_err(|e| DatasetError::format(path, None, format!("camera {id}: {e}")))?;
