@@ -15,6 +15,37 @@ fn experiment_files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
+/// The real-layout fixture each file of experiments/real/ runs on in CI (PCL's frames, the
+/// built-in benchmark written in GMU Kitchens' and Washington's layouts, and the
+/// malformed-input corpus's good TUM and Redwood sequences), and what the fixture needs set
+/// besides: `countertop synth` writes a GMU scene's poses as a COLMAP model, not as the
+/// authors' `.mat` files a download has.
+fn real_fixture(file: &Path, tmp: &Path) -> Option<(PathBuf, Vec<String>)> {
+    let ws = countertop_tests::workspace();
+    let name = file.file_name()?.to_str()?;
+    Some(match name {
+        "pcl.toml" => (ws.join("tests/real/pcl"), Vec::new()),
+        "gmu_kitchens.toml" => {
+            let kitchens = countertop_synth::generate(countertop_synth::Preset::Tiny, 0);
+            countertop_synth::write::write_kitchen(&kitchens[0], &tmp.join("gmu"), || {}).unwrap();
+            (tmp.join("gmu"), vec!["poses.kind=colmap_model".into()])
+        }
+        "washington_v2.toml" => {
+            countertop_synth::washington::write_easy_scenes(
+                countertop_synth::Preset::Tiny,
+                0,
+                &tmp.join("wrgbd"),
+                || {},
+            )
+            .unwrap();
+            (tmp.join("wrgbd"), Vec::new())
+        }
+        "tum_rgbd.toml" => (ws.join("tests/corpus/tum_sequence/rgbd_dataset_freiburg1_good.d"), Vec::new()),
+        "redwood.toml" => (ws.join("tests/corpus/redwood_sequence/good.d"), Vec::new()),
+        _ => return None,
+    })
+}
+
 #[test]
 fn every_experiment_file_runs_on_a_tiny_scene() {
     let mut files = Vec::new();
@@ -28,14 +59,38 @@ fn every_experiment_file_runs_on_a_tiny_scene() {
         let d = if raw.get("dataset").is_some_and(|d| d.is_array()) { "dataset.*" } else { "dataset" };
         // A file with a reduced schedule (`experiment.reduced`) runs that, as `--reduced` does.
         let reduced = raw.get("experiment").and_then(|e| e.get("reduced")).is_some();
-        // A dataset read from disk (experiments/real/) runs on the real-layout fixture its
-        // `path` names relative to the workspace (as the README runs it, from the root).
-        let on_disk = raw.get("dataset").and_then(|d| d.get("path")).and_then(|p| p.as_str());
+        // A file of experiments/real/ runs on its real-layout fixture (dataset.path, as a
+        // researcher runs it on a download); its own path missing is an error naming where the
+        // dataset comes from.
+        let fixtures = tempfile::tempdir().unwrap();
+        let real = f.parent().is_some_and(|p| p.ends_with("real"));
         let shrink: Vec<String> = if reduced {
             Vec::new()
-        } else if let Some(path) = on_disk {
-            let path = countertop_tests::workspace().join(path);
-            vec![format!("dataset.path={:?}", path.display().to_string()), "dataset.max_scenes=1".into()]
+        } else if real {
+            let missing = run(
+                &builtin_registry(),
+                f,
+                &RunOptions {
+                    overrides: vec!["dataset.path=\"/nonexistent/dataset\"".into()],
+                    out: Some(fixtures.path().join("missing")),
+                    quiet: true,
+                    ..Default::default()
+                },
+            )
+            .err()
+            .map(|e| format!("{e:#}"))
+            .unwrap_or_else(|| panic!("{}: a missing dataset.path ran", f.display()));
+            assert!(
+                missing.contains("/nonexistent/dataset")
+                    && (missing.contains(" from http") || missing.contains("own capture")),
+                "{}: {missing}",
+                f.display()
+            );
+            let (path, more) = real_fixture(f, fixtures.path())
+                .unwrap_or_else(|| panic!("{}: no real-layout fixture for CI: add one to real_fixture", f.display()));
+            let mut o = vec![format!("dataset.path={:?}", path.display().to_string()), "dataset.max_scenes=1".into()];
+            o.extend(more);
+            o
         } else {
             ["preset=tiny", "max_scenes=1", "max_frames=4"].iter().map(|s| format!("{d}.{s}")).collect()
         };
