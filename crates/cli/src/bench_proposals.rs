@@ -238,13 +238,7 @@ pub fn bench_proposals(registry: &Registry, args: &ProposalsBenchArgs) -> Result
     let (found, planes_1_s) = one.install(|| timed(|| planes.plugin.detect(&cloud, &ctx)));
     let found = found?;
     let planes_all_s = timed(|| planes.plugin.detect(&cloud, &ctx)).1;
-    let kind = planes.resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?").to_string();
-    let threshold = planes
-        .resolved
-        .get(&kind)
-        .and_then(|t| t.get("max_point_plane_dist_m").or_else(|| t.get("distance_threshold_m")))
-        .and_then(|v| v.as_float())
-        .unwrap_or(0.012);
+    let (kind, threshold) = crate::peers::plane_kind_and_threshold(&planes.resolved);
     let faces = true_plane_faces(&synth.room, TRUE_PLANE_MIN_AREA_M2);
     let on_plane: Vec<bool> =
         cloud.positions_m.iter().map(|p| faces.iter().any(|f| f.near(*p, TRUE_PLANE_TOLERANCE_M))).collect();

@@ -88,13 +88,7 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
         .max()
         .unwrap_or(1000) as usize;
     let planes = &plan.planes;
-    let kind = planes.resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?").to_string();
-    let threshold = planes
-        .resolved
-        .get(&kind)
-        .and_then(|t| t.get("max_point_plane_dist_m").or_else(|| t.get("distance_threshold_m")))
-        .and_then(|v| v.as_float())
-        .unwrap_or(0.012);
+    let (kind, threshold) = crate::peers::plane_kind_and_threshold(&planes.resolved);
     // The frame cloud as single view makes it.
     let sv = plan.methods.iter().find(|m| m.resolved.get("kind").and_then(|k| k.as_str()) == Some("single_view"));
     let sv_param =

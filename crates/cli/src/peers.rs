@@ -440,6 +440,19 @@ impl Open3dPlanes {
     }
 }
 
+/// A plane detector's kind and its inlier distance (`max_point_plane_dist_m` of `hough`,
+/// `distance_threshold_m` of `ransac`; 1.2 cm when it has neither), from its resolved
+/// parameters: what Open3D is given to compare at the same threshold.
+pub fn plane_kind_and_threshold(resolved: &toml::Table) -> (String, f64) {
+    let kind = resolved.get("kind").and_then(|k| k.as_str()).unwrap_or("?").to_string();
+    let threshold = resolved
+        .get(&kind)
+        .and_then(|t| t.get("max_point_plane_dist_m").or_else(|| t.get("distance_threshold_m")))
+        .and_then(|v| v.as_float())
+        .unwrap_or(0.012);
+    (kind, threshold)
+}
+
 /// Open3D's `segment_plane(threshold, ransac_n=3, iterations)` `n_planes` times, each time on
 /// the points no earlier plane took, on `threads` (OpenMP; `None`: every core), through temp
 /// files in `dir`.

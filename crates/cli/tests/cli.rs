@@ -888,3 +888,27 @@ fn notebooks_execute_on_a_smoke_run_and_a_reduced_table4_run() {
     let executed = std::fs::read_to_string(tmp.path().join("executed/detection.ipynb")).unwrap();
     assert!(!executed.contains("0 training curves"), "no training curve was read from run.rrd");
 }
+
+#[test]
+fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes() {
+    let o = countertop()
+        .current_dir(workspace())
+        .args(["bench", "proposals", "--real", "tests/real/pcl", "--skip-peers"])
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // One row per annotated frame with its solid objects (tests/real/pcl/README.md: 4, 6, 11),
+    // the pooled row, and the planes of each frame's cloud.
+    for row in
+        ["| floor_bottles | milk_cartoon_all_small_clorox | 4 |", "| floor_laptop |", "| office | office1 | 11 |"]
+    {
+        assert!(out.contains(row), "{row}:\n{out}");
+    }
+    assert!(out.contains("| all | | |") && out.contains("/21)"), "{out}");
+    let planes = out.split("Planes on each frame's own cloud").nth(1).expect("the planes table");
+    assert_eq!(planes.lines().filter(|l| l.starts_with("| ") && l.contains("% |")).count(), 3, "{planes}");
+    let o = countertop().args(["bench", "proposals", "--real", "/nonexistent/frames"]).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("/nonexistent/frames") && e.contains("boxes.toml"), "{e}");
+}
