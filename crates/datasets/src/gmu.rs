@@ -9,6 +9,9 @@
 //!                                  (or gmu_scene_00k_reconstruct_info_frame_sort.mat)
 //! GMU_Kitchens/gmu-kitchens_info/scene_annotation/bboxes/scene_<k>_annotated_bboxes.mat
 //!                                  (or gmu_scene_00k_annotated_bboxes.mat)
+//! GMU_Kitchens/gmu-kitchens_info/scene_annotation/objects3D/<scene>/object<ID>.ply
+//!                                  3D segments (ID: the product's label, 1 to 11; <scene> the
+//!                                  folder's name or scene_<k>); in the poses' world
 //! GMU_Kitchens/scales.txt          one float per line, line k-1 is scene k
 //! ```
 //!
@@ -28,7 +31,9 @@ use crate::mat::{self, MatArray, MatScalar};
 use crate::{DatasetError, calib, voc};
 use countertop_core::camera::KINECT_V2_COLOR_1080P;
 use countertop_core::classes::BIGBIRD_OBJECTS;
-use countertop_core::{Box2, ClassSet, Frame, FrameSource, GroundTruth, GtBox, Intrinsics, ObjectClass, Pose, Scene};
+use countertop_core::{
+    Box2, ClassSet, Frame, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics, ObjectClass, Pose, Scene,
+};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -193,8 +198,9 @@ pub fn load_scene(
         frames.len()
     ));
     // Poses (and, without VOC XML, boxes) from the authors' .mat files.
-    let (mat_boxes, poses_metric) =
+    let AuthorsFiles { boxes: mat_boxes, metric: poses_metric, world } =
         apply_authors_files(&root, &name, &mut frames, &numbers, with_xml == 0, with_xml, &mut notes)?;
+    let objects = read_objects3d(&root, &name, world, &classes, &mut notes)?;
     if let Some(by_number) = &mat_boxes {
         for (fi, n) in numbers.iter().enumerate() {
             for b in by_number.get(n).map_or(&[][..], |v| v.as_slice()) {
@@ -209,7 +215,7 @@ pub fn load_scene(
         }
     }
     let ground_truth =
-        (with_xml > 0 || mat_boxes.is_some()).then(|| GroundTruth { objects: Vec::new(), boxes_per_frame });
+        (with_xml > 0 || mat_boxes.is_some() || !objects.is_empty()).then(|| GroundTruth { objects, boxes_per_frame });
     let source_dir = Some(scene_dir.to_path_buf());
     Ok((Scene { name, frames, classes, ground_truth, sparse: None, source_dir, poses_metric }, notes))
 }
@@ -477,6 +483,77 @@ fn first_file(candidates: &[PathBuf]) -> Option<PathBuf> {
 /// when `use_boxes`. Returns the box file's boxes per frame number, when used, and whether the
 /// poses are in metres (a scale was found; `true` when there are no poses).
 #[allow(clippy::too_many_arguments)]
+/// What the authors' files gave a scene: the boxes (when used), whether the poses are in
+/// metres, and the world's convention (`(mirrored in x, scale)`, when there were poses).
+struct AuthorsFiles {
+    boxes: Option<HashMap<u64, Vec<AuthorsBox>>>,
+    metric: bool,
+    world: Option<(bool, Option<f64>)>,
+}
+
+/// The authors' 3D object segments of scene `scene_name` (`objects3D/<scene>/object<ID>.ply`,
+/// `<scene>` the folder's name or `scene_<k>`; ID the product's label, 1 to 11 in the paper's
+/// order), in countertop's world: the same mirroring and scale as the poses, so they sit where
+/// the fused cloud has the objects. Without poses (`world` absent) their frame is unknown and
+/// they are left out, with a note.
+fn read_objects3d(
+    root: &Path,
+    scene_name: &str,
+    world: Option<(bool, Option<f64>)>,
+    classes: &ClassSet,
+    notes: &mut LoadNotes,
+) -> Result<Vec<GtObject>, DatasetError> {
+    let base = root.join("gmu-kitchens_info/scene_annotation/objects3D");
+    let mut dirs = vec![base.join(scene_name)];
+    if let Some(k) = scene_number(scene_name) {
+        dirs.push(base.join(format!("scene_{k}")));
+    }
+    let Some(dir) = dirs.into_iter().find(|d| d.is_dir()) else { return Ok(Vec::new()) };
+    let mut files: Vec<(u64, PathBuf)> = std::fs::read_dir(&dir)
+        .map_err(|e| DatasetError::Io { path: dir.clone(), message: e.to_string() })?
+        .filter_map(|e| e.ok())
+        .map(|e| e.path())
+        .filter_map(|p| {
+            let stem = p.file_stem()?.to_str()?.to_string();
+            let id = stem.strip_prefix("object")?.parse::<u64>().ok()?;
+            p.extension().is_some_and(|x| x.eq_ignore_ascii_case("ply")).then_some((id, p))
+        })
+        .collect();
+    files.sort();
+    let Some((mirrored, scale)) = world else {
+        if !files.is_empty() {
+            notes.warnings.push(format!(
+                "{}: {} object segments, but the scene has no pose file, so their frame is unknown; not used",
+                dir.display(),
+                files.len()
+            ));
+        }
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for (id, path) in files {
+        let Some(class) = BIGBIRD_OBJECTS.get((id as usize).wrapping_sub(1)).and_then(|n| classes.id_of(n)) else {
+            notes
+                .warnings
+                .push(format!("{}: object ID {id} is not one of the 11 products (1 to 11); left out", path.display()));
+            continue;
+        };
+        let ply = crate::ply::read(&path)?;
+        let segment_in_world_m = ply
+            .positions
+            .iter()
+            .map(|p| world_point_from_authors(p.map(|v| v as f64), mirrored, scale).map(|v| v as f32))
+            .collect::<Vec<_>>();
+        if segment_in_world_m.is_empty() {
+            notes.warnings.push(format!("{}: no vertices; left out", path.display()));
+            continue;
+        }
+        out.push(GtObject { instance: class.0 as u32, class, segment_in_world_m });
+    }
+    notes.found.push(format!("{}: {} object segments", dir.display(), out.len()));
+    Ok(out)
+}
+
 fn apply_authors_files(
     root: &Path,
     scene_name: &str,
@@ -485,11 +562,11 @@ fn apply_authors_files(
     use_boxes: bool,
     with_xml: usize,
     notes: &mut LoadNotes,
-) -> Result<(Option<HashMap<u64, Vec<AuthorsBox>>>, bool), DatasetError> {
+) -> Result<AuthorsFiles, DatasetError> {
     let info = root.join("gmu-kitchens_info");
     let Some(k) = scene_number(scene_name) else {
         notes.found.push(format!("{scene_name}: no scene number in the name; pose and box .mat files not looked for"));
-        return Ok((None, true));
+        return Ok(AuthorsFiles { boxes: None, metric: true, world: None });
     };
     let pose_dir = info.join("scene_pose_info");
     let pose_path = first_file(&[
@@ -508,7 +585,7 @@ fn apply_authors_files(
                 .warnings
                 .push("box .mat present but no pose file: its entries follow the pose file's order; not used".into());
         }
-        return Ok((None, true));
+        return Ok(AuthorsFiles { boxes: None, metric: true, world: None });
     };
     let poses = read_poses(&pose_path)?;
     let scale_path = first_file(&[root.join("scales.txt"), info.join("scales.txt")]);
@@ -580,10 +657,11 @@ fn apply_authors_files(
     if posed < frames.len() {
         notes.warnings.push(format!("{} frames have no pose in {}", frames.len() - posed, pose_path.display()));
     }
-    let Some(box_path) = box_path else { return Ok((None, metric)) };
+    let world = mirrored_scene.map(|m| (m, scale));
+    let Some(box_path) = box_path else { return Ok(AuthorsFiles { boxes: None, metric, world }) };
     if !use_boxes {
         notes.found.push(format!("both VOC XML ({with_xml} frames) and {}: VOC XML used", box_path.display()));
-        return Ok((None, metric));
+        return Ok(AuthorsFiles { boxes: None, metric, world });
     }
     let boxes = read_boxes(&box_path)?;
     if boxes.len() != poses.entries.len() {
@@ -602,7 +680,7 @@ fn apply_authors_files(
         }
     }
     notes.found.push(format!("boxes from {} (no VOC XML)", box_path.display()));
-    Ok((Some(by_number), metric))
+    Ok(AuthorsFiles { boxes: Some(by_number), metric, world })
 }
 
 fn class_of(

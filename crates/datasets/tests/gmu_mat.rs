@@ -264,3 +264,47 @@ fn load_scene_without_scales_txt_uses_the_published_scale() {
     let got = pose_of(&scene, "rgb_1").expect("posed");
     assert!((got.0.to_homogeneous() - want.0.to_homogeneous()).abs().max() < 1e-9);
 }
+
+#[test]
+fn object_segments_are_read_into_the_poses_world() {
+    let tmp = tempfile::tempdir().expect("tmp");
+    let scene_dir = scene_folder(tmp.path(), "gmu_scene_001");
+    let info = tmp.path().join("GMU_Kitchens/gmu-kitchens_info");
+    copy("gmu_pose_5fields.mat", &info.join("scene_pose_info/scene_1_reconstruct_info_frame_sort.mat"));
+    std::fs::write(tmp.path().join("GMU_Kitchens/scales.txt"), "6.238\n").expect("scales");
+    let objects = info.join("scene_annotation/objects3D/gmu_scene_001");
+    std::fs::create_dir_all(&objects).expect("mkdir");
+    let ply = |pts: &[[f32; 3]]| {
+        let mut s = format!(
+            "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+            pts.len()
+        );
+        for p in pts {
+            s += &format!("{} {} {}\n", p[0], p[1], p[2]);
+        }
+        s
+    };
+    let pts = [[0.5f32, -0.25, 2.0], [0.75, 0.0, 2.5]];
+    std::fs::write(objects.join("object11.ply"), ply(&pts)).expect("ply");
+    std::fs::write(objects.join("object42.ply"), ply(&pts)).expect("ply");
+    let (scene, notes) = gmu::load_scene(tmp.path(), &scene_dir, None).expect("load");
+    let gt = scene.ground_truth.as_ref().expect("segments are ground truth");
+    assert_eq!(gt.objects.len(), 1, "{notes:?}");
+    let o = &gt.objects[0];
+    assert_eq!(scene.classes.name(o.class), countertop_core::classes::BIGBIRD_OBJECTS[10]);
+    // The same world as the poses: mirrored as they are, in metres by the same scale.
+    let e = expected_entries();
+    let mirrored = gmu::pose_from_authors(e[0].r_w2c, e[0].t_w2c, Some(6.238)).1;
+    for (got, p) in o.segment_in_world_m.iter().zip(pts) {
+        let want = gmu::world_point_from_authors(p.map(|v| v as f64), mirrored, Some(6.238));
+        for a in 0..3 {
+            assert!((got[a] as f64 - want[a]).abs() < 1e-6, "{got:?} vs {want:?}");
+        }
+    }
+    assert!(notes.warnings.iter().any(|w| w.contains("object42.ply") && w.contains("ID 42")), "{notes:?}");
+    // Without a pose file the segments' frame is unknown: left out, said so.
+    std::fs::remove_file(info.join("scene_pose_info/scene_1_reconstruct_info_frame_sort.mat")).expect("rm");
+    let (scene, notes) = gmu::load_scene(tmp.path(), &scene_dir, None).expect("load");
+    assert!(scene.ground_truth.is_none_or(|g| g.objects.is_empty()));
+    assert!(notes.warnings.iter().any(|w| w.contains("no pose file")), "{notes:?}");
+}
