@@ -214,8 +214,8 @@ pub fn load_scene(
             }
         }
     }
-    let ground_truth =
-        (with_xml > 0 || mat_boxes.is_some() || !objects.is_empty()).then(|| GroundTruth { objects, boxes_per_frame });
+    let ground_truth = (with_xml > 0 || mat_boxes.is_some() || !objects.is_empty())
+        .then_some(GroundTruth { objects, boxes_per_frame });
     let source_dir = Some(scene_dir.to_path_buf());
     Ok((Scene { name, frames, classes, ground_truth, sparse: None, source_dir, poses_metric }, notes))
 }
