@@ -40,6 +40,21 @@ fn real_fixture(file: &Path, tmp: &Path) -> Option<(PathBuf, Vec<String>)> {
             .unwrap();
             (tmp.join("wrgbd"), Vec::new())
         }
+        "washington_v1.toml" => {
+            // The v1 layout: three frames (PCL's real floor_laptop frame, as PNG) and the
+            // malformed-input corpus's good box file.
+            let dir = tmp.join("v1/rgbd-scenes/desk/desk_1");
+            std::fs::create_dir_all(&dir).unwrap();
+            let real = ws.join("tests/real/pcl/floor_laptop/frame_20121214T142255.814212");
+            let color = image::open(real.with_file_name("frame_20121214T142255.814212_rgb.tiff")).unwrap();
+            let depth = image::open(real.with_file_name("frame_20121214T142255.814212_depth.tiff")).unwrap();
+            for i in 1..=3 {
+                color.save(dir.join(format!("desk_1_{i}.png"))).unwrap();
+                depth.save(dir.join(format!("desk_1_{i}_depth.png"))).unwrap();
+            }
+            std::fs::copy(ws.join("tests/corpus/washington/v1_good.mat"), dir.with_file_name("desk_1.mat")).unwrap();
+            (tmp.join("v1"), Vec::new())
+        }
         "tum_rgbd.toml" => (ws.join("tests/corpus/tum_sequence/rgbd_dataset_freiburg1_good.d"), Vec::new()),
         "redwood.toml" => (ws.join("tests/corpus/redwood_sequence/good.d"), Vec::new()),
         _ => return None,

@@ -19,7 +19,7 @@
 use crate::mat::{self, MatArray, MatScalar};
 use crate::{DatasetError, ply, read_text};
 use countertop_core::{
-    Box2, ClassSet, Frame, FrameSource, GroundTruth, GtObject, Intrinsics, ObjectClass, Pose, Scene,
+    Box2, ClassSet, Frame, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics, ObjectClass, Pose, Scene,
 };
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -184,6 +184,136 @@ pub fn load_scene(path: &Path, name: &str, max_frames: Option<usize>) -> Result<
     })
 }
 
+/// The `rgbd-scenes` folder (v1) under `path` (or `path` itself).
+pub fn v1_root(path: &Path) -> PathBuf {
+    if path.join("rgbd-scenes").is_dir() { path.join("rgbd-scenes") } else { path.to_path_buf() }
+}
+
+/// The v1 sequences under `path`: `<scene>/<scene>_<seq>/` folders holding `<scene>_<seq>_1.png`,
+/// named `<scene>_<seq>` (`desk_1`, `kitchen_small_1`, ...), sorted.
+pub fn v1_sequence_names(path: &Path) -> Result<Vec<String>, DatasetError> {
+    let root = v1_root(path);
+    let rd = std::fs::read_dir(&root).map_err(|e| DatasetError::Io { path: root.clone(), message: e.to_string() })?;
+    let mut names = Vec::new();
+    for scene in rd.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_dir()) {
+        let Ok(seqs) = std::fs::read_dir(&scene) else { continue };
+        for seq in seqs.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_dir()) {
+            let Some(name) = seq.file_name().and_then(|n| n.to_str()).map(str::to_string) else { continue };
+            if seq.join(format!("{name}_1.png")).is_file() {
+                names.push(name);
+            }
+        }
+    }
+    names.sort();
+    if names.is_empty() {
+        return Err(DatasetError::Missing {
+            path: root,
+            what:
+                "Washington RGB-D Scenes v1 sequences: <scene>/<scene>_<seq>/<scene>_<seq>_<i>.png with _<i>_depth.png"
+                    .into(),
+        });
+    }
+    Ok(names)
+}
+
+/// The v1 camera (FORMATS.md): focal length 570.3 px, centre (319.5, 239.5), 640x480.
+pub fn v1_intrinsics() -> Intrinsics {
+    Intrinsics::pinhole(640, 480, 570.3, 570.3, 319.5, 239.5)
+}
+
+/// Read v1 sequence `name` (`<scene>_<seq>`): frames `<name>_<i>.png` with `<name>_<i>_depth.png`
+/// (millimetres) from 1 on, and the boxes of `<name>.mat` (beside the frames or one folder up)
+/// when there is one. Classes are the categories, the five of [`CATEGORIES`] evaluated; a box's
+/// instance is its category and `instance` number. v1 has no camera poses: a one-frame
+/// sequence gets the identity, longer ones none (single-view methods need none).
+pub fn load_v1_sequence(
+    path: &Path,
+    name: &str,
+    max_frames: Option<usize>,
+    warnings: &mut Vec<String>,
+) -> Result<Scene, DatasetError> {
+    let root = v1_root(path);
+    let scene = name.rsplit_once('_').map_or(name, |(s, _)| s);
+    let dir = root.join(scene).join(name);
+    let k = v1_intrinsics();
+    let mut frames = Vec::new();
+    for i in 1.. {
+        if max_frames.is_some_and(|m| frames.len() >= m) {
+            break;
+        }
+        let color_path = dir.join(format!("{name}_{i}.png"));
+        if !color_path.is_file() {
+            break;
+        }
+        let depth_path = dir.join(format!("{name}_{i}_depth.png"));
+        if !depth_path.is_file() {
+            warnings.push(format!("{}: no depth image {}; left out", color_path.display(), depth_path.display()));
+            continue;
+        }
+        frames.push(Frame {
+            name: format!("{name}_{i}"),
+            intrinsics: k.clone(),
+            world_from_camera: None,
+            source: FrameSource::Files { color_path, depth_path, depth_units_per_m: 1000.0 },
+        });
+    }
+    if frames.is_empty() {
+        return Err(DatasetError::Missing { path: dir.join(format!("{name}_1.png")), what: "the first frame".into() });
+    }
+    if frames.len() == 1 {
+        frames[0].world_from_camera = Some(Pose::identity());
+    }
+    let mut classes = ClassSet::default();
+    for (cat, _) in CATEGORIES {
+        classes.add(ObjectClass { name: cat.to_string(), evaluated: true, transparent: false });
+    }
+    let mat = [dir.join(format!("{name}.mat")), root.join(scene).join(format!("{name}.mat"))]
+        .into_iter()
+        .find(|p| p.is_file());
+    let ground_truth = match mat {
+        None => None,
+        Some(mat) => {
+            let boxes = read_v1_boxes(&mat)?;
+            if boxes.len() < frames.len() {
+                warnings.push(format!(
+                    "{}: boxes for {} frames, the sequence has {}: the rest have none",
+                    mat.display(),
+                    boxes.len(),
+                    frames.len()
+                ));
+            }
+            let mut instances: HashMap<(String, u32), u32> = HashMap::new();
+            let mut per_frame = vec![Vec::new(); frames.len()];
+            for (fi, frame_boxes) in boxes.iter().enumerate().take(frames.len()) {
+                for b in frame_boxes {
+                    let class = match classes.id_of(&b.category) {
+                        Some(c) => c,
+                        None => {
+                            classes.add(ObjectClass { name: b.category.clone(), evaluated: false, transparent: false })
+                        }
+                    };
+                    let n = instances.len() as u32;
+                    let instance = *instances.entry((b.category.clone(), b.instance)).or_insert(n);
+                    let object = format!("{} {}", b.category, b.instance);
+                    if let Some(bbox) = crate::gt_box_in_image(b.bbox, k.width, k.height, &mat, &object, warnings) {
+                        per_frame[fi].push(GtBox { instance, class, bbox, visible_fraction: None });
+                    }
+                }
+            }
+            Some(GroundTruth { objects: Vec::new(), boxes_per_frame: per_frame })
+        }
+    };
+    Ok(Scene {
+        name: name.to_string(),
+        frames,
+        classes,
+        ground_truth,
+        sparse: None,
+        source_dir: Some(dir),
+        poses_metric: true,
+    })
+}
+
 /// A box of Washington RGB-D Scenes v1.
 #[derive(Debug, Clone, PartialEq)]
 pub struct V1Box {
@@ -249,4 +379,44 @@ pub fn read_v1_boxes(path: &Path) -> Result<Vec<Vec<V1Box>>, DatasetError> {
                 .collect()
         })
         .collect()
+}
+
+#[cfg(test)]
+mod v1_tests {
+    use super::*;
+
+    #[test]
+    fn v1_sequences_read_their_frames_and_boxes() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("rgbd-scenes/desk/desk_1");
+        std::fs::create_dir_all(&dir).unwrap();
+        for i in 1..=4 {
+            image::RgbImage::new(640, 480).save(dir.join(format!("desk_1_{i}.png"))).unwrap();
+            if i != 4 {
+                image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(640, 480, image::Luma([900]))
+                    .save(dir.join(format!("desk_1_{i}_depth.png")))
+                    .unwrap();
+            }
+        }
+        // The corpus's good box file: a bowl in frame 1, nothing in 2, a cap in 3.
+        let mat = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/corpus/washington/v1_good.mat");
+        std::fs::copy(mat, tmp.path().join("rgbd-scenes/desk/desk_1.mat")).unwrap();
+        assert_eq!(v1_sequence_names(tmp.path()).unwrap(), ["desk_1"]);
+        let mut warnings = Vec::new();
+        let scene = load_v1_sequence(tmp.path(), "desk_1", None, &mut warnings).unwrap();
+        assert_eq!(scene.frames.len(), 3, "frame 4 has no depth");
+        assert!(warnings.iter().any(|w| w.contains("desk_1_4.png") && w.contains("no depth")), "{warnings:?}");
+        assert_eq!(scene.frames[0].intrinsics.fx, 570.3);
+        assert_eq!(scene.frames[1].load().unwrap().depth.get(5, 5), Some(0.9));
+        let gt = scene.ground_truth.unwrap();
+        let b = &gt.boxes_per_frame;
+        assert_eq!((b[0].len(), b[1].len(), b[2].len()), (1, 0, 1));
+        // 1-based inclusive left 20, top 10, right 60, bottom 40.
+        assert_eq!(b[0][0].bbox, Box2::from_one_based_inclusive(20.0, 10.0, 60.0, 40.0));
+        assert_eq!(scene.classes.name(b[0][0].class), "bowl");
+        assert_eq!(scene.classes.name(b[2][0].class), "cap");
+        assert_ne!(b[0][0].instance, b[2][0].instance);
+        let e = v1_sequence_names(&tmp.path().join("rgbd-scenes/desk/desk_1")).unwrap_err().to_string();
+        assert!(e.contains("v1 sequences"), "{e}");
+    }
 }

@@ -1,4 +1,4 @@
-//! The dataset kinds read from disk: `gmu_kitchens`, `washington_v2`, `tum_rgbd`, `redwood`,
+//! The dataset kinds read from disk: `gmu_kitchens`, `washington_v2`, `washington_v1`, `tum_rgbd`, `redwood`,
 //! `rgbd_folder` and `bigbird`, each a thin [`DatasetSource`] over its reader in
 //! `countertop-datasets`.
 
@@ -26,6 +26,11 @@ fn origin(kind: &str) -> &'static str {
             "Washington RGB-D Scenes v2 comes from https://rgbd-dataset.cs.washington.edu/dataset/rgbd-scenes-v2/; \
              the reader expects rgbd-scenes-v2/imgs/scene_NN/NNNNN-{color,depth}.png and \
              rgbd-scenes-v2/pc/NN.{ply,pose,label}; `countertop synth --out DIR` writes easy scenes in that layout"
+        }
+        "washington_v1" => {
+            "Washington RGB-D Scenes v1 comes from https://rgbd-dataset.cs.washington.edu/dataset/rgbd-scenes/; the \
+             reader expects rgbd-scenes/<scene>/<scene>_<seq>/<scene>_<seq>_<i>.png with <scene>_<seq>_<i>_depth.png \
+             and the boxes in <scene>_<seq>.mat"
         }
         "tum_rgbd" => {
             "TUM RGB-D comes from https://cvg.cit.tum.de/data/datasets/rgbd-dataset/download; the reader expects a \
@@ -174,6 +179,38 @@ impl DatasetSource for Washington {
             scene,
             notes: vec!["boxes projected from the labelled 3D points (depth test 3 cm)".to_string()],
             warnings: Vec::new(),
+            made_dir: None,
+        })
+    }
+}
+
+/// `kind = "washington_v1"`: Washington RGB-D Scenes v1 sequences (no camera poses: single-view
+/// methods), boxes from each sequence's `.mat`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WashingtonV1Params {
+    /// The folder holding `rgbd-scenes/` (or that folder itself).
+    pub path: PathBuf,
+}
+
+struct WashingtonV1(WashingtonV1Params);
+
+impl DatasetSource for WashingtonV1 {
+    fn name(&self) -> &str {
+        "washington_v1"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
+        washington::v1_sequence_names(&self.0.path).map_err(|e| external(self.name(), e))
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let mut warnings = Vec::new();
+        let scene = washington::load_v1_sequence(&self.0.path, name, max_frames, &mut warnings)
+            .map_err(|e| external(self.name(), e))?;
+        Ok(LoadedScene {
+            scene,
+            notes: vec!["Washington RGB-D Scenes v1: no camera poses (single view); camera 570.3 px".into()],
+            warnings,
             made_dir: None,
         })
     }
@@ -341,7 +378,7 @@ impl DatasetSource for BigBird {
         Some(
             "BigBird objects are turntable views, not scenes: their depth (`.h5`, 640x480) is not registered to the \
              colour views and the views have no world poses, so there is nothing to fuse or to propose from; \
-             a run needs a scene dataset (builtin, gmu_kitchens, washington_v2, tum_rgbd, redwood, rgbd_folder)"
+             a run needs a scene dataset (builtin, gmu_kitchens, washington_v2, washington_v1, tum_rgbd, redwood, rgbd_folder)"
                 .into(),
         )
     }
@@ -375,6 +412,10 @@ pub fn register(registry: &mut Registry) {
     d.register(
         "washington_v2",
         factory(|_, p: WashingtonParams| Ok(Box::new(Washington(p)) as Box<dyn DatasetSource>)),
+    );
+    d.register(
+        "washington_v1",
+        factory(|_, p: WashingtonV1Params| Ok(Box::new(WashingtonV1(p)) as Box<dyn DatasetSource>)),
     );
     d.register(
         "tum_rgbd",
