@@ -182,11 +182,12 @@ impl Intrinsics {
     /// Back-project pixel `(i, j)` (its centre) at depth `depth_m` to the camera frame: the
     /// inverse of [`Intrinsics::project`], distortion undone ([`Distortion::undistort`]).
     pub fn backproject_pixel(&self, i: u32, j: u32, depth_m: f64) -> [f64; 3] {
+        if matches!(self.distortion, Distortion::None) {
+            // The undistorted camera keeps its arithmetic, so fused clouds stay the same to the bit.
+            return [(i as f64 - self.cx) * depth_m / self.fx, (j as f64 - self.cy) * depth_m / self.fy, depth_m];
+        }
         let (xd, yd) = ((i as f64 - self.cx) / self.fx, (j as f64 - self.cy) / self.fy);
-        let (x, y) = match self.distortion {
-            Distortion::None => (xd, yd),
-            _ => self.distortion.undistort(xd, yd),
-        };
+        let (x, y) = self.distortion.undistort(xd, yd);
         [x * depth_m, y * depth_m, depth_m]
     }
 
