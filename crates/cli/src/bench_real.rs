@@ -18,7 +18,7 @@
 use crate::peers::{Peer, open3d_planes, python, timed};
 use anyhow::{Context as _, Result, bail};
 use countertop_core::{Box2, GtBox, Proposal2d, Scene};
-use countertop_plugin_selective_search::opencv::{PeerError, run_opencv};
+use countertop_plugin_selective_search::opencv::{PeerError, recall, run_opencv};
 use countertop_traits::{Context, Plane, Registry};
 use std::path::{Path, PathBuf};
 
@@ -36,9 +36,9 @@ pub struct RealBenchArgs {
     pub skip_peers: bool,
 }
 
-/// `(found, of)` at IoU `t` over the solid boxes.
+/// `(found, of)` at IoU `t` over the solid boxes (`(0, 0)` without any).
 fn hits(props: &[Box2], gt: &[Box2], t: f32) -> (usize, usize) {
-    (gt.iter().filter(|g| props.iter().any(|p| p.iou(g) >= t)).count(), gt.len())
+    recall(props, gt, t).unwrap_or((0, 0))
 }
 
 fn pct((a, b): (usize, usize)) -> String {
@@ -167,11 +167,12 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
             recall_rows.push(format!("| {} | {} | {} | {} |", scene.name, frame.name, truth.len(), cells.join(" | ")));
 
             // Planes on this frame's own cloud.
-            let cloud = countertop_pipeline::fusion::frame_cloud(frame, &fp)?;
+            let cloud = countertop_pipeline::fusion::images_cloud(&images[fi], &frame.intrinsics, &fp);
             let (found, ours_s) = timed(|| planes.plugin.detect(&cloud, &ctx));
             let found = found?;
             let ours = coverage(cloud.len(), &found);
-            let mut theirs = "-".to_string();
+            // Open3D's coverage, iterations, seconds and version (or why it did not run).
+            let mut theirs = "- | - | - | -".to_string();
             if !args.skip_peers && !found.is_empty() {
                 let mut best: Option<(f64, u32, f64, String)> = None;
                 for it in OPEN3D_SWEEP {
@@ -187,7 +188,7 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
                             }
                         }
                         other => {
-                            theirs = format!("Open3D: {}", other.describe());
+                            theirs = format!("Open3D: {} | - | - | -", other.describe());
                             break;
                         }
                     }
@@ -196,7 +197,6 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
                     theirs = format!("{:.1}% | {it} | {s:.3} | {v}", 100.0 * c);
                 }
             }
-            let theirs = if theirs.matches('|').count() == 3 { theirs } else { format!("{theirs} | - | - | -") };
             plane_rows.push(format!(
                 "| {} | {} | {} | {} | {:.1}% | {ours_s:.3} | {theirs} |",
                 scene.name,

@@ -50,6 +50,13 @@ impl Frame {
     pub fn load(&self) -> Result<Arc<FrameImages>, CoreError> {
         let images = match &self.source {
             FrameSource::InMemory(images) => images.clone(),
+            // An organized PCD cloud holds both: read and decompressed once.
+            FrameSource::Files { color_path, depth_path, .. }
+                if color_path == depth_path && crate::images::is_pcd(color_path) =>
+            {
+                let cloud = crate::pcd::read(color_path)?;
+                Arc::new(FrameImages { color: cloud.color_image()?, depth: cloud.depth_image()? })
+            }
             FrameSource::Files { color_path, depth_path, depth_units_per_m } => Arc::new(FrameImages {
                 color: Rgb8Image::read(color_path)?,
                 depth: DepthImage::read(depth_path, *depth_units_per_m)?,

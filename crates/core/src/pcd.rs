@@ -16,6 +16,7 @@
 //! would still need the checks below), so the reader is ours; LZF comes from the `lzf` crate.
 
 use crate::{CoreError, DepthImage, Intrinsics, Rgb8Image};
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 /// The largest number of points accepted (a 4K organized cloud is 8.3 million): a header
@@ -87,6 +88,11 @@ pub struct PcdHeader {
 }
 
 impl PcdHeader {
+    /// The `FIELDS` line's names, space-separated (for messages).
+    fn field_names(&self) -> String {
+        self.fields.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(" ")
+    }
+
     /// The number of points (`WIDTH * HEIGHT`).
     pub fn points(&self) -> u64 {
         self.width * self.height
@@ -451,13 +457,7 @@ fn parse_float(w: &str) -> Option<f64> {
 fn to_cloud(header: PcdHeader, cols: Vec<Column>, path: &Path) -> Result<PcdCloud, CoreError> {
     let axis = |name: &str| {
         header.field(name).map(|(k, _)| k).ok_or_else(|| {
-            err(
-                path,
-                format!(
-                    "FIELDS {}: no field {name:?}; countertop needs x y z",
-                    header.fields.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(" ")
-                ),
-            )
+            err(path, format!("FIELDS {}: no field {name:?}; countertop needs x y z", header.field_names()))
         })
     };
     let (x, y, z) = (axis("x")?, axis("y")?, axis("z")?);
@@ -485,6 +485,11 @@ fn valid_count(pts: &[[f32; 3]]) -> usize {
     pts.iter().filter(|p| p.iter().all(|v| v.is_finite())).count()
 }
 
+/// Whether a sensor-frame point is a measurement: finite, in front of the sensor.
+fn measured(p: &[f32; 3]) -> bool {
+    p[2] > 0.0 && p.iter().all(|v| v.is_finite())
+}
+
 /// How far (RMS, pixels) the organized grid may be from a pinhole projection for the
 /// recovered intrinsics to be used: a cloud that was resampled, filtered into another frame
 /// or built by stereo matching on another grid is not a depth image.
@@ -501,13 +506,13 @@ impl PcdCloud {
     /// PCL's OpenNI grabber wrote a viewpoint rotated 180 degrees about x on clouds it stored
     /// in the camera's own optical frame (`office1.pcd` of PCL's test data), so the viewpoint
     /// cannot be applied blindly.
-    pub fn sensor_positions(&self) -> Vec<[f32; 3]> {
+    pub fn sensor_positions(&self) -> Cow<'_, [[f32; 3]]> {
         let [tx, ty, tz, qw, qx, qy, qz] = self.header.viewpoint;
         let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
         let inv = nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tx, ty, tz), q).inverse();
         let facing = |pts: &[[f32; 3]]| pts.iter().filter(|p| p[2].is_finite() && p[2] > 0.0).count();
         if inv == nalgebra::Isometry3::identity() || 2 * facing(&self.positions) > valid_count(&self.positions) {
-            return self.positions.clone();
+            return Cow::Borrowed(&self.positions);
         }
         let undone: Vec<[f32; 3]> = self
             .positions
@@ -517,7 +522,7 @@ impl PcdCloud {
                 [v.x as f32, v.y as f32, v.z as f32]
             })
             .collect();
-        if facing(&undone) > facing(&self.positions) { undone } else { self.positions.clone() }
+        if facing(&undone) > facing(&self.positions) { Cow::Owned(undone) } else { Cow::Borrowed(&self.positions) }
     }
 
     fn organized(&self) -> Result<(u32, u32), CoreError> {
@@ -545,11 +550,8 @@ impl PcdCloud {
         let mut sx = [0.0f64; 5];
         let mut sy = [0.0f64; 5];
         let mut valid = 0usize;
-        for (k, p) in pts.iter().enumerate() {
+        for (k, p) in pts.iter().enumerate().filter(|(_, p)| measured(p)) {
             let z = p[2] as f64;
-            if !(z.is_finite() && z > 0.0 && p[0].is_finite() && p[1].is_finite()) {
-                continue;
-            }
             valid += 1;
             let (i, j) = ((k % w as usize) as f64, (k / w as usize) as f64);
             for (s, (a, b)) in [(&mut sx, (p[0] as f64 / z, i)), (&mut sy, (p[1] as f64 / z, j))] {
@@ -574,11 +576,8 @@ impl PcdCloud {
             err(&self.path, format!("the organized grid is not a pinhole camera's ({m}): give the intrinsics"))
         })?;
         let mut sq = 0.0;
-        for (idx, p) in pts.iter().enumerate() {
+        for (idx, p) in pts.iter().enumerate().filter(|(_, p)| measured(p)) {
             let z = p[2] as f64;
-            if !(z.is_finite() && z > 0.0 && p[0].is_finite() && p[1].is_finite()) {
-                continue;
-            }
             let (i, j) = ((idx % w as usize) as f64, (idx / w as usize) as f64);
             let di = fx * p[0] as f64 / z + cx - i;
             let dj = fy * p[1] as f64 / z + cy - j;
@@ -600,11 +599,7 @@ impl PcdCloud {
     /// The depth image: each grid point's sensor-frame `z`, 0 where it is missing.
     pub fn depth_image(&self) -> Result<DepthImage, CoreError> {
         let (w, h) = self.organized()?;
-        let depth_m = self
-            .sensor_positions()
-            .iter()
-            .map(|p| if p[2].is_finite() && p[2] > 0.0 && p[0].is_finite() && p[1].is_finite() { p[2] } else { 0.0 })
-            .collect();
+        let depth_m = self.sensor_positions().iter().map(|p| if measured(p) { p[2] } else { 0.0 }).collect();
         Ok(DepthImage { width: w, height: h, depth_m })
     }
 
@@ -612,13 +607,7 @@ impl PcdCloud {
     pub fn color_image(&self) -> Result<Rgb8Image, CoreError> {
         let (w, h) = self.organized()?;
         let colors = self.colors.as_ref().ok_or_else(|| {
-            err(
-                &self.path,
-                format!(
-                    "FIELDS {}: no rgb or rgba field, so no colour image",
-                    self.header.fields.iter().map(|f| f.name.as_str()).collect::<Vec<_>>().join(" ")
-                ),
-            )
+            err(&self.path, format!("FIELDS {}: no rgb or rgba field, so no colour image", self.header.field_names()))
         })?;
         Ok(Rgb8Image { width: w, height: h, data: colors.iter().flatten().copied().collect() })
     }

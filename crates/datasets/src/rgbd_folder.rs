@@ -177,7 +177,7 @@ fn intrinsics_of(
     notes: &mut LoadNotes,
 ) -> Result<Intrinsics, DatasetError> {
     let is_pcd = countertop_core::images::is_pcd(&f.color);
-    let cloud = if is_pcd { Some(pcd::read(&f.color).map_err(core_error)?) } else { None };
+    let cloud = if is_pcd { Some(pcd::read(&f.color).map_err(|e| core_error(&f.color, e))?) } else { None };
     let (w, h) = match &cloud {
         Some(c) => {
             if !c.is_organized() {
@@ -211,7 +211,7 @@ fn intrinsics_of(
     }
     match cloud {
         Some(c) => {
-            let k = c.recover_intrinsics().map_err(core_error)?;
+            let k = c.recover_intrinsics().map_err(|e| core_error(&f.color, e))?;
             notes.found.push(format!(
                 "{}: intrinsics recovered from the organized grid: fx {:.2} fy {:.2} cx {:.2} cy {:.2}",
                 f.name, k.fx, k.fy, k.cx, k.cy
@@ -229,10 +229,11 @@ fn intrinsics_of(
     }
 }
 
-fn core_error(e: countertop_core::CoreError) -> DatasetError {
+/// A PCD reader's error as a dataset error about `file` (its format errors name it already).
+fn core_error(file: &Path, e: countertop_core::CoreError) -> DatasetError {
     match e {
         countertop_core::CoreError::Format { path, message } => DatasetError::Format { path, line: None, message },
-        other => DatasetError::Io { path: PathBuf::new(), message: other.to_string() },
+        other => DatasetError::format(file, None, other.to_string()),
     }
 }
 

@@ -1,6 +1,6 @@
 //! Dense fusion of registered depth maps.
 
-use countertop_core::{CoreError, DepthImage, Frame, Intrinsics, PointCloud, Pose, Rgb8Image};
+use countertop_core::{CoreError, DepthImage, Frame, FrameImages, Intrinsics, PointCloud, Pose, Rgb8Image};
 // FxHash: voxel keys are small integer triples; SipHash's DoS resistance buys nothing here and
 // costs a third of fusion time.
 use rustc_hash::FxHashMap as HashMap;
@@ -77,33 +77,29 @@ impl VoxelGrid {
 /// No voxel: the pixel has no depth, or depth beyond the limit.
 pub const NO_VOXEL: u32 = u32::MAX;
 
-/// One frame's own cloud (as [`frame_cloud`]) and, per pixel (row-major), the index of the
-/// cloud point its depth went into, or [`NO_VOXEL`]: what lets a single-view method work on
-/// the image grid (depth edges) and still make proposals of cloud points.
-pub fn frame_cloud_indexed(frame: &Frame, params: &FusionParams) -> Result<(PointCloud, Vec<u32>), CoreError> {
-    let images = frame.load()?;
+/// One frame's own cloud (as [`frame_cloud`]), from its already-loaded `images`, and, per
+/// pixel (row-major), the index of the cloud point its depth went into, or [`NO_VOXEL`]: what
+/// lets a single-view method work on the image grid (depth edges) and still make proposals
+/// of cloud points.
+pub fn frame_cloud_indexed(
+    images: &FrameImages,
+    intrinsics: &Intrinsics,
+    params: &FusionParams,
+) -> (PointCloud, Vec<u32>) {
     let v = params.voxel_size_m;
     let mut grid = VoxelGrid::new(v);
-    let (w, h) = (images.depth.width, images.depth.height);
-    let mut pixel_keys: Vec<Option<[i32; 3]>> = vec![None; w as usize * h as usize];
-    let stride = params.pixel_stride.max(1);
-    for j in (0..h).step_by(stride as usize) {
-        for i in (0..w).step_by(stride as usize) {
-            let Some(d) = images.depth.get(i, j) else { continue };
-            if d > params.max_depth_m {
-                continue;
-            }
-            let p = frame.intrinsics.backproject_pixel(i, j, d as f64).map(|x| x as f32);
-            grid.add(p, images.color.get(i, j));
-            pixel_keys[(j * w + i) as usize] = Some(p.map(|x| (x / v).floor() as i32));
-        }
-    }
+    let w = images.depth.width;
+    let mut pixel_keys: Vec<Option<[i32; 3]>> = vec![None; w as usize * images.depth.height as usize];
+    for_each_pixel_point(&images.color, &images.depth, intrinsics, &Pose::identity(), params, |(i, j), p, c| {
+        grid.add(p, c);
+        pixel_keys[(j * w + i) as usize] = Some(p.map(|x| (x / v).floor() as i32));
+    });
     let (cloud, keys) = grid.into_cloud_and_keys();
     let index = pixel_keys
         .into_iter()
         .map(|k| k.and_then(|k| keys.binary_search(&k).ok()).map_or(NO_VOXEL, |i| i as u32))
         .collect();
-    Ok((cloud, index))
+    (cloud, index)
 }
 
 /// Back-project a frame's valid depth pixels into `world_from_camera`'s frame (or the camera
@@ -116,6 +112,18 @@ pub fn for_each_point(
     params: &FusionParams,
     mut sink: impl FnMut([f32; 3], [u8; 3]),
 ) {
+    for_each_pixel_point(color, depth, intrinsics, world_from_camera, params, |_, p, c| sink(p, c));
+}
+
+/// [`for_each_point`], with each point's pixel `(i, j)`.
+fn for_each_pixel_point(
+    color: &Rgb8Image,
+    depth: &DepthImage,
+    intrinsics: &Intrinsics,
+    world_from_camera: &Pose,
+    params: &FusionParams,
+    mut sink: impl FnMut((u32, u32), [f32; 3], [u8; 3]),
+) {
     let stride = params.pixel_stride.max(1);
     for j in (0..depth.height).step_by(stride as usize) {
         for i in (0..depth.width).step_by(stride as usize) {
@@ -124,7 +132,7 @@ pub fn for_each_point(
                 continue;
             }
             let p = world_from_camera.transform_point(intrinsics.backproject_pixel(i, j, d as f64));
-            sink(p.map(|v| v as f32), color.get(i, j));
+            sink((i, j), p.map(|v| v as f32), color.get(i, j));
         }
     }
 }
@@ -152,8 +160,12 @@ pub fn fuse(
 
 /// One frame's own cloud, in the camera frame, voxel-averaged.
 pub fn frame_cloud(frame: &Frame, params: &FusionParams) -> Result<PointCloud, CoreError> {
-    let images = frame.load()?;
+    Ok(images_cloud(&*frame.load()?, &frame.intrinsics, params))
+}
+
+/// [`frame_cloud`] of a frame whose images are loaded already.
+pub fn images_cloud(images: &FrameImages, intrinsics: &Intrinsics, params: &FusionParams) -> PointCloud {
     let mut grid = VoxelGrid::new(params.voxel_size_m);
-    for_each_point(&images.color, &images.depth, &frame.intrinsics, &Pose::identity(), params, |p, c| grid.add(p, c));
-    Ok(grid.into_cloud())
+    for_each_point(&images.color, &images.depth, intrinsics, &Pose::identity(), params, |p, c| grid.add(p, c));
+    grid.into_cloud()
 }

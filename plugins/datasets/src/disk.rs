@@ -62,6 +62,11 @@ fn existing_root(kind: &str, path: &Path) -> Result<(), PluginError> {
     Err(PluginError::bad_input(kind, format!("{}: no such folder. {}", path.display(), origin(kind))))
 }
 
+/// The scene names of a reader's scene folders (their folder names).
+fn dir_names(kind: &str, dirs: Result<Vec<PathBuf>, DatasetError>) -> Result<Vec<String>, PluginError> {
+    Ok(dirs.map_err(|e| external(kind, e))?.iter().map(|d| dir_name(d)).collect())
+}
+
 fn dir_name(d: &Path) -> String {
     d.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()
 }
@@ -137,7 +142,7 @@ impl DatasetSource for Gmu {
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
         existing_root(self.name(), &self.0.path)?;
-        Ok(gmu::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?.iter().map(|d| dir_name(d)).collect())
+        dir_names(self.name(), gmu::scene_dirs(&self.0.path))
     }
     fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
         let dirs = gmu::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
@@ -243,11 +248,7 @@ impl DatasetSource for Tum {
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
         existing_root(self.name(), &self.0.path)?;
-        Ok(tum::sequence_dirs(&self.0.path)
-            .map_err(|e| external(self.name(), e))?
-            .iter()
-            .map(|d| dir_name(d))
-            .collect())
+        dir_names(self.name(), tum::sequence_dirs(&self.0.path))
     }
     fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
         let dirs = tum::sequence_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
@@ -286,11 +287,7 @@ impl DatasetSource for Redwood {
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
         existing_root(self.name(), &self.0.path)?;
-        Ok(redwood::sequence_dirs(&self.0.path)
-            .map_err(|e| external(self.name(), e))?
-            .iter()
-            .map(|d| dir_name(d))
-            .collect())
+        dir_names(self.name(), redwood::sequence_dirs(&self.0.path))
     }
     fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
         let dirs = redwood::sequence_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
@@ -337,11 +334,7 @@ impl DatasetSource for RgbdFolder {
     }
     fn scenes(&self) -> Result<Vec<String>, PluginError> {
         existing_root(self.name(), &self.0.path)?;
-        Ok(rgbd_folder::scene_dirs(&self.0.path)
-            .map_err(|e| external(self.name(), e))?
-            .iter()
-            .map(|d| dir_name(d))
-            .collect())
+        dir_names(self.name(), rgbd_folder::scene_dirs(&self.0.path))
     }
     fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
         let dirs = rgbd_folder::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;

@@ -5,8 +5,8 @@
 //!   every frame with a depth test, and their extent is the frame's 2D proposal.
 //! * `single_view`: the same on each frame's own cloud (camera frame), for every frame.
 
-use countertop_core::{Frame, PointCloud, Pose, Proposal2d};
-use countertop_pipeline::fusion::{FusionParams, frame_cloud, frame_cloud_indexed};
+use countertop_core::{Frame, FrameImages, PointCloud, Pose, Proposal2d};
+use countertop_pipeline::fusion::{FusionParams, frame_cloud_indexed, images_cloud};
 use countertop_pipeline::projection::visible_box;
 use countertop_pipeline::proposals::{
     ClusterProposalParams, DepthEdgeParams, GroupingParams, PixelView, cluster_proposals, cluster_proposals_in_view,
@@ -251,15 +251,17 @@ fn ranking_scores(
         .collect()
 }
 
+/// Project `proposals` into `frame` (its loaded `images`), best scores first, at most the
+/// budget.
 fn project_into(
     frame: &Frame,
+    images: &FrameImages,
     cloud: &PointCloud,
     proposals: &[countertop_core::Proposal3d],
     scores: &[f32],
     world_from_camera: &Pose,
     params: &Proposals3dParams,
-) -> Result<Vec<Proposal2d>, PluginError> {
-    let images = frame.load()?;
+) -> Vec<Proposal2d> {
     let camera_from_world = world_from_camera.inverse();
     let mut out: Vec<Proposal2d> = proposals
         .iter()
@@ -285,7 +287,7 @@ fn project_into(
     // Stable: an extended box comes right after its own box of equal score.
     out.sort_by(|a, b| b.score.total_cmp(&a.score));
     out.truncate(params.max_per_frame as usize);
-    Ok(out)
+    out
 }
 
 /// A box within this many pixels of the depth's edge reaches it.
@@ -361,10 +363,10 @@ impl ProposalGenerator for MultiView {
             .frames
             .par_iter()
             .map(|f| match &f.world_from_camera {
-                Some(pose) => project_into(f, cloud, &proposals3d, &scores, pose, &self.params),
+                Some(pose) => Ok(project_into(f, &*f.load()?, cloud, &proposals3d, &scores, pose, &self.params)),
                 None => Ok(Vec::new()),
             })
-            .collect::<Result<Vec<_>, _>>()?;
+            .collect::<Result<Vec<_>, PluginError>>()?;
         Ok(ProposalSet { proposals3d, per_frame, planes })
     }
 }
@@ -383,23 +385,24 @@ impl SingleView {
             pixel_stride: 1,
         };
         let params = self.params.cluster_params();
+        // The frame is read once: its cloud, its pixels (depth edges) and the projection.
+        let images = frame.load()?;
         let (cloud, pixel_points) = if params.depth_edges.is_some() {
-            let (c, p) = frame_cloud_indexed(frame, &fp)?;
+            let (c, p) = frame_cloud_indexed(&images, &frame.intrinsics, &fp);
             (c, Some(p))
         } else {
-            (frame_cloud(frame, &fp)?, None)
+            (images_cloud(&images, &frame.intrinsics, &fp), None)
         };
         let planes = input.plane_detector.detect(&cloud, ctx)?;
-        let images = if pixel_points.is_some() { Some(frame.load()?) } else { None };
-        let view = match (&pixel_points, &images) {
-            (Some(point), Some(im)) => {
-                Some(PixelView { width: im.depth.width, height: im.depth.height, depth_m: &im.depth.depth_m, point })
-            }
-            _ => None,
-        };
+        let view = pixel_points.as_ref().map(|point| PixelView {
+            width: images.depth.width,
+            height: images.depth.height,
+            depth_m: &images.depth.depth_m,
+            point,
+        });
         let props = cluster_proposals_in_view(&cloud, &planes, input.clusterer, &params, view.as_ref(), ctx)?;
         let scores = ranking_scores(&cloud, &props, &self.params);
-        let mut boxes = project_into(frame, &cloud, &props, &scores, &Pose::identity(), &self.params)?;
+        let mut boxes = project_into(frame, &images, &cloud, &props, &scores, &Pose::identity(), &self.params);
         // A frame's own 3D proposals are not kept (the set's `proposals3d` is the scene's), so
         // its boxes point at none.
         boxes.iter_mut().for_each(|b| b.proposal3d = None);
