@@ -21,6 +21,7 @@ use std::process::ExitCode;
 pub mod bench_meanshift;
 pub mod bench_proposals;
 pub mod bench_real;
+pub mod bench_scale;
 pub mod cache_cmd;
 pub mod compare;
 pub mod dataset;
@@ -360,6 +361,28 @@ pub enum BenchCommand {
         #[arg(long, value_name = "DIR")]
         real: Option<PathBuf>,
     },
+    /// How the multi-view proposals grow with the cloud: one `small` kitchen fused from every
+    /// pixel at ever smaller voxels (about 100k to 10 M points), the experiment file's
+    /// planes, clusterer and proposals on each (projection into every frame included):
+    /// seconds, peak memory, proposals, recall and each column's growth exponent.
+    #[command(
+        after_help = "Examples:\n  cargo run --release -- bench scale\n  countertop bench scale --voxels-mm 10,5 --experiment experiments/benchmark.toml"
+    )]
+    Scale {
+        /// Fusion voxel sizes in millimetres, comma separated (one cloud each).
+        #[arg(long, default_value = "14,10,7,5,3.5,2.5,1.7,1.2,0.8,0.4", value_delimiter = ',')]
+        voxels_mm: Vec<f64>,
+        /// Which `small` kitchen (0 to 8).
+        #[arg(long, default_value_t = 0)]
+        scene: usize,
+        /// Experiment file whose [planes], [clusterer], [proposals] and [evaluation] are used.
+        #[arg(long, default_value = "experiments/benchmark.toml")]
+        experiment: PathBuf,
+        /// The generator also runs on the fused cloud as it is (working_voxel_m = 0) for
+        /// clouds up to this many points (its time grows faster).
+        #[arg(long, default_value_t = 4_000_000)]
+        unthinned_max_points: usize,
+    },
     /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
     /// beside back-projection alone (the floor any fusion pays).
     #[command(after_help = "Example:\n  countertop bench fusion --frames 60")]
@@ -577,6 +600,12 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         }
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
+        Command::Bench { what: BenchCommand::Scale { voxels_mm, scene, experiment, unthinned_max_points } } => {
+            bench_scale::bench_scale(
+                registry,
+                &bench_scale::ScaleBenchArgs { voxels_mm, scene, experiment, unthinned_max_points },
+            )
+        }
         Command::Bench {
             what: BenchCommand::Meanshift { sizes, bandwidth_m, sklearn_max_points, skip_peers, experiment },
         } => bench_meanshift::bench_meanshift(

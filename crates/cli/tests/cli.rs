@@ -185,6 +185,7 @@ fn help_is_useful_on_every_subcommand() {
         ("bench meanshift", &["--sizes", "--sklearn-max-points", "PYTHON"][..]),
         ("bench proposals", &["--scene", "PYTHON"][..]),
         ("bench fusion", &["--frames"][..]),
+        ("bench scale", &["--voxels-mm", "--unthinned-max-points", "--experiment"][..]),
     ] {
         let o = countertop().args(sub.split(' ')).arg("--help").output().unwrap();
         assert!(o.status.success());
@@ -911,4 +912,30 @@ fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes() {
     let o = countertop().args(["bench", "proposals", "--real", "/nonexistent/frames"]).output().unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("/nonexistent/frames") && e.contains("boxes.toml"), "{e}");
+}
+
+#[test]
+fn bench_scale_tables_each_density_with_the_working_cloud_and_the_growth() {
+    let o = countertop()
+        .args(["bench", "scale", "--voxels-mm", "20,7", "--unthinned-max-points", "1000000"])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("working_voxel_m = 0.005"), "{out}");
+    let cells = |prefix: &str| -> Vec<String> {
+        let line = out.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix} row:\n{out}"));
+        line.split('|').map(|c| c.trim().to_string()).collect()
+    };
+    let (coarse, fine) = (cells("| 20 mm |"), cells("| 7 mm |"));
+    let n = |c: &[String], i: usize| c[i].parse::<usize>().unwrap();
+    // Columns: voxel, fused points, fusion s, working points, ...
+    assert!(n(&fine, 2) > 4 * n(&coarse, 2), "7 mm is denser than 20 mm: {fine:?} {coarse:?}");
+    // 20 mm is coarser than the working voxel: worked on as it is; 7 mm is thinned.
+    assert_eq!(n(&coarse, 4), n(&coarse, 2));
+    assert!(n(&fine, 4) < n(&fine, 2));
+    // The cloud as it is was run beside it at 7 mm, and each column has its exponent.
+    assert!(fine.last().is_some_and(|c| c.is_empty()) && fine[12].contains(" s, "), "{fine:?}");
+    assert!(cells("| growth (log-log slope) |").iter().filter(|c| c.starts_with("N^")).count() >= 3, "{out}");
 }

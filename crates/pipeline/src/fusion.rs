@@ -74,6 +74,31 @@ impl VoxelGrid {
     }
 }
 
+/// `cloud` thinned to one point per occupied voxel of edge `voxel_m` (the centroid and mean
+/// colour of its points), in voxel order as fusion gives it; the cloud itself, borrowed, when
+/// no two of its points share a voxel (so thinning a cloud fused at `voxel_m` or coarser
+/// changes nothing), or when `voxel_m` is 0. Normals and labels are not carried.
+pub fn thin(cloud: &PointCloud, voxel_m: f32) -> std::borrow::Cow<'_, PointCloud> {
+    use std::borrow::Cow;
+    if voxel_m <= 0.0 || cloud.len() < 2 {
+        return Cow::Borrowed(cloud);
+    }
+    let mut grid = VoxelGrid::new(voxel_m);
+    grid.cells.reserve(cloud.len() / 2);
+    match &cloud.colors {
+        Some(c) => cloud.positions_m.iter().zip(c).for_each(|(p, c)| grid.add(*p, *c)),
+        None => cloud.positions_m.iter().for_each(|p| grid.add(*p, [0; 3])),
+    }
+    if grid.cells.len() == cloud.len() {
+        return Cow::Borrowed(cloud);
+    }
+    let mut thinned = grid.into_cloud();
+    if cloud.colors.is_none() {
+        thinned.colors = None;
+    }
+    Cow::Owned(thinned)
+}
+
 /// No voxel: the pixel has no depth, or depth beyond the limit.
 pub const NO_VOXEL: u32 = u32::MAX;
 
@@ -168,4 +193,43 @@ pub fn images_cloud(images: &FrameImages, intrinsics: &Intrinsics, params: &Fusi
     let mut grid = VoxelGrid::new(params.voxel_size_m);
     for_each_point(&images.color, &images.depth, intrinsics, &Pose::identity(), params, |p, c| grid.add(p, c));
     grid.into_cloud()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cloud(points: &[[f32; 3]]) -> PointCloud {
+        PointCloud {
+            positions_m: points.to_vec(),
+            colors: Some((0..points.len()).map(|i| [10 * i as u8, 0, 0]).collect()),
+            normals: None,
+            labels: None,
+        }
+    }
+
+    #[test]
+    fn thinning_averages_each_voxel_and_leaves_a_cloud_of_one_point_per_voxel_alone() {
+        // Two points share the voxel [0, 1 cm)^3; one is alone in [1, 2 cm) x [0, 1 cm)^2.
+        let c = cloud(&[[0.002, 0.002, 0.002], [0.006, 0.004, 0.008], [0.015, 0.005, 0.005]]);
+        let t = thin(&c, 0.01);
+        assert_eq!(t.len(), 2);
+        let p = t.positions_m[0];
+        for (k, want) in [0.004f32, 0.003, 0.005].into_iter().enumerate() {
+            assert!((p[k] - want).abs() < 1e-7, "{p:?}");
+        }
+        assert_eq!(t.positions_m[1], [0.015, 0.005, 0.005]);
+        assert_eq!(t.colors.as_ref().unwrap(), &vec![[5, 0, 0], [20, 0, 0]]);
+        // At 1 mm every point has its own voxel: the cloud itself.
+        assert!(matches!(thin(&c, 0.001), std::borrow::Cow::Borrowed(_)));
+        assert!(matches!(thin(&c, 0.0), std::borrow::Cow::Borrowed(_)));
+        // A cloud fused at 1 cm, thinned at 1 cm: unchanged.
+        let mut grid = VoxelGrid::new(0.01);
+        for i in 0..2000 {
+            let x = i as f32 * 0.0037;
+            grid.add([x.sin(), x.cos() * 0.7, 0.3 * x], [1, 2, 3]);
+        }
+        let fused = grid.into_cloud();
+        assert!(matches!(thin(&fused, 0.01), std::borrow::Cow::Borrowed(_)));
+    }
 }

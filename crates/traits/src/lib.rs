@@ -260,12 +260,13 @@ pub struct ProposalInput<'a> {
 /// Proposals for a scene.
 #[derive(Debug, Clone, Default)]
 pub struct ProposalSet {
-    /// 3D proposals (empty for image-only methods). Indices refer to the fused cloud for
-    /// multi-view methods.
+    /// 3D proposals (empty for image-only methods). Indices refer to the cloud the generator
+    /// worked on: for multi-view methods the fused cloud, or the fused cloud thinned to a
+    /// working voxel (`multi_view`'s `working_voxel_m`) where it was denser.
     pub proposals3d: Vec<Proposal3d>,
     /// Per frame (same order as `scene.frames`), its 2D proposals, best first.
     pub per_frame: Vec<Vec<Proposal2d>>,
-    /// Planes found on the way (indices into the fused cloud), for the recording; empty for
+    /// Planes found on the way (indices into the same cloud as the 3D proposals'), for the recording; empty for
     /// methods that find none or work per frame.
     pub planes: Vec<Plane>,
 }

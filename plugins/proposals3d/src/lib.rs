@@ -6,7 +6,7 @@
 //! * `single_view`: the same on each frame's own cloud (camera frame), for every frame.
 
 use countertop_core::{Frame, FrameImages, PointCloud, Pose, Proposal2d};
-use countertop_pipeline::fusion::{FusionParams, frame_cloud_indexed, images_cloud};
+use countertop_pipeline::fusion::{FusionParams, frame_cloud_indexed, images_cloud, thin};
 use countertop_pipeline::projection::visible_box;
 use countertop_pipeline::proposals::{
     ClusterProposalParams, DepthEdgeParams, GroupingParams, PixelView, cluster_proposals, cluster_proposals_in_view,
@@ -97,6 +97,13 @@ pub struct Proposals3dParams {
     /// object it is part of goes on where the sensor measured nothing.
     #[serde(default)]
     pub extend_to_depth_border: bool,
+    /// Multi-view only: the proposals work on the fused cloud thinned to one point per voxel of
+    /// this edge (metres; the centroid of its points), so that point counts (the cluster
+    /// limits here, the clusterer's and the plane detector's minimum sizes) mean the same at
+    /// any fusion density and the cost stops growing with it. A cloud fused at this voxel or
+    /// coarser is used as it is. 0: the fused cloud as it is, however dense.
+    #[serde(default = "d_working_voxel")]
+    pub working_voxel_m: f64,
     /// Single-view only: voxel size of each frame's own cloud (metres).
     #[serde(default = "d_voxel")]
     pub frame_voxel_size_m: f64,
@@ -164,6 +171,9 @@ fn d_edge_quadratic() -> f64 {
 fn d_voxel() -> f64 {
     0.01
 }
+fn d_working_voxel() -> f64 {
+    0.005
+}
 fn d_max_depth() -> f64 {
     4.0
 }
@@ -194,6 +204,9 @@ impl Proposals3dParams {
         check::length_m(&format!("{s}.ranking_thickness_m"), self.ranking_thickness_m, 1e-4, 10.0)?;
         check::length_m(&format!("{s}.depth_edge_jump_m"), self.depth_edge_jump_m, 1e-4, 10.0)?;
         check::in_range(&format!("{s}.depth_edge_jump_per_m2"), self.depth_edge_jump_per_m2, 0.0, 10.0)?;
+        if self.working_voxel_m != 0.0 {
+            check::length_m(&format!("{s}.working_voxel_m"), self.working_voxel_m, 1e-4, 1.0)?;
+        }
         check::length_m(&format!("{s}.frame_voxel_size_m"), self.frame_voxel_size_m, 1e-4, 1.0)?;
         check::length_m(&format!("{s}.max_depth_m"), self.max_depth_m, 0.01, 100.0)
     }
@@ -348,9 +361,10 @@ impl ProposalGenerator for MultiView {
     }
 
     fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError> {
-        let cloud = input.fused_in_world.ok_or_else(|| {
+        let fused = input.fused_in_world.ok_or_else(|| {
             PluginError::bad_input(self.name(), "needs the fused cloud of the scene (the fusion stage did not run)")
         })?;
+        let cloud = &*thin(fused, self.params.working_voxel_m as f32);
         let planes = input.plane_detector.detect(cloud, ctx)?;
         let proposals3d = cluster_proposals(cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
         if ctx.recording() {
@@ -508,6 +522,52 @@ mod tests {
                 &invalid,
             );
         }
+    }
+
+    #[test]
+    fn a_denser_cloud_of_the_same_surfaces_is_proposed_as_the_working_cloud() {
+        let r = registry();
+        let (scene, fused) = countertop_traits::conformance::test_scene(3);
+        // The scene's cloud fused at 1 cm, every point taken four times: four times as dense,
+        // each 1 cm voxel's centroid the point itself.
+        let fused = {
+            let mut grid = countertop_pipeline::fusion::VoxelGrid::new(0.01);
+            fused.positions_m.iter().for_each(|p| grid.add(*p, [128; 3]));
+            grid.into_cloud()
+        };
+        let dense = PointCloud {
+            positions_m: fused.positions_m.iter().flat_map(|p| [*p; 4]).collect(),
+            colors: fused.colors.as_ref().map(|c| c.iter().flat_map(|c| [*c; 4]).collect()),
+            normals: None,
+            labels: None,
+        };
+        let params = "radii_m = [0.05]\nmin_cluster_points = 5\nmax_cluster_points = 300\nmin_visible_points = 3";
+        let p = r.plane_detectors.build("planes", &table("ransac", "")).unwrap().plugin;
+        let c = r.clusterers.build("clusterer", &table("euclidean", "")).unwrap().plugin;
+        let propose = |working: f64, cloud: &PointCloud| {
+            let g = r
+                .proposal_generators
+                .build("proposals", &table("multi_view", &format!("{params}\nworking_voxel_m = {working}")))
+                .unwrap()
+                .plugin;
+            let input =
+                ProposalInput { scene: &scene, fused_in_world: Some(cloud), plane_detector: &*p, clusterer: &*c };
+            g.propose(&input, &Context::new(3)).unwrap()
+        };
+        let base = propose(0.01, &fused);
+        assert!(base.per_frame.iter().any(|f| !f.is_empty()), "the scene has proposals");
+        // Thinned at 1 cm, the dense cloud is the 1 cm cloud: the same boxes and cuboids.
+        let thinned = propose(0.01, &dense);
+        assert_eq!(thinned.per_frame, base.per_frame);
+        let cuboids = |s: &ProposalSet| s.proposals3d.iter().map(|p| p.cuboid).collect::<Vec<_>>();
+        assert_eq!(cuboids(&thinned), cuboids(&base));
+        // As it is, its point counts are four times larger (max_cluster_points cuts others).
+        let as_is = propose(0.0, &dense);
+        assert_ne!(as_is.per_frame, base.per_frame);
+    }
+
+    fn table(kind: &str, params: &str) -> toml::Value {
+        toml::Value::Table(toml::from_str(&format!("kind = \"{kind}\"\n{params}")).unwrap())
     }
 
     #[test]
