@@ -842,28 +842,51 @@ pub fn adjusted_rand_index(a: &[i64], b: &[i64]) -> f64 {
 }
 
 fn bench_render(frames: usize) -> Result<()> {
+    use countertop_synth::scene::{FRAMES_IN_FLIGHT, render_batch};
     use countertop_synth::{Preset, generate, render_frame};
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-    let run = |preset: Preset, n: usize| -> f64 {
+    // Frames per second rendering `n` frames one at a time, or as the dataset stage does
+    // (`FRAMES_IN_FLIGHT` at once).
+    // The best of `REPEATS` rounds: on a shared machine the slower rounds measure the
+    // neighbours.
+    const REPEATS: usize = 3;
+    let run = |preset: Preset, n: usize, batched: bool| -> f64 {
         let s = &generate(preset, 0)[0];
         let n = n.min(s.poses.len());
-        let t = std::time::Instant::now();
-        for f in 0..n {
-            std::hint::black_box(render_frame(s, &s.intrinsics, &s.poses[f], f));
-        }
-        n as f64 / t.elapsed().as_secs_f64()
+        let round = || {
+            let t = std::time::Instant::now();
+            if batched {
+                let all: Vec<usize> = (0..n).collect();
+                for batch in all.chunks(FRAMES_IN_FLIGHT) {
+                    std::hint::black_box(render_batch(s, batch));
+                }
+            } else {
+                for f in 0..n {
+                    std::hint::black_box(render_frame(s, &s.intrinsics, &s.poses[f], f));
+                }
+            }
+            n as f64 / t.elapsed().as_secs_f64()
+        };
+        (0..REPEATS).map(|_| round()).fold(0.0, f64::max)
     };
-    println!("Rendering the built-in kitchens (colour, depth with noise, instance ids), frames per second");
-    println!("| resolution | frames | fps, 1 thread | fps, {} threads | speed-up |", rayon::current_num_threads());
-    println!("|---|---|---|---|---|");
+    let threads = rayon::current_num_threads();
+    println!(
+        "Rendering the built-in kitchens (colour with the camera model, depth with the sensor model, instance ids), frames per second, the best of {REPEATS} rounds ({})",
+        crate::peers::build_profile()
+    );
+    println!(
+        "| resolution | frames | fps, 1 thread | fps, {threads} threads, one frame at a time | fps, {threads} threads, {FRAMES_IN_FLIGHT} frames in flight (the dataset stage) | seconds per frame, so |"
+    );
+    println!("|---|---|---|---|---|---|");
     for (name, preset, n) in [
         ("240x135 (tiny)", Preset::Tiny, frames),
         ("640x360 (small)", Preset::Small, frames),
-        ("1920x1080 (paper)", Preset::Paper, frames.div_ceil(4)),
+        ("1920x1080 (paper)", Preset::Paper, frames.div_ceil(2)),
     ] {
-        let base = one.install(|| run(preset, n));
-        let all = run(preset, n);
-        println!("| {name} | {n} | {base:.2} | {all:.2} | {:.2}x |", all / base);
+        let base = one.install(|| run(preset, n, false));
+        let all = run(preset, n, false);
+        let batched = run(preset, n, true);
+        println!("| {name} | {n} | {base:.2} | {all:.2} | {batched:.2} | {:.3} |", 1.0 / batched);
     }
     Ok(())
 }

@@ -142,20 +142,77 @@ impl ColourCamera {
         // Exposure and white balance, then noise (its deviation shrinks as downsampling
         // averages (1/scale)^2 native pixels).
         let mut out = Rgb8Image::new(ideal.width, ideal.height);
-        for (idx, v) in img.iter().enumerate() {
-            let c = idx % 3;
-            let s = (v * gain * self.white_balance[c]).clamp(0.0, 255.0);
+        let level = |idx: usize, v: f32, rng: &mut ChaCha8Rng| {
+            let s = (v * gain * self.white_balance[idx % 3]).clamp(0.0, 255.0);
             let sd = (self.read_noise * self.read_noise + self.shot_noise * s).sqrt() * scale;
-            let n = if sd > 0.0 { sd * standard_normal(&mut rng) } else { 0.0 };
-            out.data[idx] = (s + n).round().clamp(0.0, 255.0) as u8;
+            let n = if sd > 0.0 { sd * standard_normal(rng) } else { 0.0 };
+            (s + n).round().clamp(0.0, 255.0) as u8
+        };
+        if self.read_noise > 0.0 && scale > 0.0 {
+            // Every value draws one normal, two words of the stream: ChaCha is a counter-based
+            // generator, so each chunk seeks to where the one sequential stream would be at
+            // its first value, and the image is the same to the bit on any number of threads.
+            let start = rng.get_word_pos();
+            const CHUNK: usize = 3 * 4096;
+            out.data.par_chunks_mut(CHUNK).zip(img.par_chunks(CHUNK)).enumerate().for_each(|(k, (dst, src))| {
+                let mut rng = rng.clone();
+                rng.set_word_pos(start + (k * CHUNK * WORDS_PER_NORMAL) as u128);
+                for (i, (d, v)) in dst.iter_mut().zip(src).enumerate() {
+                    *d = level(k * CHUNK + i, *v, &mut rng);
+                }
+            });
+        } else {
+            for (idx, v) in img.iter().enumerate() {
+                out.data[idx] = level(idx, *v, &mut rng);
+            }
         }
         match self.jpeg_quality {
             // `out` is made by `Rgb8Image::new` at a non-zero size: the encoder takes it.
-            Some(q) => out.jpeg_roundtrip(q).expect("JPEG round trip of an image of consistent size"),
+            Some(q) => jpeg_roundtrip_in_strips(&out, q, JPEG_STRIP_ROWS)
+                .expect("JPEG round trip of an image of consistent size"),
             None => out,
         }
     }
 }
+
+/// Rows per strip of [`jpeg_roundtrip_in_strips`] (a multiple of 16).
+const JPEG_STRIP_ROWS: u32 = 144;
+
+/// [`Rgb8Image::jpeg_roundtrip`], the same to the bit, in horizontal strips in parallel (the
+/// encoder and decoder are sequential). JPEG's lossy steps are local to a 16x16 macroblock
+/// (colour conversion, 2x2 chroma averaging, each 8x8 block's transform and quantisation);
+/// only the decoder's chroma upsampling reads one chroma row (two image rows) beyond a block.
+/// So each strip of `rows` rows (a multiple of 16) is coded with 16 rows more on each side
+/// where the image has them, starting on the whole image's macroblock grid, and keeps its own
+/// rows. A test checks the equality on a noisy image; the image crate's coder is what it
+/// holds for.
+fn jpeg_roundtrip_in_strips(img: &Rgb8Image, quality: u8, rows: u32) -> Result<Rgb8Image, String> {
+    const MARGIN: u32 = 16;
+    debug_assert!(rows.is_multiple_of(16));
+    let (w, h) = (img.width, img.height);
+    if h <= rows + 2 * MARGIN {
+        return img.jpeg_roundtrip(quality).map_err(|e| e.to_string());
+    }
+    let row_bytes = 3 * w as usize;
+    let mut out = Rgb8Image::new(w, h);
+    out.data.par_chunks_mut(rows as usize * row_bytes).enumerate().try_for_each(|(k, dst)| {
+        let y0 = k as u32 * rows;
+        let (a, b) = (y0.saturating_sub(MARGIN), (y0 + rows + MARGIN).min(h));
+        let strip = Rgb8Image {
+            width: w,
+            height: b - a,
+            data: img.data[a as usize * row_bytes..b as usize * row_bytes].to_vec(),
+        };
+        let coded = strip.jpeg_roundtrip(quality).map_err(|e| e.to_string())?;
+        let from = (y0 - a) as usize * row_bytes;
+        dst.copy_from_slice(&coded.data[from..from + dst.len()]);
+        Ok::<(), String>(())
+    })?;
+    Ok(out)
+}
+
+/// Words of the generator's stream one [`standard_normal`] draws (two `f32`, a word each).
+const WORDS_PER_NORMAL: usize = 2;
 
 fn standard_normal(rng: &mut ChaCha8Rng) -> f32 {
     // Box-Muller; u1 in (0, 1] so the log is finite.
@@ -175,7 +232,29 @@ fn gaussian_blur(img: &[f32], w: usize, h: usize, sigma: f32) -> Vec<f32> {
     let pass = |src: &[f32], horizontal: bool| {
         let mut dst = vec![0.0f32; src.len()];
         dst.par_chunks_mut(w * 3).enumerate().for_each(|(j, row)| {
+            let ru = r as usize;
+            // Away from the edges no tap is clamped: the same sums, in the same order, with
+            // the taps at a fixed stride.
+            let interior = if horizontal { j < h && w > 2 * ru } else { j >= ru && j + ru < h };
+            if interior {
+                // Output values `lo..hi` of the row; tap `t` of value `o` reads
+                // `src[first + o + t * stride]`. Tap by tap over the whole span (which
+                // vectorises), each value still sums its taps from zero in tap order.
+                let (stride, first, lo, hi) =
+                    if horizontal { (3, j * w * 3, 3 * ru, 3 * (w - ru)) } else { (w * 3, (j - ru) * w * 3, 0, 3 * w) };
+                let out = &mut row[lo..hi];
+                out.fill(0.0);
+                for (t, kv) in k.iter().enumerate() {
+                    let from = if horizontal { first + t * stride } else { first + t * stride + lo };
+                    for (o, x) in out.iter_mut().zip(&src[from..from + (hi - lo)]) {
+                        *o += kv * x;
+                    }
+                }
+            }
             for i in 0..w {
+                if interior && (!horizontal || (i >= ru && i < w - ru)) {
+                    continue;
+                }
                 for c in 0..3 {
                     let mut acc = 0.0;
                     for (t, kv) in k.iter().enumerate() {
@@ -279,6 +358,86 @@ mod tests {
         let img = grey(120);
         assert_eq!(cam.apply(&img, 4), cam.apply(&img, 4));
         assert_ne!(cam.apply(&img, 4), cam.apply(&img, 5));
+    }
+
+    #[test]
+    fn noise_drawn_in_parallel_chunks_is_the_one_sequential_stream() {
+        // An image of several chunks, not a multiple of the chunk; a gradient so that the
+        // shot noise differs per value.
+        let mut img = Rgb8Image::new(211, 67);
+        img.data.iter_mut().enumerate().for_each(|(i, v)| *v = (i % 251) as u8);
+        let cam = ColourCamera { jpeg_quality: None, blur_px: 0.0, native_width: 211, ..ColourCamera::kinect_v2(8) };
+        let out = cam.apply(&img, 6);
+        // The sequential definition.
+        let mut rng = ChaCha8Rng::seed_from_u64(6 ^ 0xCA_3E2A);
+        let gain = cam.exposure * (1.0 + cam.exposure_jitter * rng.random_range(-1.0..1.0f32));
+        let want: Vec<u8> = img
+            .data
+            .iter()
+            .enumerate()
+            .map(|(idx, &v)| {
+                let s = (v as f32 * gain * cam.white_balance[idx % 3]).clamp(0.0, 255.0);
+                let sd = (cam.read_noise * cam.read_noise + cam.shot_noise * s).sqrt();
+                (s + sd * standard_normal(&mut rng)).round().clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        assert_eq!(out.data, want);
+    }
+
+    #[test]
+    fn the_blur_is_the_clamped_convolution_everywhere() {
+        let (w, h) = (23, 17);
+        let img: Vec<f32> = (0..w * h * 3).map(|i| ((i * 37) % 255) as f32).collect();
+        for sigma in [0.4f32, 1.0, 2.5, 6.0] {
+            let r = (3.0 * sigma).ceil() as isize;
+            let mut k: Vec<f32> = (-r..=r).map(|x| (-(x * x) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+            let sum: f32 = k.iter().sum();
+            k.iter_mut().for_each(|v| *v /= sum);
+            let pass = |src: &[f32], horizontal: bool| {
+                let mut dst = vec![0.0f32; src.len()];
+                for j in 0..h {
+                    for i in 0..w {
+                        for c in 0..3 {
+                            let mut acc = 0.0;
+                            for (t, kv) in k.iter().enumerate() {
+                                let d = t as isize - r;
+                                let (ii, jj) = if horizontal {
+                                    ((i as isize + d).clamp(0, w as isize - 1) as usize, j)
+                                } else {
+                                    (i, (j as isize + d).clamp(0, h as isize - 1) as usize)
+                                };
+                                acc += kv * src[(jj * w + ii) * 3 + c];
+                            }
+                            dst[(j * w + i) * 3 + c] = acc;
+                        }
+                    }
+                }
+                dst
+            };
+            assert_eq!(gaussian_blur(&img, w, h, sigma), pass(&pass(&img, true), false), "sigma {sigma}");
+        }
+    }
+
+    #[test]
+    fn jpeg_in_strips_is_the_whole_image_round_trip() {
+        // A textured, noisy image, of a height that leaves a short last strip.
+        let (w, h) = (320u32, 203u32);
+        let mut img = Rgb8Image::new(w, h);
+        let mut x: u64 = 7;
+        for j in 0..h {
+            for i in 0..w {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let n = ((x >> 33) % 40) as i32 - 20;
+                let base = [(i / 3 + j / 2) % 200, (i * j / 90) % 220, (i.abs_diff(150) + j) % 255];
+                img.put(i, j, base.map(|v| (v as i32 + n).clamp(0, 255) as u8));
+            }
+        }
+        for q in [90, 60] {
+            for rows in [32, 48, 64] {
+                let strips = jpeg_roundtrip_in_strips(&img, q, rows).unwrap();
+                assert!(strips == img.jpeg_roundtrip(q).unwrap(), "quality {q}, {rows} rows per strip");
+            }
+        }
     }
 
     #[test]

@@ -46,12 +46,34 @@ fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
+/// A ray origin in a primitive's local frame, with the primitive's yaw: what every ray of a
+/// camera shares, computed once per frame and primitive instead of once per ray.
+#[derive(Debug, Clone, Copy)]
+struct Local {
+    /// `sin(yaw)`, `cos(yaw)`.
+    s: f32,
+    c: f32,
+    /// The origin, translated to the base centre and rotated by -yaw.
+    o: [f32; 3],
+}
+
+impl Local {
+    fn new(p: &Placed, origin: [f32; 3]) -> Self {
+        // Into the primitive's local frame: translate to its base centre, rotate by -yaw.
+        let (s, c) = p.yaw.sin_cos();
+        let o = sub(origin, p.base_m);
+        Self { s, c, o: [c * o[0] + s * o[1], -s * o[0] + c * o[1], o[2]] }
+    }
+}
+
 /// Intersect a ray (world frame, unit `dir`) with a placed primitive.
 fn intersect(p: &Placed, origin: [f32; 3], dir: [f32; 3]) -> Option<Hit> {
-    // Into the primitive's local frame: translate to its base centre, rotate by -yaw.
-    let (s, c) = p.yaw.sin_cos();
-    let o = sub(origin, p.base_m);
-    let o = [c * o[0] + s * o[1], -s * o[0] + c * o[1], o[2]];
+    intersect_local(p, &Local::new(p, origin), dir)
+}
+
+/// [`intersect`] from the ray origin's [`Local`] frame of `p`.
+fn intersect_local(p: &Placed, local: &Local, dir: [f32; 3]) -> Option<Hit> {
+    let Local { s, c, o } = *local;
     let d = [c * dir[0] + s * dir[1], -s * dir[0] + c * dir[1], dir[2]];
     let to_world = |n: [f32; 3]| [c * n[0] - s * n[1], s * n[0] + c * n[1], n[2]];
     match p.shape {
@@ -204,6 +226,8 @@ fn first_hit_among(
 struct Candidates {
     /// Per primitive, the columns `[u0, u1]` its rays can pass through.
     cols: Vec<[f32; 2]>,
+    /// Per primitive, the camera's eye in its local frame.
+    local: Vec<Local>,
     /// Per row, the primitives whose rows include it.
     rows: Vec<Vec<u32>>,
 }
@@ -216,6 +240,7 @@ impl Candidates {
         let (w, h) = (k.width as f64, k.height as f64);
         let mut cols = Vec::new();
         let mut rows = vec![Vec::new(); k.height as usize];
+        let local = scene.all_primitives().map(|p| Local::new(p, eye)).collect();
         for (idx, p) in scene.all_primitives().enumerate() {
             let (lo, hi) = match p.shape {
                 Shape::Box { size_m } => {
@@ -266,7 +291,7 @@ impl Candidates {
                 row.push(idx as u32);
             }
         }
-        Self { cols, rows }
+        Self { cols, local, rows }
     }
 
     /// The primitives a ray through pixel `(i, j)` can hit, in the scene's order.
@@ -279,16 +304,51 @@ impl Candidates {
     }
 }
 
-/// [`first_hit`] over the candidates of pixel `(i, j)` only (the same hit).
+/// [`first_hit`] from the camera's eye over the candidates of pixel `(i, j)` only (the same
+/// hit).
+#[cfg(test)]
 fn first_hit_at(
     scene: &SynthScene,
     cands: &Candidates,
     (i, j): (u32, u32),
-    origin: [f32; 3],
     dir: [f32; 3],
     skip_transparent: bool,
 ) -> Option<(usize, Hit)> {
-    first_hit_among(scene, cands.at(i, j), origin, dir, skip_transparent)
+    let hits = hits_at(scene, cands, (i, j), dir, |_| {});
+    if skip_transparent { hits.opaque } else { hits.nearest }
+}
+
+/// What a ray from the camera's eye through pixel `(i, j)` hits.
+struct PixelHits {
+    /// The nearest hit ([`first_hit`]'s).
+    nearest: Option<(usize, Hit)>,
+    /// The nearest hit on a primitive that is not transparent (`first_hit` skipping them).
+    opaque: Option<(usize, Hit)>,
+}
+
+/// One pass over the candidates of pixel `(i, j)`: the nearest hit and the nearest opaque hit
+/// (ties go to the earlier primitive, as in [`first_hit_among`]), and `hit(k)` for every
+/// primitive `k` the ray hits, in the scene's order.
+fn hits_at(
+    scene: &SynthScene,
+    cands: &Candidates,
+    (i, j): (u32, u32),
+    dir: [f32; 3],
+    mut hit: impl FnMut(usize),
+) -> PixelHits {
+    let (mut nearest, mut opaque): (Option<(usize, Hit)>, Option<(usize, Hit)>) = (None, None);
+    for k in cands.at(i, j) {
+        let p = scene.primitive(k);
+        let Some(h) = intersect_local(p, &cands.local[k], dir) else { continue };
+        hit(k);
+        if !p.transparent && opaque.is_none_or(|(_, b)| h.t < b.t) {
+            opaque = Some((k, h));
+        }
+        if nearest.is_none_or(|(_, b)| h.t < b.t) {
+            nearest = Some((k, h));
+        }
+    }
+    PixelHits { nearest, opaque }
 }
 
 fn shade(p: &Placed, h: &Hit, dir: [f32; 3], pos: [f32; 3]) -> [f32; 3] {
@@ -464,7 +524,7 @@ impl DepthSensor {
                 (0..w)
                     .map(|i| {
                         let (dir, len) = pixel_ray(k, rot, i, j);
-                        match first_hit_at(scene, &cands, (i, j), eye, dir, false) {
+                        match hits_at(scene, &cands, (i, j), dir, |_| {}).nearest {
                             Some((p, hit)) if !scene.primitive(p).transparent => {
                                 let z = hit.t / len;
                                 let object = if p >= n_room { (p - n_room + 1) as u32 } else { 0 };
@@ -552,90 +612,86 @@ pub fn render_frame(
     let rot = rot.matrix();
     let key_base = hash(scene.seed ^ hash(frame_index as u64 + 1));
 
-    struct Px {
-        rgb: [u8; 3],
-        depth: f32,
-        exact: f32,
-        inst: u32,
-        cos: f32,
-    }
     let cands = Candidates::new(scene, intrinsics, eye, rot);
-    let rows: Vec<(Vec<Px>, Vec<u32>)> = (0..h)
-        .into_par_iter()
-        .map(|j| {
+    let n_px = (w * h) as usize;
+    let mut color = Rgb8Image::new(w, h);
+    let mut exact = vec![0.0f32; n_px];
+    let mut instance = vec![0u32; n_px];
+    let mut raw = vec![0.0f32; n_px];
+    let mut cosines = vec![0.0f32; n_px];
+    // Rows in parallel, each written in place; per row, how many of its pixels see each object
+    // on its own (summed in row order below, so the totals do not depend on the threads).
+    let covers: Vec<Vec<u32>> = color
+        .data
+        .par_chunks_mut(3 * w as usize)
+        .zip(exact.par_chunks_mut(w as usize))
+        .zip(instance.par_chunks_mut(w as usize))
+        .zip(raw.par_chunks_mut(w as usize))
+        .zip(cosines.par_chunks_mut(w as usize))
+        .enumerate()
+        .map(|(j, ((((rgb_row, exact_row), inst_row), raw_row), cos_row))| {
+            let j = j as u32;
             let mut cover = vec![0u32; n_obj];
-            let row = (0..w)
-                .map(|i| {
-                    let (dir, len) = pixel_ray(intrinsics, rot, i, j);
-                    // Coverage of every object on its own, for the visible fraction.
-                    for k in cands.at(i, j).filter(|&k| k >= n_room) {
-                        if intersect(&scene.objects[k - n_room], eye, dir).is_some() {
-                            cover[k - n_room] += 1;
-                        }
+            for i in 0..w {
+                let (dir, len) = pixel_ray(intrinsics, rot, i, j);
+                // Coverage of every object on its own, for the visible fraction.
+                let hits = hits_at(scene, &cands, (i, j), dir, |k| {
+                    if k >= n_room {
+                        cover[k - n_room] += 1;
                     }
-                    let Some((k, hit)) = first_hit_at(scene, &cands, (i, j), eye, dir, false) else {
-                        return Px { rgb: [0, 0, 0], depth: 0.0, exact: 0.0, inst: 0, cos: 0.0 };
-                    };
-                    let prim = scene.primitive(k);
-                    let z = hit.t / len; // ray length per unit camera z is `len`.
-                    let at = |t: f32| [eye[0] + t * dir[0], eye[1] + t * dir[1], eye[2] + t * dir[2]];
-                    let mut rgb = shade(prim, &hit, dir, at(hit.t));
-                    let mut depth = z;
-                    if prim.transparent {
-                        // Glass: the colour is a tint over what is behind; no valid depth.
-                        if let Some((kb, hb)) = first_hit_at(scene, &cands, (i, j), eye, dir, true) {
-                            let behind = shade(scene.primitive(kb), &hb, dir, at(hb.t));
-                            rgb = [
-                                0.45 * rgb[0] + 0.55 * behind[0],
-                                0.45 * rgb[1] + 0.55 * behind[1],
-                                0.45 * rgb[2] + 0.55 * behind[2],
-                            ];
-                        }
-                        depth = 0.0;
+                });
+                let Some((k, hit)) = hits.nearest else { continue };
+                let prim = scene.primitive(k);
+                let z = hit.t / len; // ray length per unit camera z is `len`.
+                let at = |t: f32| [eye[0] + t * dir[0], eye[1] + t * dir[1], eye[2] + t * dir[2]];
+                let mut rgb = shade(prim, &hit, dir, at(hit.t));
+                let mut depth = z;
+                if prim.transparent {
+                    // Glass: the colour is a tint over what is behind; no valid depth.
+                    if let Some((kb, hb)) = hits.opaque {
+                        let behind = shade(scene.primitive(kb), &hb, dir, at(hb.t));
+                        rgb = [
+                            0.45 * rgb[0] + 0.55 * behind[0],
+                            0.45 * rgb[1] + 0.55 * behind[1],
+                            0.45 * rgb[2] + 0.55 * behind[2],
+                        ];
                     }
-                    let inst = if k >= n_room { (k - n_room + 1) as u32 } else { 0 };
-                    let cos = (-dot(hit.normal, dir)).max(0.0);
-                    let px_key = key_base ^ ((j as u64) << 32 | i as u64);
-                    let tex = 1.0 + 0.06 * (uniform(px_key ^ 0xABCD) - 0.5);
-                    let rgb = rgb.map(|v| (v * tex).clamp(0.0, 255.0) as u8);
-                    Px { rgb, depth, exact: z, inst, cos }
-                })
-                .collect();
-            (row, cover)
+                    depth = 0.0;
+                }
+                let px_key = key_base ^ ((j as u64) << 32 | i as u64);
+                let tex = 1.0 + 0.06 * (uniform(px_key ^ 0xABCD) - 0.5);
+                let i = i as usize;
+                rgb_row[3 * i..3 * i + 3].copy_from_slice(&rgb.map(|v| (v * tex).clamp(0.0, 255.0) as u8));
+                exact_row[i] = z;
+                inst_row[i] = if k >= n_room { (k - n_room + 1) as u32 } else { 0 };
+                raw_row[i] = depth;
+                cos_row[i] = (-dot(hit.normal, dir)).max(0.0);
+            }
+            cover
         })
         .collect();
-
-    let mut color = Rgb8Image::new(w, h);
-    let mut exact = vec![0.0f32; (w * h) as usize];
-    let mut instance = vec![0u32; (w * h) as usize];
-    let mut raw = vec![0.0f32; (w * h) as usize];
-    let mut cosines = vec![0.0f32; (w * h) as usize];
     let mut unoccluded_pixels = vec![0u32; n_obj];
-    for (j, (row, cover)) in rows.into_iter().enumerate() {
+    for cover in covers {
         for (k, c) in cover.into_iter().enumerate() {
             unoccluded_pixels[k] += c;
         }
-        for (i, px) in row.into_iter().enumerate() {
-            let idx = j * w as usize + i;
-            color.put(i as u32, j as u32, px.rgb);
-            exact[idx] = px.exact;
-            instance[idx] = px.inst;
-            raw[idx] = px.depth;
-            cosines[idx] = px.cos;
-        }
     }
 
-    if let Some(camera) = &scene.colour_camera {
-        color = camera.apply(&color, key_base);
-    }
-    let (depth, measured_pixels) = match &scene.depth_sensor {
-        None => {
-            let depth = sensor_model(&raw, &cosines, w, h, key_base);
-            let measured = measured_per_object(&depth, &instance, n_obj);
-            (depth, measured)
-        }
-        Some(sensor) => sensor.registered_depth(scene, intrinsics, world_from_camera, key_base),
-    };
+    // The colour camera (its JPEG round trip is sequential) and the depth sensor side by side.
+    let (color, (depth, measured_pixels)) = rayon::join(
+        || match &scene.colour_camera {
+            Some(camera) => camera.apply(&color, key_base),
+            None => color,
+        },
+        || match &scene.depth_sensor {
+            None => {
+                let depth = sensor_model(&raw, &cosines, w, h, key_base);
+                let measured = measured_per_object(&depth, &instance, n_obj);
+                (depth, measured)
+            }
+            Some(sensor) => sensor.registered_depth(scene, intrinsics, world_from_camera, key_base),
+        },
+    );
     Render { color, depth, depth_exact_m: exact, instance, unoccluded_pixels, measured_pixels }
 }
 
@@ -685,7 +741,7 @@ mod tests {
                         let (dir, _) = pixel_ray(k, rot.matrix(), i, j);
                         for skip in [false, true] {
                             let brute = first_hit(s, eye, dir, skip).map(|(p, h)| (p, h.t));
-                            let culled = first_hit_at(s, &cands, (i, j), eye, dir, skip).map(|(p, h)| (p, h.t));
+                            let culled = first_hit_at(s, &cands, (i, j), dir, skip).map(|(p, h)| (p, h.t));
                             assert_eq!(
                                 brute, culled,
                                 "frame {f}, pixel ({i}, {j}) of a {}x{} camera",

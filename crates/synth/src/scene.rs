@@ -503,12 +503,26 @@ pub fn render_frames_with_classes<E>(
     classes: &ClassSet,
     mut sink: impl FnMut(usize, crate::Render, Vec<GtBox>) -> Result<(), E>,
 ) -> Result<(), E> {
-    for (f, pose) in synth.poses.iter().enumerate() {
-        let r = render_frame(synth, &synth.intrinsics, pose, f);
-        let boxes = frame_boxes(synth, classes, &r);
-        sink(f, r, boxes)?;
+    let frames: Vec<usize> = (0..synth.poses.len()).collect();
+    for batch in frames.chunks(FRAMES_IN_FLIGHT) {
+        for (&f, r) in batch.iter().zip(render_batch(synth, batch)) {
+            let boxes = frame_boxes(synth, classes, &r);
+            sink(f, r, boxes)?;
+        }
     }
     Ok(())
+}
+
+/// Frames rendered at once by [`render_frames`]: with two in flight, one frame's sequential
+/// parts (the setup of its rays, the depth sensor's splatting, the per-object counts) run
+/// beside the other's parallel ones, so both cores stay busy.
+pub const FRAMES_IN_FLIGHT: usize = 2;
+
+/// Frames `frames` of `synth` rendered side by side, in their order (each is the same as
+/// rendered alone: nothing in a render depends on the threads).
+pub fn render_batch(synth: &SynthScene, frames: &[usize]) -> Vec<crate::Render> {
+    use rayon::prelude::*;
+    frames.par_iter().map(|&f| render_frame(synth, &synth.intrinsics, &synth.poses[f], f)).collect()
 }
 
 /// The frame name of frame `f` (GMU Kitchens' colour file stem, 1-based, not padded).
