@@ -12,6 +12,7 @@
 //! against log(points).
 
 use crate::bench_proposals::{FusedKitchen, fused_kitchen};
+use crate::peers::growth_exponent;
 use anyhow::{Result, bail};
 use countertop_pipeline::fusion::{FusionParams, fuse, thin};
 use countertop_traits::{Context, ProposalInput, Registry};
@@ -67,20 +68,6 @@ fn peak_memory_mb() -> Option<f64> {
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)
-}
-
-/// Least-squares slope of `ln y` against `ln x`.
-pub fn growth_exponent(points: &[(f64, f64)]) -> Option<f64> {
-    let pts: Vec<(f64, f64)> =
-        points.iter().filter(|(x, y)| *x > 0.0 && *y > 0.0).map(|(x, y)| (x.ln(), y.ln())).collect();
-    if pts.len() < 2 {
-        return None;
-    }
-    let n = pts.len() as f64;
-    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
-    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    (sxx > 0.0).then(|| sxy / sxx)
 }
 
 /// Run the benchmark and print its table.
@@ -213,18 +200,4 @@ pub fn bench_scale(registry: &Registry, args: &ScaleBenchArgs) -> Result<()> {
         println!("(Peak memory needs Linux's /proc/self/clear_refs; it could not be reset here.)");
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::growth_exponent;
-
-    #[test]
-    fn growth_exponent_is_the_log_log_slope() {
-        let lin: Vec<(f64, f64)> = [1e5, 1e6, 1e7].iter().map(|&n| (n, 3e-6 * n)).collect();
-        assert!((growth_exponent(&lin).unwrap() - 1.0).abs() < 1e-12);
-        let quad: Vec<(f64, f64)> = [10.0, 100.0, 1000.0].iter().map(|&n| (n, n * n)).collect();
-        assert!((growth_exponent(&quad).unwrap() - 2.0).abs() < 1e-12);
-        assert_eq!(growth_exponent(&[(10.0, 1.0)]), None);
-    }
 }

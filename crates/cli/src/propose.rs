@@ -56,8 +56,7 @@ fn set_param(section: &mut toml::Value, key: &str, value: toml::Value) {
 }
 
 /// The experiment's 3D method for one frame: its `single_view` method, else its `multi_view`
-/// one (the same parameters); as a section of kind `multi_view`, which run on the frame's own
-/// cloud is the single-view pipeline and also returns the cuboids and planes.
+/// one (the same parameters), as a section of kind `single_view`.
 fn one_frame_method(proposals: &toml::Value, file: &Path) -> Result<toml::Value> {
     let methods: Vec<&toml::Value> = match proposals {
         toml::Value::Array(a) => a.iter().collect(),
@@ -78,19 +77,13 @@ fn one_frame_method(proposals: &toml::Value, file: &Path) -> Result<toml::Value>
     let mut t = chosen.as_table().cloned().unwrap_or_default();
     let kind = kind_of(chosen);
     t.remove("name");
-    t.insert("kind".into(), toml::Value::String("multi_view".into()));
-    if kind == "single_view"
-        && let Some(sub) = t.remove("single_view")
+    t.insert("kind".into(), toml::Value::String(METHOD.into()));
+    if kind == "multi_view"
+        && let Some(sub) = t.remove("multi_view")
     {
-        t.insert("multi_view".into(), sub);
+        t.insert(METHOD.into(), sub);
     }
     Ok(toml::Value::Table(t))
-}
-
-/// A resolved parameter of the proposals section (in its kind's table, or directly).
-fn resolved_f64(resolved: &toml::Table, key: &str) -> Option<f64> {
-    let v = resolved.get("multi_view").and_then(|t| t.get(key)).or_else(|| resolved.get(key))?;
-    v.as_float().or_else(|| v.as_integer().map(|i| i as f64))
 }
 
 /// Run `countertop propose`.
@@ -127,7 +120,7 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
         None => (
             table("kind = \"hough\"")?,
             table("kind = \"mean_shift\"")?,
-            table("kind = \"multi_view\"")?,
+            table("kind = \"single_view\"")?,
             "the defaults".to_string(),
         ),
     };
@@ -145,6 +138,17 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
     let clusterer = registry.clusterers.build("clusterer", &clusterer_t).with_context(|| where_("clusterer"))?;
     let generator =
         registry.proposal_generators.build("proposals", &proposals_t).with_context(|| where_("proposals"))?;
+    // The single-view generator itself (the registry's is a trait object), for the frame's
+    // cuboids, planes and cloud beside its boxes.
+    let params: countertop_plugin_proposals3d::Proposals3dParams = generator
+        .resolved
+        .get(METHOD)
+        .cloned()
+        .ok_or_else(|| anyhow::anyhow!("{}: no resolved `{METHOD}` parameters", where_("proposals")))?
+        .try_into()
+        .with_context(|| where_("proposals"))?;
+    let single_view =
+        countertop_plugin_proposals3d::SingleView::new("proposals", params).with_context(|| where_("proposals"))?;
 
     let intrinsics = match k {
         Some(k) => {
@@ -174,14 +178,6 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
         source: FrameSource::Files { color_path: a.color.clone(), depth_path: depth_path.clone(), depth_units_per_m },
     };
     let images = frame.load().with_context(|| format!("reading {} and {}", a.color.display(), depth_path.display()))?;
-    // The frame's own cloud, as the single-view method makes it.
-    let fp = countertop_pipeline::fusion::FusionParams {
-        voxel_size_m: resolved_f64(&generator.resolved, "frame_voxel_size_m").unwrap_or(0.01) as f32,
-        max_depth_m: resolved_f64(&generator.resolved, "max_depth_m").unwrap_or(4.0) as f32,
-        pixel_stride: 1,
-    };
-    let cloud = countertop_pipeline::fusion::frame_cloud(&frame, &fp)
-        .with_context(|| format!("back-projecting {}", depth_path.display()))?;
     let scene = Scene {
         name: SCENE.into(),
         frames: vec![frame],
@@ -206,19 +202,24 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
     rec.scene_root(SCENE)?;
     let sink = ScopedSink::new(&rec, Scope::method(SCENE, METHOD));
     let ctx = countertop_traits::Context::new(0).with_sink(&sink);
-    let method = countertop_runner::plan::Method {
-        name: METHOD.into(),
-        plugin: generator.plugin,
-        resolved: generator.resolved.clone(),
+    let input = countertop_traits::ProposalInput {
+        scene: &scene,
+        fused_in_world: None,
+        plane_detector: planes.plugin.as_ref(),
+        clusterer: clusterer.plugin.as_ref(),
     };
-    let set = countertop_runner::stages::proposals::compute(
-        &method,
-        planes.plugin.as_ref(),
-        clusterer.plugin.as_ref(),
-        &scene,
-        Some(&cloud),
-        &ctx,
-    )?;
+    let frame = &scene.frames[0];
+    let result = single_view
+        .propose_frame_3d(frame, &input, &ctx)
+        .with_context(|| format!("scene {SCENE}: proposal generator `{METHOD}`"))?;
+    let (cloud, set) = (
+        result.cloud,
+        countertop_traits::ProposalSet {
+            proposals3d: result.proposals3d,
+            per_frame: vec![result.boxes],
+            planes: result.planes,
+        },
+    );
     let props = set.per_frame.first().cloned().unwrap_or_default();
     rec.cloud(&paths::fused(SCENE), &cloud, 0.004)?;
     let cuboids: Vec<countertop_core::Cuboid> = set.proposals3d.iter().map(|p| p.cuboid).collect();
@@ -240,7 +241,7 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
         "parameters": {
             "planes": planes.resolved,
             "clusterer": clusterer.resolved,
-            "proposals": method.resolved,
+            "proposals": generator.resolved,
         },
         "pixel_convention": "(0, 0) is the top-left corner of the top-left pixel; boxes are [min, max)",
         "camera_frame": "cuboids and planes in the camera's frame, metres: x right, y down, z forward (OpenCV)",

@@ -535,7 +535,7 @@ fn propose_on_a_users_rgbd_pair() {
     let from_file = with(&["--config", one_radius.to_str().unwrap()], &tmp.path().join("p1"));
     let by_flag = with(&["--config", smoke().to_str().unwrap(), "--radii-m", "0.05"], &tmp.path().join("p2"));
     assert_eq!(from_file["proposals"], by_flag["proposals"]);
-    assert_eq!(from_file["parameters"]["proposals"]["multi_view"]["radii_m"], serde_json::json!([0.05]));
+    assert_eq!(from_file["parameters"]["proposals"]["single_view"]["radii_m"], serde_json::json!([0.05]));
     assert!(from_file["cuboids"].as_array().unwrap().len() < cuboids.len(), "one radius, fewer cuboids");
     let image_only = tmp.path().join("ss.toml");
     std::fs::write(&image_only, smoke_text.replace("kind = \"multi_view\"", "kind = \"selective_search\"")).unwrap();
@@ -595,6 +595,32 @@ fn propose_on_a_users_rgbd_pair() {
     let j: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(tmp.path().join("p4/proposals.json")).unwrap()).unwrap();
     assert!(j["proposals"].as_array().is_some_and(|p| !p.is_empty()), "{j}");
+    // The real-frame experiment's single view as it is: its depth-edge regions are proposed
+    // (and recorded), which the same file without them does not give.
+    let real = workspace().join("experiments/real/pcl.toml");
+    let no_edges = tmp.path().join("no_edges.toml");
+    let real_text = std::fs::read_to_string(&real).unwrap();
+    assert!(real_text.contains("depth_edges = true"));
+    std::fs::write(&no_edges, real_text.replace("depth_edges = true", "depth_edges = false")).unwrap();
+    let on_pcd = |config: &Path, to: &str| -> serde_json::Value {
+        let o = countertop()
+            .arg("propose")
+            .arg("--color")
+            .arg(&pcd)
+            .arg("--config")
+            .arg(config)
+            .arg("--out")
+            .arg(tmp.path().join(to))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join(to).join("proposals.json")).unwrap()).unwrap()
+    };
+    let (with_edges, without) = (on_pcd(&real, "p6"), on_pcd(&no_edges, "p7"));
+    assert_eq!(with_edges["parameters"]["proposals"]["single_view"]["depth_edges"], serde_json::json!(true));
+    assert_ne!(with_edges["proposals"], without["proposals"]);
+    let tree = countertop_record::inspect::entity_tree(&tmp.path().join("p6/propose.rrd")).unwrap();
+    assert!(tree.keys().any(|k| k.contains("depth_edges")), "{:?}", tree.keys().collect::<Vec<_>>());
     // Without --intrinsics, a PNG is refused with what to give.
     let o = countertop()
         .arg("propose")

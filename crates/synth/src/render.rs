@@ -336,7 +336,8 @@ fn hits_at(
     dir: [f32; 3],
     mut hit: impl FnMut(usize),
 ) -> PixelHits {
-    let (mut nearest, mut opaque): (Option<(usize, Hit)>, Option<(usize, Hit)>) = (None, None);
+    let mut nearest: Option<(usize, Hit)> = None;
+    let mut opaque: Option<(usize, Hit)> = None;
     for k in cands.at(i, j) {
         let p = scene.primitive(k);
         let Some(h) = intersect_local(p, &cands.local[k], dir) else { continue };

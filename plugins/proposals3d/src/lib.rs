@@ -385,14 +385,35 @@ impl ProposalGenerator for MultiView {
     }
 }
 
+/// One frame's single-view proposals and what they came from, in the camera's frame.
+#[derive(Debug, Clone)]
+pub struct FrameProposals {
+    /// The boxes, best first; each names its cuboid in `proposals3d`.
+    pub boxes: Vec<Proposal2d>,
+    /// The frame's 3D proposals (point indices into `cloud`).
+    pub proposals3d: Vec<countertop_core::Proposal3d>,
+    /// The frame's planes (inliers into `cloud`).
+    pub planes: Vec<countertop_traits::Plane>,
+    /// The frame's own cloud (camera frame, voxel-averaged).
+    pub cloud: PointCloud,
+}
+
 impl SingleView {
-    /// Proposals for one frame from its own cloud (the `propose` subcommand uses this).
-    pub fn propose_frame(
+    /// The generator with `params`, checked (`section` names them in errors).
+    pub fn new(section: &str, params: Proposals3dParams) -> Result<Self, ConfigError> {
+        params.validate(section)?;
+        Ok(Self { params })
+    }
+
+    /// Proposals for one frame from its own cloud (the `propose` subcommand uses this): its
+    /// boxes with their cuboids, planes and cloud. Planes, levels and clusters are logged to
+    /// `ctx`'s recording, if it has one.
+    pub fn propose_frame_3d(
         &self,
         frame: &Frame,
         input: &ProposalInput<'_>,
         ctx: &Context,
-    ) -> Result<Vec<Proposal2d>, PluginError> {
+    ) -> Result<FrameProposals, PluginError> {
         let fp = FusionParams {
             voxel_size_m: self.params.frame_voxel_size_m as f32,
             max_depth_m: self.params.max_depth_m as f32,
@@ -416,9 +437,19 @@ impl SingleView {
         });
         let props = cluster_proposals_in_view(&cloud, &planes, input.clusterer, &params, view.as_ref(), ctx)?;
         let scores = ranking_scores(&cloud, &props, &self.params);
-        let mut boxes = project_into(frame, &images, &cloud, &props, &scores, &Pose::identity(), &self.params);
-        // A frame's own 3D proposals are not kept (the set's `proposals3d` is the scene's), so
-        // its boxes point at none.
+        let boxes = project_into(frame, &images, &cloud, &props, &scores, &Pose::identity(), &self.params);
+        Ok(FrameProposals { boxes, proposals3d: props, planes, cloud })
+    }
+
+    /// The boxes of [`SingleView::propose_frame_3d`], pointing at no cuboid: a frame's own 3D
+    /// proposals are not kept (the set's `proposals3d` is the scene's).
+    pub fn propose_frame(
+        &self,
+        frame: &Frame,
+        input: &ProposalInput<'_>,
+        ctx: &Context,
+    ) -> Result<Vec<Proposal2d>, PluginError> {
+        let mut boxes = self.propose_frame_3d(frame, input, ctx)?.boxes;
         boxes.iter_mut().for_each(|b| b.proposal3d = None);
         Ok(boxes)
     }
@@ -453,10 +484,7 @@ pub fn register(registry: &mut Registry) {
     );
     registry.proposal_generators.register(
         "single_view",
-        factory(|s, p: Proposals3dParams| {
-            p.validate(s)?;
-            Ok(Box::new(SingleView { params: p }) as Box<dyn ProposalGenerator>)
-        }),
+        factory(|s, p: Proposals3dParams| Ok(Box::new(SingleView::new(s, p)?) as Box<dyn ProposalGenerator>)),
     );
 }
 
