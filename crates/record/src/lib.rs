@@ -12,6 +12,7 @@
 //! | `world/{scene}/sparse` | the sparse SfM points, scaled to metres | `Points3D` |
 //! | `world/{scene}/planes` | plane inliers, one colour per plane | `Points3D` |
 //! | `world/{scene}/clusters/{setting}` | clusters per removal level and radius | `Points3D` |
+//! | `world/{scene}/working_cloud` | how far the fused cloud was thinned before the proposals (dense clouds only) | `TextDocument` |
 //! | `world/{scene}/levels/{level}` | the points left at each plane-removal level | `Points3D` |
 //! | `world/{scene}/proposals3d/{method}` | 3D proposal cuboids (all of them) | `Boxes3D` |
 //! | `world/{scene}/curated/{method}/best` | the cuboid that best gave each ground-truth object | `Boxes3D` |
@@ -109,6 +110,10 @@ pub mod paths {
     /// Plane inliers.
     pub fn planes(scene: &str) -> String {
         format!("{}/planes", self::scene(scene))
+    }
+    /// What the proposals worked on, where the fused cloud was thinned first.
+    pub fn working_cloud(scene: &str) -> String {
+        format!("{}/working_cloud", self::scene(scene))
     }
     /// The points left at one plane-removal level (e.g. `removed_33`).
     pub fn level(scene: &str, level: &str) -> String {

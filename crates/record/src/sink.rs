@@ -98,6 +98,16 @@ impl Sink for ScopedSink<'_> {
                 );
                 self.rec.markdown(&paths::level(scene, name), &text).map_err(err)
             }
+            LogItem::WorkingCloud { voxel_m, points, of } => {
+                let scene = self.need(&self.scope.scene, "scene", "the working cloud")?;
+                let text = format!(
+                    "The fused cloud's {of} points were thinned to {points}, one per {:.1} mm voxel \
+                     (`working_voxel_m`), before planes and clusters: the planes, levels and clusters \
+                     here are of the thinned cloud.",
+                    1000.0 * voxel_m
+                );
+                self.rec.markdown(&paths::working_cloud(scene), &text).map_err(err)
+            }
             LogItem::Clusters { setting, cloud, groups } => {
                 let scene = self.need(&self.scope.scene, "scene", "clusters")?;
                 let total: usize = groups.iter().map(|g| g.len()).sum();

@@ -48,6 +48,16 @@ pub enum LogItem<'a> {
         /// Planes there are.
         planes: usize,
     },
+    /// The fused cloud was thinned to one point per `voxel_m` voxel before planes and
+    /// clusters (`points` of its `of` points): what the generator worked on.
+    WorkingCloud {
+        /// The voxel edge (metres).
+        voxel_m: f32,
+        /// Points worked on.
+        points: usize,
+        /// Points of the fused cloud.
+        of: usize,
+    },
     /// The point groups of one clustering setting (e.g. `removed_33_r0.050`) that became
     /// proposals, a colour each (indices into `cloud`).
     Clusters {
@@ -118,6 +128,7 @@ impl Sink for MemorySink {
             LogItem::Planes { planes, .. } => format!("planes {}", planes.len()),
             LogItem::Level { name, kept, .. } => format!("level {name} {}", kept.len()),
             LogItem::LevelSkipped { name, same_as, .. } => format!("level {name} same as {same_as}"),
+            LogItem::WorkingCloud { voxel_m, points, of } => format!("working cloud {points} of {of} at {voxel_m}"),
             LogItem::Clusters { setting, groups, .. } => format!("clusters {setting} {}", groups.len()),
             LogItem::Cuboids { cuboids } => format!("cuboids {}", cuboids.len()),
             LogItem::TrainingStep { step, loss, accuracy } => format!("step {step} {loss} {accuracy}"),

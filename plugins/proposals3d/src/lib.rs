@@ -364,7 +364,11 @@ impl ProposalGenerator for MultiView {
         let fused = input.fused_in_world.ok_or_else(|| {
             PluginError::bad_input(self.name(), "needs the fused cloud of the scene (the fusion stage did not run)")
         })?;
-        let cloud = &*thin(fused, self.params.working_voxel_m as f32);
+        let voxel_m = self.params.working_voxel_m as f32;
+        let cloud = &*thin(fused, voxel_m);
+        if ctx.recording() && cloud.len() < fused.len() {
+            ctx.log(LogItem::WorkingCloud { voxel_m, points: cloud.len(), of: fused.len() })?;
+        }
         let planes = input.plane_detector.detect(cloud, ctx)?;
         let proposals3d = cluster_proposals(cloud, &planes, input.clusterer, &self.params.cluster_params(), ctx)?;
         if ctx.recording() {
@@ -589,6 +593,17 @@ mod tests {
         assert_eq!(thinned.per_frame, base.per_frame);
         let cuboids = |s: &ProposalSet| s.proposals3d.iter().map(|p| p.cuboid).collect::<Vec<_>>();
         assert_eq!(cuboids(&thinned), cuboids(&base));
+        // The recording says what was worked on.
+        let sink = countertop_traits::MemorySink::default();
+        let g = r
+            .proposal_generators
+            .build("proposals", &table("multi_view", &format!("{params}\nworking_voxel_m = 0.01")))
+            .unwrap()
+            .plugin;
+        let input = ProposalInput { scene: &scene, fused_in_world: Some(&dense), plane_detector: &*p, clusterer: &*c };
+        g.propose(&input, &Context::new(3).with_sink(&sink)).unwrap();
+        let want = format!("working cloud {} of {} at 0.01", fused.len(), dense.len());
+        assert!(sink.lines().contains(&want), "{:?}", sink.lines());
         // As it is, its point counts are four times larger (max_cluster_points cuts others).
         let as_is = propose(0.0, &dense);
         assert_ne!(as_is.per_frame, base.per_frame);
