@@ -565,25 +565,42 @@ pub fn to_scene_in(synth: &SynthScene, classes: ClassSet, dir: &std::path::Path)
     })
 }
 
-fn to_scene_via<E>(
+/// The frames rendered in batches of [`FRAMES_IN_FLIGHT`], each batch kept (`keep`: written
+/// out, or held in memory) while the next one renders, the frames of a batch side by side.
+fn to_scene_via<E: Send>(
     synth: &SynthScene,
     classes: ClassSet,
-    mut keep: impl FnMut(usize, crate::Render) -> Result<FrameSource, E>,
+    keep: impl Fn(usize, crate::Render) -> Result<FrameSource, E> + Sync,
 ) -> Result<Scene, E> {
+    use rayon::prelude::*;
     let mut frames = Vec::with_capacity(synth.poses.len());
     let mut boxes_per_frame = Vec::with_capacity(synth.poses.len());
     let mut measured = MeasuredObjects::new(synth);
-    render_frames_with_classes::<E>(synth, &classes, |f, r, boxes| {
-        boxes_per_frame.push(boxes);
-        measured.add(&r);
-        frames.push(Frame {
-            name: frame_name(f),
-            intrinsics: synth.intrinsics.clone(),
-            world_from_camera: Some(synth.poses[f]),
-            source: keep(f, r)?,
-        });
-        Ok(())
-    })?;
+    let keep_all = |batch: Vec<(usize, crate::Render)>| -> Result<Vec<(usize, FrameSource)>, E> {
+        batch.into_par_iter().map(|(f, r)| Ok((f, keep(f, r)?))).collect()
+    };
+    let mut push = |kept: Vec<(usize, FrameSource)>| {
+        for (f, source) in kept {
+            frames.push(Frame {
+                name: frame_name(f),
+                intrinsics: synth.intrinsics.clone(),
+                world_from_camera: Some(synth.poses[f]),
+                source,
+            });
+        }
+    };
+    let all: Vec<usize> = (0..synth.poses.len()).collect();
+    let mut pending: Vec<(usize, crate::Render)> = Vec::new();
+    for batch in all.chunks(FRAMES_IN_FLIGHT) {
+        let (kept, renders) = rayon::join(|| keep_all(std::mem::take(&mut pending)), || render_batch(synth, batch));
+        push(kept?);
+        for (&f, r) in batch.iter().zip(renders) {
+            boxes_per_frame.push(frame_boxes(synth, &classes, &r));
+            measured.add(&r);
+            pending.push((f, r));
+        }
+    }
+    push(keep_all(pending)?);
     let mut objects = gt_objects(synth, &classes);
     measured.keep_annotated(&mut boxes_per_frame, &mut objects);
     Ok(Scene {
