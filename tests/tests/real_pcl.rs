@@ -108,3 +108,16 @@ fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
     assert!(md.contains("the dataset's own objects") && md.contains("| laptop | 1 |"), "{md}");
     assert!(!md.contains("coca cola"), "the paper's product columns do not apply to these objects:\n{md}");
 }
+
+#[test]
+fn the_held_out_frames_read_with_their_boxes() {
+    let held = countertop_tests::workspace().join("tests/real/pcl_heldout");
+    let opts = FolderOptions { intrinsics: None, depth_units_per_m: 1000.0, max_frames: None };
+    // Finite points as Open3D 0.20 reads them; the boxes of boxes.toml.
+    for (scene, points, boxes) in [("people", 239_075, 6), ("mug", 209_280, 1)] {
+        let (s, _) = load_scene(&held.join(scene), &opts).unwrap();
+        assert_eq!(s.frames.len(), 1, "{scene}");
+        assert_eq!(valid_depth(&s.frames[0]), points, "{scene}");
+        assert_eq!(s.ground_truth.as_ref().unwrap().boxes_per_frame[0].len(), boxes, "{scene}");
+    }
+}
