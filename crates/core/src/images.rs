@@ -33,6 +33,37 @@ impl Rgb8Image {
         self.data[k..k + 3].copy_from_slice(&rgb);
     }
 
+    /// Bilinear resize to `w x h` with pixel centres aligned, as OpenCV's `INTER_LINEAR`
+    /// (no area averaging when shrinking); each channel rounded to the nearest 8-bit value.
+    /// An empty image, or an empty target size, gives a black image of the target size.
+    pub fn resize_bilinear(&self, w: u32, h: u32) -> Self {
+        let mut out = Self::new(w, h);
+        if self.width == 0 || self.height == 0 {
+            return out;
+        }
+        let sx = self.width as f32 / w as f32;
+        let sy = self.height as f32 / h as f32;
+        for j in 0..h {
+            let fy = ((j as f32 + 0.5) * sy - 0.5).clamp(0.0, (self.height - 1) as f32);
+            let (y0, ty) = (fy.floor() as u32, fy - fy.floor());
+            let y1 = (y0 + 1).min(self.height - 1);
+            for i in 0..w {
+                let fx = ((i as f32 + 0.5) * sx - 0.5).clamp(0.0, (self.width - 1) as f32);
+                let (x0, tx) = (fx.floor() as u32, fx - fx.floor());
+                let x1 = (x0 + 1).min(self.width - 1);
+                let (a, b, c, d) = (self.get(x0, y0), self.get(x1, y0), self.get(x0, y1), self.get(x1, y1));
+                let mut px = [0u8; 3];
+                for k in 0..3 {
+                    let top = f32::from(a[k]) * (1.0 - tx) + f32::from(b[k]) * tx;
+                    let bottom = f32::from(c[k]) * (1.0 - tx) + f32::from(d[k]) * tx;
+                    px[k] = (top * (1.0 - ty) + bottom * ty).round().clamp(0.0, 255.0) as u8;
+                }
+                out.put(i, j, px);
+            }
+        }
+        out
+    }
+
     /// Read a PNG, JPEG or TIFF file, or the colours of an organized PCD cloud (`.pcd`, see
     /// [`crate::pcd`]). A JPEG cut short is an error: the decoder would fill the missing rows
     /// with grey and say nothing.

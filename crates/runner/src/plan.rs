@@ -77,8 +77,12 @@ pub struct Method {
     pub name: String,
     /// The generator.
     pub plugin: Box<dyn ProposalGenerator>,
-    /// Its resolved parameters (`kind` included).
+    /// Its resolved parameters (`kind` included, and `folds` for a learned method).
     pub resolved: toml::Table,
+    /// For a learned generator (one that trains before it proposes, as `bing`): which scenes
+    /// train the model each scene is proposed on by (`folds` in the method's table; default
+    /// `"paper"`). `None` for the others.
+    pub folds: Option<crate::detection::Folds>,
 }
 
 /// Everything a run needs, checked.
@@ -349,7 +353,28 @@ fn build_methods(registry: &Registry, value: &toml::Value) -> Result<Vec<Method>
                 });
             }
         };
+        let folds_given = t.remove("folds");
         let built = registry.proposal_generators.build(&section, &toml::Value::Table(t))?;
+        let mut resolved = built.resolved;
+        let folds = match (folds_given, built.plugin.learned().is_some()) {
+            (None, false) => None,
+            (Some(v), false) => {
+                return Err(ConfigError::Invalid {
+                    field: format!("{section}.folds"),
+                    value: v.to_string(),
+                    expected: format!(
+                        "no `folds`: `{}` is not learned (only generators that train, such as `bing` without a \
+                         `model`, are trained per fold)",
+                        built.plugin.name()
+                    ),
+                });
+            }
+            (v, true) => {
+                let folds = parse_folds(&format!("{section}.folds"), v)?;
+                resolved.insert("folds".into(), toml::Value::try_from(&folds).unwrap_or(toml::Value::Integer(0)));
+                Some(folds)
+            }
+        };
         let name = name.unwrap_or_else(|| built.plugin.name().to_string());
         if out.iter().any(|m| m.name == name) {
             return Err(ConfigError::Invalid {
@@ -358,9 +383,25 @@ fn build_methods(registry: &Registry, value: &toml::Value) -> Result<Vec<Method>
                 expected: "a name no other method of this experiment has".into(),
             });
         }
-        out.push(Method { name, plugin: built.plugin, resolved: built.resolved });
+        out.push(Method { name, plugin: built.plugin, resolved, folds });
     }
     Ok(out)
+}
+
+/// A learned method's `folds`: `"paper"` (the default) or a number of folds (>= 2).
+fn parse_folds(field: &str, value: Option<toml::Value>) -> Result<crate::detection::Folds, ConfigError> {
+    use crate::detection::Folds;
+    let bad = |v: &toml::Value| ConfigError::Invalid {
+        field: field.into(),
+        value: v.to_string(),
+        expected: "\"paper\" (the authors' three folds over the nine kitchens) or a number of folds (>= 2)".into(),
+    };
+    match value {
+        None => Ok(Folds::default()),
+        Some(toml::Value::String(s)) if s == "paper" => Ok(Folds::Named(s)),
+        Some(toml::Value::Integer(n)) if (2..=1000).contains(&n) => Ok(Folds::Count(n as u64)),
+        Some(v) => Err(bad(&v)),
+    }
 }
 
 #[cfg(test)]

@@ -19,7 +19,10 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// The stages that are shards, in the order their layers run.
-pub const LAYERS: [&str; 6] = ["dataset", "poses", "fusion", "proposals", "detection_training", "detection_scoring"];
+/// (`proposal_training` only in runs with a learned proposal method, `detection_*` only in runs
+/// with `[detection]`.)
+pub const LAYERS: [&str; 7] =
+    ["dataset", "poses", "fusion", "proposal_training", "proposals", "detection_training", "detection_scoring"];
 
 /// One layer: a stage and its shards (by the names the `stages` table gives them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +43,13 @@ pub enum Shard {
         /// The scene.
         si: usize,
     },
+    /// Learned proposal method `mi`'s model for `fold`.
+    ProposalTraining {
+        /// The method.
+        mi: usize,
+        /// The fold.
+        fold: usize,
+    },
     /// Proposals of method `mi` on scene `si`.
     Proposals {
         /// The method.
@@ -59,6 +69,17 @@ fn enumerate(plan: &Plan) -> Result<Vec<(String, Vec<(String, Shard)>)>> {
             stage.to_string(),
             names.iter().enumerate().map(|(si, n)| (n.clone(), Shard::Scene { layer, si })).collect(),
         ));
+    }
+    let mut training = Vec::new();
+    for (mi, m) in plan.methods.iter().enumerate() {
+        if m.folds.is_some() {
+            for fold in 0..crate::stages::proposal_training::folds(plan, m)?.len() {
+                training.push((format!("{}/fold{}", m.name, fold + 1), Shard::ProposalTraining { mi, fold }));
+            }
+        }
+    }
+    if !training.is_empty() {
+        out.push(("proposal_training".into(), training));
     }
     let mut props = Vec::new();
     for (si, n) in names.iter().enumerate() {
@@ -174,6 +195,9 @@ pub fn run_shard(
     match shard {
         crate::shards::Shard::Scene { layer, si } => {
             scene::run_scene(&mut rc, &plan, si, Until::Layer(layer), &mut recall, &mut csv)?;
+        }
+        crate::shards::Shard::ProposalTraining { mi, fold } => {
+            crate::stages::proposal_training::trained(&mut rc, &plan, mi, fold)?;
         }
         crate::shards::Shard::Proposals { mi, si } => {
             scene::run_scene(&mut rc, &plan, si, Until::Method(mi), &mut recall, &mut csv)?;

@@ -5,7 +5,7 @@
 use crate::cache::{Cache, Key, Lookup};
 use crate::plan::Plan;
 use crate::shards::Layer;
-use crate::stages::{dataset, detection_scoring, detection_training, fusion, poses, proposals};
+use crate::stages::{dataset, detection_scoring, detection_training, fusion, poses, proposal_training, proposals};
 use anyhow::Result;
 use countertop_traits::{LoadedScene, Registry};
 
@@ -43,14 +43,41 @@ pub fn probe(registry: &Registry, plan: &Plan, cache: &Cache) -> Result<Probe> {
         ds[si] = id(cache, dataset::STAGE, &dataset::key(plan, scene));
         po[si] = ds[si].as_ref().and_then(|d| id(cache, poses::STAGE, &poses::key(plan, si, d)));
         fu[si] = po[si].as_ref().and_then(|p| id(cache, fusion::STAGE, &fusion::key(plan, p)));
+    }
+    // Learned proposal methods' models, per (method, fold), once their training scenes are in.
+    let mut trained: std::collections::BTreeMap<(usize, usize), Option<Key>> = Default::default();
+    let mut training_done = Vec::new();
+    for (mi, m) in plan.methods.iter().enumerate() {
+        if m.folds.is_none() {
+            continue;
+        }
+        for (fold, (train, _)) in proposal_training::folds(plan, m)?.iter().enumerate() {
+            let ids: Option<Vec<Key>> = train.iter().map(|&i| ds[i].clone()).collect();
+            let t =
+                ids.and_then(|ids| id(cache, proposal_training::STAGE, &proposal_training::key(plan, m, fold, &ids)));
+            training_done.push(t.is_some());
+            trained.insert((mi, fold), t);
+        }
+    }
+    for si in 0..n {
         for (mi, m) in plan.methods.iter().enumerate() {
-            if let (Some(p), Some(f)) = (&po[si], &fu[si]) {
-                props[si][mi] = id(cache, proposals::STAGE, &proposals::key(plan, m, si, p, f));
+            let model = match &m.folds {
+                Some(_) => match trained.get(&(mi, proposal_training::fold_of(plan, m, si)?)) {
+                    Some(Some(k)) => Some(Some(k)),
+                    _ => None,
+                },
+                None => Some(None),
+            };
+            if let (Some(p), Some(f), Some(model)) = (&po[si], &fu[si], model) {
+                props[si][mi] = id(cache, proposals::STAGE, &proposals::key(plan, m, si, p, f, model));
             }
         }
     }
     for v in [&ds, &po, &fu] {
         done.push(v.iter().map(Option::is_some).collect());
+    }
+    if !trained.is_empty() {
+        done.push(training_done);
     }
     done.push(props.iter().flat_map(|p| p.iter().map(Option::is_some)).collect());
     if let (Some(section), Some(k)) = (&plan.file.detection, plan.detection_method) {

@@ -20,7 +20,8 @@ use crate::{
     Registry,
 };
 use countertop_core::{
-    ClassSet, DepthImage, Frame, FrameImages, FrameSource, Intrinsics, ObjectClass, PointCloud, Pose, Rgb8Image, Scene,
+    Box2, ClassId, ClassSet, DepthImage, Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics,
+    ObjectClass, PointCloud, Pose, Rgb8Image, Scene,
 };
 use std::sync::Arc;
 
@@ -226,7 +227,32 @@ pub fn proposal_generator(
         clusterer: c.plugin.as_ref(),
     };
     let ctx = Context::new(11);
-    let g: &dyn ProposalGenerator = g.plugin.as_ref();
+    // A learned generator is trained on the scene (its box drawn where the frames show it red)
+    // and read back from the folder it wrote: what the runner does per fold.
+    let mut scene_with_boxes = scene.clone();
+    scene_with_boxes.ground_truth = Some(red_boxes(&scene));
+    let dir = std::env::temp_dir().join(format!("countertop-conformance-{kind}-{}", std::process::id()));
+    let trained;
+    let g: &dyn ProposalGenerator = match g.plugin.learned() {
+        Some(learner) => {
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+            learner
+                .train(&[&scene_with_boxes], &dir, &ctx)
+                .unwrap_or_else(|e| panic!("{kind}: training on the boxed test scene: {e}"));
+            let first = learner.trained(&dir).unwrap_or_else(|e| panic!("{kind}: reading its model back: {e}"));
+            trained = learner.trained(&dir).unwrap_or_else(|e| panic!("{kind}: reading its model back: {e}"));
+            let (a, b) = (first.propose(&input, &ctx), trained.propose(&input, &ctx));
+            let (a, b) = (a.unwrap_or_else(|e| panic!("{kind}: {e}")), b.unwrap_or_else(|e| panic!("{kind}: {e}")));
+            assert_eq!(a.per_frame, b.per_frame, "{kind}: a model read twice proposes differently");
+            assert!(
+                trained.learned().is_none(),
+                "{kind}: a trained generator still says it must be trained (learned() is Some)"
+            );
+            trained.as_ref()
+        }
+        None => g.plugin.as_ref(),
+    };
     let set = g.propose(&input, &ctx).unwrap_or_else(|e| panic!("{kind}: {e}"));
     assert_eq!(set.per_frame.len(), scene.frames.len(), "{kind}: one entry per frame");
     for (f, props) in set.per_frame.iter().enumerate() {
@@ -245,6 +271,37 @@ pub fn proposal_generator(
     }
     let again = g.propose(&input, &ctx).unwrap_or_else(|e| panic!("{kind}: {e}"));
     assert_eq!(set.per_frame, again.per_frame, "{kind}: not deterministic for one seed");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The test scene's ground truth: per frame, the box around its red pixels (the box).
+fn red_boxes(scene: &Scene) -> GroundTruth {
+    let boxes_per_frame = scene
+        .frames
+        .iter()
+        .map(|f| {
+            let Ok(images) = f.load() else { return Vec::new() };
+            let c = &images.color;
+            let red: Vec<(u32, u32)> = (0..c.height)
+                .flat_map(|j| (0..c.width).map(move |i| (i, j)))
+                .filter(|&(i, j)| c.get(i, j) == [200, 40, 40])
+                .collect();
+            let (Some(x0), Some(x1)) = (red.iter().map(|p| p.0).min(), red.iter().map(|p| p.0).max()) else {
+                return Vec::new();
+            };
+            let (y0, y1) = (red.iter().map(|p| p.1).min().unwrap_or(0), red.iter().map(|p| p.1).max().unwrap_or(0));
+            vec![GtBox {
+                instance: 0,
+                class: ClassId(0),
+                bbox: Box2::from_pixel_range(x0, y0, x1, y1),
+                visible_fraction: Some(1.0),
+            }]
+        })
+        .collect();
+    GroundTruth {
+        objects: vec![GtObject { instance: 0, class: ClassId(0), segment_in_world_m: Vec::new() }],
+        boxes_per_frame,
+    }
 }
 
 /// A pose source on the test scene: one entry per frame, the same twice.

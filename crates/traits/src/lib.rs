@@ -306,6 +306,27 @@ pub trait ProposalGenerator: Send + Sync {
     }
     /// Generate proposals.
     fn propose(&self, input: &ProposalInput<'_>, ctx: &Context) -> Result<ProposalSet, PluginError>;
+    /// A generator that learns from boxed scenes before it proposes (BING, a region proposal
+    /// network) gives its training side here; the runner then trains one per fold (the method's
+    /// `folds`) and proposes on each test scene with the model that did not see it. `None`
+    /// (the default): it proposes as built.
+    fn learned(&self) -> Option<&dyn LearnedProposals> {
+        None
+    }
+}
+
+/// The training side of a learned proposal generator.
+///
+/// Contract: `train` learns from `scenes` (each with ground truth: its frames' boxes; a scene
+/// without is an error naming it), deterministically for `ctx.seed`, and writes the model into
+/// `dir` (an existing, empty folder); it returns counts for the run's records (images, boxes,
+/// seconds...). `trained` reads such a folder back into a generator proposing with that model,
+/// which gives the same proposals however often it is read.
+pub trait LearnedProposals: Send + Sync {
+    /// Train on `scenes` and write the model into `dir`.
+    fn train(&self, scenes: &[&Scene], dir: &Path, ctx: &Context) -> Result<toml::Table, PluginError>;
+    /// A generator proposing with the model [`LearnedProposals::train`] wrote into `dir`.
+    fn trained(&self, dir: &Path) -> Result<Box<dyn ProposalGenerator>, PluginError>;
 }
 
 /// A labelled training patch.

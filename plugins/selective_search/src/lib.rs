@@ -157,32 +157,6 @@ fn mix(seed: u64, a: u64, b: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Bilinear resize (pixel centres aligned, as `cv2.INTER_LINEAR`).
-fn resize(image: &Rgb8Image, w: u32, h: u32) -> Rgb8Image {
-    let mut out = Rgb8Image::new(w, h);
-    let sx = image.width as f32 / w as f32;
-    let sy = image.height as f32 / h as f32;
-    for j in 0..h {
-        let fy = ((j as f32 + 0.5) * sy - 0.5).clamp(0.0, (image.height - 1) as f32);
-        let (y0, ty) = (fy.floor() as u32, fy - fy.floor());
-        let y1 = (y0 + 1).min(image.height - 1);
-        for i in 0..w {
-            let fx = ((i as f32 + 0.5) * sx - 0.5).clamp(0.0, (image.width - 1) as f32);
-            let (x0, tx) = (fx.floor() as u32, fx - fx.floor());
-            let x1 = (x0 + 1).min(image.width - 1);
-            let (a, b, c, d) = (image.get(x0, y0), image.get(x1, y0), image.get(x0, y1), image.get(x1, y1));
-            let mut px = [0u8; 3];
-            for k in 0..3 {
-                let top = f32::from(a[k]) * (1.0 - tx) + f32::from(b[k]) * tx;
-                let bottom = f32::from(c[k]) * (1.0 - tx) + f32::from(d[k]) * tx;
-                px[k] = (top * (1.0 - ty) + bottom * ty).round().clamp(0.0, 255.0) as u8;
-            }
-            out.put(i, j, px);
-        }
-    }
-    out
-}
-
 /// Selective search on one image: boxes best first (smallest rank first), at most
 /// `params.budget_per_frame`, in the image's pixel frame. `seed` drives the ranking.
 /// An empty image gives no boxes.
@@ -195,7 +169,7 @@ pub fn selective_search(image: &Rgb8Image, params: &SelectiveSearchParams, seed:
         Some(h) if u64::from(image.height) > h => {
             let h = h as u32;
             let w = ((image.width as f64 * h as f64 / image.height as f64).round() as u32).max(1);
-            scaled = resize(image, w, h);
+            scaled = image.resize_bilinear(w, h);
             (&scaled, (image.width as f32 / w as f32, image.height as f32 / h as f32))
         }
         _ => (image, (1.0, 1.0)),

@@ -22,6 +22,7 @@ pub mod detection_training;
 pub mod evaluation;
 pub mod fusion;
 pub mod poses;
+pub mod proposal_training;
 pub mod proposals;
 pub mod scene;
 
@@ -110,6 +111,10 @@ pub struct RunCtx {
     /// Where parts go without a cache (inside the run directory).
     scratch: PathBuf,
     parts: usize,
+    /// Learned proposal methods' generators trained (or loaded) in this process, by (method,
+    /// fold), with their models' keys.
+    pub trained_proposals:
+        std::collections::HashMap<(usize, usize), (Key, std::sync::Arc<dyn countertop_traits::ProposalGenerator>)>,
     /// Folders whose files are never a stage's inputs: the run directory (outputs, scratch)
     /// and the cache (its entries are checked by checksum).
     not_inputs: Vec<PathBuf>,
@@ -139,8 +144,14 @@ impl RunCtx {
             warnings: Vec::new(),
             scratch,
             parts: 0,
+            trained_proposals: Default::default(),
             not_inputs,
         })
+    }
+
+    /// The run's scratch space (inside the run directory).
+    pub fn scratch_dir(&self) -> &Path {
+        &self.scratch
     }
 
     /// The run's recording, unless this is a shard process.

@@ -25,7 +25,7 @@ use anyhow::{Context as _, Result};
 use countertop_core::tensors::{TensorFile, TensorWriter};
 use countertop_core::{Box2, Cuboid, PointCloud, Proposal2d, Proposal3d, ProposalOrigin, Scene};
 use countertop_record::Scope;
-use countertop_traits::{Clusterer, Context, Plane, PlaneDetector, ProposalInput, ProposalSet};
+use countertop_traits::{Clusterer, Context, Plane, PlaneDetector, ProposalGenerator, ProposalInput, ProposalSet};
 use std::path::Path;
 
 /// The stage's name.
@@ -37,23 +37,24 @@ pub const VERSION: u32 = 1;
 pub struct Proposals(pub ProposalSet);
 
 /// The key: the method (name and resolved table), the plane detector and clusterer when it
-/// calls them, the stage's seed, and the fused cloud's key when it reads the cloud (else the
-/// poses' key).
-pub fn key(plan: &Plan, method: &Method, scene_index: usize, poses: &Key, fusion: &Key) -> Key {
+/// calls them, the stage's seed, the fused cloud's key when it reads the cloud (else the
+/// poses' key), and for a learned method the key of the model that proposes (its fold's
+/// `proposal_training`).
+pub fn key(plan: &Plan, method: &Method, scene_index: usize, poses: &Key, fusion: &Key, trained: Option<&Key>) -> Key {
     let uses = method.plugin.uses();
     let t = |b: &toml::Table| toml_json(&toml::Value::Table(b.clone()));
-    Key::of(
-        STAGE,
-        VERSION,
-        &serde_json::json!({
-            "method": method.name,
-            "generator": t(&method.resolved),
-            "planes": uses.plane_detector.then(|| t(&plan.planes.resolved)),
-            "clusterer": uses.clusterer.then(|| t(&plan.clusterer.resolved)),
-            "seed": stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]),
-            "input": if uses.fused_cloud { fusion } else { poses },
-        }),
-    )
+    let mut inputs = serde_json::json!({
+        "method": method.name,
+        "generator": t(&method.resolved),
+        "planes": uses.plane_detector.then(|| t(&plan.planes.resolved)),
+        "clusterer": uses.clusterer.then(|| t(&plan.clusterer.resolved)),
+        "seed": stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]),
+        "input": if uses.fused_cloud { fusion } else { poses },
+    });
+    if let Some(k) = trained {
+        inputs["trained"] = serde_json::Value::String(k.0.clone());
+    }
+    Key::of(STAGE, VERSION, &inputs)
 }
 
 /// Run the generator `method` on a scene (with the fused cloud, where there is one).
@@ -65,8 +66,20 @@ pub fn compute(
     fused: Option<&PointCloud>,
     ctx: &Context,
 ) -> Result<ProposalSet> {
-    let set = method
-        .plugin
+    compute_with(method, method.plugin.as_ref(), planes, clusterer, scene, fused, ctx)
+}
+
+/// [`compute`] with `generator` proposing for `method` (a learned method's trained model).
+pub fn compute_with(
+    method: &Method,
+    generator: &dyn ProposalGenerator,
+    planes: &dyn PlaneDetector,
+    clusterer: &dyn Clusterer,
+    scene: &Scene,
+    fused: Option<&PointCloud>,
+    ctx: &Context,
+) -> Result<ProposalSet> {
+    let set = generator
         .propose(&ProposalInput { scene, fused_in_world: fused, plane_detector: planes, clusterer }, ctx)
         .with_context(|| format!("scene {}: proposal generator `{}`", scene.name, method.name))?;
     if set.per_frame.len() != scene.frames.len() {
@@ -92,7 +105,20 @@ pub fn run(
     poses: &Key,
     fusion: &Key,
 ) -> Result<Done<Proposals>> {
-    let key = key(plan, method, scene_index, poses, fusion);
+    // A learned method proposes with the model of the fold this scene is tested in.
+    let trained = match &method.folds {
+        Some(_) => {
+            let mi = plan
+                .methods
+                .iter()
+                .position(|m| m.name == method.name)
+                .ok_or_else(|| anyhow::anyhow!("proposal method `{}` is not in the plan", method.name))?;
+            let fold = super::proposal_training::fold_of(plan, method, scene_index)?;
+            Some(super::proposal_training::trained(rc, plan, mi, fold)?)
+        }
+        None => None,
+    };
+    let key = key(plan, method, scene_index, poses, fusion, trained.as_ref().map(|t| &t.0));
     let seed = stage_seed(plan.seed(), STAGE, &plan.scenes[scene_index]);
     let shard = format!("{}/{}", method.name, scene.name);
     let quiet = rc.quiet;
@@ -100,8 +126,13 @@ pub fn run(
         let ctx = Context::new(seed).with_sink(io.sink);
         // The generator reports no steps: a spinner shows it is working.
         let _spin = crate::stages::Progress::spinner(format!("proposals {shard}"), quiet);
-        Ok(Proposals(compute(
+        let generator: &dyn ProposalGenerator = match &trained {
+            Some((_, g)) => g.as_ref(),
+            None => method.plugin.as_ref(),
+        };
+        Ok(Proposals(compute_with(
             method,
+            generator,
             plan.planes.plugin.as_ref(),
             plan.clusterer.plugin.as_ref(),
             scene,
