@@ -83,6 +83,14 @@ python3 -c "import nbconvert, ipykernel, pandas, matplotlib" >/dev/null 2>&1 || 
     echo "setup: python3 cannot import nbconvert, ipykernel, pandas and matplotlib after installing them" >&2
     exit 1
 }
+# PyTorch CPU, the reference the AlexNet plugin's pretrained import is checked against (a
+# forward pass on the same weights). PyPI's Linux wheel brings its CUDA libraries (about 3 GB),
+# which it loads even on a machine without a GPU.
+if ! python3 -c "import torch" >/dev/null 2>&1; then
+    echo "setup: installing torch 2.15.0 (reference for the AlexNet plugin's pretrained import)"
+    python3 -m pip install --quiet --disable-pip-version-check "torch==2.15.0"
+fi
+python3 -c "import torch" >/dev/null 2>&1 || { echo "setup: python3 cannot import torch after installing it" >&2; exit 1; }
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
 rerun_version="$(rerun --version 2>/dev/null || true)"

@@ -1,8 +1,10 @@
 //! `kind = "alexnet"`: a convolutional classifier of image patches, trained with burn.
 //!
-//! Two architectures (`arch`): the full AlexNet of Krizhevsky et al. (2012), 227x227 input,
-//! as the paper's CNN baselines use, and `alexnet_small`, the same layer types at 64x64 with
-//! fewer channels, which trains on a CPU in minutes (see [`Arch`]).
+//! Three architectures (`arch`): the full AlexNet of Krizhevsky et al. (2012), 227x227 input,
+//! as the paper's CNN baselines use; `alexnet_small`, the same layer types at 64x64 with
+//! fewer channels, which trains on a CPU in minutes; and `alexnet_torchvision`, torchvision's
+//! ungrouped variant without LRN at 224x224, whose ImageNet weights researchers have on disk
+//! (see [`Arch`]).
 //!
 //! Training: patches are resampled bilinearly to the input size, the per-channel mean of the
 //! training patches is subtracted and the result multiplied by `pixel_scale`; batches are
@@ -24,8 +26,10 @@
 //! the classes and a hash of the patches and labels); any other checkpoint there is
 //! overwritten.
 //!
-//! Pretrained weights (`pretrained`): a `.safetensors` or PyTorch `.pt`/`.pth` file with
-//! tensors named `conv1.weight`, `conv1.bias`, ..., `fc8.bias` in PyTorch layout (linear
+//! Pretrained weights (`pretrained`, [`load_weights`]): a `.safetensors` or PyTorch
+//! `.pt`/`.pth` file with tensors named `conv1.weight`, `conv1.bias`, ..., `fc8.bias` (Caffe's
+//! `bvlc_alexnet` converted, for `arch = "alexnet"`) or torchvision's `features.0.weight` ...
+//! `classifier.6.bias` (for `arch = "alexnet_torchvision"`) in PyTorch layout (linear
 //! weights `[out, in]`, transposed on load by burn-store's `PyTorchToBurnAdapter`); the layers
 //! in `pretrained_skip` (default `["fc8"]`, whose size depends on the classes) keep their
 //! random initialisation.
@@ -341,34 +345,7 @@ impl AlexNet {
     }
 
     fn load_pretrained(&self, model: &mut AlexNetModel, path: &Path) -> Result<(), PluginError> {
-        let keep: Vec<String> = model::param_paths()
-            .into_iter()
-            .filter(|p| !self.params.pretrained_skip.iter().any(|s| p.starts_with(&format!("{s}."))))
-            .collect();
-        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
-        let result = if ext == "safetensors" {
-            let mut store = SafetensorsStore::from_file(path)
-                .with_from_adapter(PyTorchToBurnAdapter)
-                .with_full_paths(keep.clone())
-                .allow_partial(true);
-            model.load_from(&mut store).map_err(|e| self.ext(format!("cannot read {}: {e}", path.display())))?
-        } else {
-            let mut store = PytorchStore::from_file(path).with_full_paths(keep.clone()).allow_partial(true);
-            model.load_from(&mut store).map_err(|e| self.ext(format!("cannot read {}: {e}", path.display())))?
-        };
-        if !result.errors.is_empty() {
-            let e: Vec<String> = result.errors.iter().map(|e| e.to_string()).collect();
-            return Err(self.ext(format!("{}: {}", path.display(), e.join("; "))));
-        }
-        let missing: Vec<&String> = keep.iter().filter(|k| !result.applied.contains(k)).collect();
-        if !missing.is_empty() {
-            return Err(self.ext(format!(
-                "{} lacks the tensors {missing:?} (expected names conv1.weight ... fc8.bias; \
-                 list a layer in classifier.pretrained_skip to keep it random)",
-                path.display()
-            )));
-        }
-        Ok(())
+        load_weights(model, path, &self.params.pretrained_skip).map_err(|e| self.ext(e))
     }
 
     fn save_checkpoint(
@@ -655,6 +632,46 @@ impl Classifier for AlexNet {
         }
         Ok(out)
     }
+}
+
+/// Read pretrained weights from `path` (`.safetensors`, or PyTorch `.pt`/`.pth`) into `model`:
+/// tensors named as Caffe's `bvlc_alexnet` (`conv1.weight` ... `fc8.bias`) or as torchvision's
+/// state dict (`features.0.weight` ... `classifier.6.bias`, renamed by
+/// [`model::TORCHVISION_NAMES`]), in PyTorch layout (linear weights `[out, in]`, transposed on
+/// load). Layers named in `skip` (`fc8`, say) keep their values. Every other tensor must be
+/// there with the model's shape; the error names the file and what is missing or wrong.
+pub fn load_weights(model: &mut AlexNetModel, path: &Path, skip: &[String]) -> Result<(), String> {
+    let keep: Vec<String> =
+        model::param_paths().into_iter().filter(|p| !skip.iter().any(|s| p.starts_with(&format!("{s}.")))).collect();
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    let result = if ext == "safetensors" {
+        let mut store = SafetensorsStore::from_file(path);
+        for (from, to) in model::TORCHVISION_NAMES {
+            store = store.with_key_remapping(from, to);
+        }
+        let mut store = store.with_from_adapter(PyTorchToBurnAdapter).with_full_paths(keep.clone()).allow_partial(true);
+        model.load_from(&mut store).map_err(|e| format!("cannot read {}: {e}", path.display()))?
+    } else {
+        let mut store = PytorchStore::from_file(path);
+        for (from, to) in model::TORCHVISION_NAMES {
+            store = store.with_key_remapping(from, to);
+        }
+        let mut store = store.with_full_paths(keep.clone()).allow_partial(true);
+        model.load_from(&mut store).map_err(|e| format!("cannot read {}: {e}", path.display()))?
+    };
+    if !result.errors.is_empty() {
+        let e: Vec<String> = result.errors.iter().map(|e| e.to_string()).collect();
+        return Err(format!("{}: {}", path.display(), e.join("; ")));
+    }
+    let missing: Vec<&String> = keep.iter().filter(|k| !result.applied.contains(k)).collect();
+    if !missing.is_empty() {
+        return Err(format!(
+            "{} lacks the tensors {missing:?} (expected names conv1.weight ... fc8.bias, or torchvision's \
+             features.0.weight ... classifier.6.bias; list a layer in classifier.pretrained_skip to keep it random)",
+            path.display()
+        ));
+    }
+    Ok(())
 }
 
 /// Register this crate's classifier.

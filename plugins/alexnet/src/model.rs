@@ -22,6 +22,11 @@ pub enum Arch {
     /// A narrower AlexNet for CPU training: 64x64 input, conv 48-64-96-96-64 (5x5 stride 2
     /// first), fc 256-256; same layer types, LRN after conv1 and conv2, conv2/4/5 in two groups.
     AlexnetSmall,
+    /// torchvision's `alexnet` (the one-GPU variant of Krizhevsky's "One weird trick", 2014):
+    /// 224x224 input, conv 64-192-384-256-256 (11x11/4 pad 2 first), no groups, no LRN, fc
+    /// 4096-4096; its ImageNet weights load from a torchvision state dict (`features.0.weight`
+    /// ... `classifier.6.bias`, see `pretrained`).
+    AlexnetTorchvision,
 }
 
 /// The numbers that define one architecture.
@@ -37,6 +42,10 @@ pub struct ArchSpec {
     pub conv2: (usize, usize),
     /// Width of fc6 and fc7.
     pub fc: usize,
+    /// conv2, conv4 and conv5 in two groups (the two GPUs of the original).
+    pub grouped: bool,
+    /// LRN after conv1 and conv2.
+    pub lrn: bool,
 }
 
 impl Arch {
@@ -46,12 +55,36 @@ impl Arch {
             // PAPER.md section 4: conv 96 11x11/4, LRN, pool 3/2; conv 256 5x5 pad 2 (2 groups),
             // LRN, pool; conv 384 3x3; conv 384 3x3 (2 groups); conv 256 3x3 (2 groups); pool;
             // fc 4096, dropout; fc 4096, dropout; fc classes.
-            Arch::Alexnet => {
-                ArchSpec { input: 227, channels: [96, 256, 384, 384, 256], conv1: (11, 4, 0), conv2: (5, 2), fc: 4096 }
-            }
-            Arch::AlexnetSmall => {
-                ArchSpec { input: 64, channels: [48, 64, 96, 96, 64], conv1: (5, 2, 2), conv2: (5, 2), fc: 256 }
-            }
+            Arch::Alexnet => ArchSpec {
+                input: 227,
+                channels: [96, 256, 384, 384, 256],
+                conv1: (11, 4, 0),
+                conv2: (5, 2),
+                fc: 4096,
+                grouped: true,
+                lrn: true,
+            },
+            Arch::AlexnetSmall => ArchSpec {
+                input: 64,
+                channels: [48, 64, 96, 96, 64],
+                conv1: (5, 2, 2),
+                conv2: (5, 2),
+                fc: 256,
+                grouped: true,
+                lrn: true,
+            },
+            // torchvision.models.alexnet: features = conv 64 11x11/4 pad 2, pool 3/2, conv 192
+            // 5x5 pad 2, pool, conv 384, 256, 256 3x3 pad 1, pool; an adaptive average pool to
+            // 6x6 (the identity at 224x224); classifier = dropout, fc 4096, dropout, fc 4096, fc.
+            Arch::AlexnetTorchvision => ArchSpec {
+                input: 224,
+                channels: [64, 192, 384, 256, 256],
+                conv1: (11, 4, 2),
+                conv2: (5, 2),
+                fc: 4096,
+                grouped: false,
+                lrn: false,
+            },
         }
     }
 
@@ -60,6 +93,7 @@ impl Arch {
         match self {
             Arch::Alexnet => "alexnet",
             Arch::AlexnetSmall => "alexnet_small",
+            Arch::AlexnetTorchvision => "alexnet_torchvision",
         }
     }
 }
@@ -101,7 +135,8 @@ pub struct AlexNetModel {
     pub fc7: Linear,
     /// fc8: the class scores (logits), classes + background.
     pub fc8: Linear,
-    lrn: LocalResponseNorm,
+    /// After conv1 and conv2, where the architecture has it.
+    lrn: Option<LocalResponseNorm>,
     pool: MaxPool2d,
 }
 
@@ -164,16 +199,17 @@ impl AlexNetModel {
         let c = s.channels;
         let (k1, s1, p1) = s.conv1;
         let (k2, p2) = s.conv2;
+        let g = if s.grouped { 2 } else { 1 };
         Self {
             conv1: conv(rng, device, 3, c[0], k1, s1, p1, 1),
-            conv2: conv(rng, device, c[0], c[1], k2, 1, p2, 2),
+            conv2: conv(rng, device, c[0], c[1], k2, 1, p2, g),
             conv3: conv(rng, device, c[1], c[2], 3, 1, 1, 1),
-            conv4: conv(rng, device, c[2], c[3], 3, 1, 1, 2),
-            conv5: conv(rng, device, c[3], c[4], 3, 1, 1, 2),
+            conv4: conv(rng, device, c[2], c[3], 3, 1, 1, g),
+            conv5: conv(rng, device, c[3], c[4], 3, 1, 1, g),
             fc6: linear(rng, device, s.fc6_inputs(), s.fc),
             fc7: linear(rng, device, s.fc, s.fc),
             fc8: linear(rng, device, s.fc, outputs),
-            lrn: alexnet_lrn(),
+            lrn: s.lrn.then(alexnet_lrn),
             pool: MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).init(),
         }
     }
@@ -182,8 +218,12 @@ impl AlexNetModel {
     /// `Some((p, rng))` the fc6 and fc7 outputs are dropped with probability `p` (inverted
     /// dropout, masks drawn from `rng`); `None` is evaluation.
     pub fn forward(&self, x: Tensor<4>, dropout: Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
-        let x = self.pool.forward(self.lrn.forward(relu(self.conv1.forward(x))));
-        let x = self.pool.forward(self.lrn.forward(relu(self.conv2.forward(x))));
+        let norm = |x: Tensor<4>| match &self.lrn {
+            Some(l) => l.forward(x),
+            None => x,
+        };
+        let x = self.pool.forward(norm(relu(self.conv1.forward(x))));
+        let x = self.pool.forward(norm(relu(self.conv2.forward(x))));
         let x = relu(self.conv3.forward(x));
         let x = relu(self.conv4.forward(x));
         let x = self.pool.forward(relu(self.conv5.forward(x)));
@@ -210,6 +250,19 @@ fn drop(x: Tensor<2>, dropout: &mut Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2>
     x * mask
 }
 
+/// torchvision's names of the layers (`features.0` is conv1, ..., `classifier.6` is fc8), as
+/// (regex over a torchvision tensor name, our name): what `pretrained` renames on import.
+pub const TORCHVISION_NAMES: [(&str, &str); 8] = [
+    (r"^features\.0\.", "conv1."),
+    (r"^features\.3\.", "conv2."),
+    (r"^features\.6\.", "conv3."),
+    (r"^features\.8\.", "conv4."),
+    (r"^features\.10\.", "conv5."),
+    (r"^classifier\.1\.", "fc6."),
+    (r"^classifier\.4\.", "fc7."),
+    (r"^classifier\.6\.", "fc8."),
+];
+
 /// The parameter paths of the network, in layer order (`conv1.weight`, `conv1.bias`, ...).
 pub fn param_paths() -> Vec<String> {
     ["conv1", "conv2", "conv3", "conv4", "conv5", "fc6", "fc7", "fc8"]
@@ -230,6 +283,8 @@ mod tests {
         assert_eq!(s.fc6_inputs(), 9216);
         // 64 -> 32 -> 15 -> 7 -> 3.
         assert_eq!(Arch::AlexnetSmall.spec().final_side(), 3);
+        // torchvision: 224 -> (224 + 4 - 11) / 4 + 1 = 55 -> 27 -> 13 -> 6; 256 * 36 = 9216.
+        assert_eq!(Arch::AlexnetTorchvision.spec().fc6_inputs(), 9216);
     }
 
     #[test]

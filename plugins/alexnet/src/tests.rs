@@ -341,3 +341,64 @@ fn passes_the_classifier_conformance_suite() {
         &[("learning_rate = 0.0", "learning_rate"), ("momentum = 1.0", "momentum"), ("arch = \"vgg\"", "arch")],
     );
 }
+
+/// PyTorch's forward pass of `layout` (plugins/alexnet/tests/torch_forward.py), and ours on the
+/// same weights, read by `load_weights`: the largest difference of the logits, and their size.
+fn against_torch(layout: &str, arch: Arch) -> (f32, f32) {
+    let dir = tempfile::tempdir().unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/torch_forward.py");
+    let o = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(layout)
+        .arg(dir.path())
+        .output()
+        .expect("python3 runs (scripts/setup.sh installs torch)");
+    assert!(
+        o.status.success(),
+        "{} {layout} (scripts/setup.sh installs torch): {}",
+        script.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("meta.json")).unwrap()).unwrap();
+    let (side, outputs) = (meta["side"].as_u64().unwrap() as usize, meta["outputs"].as_u64().unwrap() as usize);
+    let floats = |name: &str| -> Vec<f32> {
+        std::fs::read(dir.path().join(name))
+            .unwrap()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect()
+    };
+    let device = Device::flex();
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let mut model = AlexNetModel::new(arch, outputs, &mut rng, &device);
+    let weights = dir.path().join(meta["weights"].as_str().unwrap());
+    load_weights(&mut model, &weights, &[]).unwrap_or_else(|e| panic!("{layout}: {e}"));
+    let x = Tensor::<4>::from_data(TensorData::new(floats("x.f32"), [2, 3, side, side]), &device);
+    let ours: Vec<f32> = model.forward(x, None).into_data().try_to_vec().unwrap();
+    let theirs = floats("y.f32");
+    assert_eq!(ours.len(), theirs.len());
+    let diff = ours.iter().zip(&theirs).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    let size = theirs.iter().map(|v| v.abs()).fold(0.0, f32::max);
+    // A file of the other layout's shapes is refused, naming a tensor.
+    if layout == "torchvision" {
+        let mut other = AlexNetModel::new(Arch::Alexnet, outputs, &mut rng, &device);
+        let e = load_weights(&mut other, &weights, &[]).unwrap_err();
+        assert!(e.contains("weights.pth") && e.contains("conv1"), "{e}");
+    }
+    (diff, size)
+}
+
+#[test]
+fn pretrained_imports_match_pytorchs_forward_pass() {
+    // torchvision's state dict (features.N / classifier.N, a .pth) into alexnet_torchvision,
+    // and the grouped Caffe layout with LRN (conv1..fc8, a .safetensors) into alexnet.
+    for (layout, arch) in [("torchvision", Arch::AlexnetTorchvision), ("caffe", Arch::Alexnet)] {
+        let (diff, size) = against_torch(layout, arch);
+        eprintln!("{layout}: largest logit {size:.4}, largest difference from PyTorch {diff:.2e}");
+        assert!(size > 1e-3, "{layout}: logits too small to compare ({size})");
+        assert!(diff <= 1e-4, "{layout}: logits differ from PyTorch's by {diff} (largest {size})");
+        // Small logits (PyTorch's initialisation) would pass any absolute bound: relative too.
+        assert!(diff <= 1e-4 * size, "{layout}: logits differ from PyTorch's by {diff} of {size}");
+    }
+}
