@@ -18,6 +18,7 @@ use countertop_traits::Registry;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+pub mod bench_alexnet;
 pub mod bench_meanshift;
 pub mod bench_proposals;
 pub mod bench_real;
@@ -383,6 +384,25 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 4_000_000)]
         unthinned_max_points: usize,
     },
+    /// AlexNet training throughput (images/s) with burn's CPU backend against PyTorch CPU on
+    /// the same architecture, batch and threads, with and without LRN, in one run.
+    #[command(
+        after_help = "Examples:\n  cargo run --release -- bench alexnet\n  countertop bench alexnet --archs alexnet_small --thread-counts 1,0\n\nPeer: pip install torch\n\nEnvironment:\n  PYTHON  the Python interpreter that has torch (default: python3)"
+    )]
+    Alexnet {
+        /// Architectures, comma separated (`alexnet_small`, `alexnet`).
+        #[arg(long, default_value = "alexnet_small,alexnet", value_delimiter = ',')]
+        archs: Vec<String>,
+        /// SGD steps timed per figure for alexnet_small (a fifth for alexnet, at least 1).
+        #[arg(long, default_value_t = 10)]
+        iterations: u64,
+        /// Thread counts, comma separated (0: every core), for both sides.
+        #[arg(long, default_value = "1,0", value_delimiter = ',')]
+        thread_counts: Vec<usize>,
+        /// Ours only (no PyTorch).
+        #[arg(long)]
+        skip_peers: bool,
+    },
     /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
     /// beside back-projection alone (the floor any fusion pays).
     #[command(after_help = "Example:\n  countertop bench fusion --frames 60")]
@@ -600,6 +620,14 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         }
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
+        Command::Bench { what: BenchCommand::Alexnet { archs, iterations, thread_counts, skip_peers } } => {
+            bench_alexnet::bench_alexnet(&bench_alexnet::AlexnetBenchArgs {
+                archs,
+                iterations,
+                threads: thread_counts,
+                skip_peers,
+            })
+        }
         Command::Bench { what: BenchCommand::Scale { voxels_mm, scene, experiment, unthinned_max_points } } => {
             bench_scale::bench_scale(
                 registry,

@@ -965,3 +965,28 @@ fn bench_scale_tables_each_density_with_the_working_cloud_and_the_growth() {
     assert!(fine.last().is_some_and(|c| c.is_empty()) && fine[12].contains(" s, "), "{fine:?}");
     assert!(cells("| growth (log-log slope) |").iter().filter(|c| c.starts_with("N^")).count() >= 3, "{out}");
 }
+
+#[test]
+fn bench_alexnet_tables_burn_against_pytorch_with_and_without_lrn() {
+    let o = countertop()
+        .args(["bench", "alexnet", "--archs", "alexnet_small", "--iterations", "1", "--thread-counts", "1"])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
+    for lrn in ["yes", "no"] {
+        let prefix = format!("| alexnet_small | {lrn} | 64x64 | 32 | 1 | 1 |");
+        let row = out.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("no {prefix} row:\n{out}"));
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        let (burn, torch): (f64, f64) = (
+            cells[7].parse().unwrap(),
+            cells[8].parse().unwrap_or_else(|_| panic!("PyTorch did not run (scripts/setup.sh installs torch): {row}")),
+        );
+        assert!(burn > 0.0 && torch > 0.0, "{row}");
+        // The ratio is the two figures' (to the printed precision).
+        let ratio: f64 = cells[9].trim_end_matches('x').parse().unwrap();
+        assert!((ratio - burn / torch).abs() < 0.02 + 0.01 * ratio, "{row}");
+    }
+    assert!(out.contains("PyTorch: threads 1 torch 2.15.0"), "{out}");
+}

@@ -1,11 +1,17 @@
-"""PyTorch CPU peer of bench_train.rs: the same two AlexNet architectures (grouped convs, LRN
-with the paper's constants), SGD with momentum and weight decay, the same batch; prints
-`images_per_s <value>` for one architecture. Usage: bench_train.py ARCH BATCH ITERS OUTPUTS."""
+"""PyTorch CPU peer of `countertop bench alexnet`: the same two AlexNet architectures (grouped
+convs, LRN with the paper's constants, or without LRN), SGD with momentum and weight decay, the
+same batch and thread count; prints `images_per_s <value>` (the best of three timings of ITERS
+steps, after a warm-up step). Usage: bench_train.py ARCH BATCH ITERS OUTPUTS [LRN 1|0] [THREADS].
+Exits with status 3 when torch cannot be imported."""
 import sys
 import time
 
-import torch
-from torch import nn
+try:
+    import torch
+    from torch import nn
+except ImportError as e:
+    print(f"{e}", file=sys.stderr)
+    sys.exit(3)
 
 SPECS = {
     # input, channels, (k1, s1, p1), fc
@@ -14,10 +20,10 @@ SPECS = {
 }
 
 
-def net(arch, outputs):
+def net(arch, outputs, with_lrn=True):
     side, c, (k1, s1, p1), fc = SPECS[arch]
     # burn and the paper: b = a / (2 + 1e-4 * sum a^2)^0.75; torch divides alpha by size.
-    lrn = lambda: nn.LocalResponseNorm(5, alpha=5e-4, beta=0.75, k=2.0)
+    lrn = (lambda: nn.LocalResponseNorm(5, alpha=5e-4, beta=0.75, k=2.0)) if with_lrn else (lambda: nn.Identity())
     pool = lambda: nn.MaxPool2d(3, 2)
     n = side
     n = (n + 2 * p1 - k1) // s1 + 1
@@ -38,8 +44,11 @@ def net(arch, outputs):
 
 def main():
     arch, batch, iters, outputs = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+    with_lrn = len(sys.argv) <= 5 or sys.argv[5] != "0"
+    if len(sys.argv) > 6:
+        torch.set_num_threads(int(sys.argv[6]))
     torch.manual_seed(0)
-    side, model = net(arch, outputs)
+    side, model = net(arch, outputs, with_lrn)
     opt = torch.optim.SGD(model.parameters(), lr=0.001, momentum=0.9, weight_decay=5e-4)
     loss_fn = nn.CrossEntropyLoss()
     x = torch.rand(batch, 3, side, side) - 0.5
@@ -52,10 +61,12 @@ def main():
         opt.step()
 
     step()  # warm-up
-    t = time.perf_counter()
-    for _ in range(iters):
-        step()
-    dt = time.perf_counter() - t
+    dt = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        for _ in range(iters):
+            step()
+        dt = min(dt, time.perf_counter() - t)
     print(f"threads {torch.get_num_threads()} torch {torch.__version__}")
     print(f"images_per_s {batch * iters / dt:.3f}")
 

@@ -69,6 +69,10 @@ pub struct AlexNetParams {
     /// `"alexnet"` (full, 227x227) or `"alexnet_small"` (64x64, narrow).
     #[serde(default = "d_arch")]
     pub arch: Arch,
+    /// LRN after conv1 and conv2: the architecture's own when absent (`alexnet` and
+    /// `alexnet_small` have it, `alexnet_torchvision` does not).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lrn: Option<bool>,
     /// SGD learning rate, constant (> 0). The paper fine-tunes with 0.0001.
     #[serde(default = "d_learning_rate")]
     pub learning_rate: f64,
@@ -159,6 +163,7 @@ impl Default for AlexNetParams {
     fn default() -> Self {
         Self {
             arch: d_arch(),
+            lrn: None,
             learning_rate: d_learning_rate(),
             momentum: d_momentum(),
             weight_decay: d_weight_decay(),
@@ -328,7 +333,7 @@ impl AlexNet {
         let p = &self.params;
         let mut h = data::Fnv::default();
         let key = serde_json::json!({
-            "arch": p.arch, "learning_rate": p.learning_rate, "momentum": p.momentum,
+            "arch": p.arch, "lrn": p.lrn, "learning_rate": p.learning_rate, "momentum": p.momentum,
             "weight_decay": p.weight_decay, "batch_size": p.batch_size, "dropout": p.dropout,
             "augment": p.augment, "pixel_scale": p.pixel_scale, "seed": seed,
             "pretrained": p.pretrained, "pretrained_skip": p.pretrained_skip,
@@ -342,6 +347,15 @@ impl AlexNet {
             h.write(&patch.image.data);
         }
         format!("{:016x}", h.finish())
+    }
+
+    /// A fresh network of `arch`, with LRN as `lrn` says.
+    fn network(&self, arch: Arch, outputs: usize, rng: &mut ChaCha8Rng, device: &Device) -> AlexNetModel {
+        let m = AlexNetModel::new(arch, outputs, rng, device);
+        match self.params.lrn {
+            Some(on) => m.with_lrn(on),
+            None => m,
+        }
     }
 
     fn load_pretrained(&self, model: &mut AlexNetModel, path: &Path) -> Result<(), PluginError> {
@@ -451,7 +465,7 @@ impl Classifier for AlexNet {
         let fingerprint = self.fingerprint(classes, patches, seed);
 
         let mut init_rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut model = AlexNetModel::new(p.arch, outputs, &mut init_rng, &device);
+        let mut model = self.network(p.arch, outputs, &mut init_rng, &device);
         let mut optim = SgdConfig::new()
             .with_momentum(Some(MomentumConfig::new().with_momentum(p.momentum).with_dampening(0.0)))
             .with_weight_decay((p.weight_decay > 0.0).then(|| WeightDecayConfig::new(p.weight_decay as f32)))
@@ -589,7 +603,7 @@ impl Classifier for AlexNet {
             )));
         }
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let mut model = AlexNetModel::new(saved.arch, outputs, &mut rng, &self.device);
+        let mut model = self.network(saved.arch, outputs, &mut rng, &self.device);
         let path = dir.join("model.safetensors");
         let mut store = SafetensorsStore::from_file(&path);
         let result =

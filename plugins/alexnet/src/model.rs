@@ -214,6 +214,13 @@ impl AlexNetModel {
         }
     }
 
+    /// The same network with LRN after conv1 and conv2 (`on`) or without, whatever its
+    /// architecture's default (LRN has no parameters, so the weights stay as they are).
+    pub fn with_lrn(mut self, on: bool) -> Self {
+        self.lrn = on.then(alexnet_lrn);
+        self
+    }
+
     /// Logits `[batch, outputs]` for a batch `[batch, 3, input, input]`. With `dropout` =
     /// `Some((p, rng))` the fc6 and fc7 outputs are dropped with probability `p` (inverted
     /// dropout, masks drawn from `rng`); `None` is evaluation.

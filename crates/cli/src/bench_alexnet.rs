@@ -1,0 +1,156 @@
+//! `countertop bench alexnet`: AlexNet training throughput (images/s) with burn's `flex` CPU
+//! backend against PyTorch CPU on the same architecture, batch and thread count, with and
+//! without LRN, in one run.
+//!
+//! Each figure times whole SGD steps (momentum 0.9, weight decay, cross-entropy on 3 outputs),
+//! after a warm-up step, the best of three. burn's side trains through `Classifier::fit`
+//! (the difference between a run of `iterations + 1` steps and one of 1 step, so that set-up
+//! and the first step do not count), which also resamples the patches into each batch;
+//! PyTorch's (plugins/alexnet/examples/bench_train.py) steps on one fixed batch tensor, so the
+//! ratio does not favour burn. Threads: burn's rayon pool and `torch.set_num_threads`.
+
+use crate::peers::{Peer, build_profile, python, run_python};
+use anyhow::{Context as _, Result};
+use countertop_core::{ClassSet, ObjectClass, Rgb8Image};
+use countertop_plugin_alexnet::{AlexNet, AlexNetParams, Arch};
+use countertop_traits::{Classifier, Context, Patch};
+use std::ffi::OsStr;
+use std::time::Instant;
+
+/// The PyTorch peer.
+const SCRIPT: &str = include_str!("../../../plugins/alexnet/examples/bench_train.py");
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct AlexnetBenchArgs {
+    /// Architectures (`alexnet_small`, `alexnet`).
+    pub archs: Vec<String>,
+    /// SGD steps timed per figure for `alexnet_small` (a fifth of them for `alexnet`).
+    pub iterations: u64,
+    /// Thread counts (0 = all cores).
+    pub threads: Vec<usize>,
+    /// Ours only.
+    pub skip_peers: bool,
+}
+
+fn patches(n: usize, side: u32) -> Vec<Patch> {
+    (0..n)
+        .map(|k| {
+            let mut img = Rgb8Image::new(side, side);
+            for (i, v) in img.data.iter_mut().enumerate() {
+                *v = ((i * 7 + k * 31) % 251) as u8;
+            }
+            Patch { image: img, label: k % 3 }
+        })
+        .collect()
+}
+
+fn burn_images_per_s(arch: Arch, lrn: bool, batch: u64, iterations: u64, threads: usize) -> Result<f64> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("a rayon pool")?;
+    let classes = ClassSet {
+        classes: (0..2).map(|i| ObjectClass { name: format!("c{i}"), evaluated: true, transparent: false }).collect(),
+    };
+    let data = patches(24, arch.spec().input as u32);
+    let run = |iters: u64| -> Result<f64> {
+        let params = AlexNetParams {
+            arch,
+            lrn: Some(lrn),
+            batch_size: batch,
+            iterations: iters,
+            learning_rate: 0.001,
+            progress: false,
+            ..Default::default()
+        };
+        let mut c = AlexNet::new("classifier", params)?;
+        let t = Instant::now();
+        pool.install(|| c.fit(&classes, &data, &Context::new(0)))?;
+        Ok(t.elapsed().as_secs_f64())
+    };
+    let one = run(1)?;
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        best = best.min(run(iterations + 1)? - one);
+    }
+    Ok((batch * iterations) as f64 / best.max(1e-9))
+}
+
+fn torch_images_per_s(arch: Arch, lrn: bool, batch: u64, iterations: u64, threads: usize) -> Peer<(f64, String)> {
+    let args: Vec<String> = vec![
+        arch.name().into(),
+        batch.to_string(),
+        iterations.to_string(),
+        "3".into(),
+        if lrn { "1" } else { "0" }.into(),
+        threads.to_string(),
+    ];
+    let args: Vec<&OsStr> = args.iter().map(OsStr::new).collect();
+    match run_python(SCRIPT, &args, "torch", Some(threads)) {
+        Peer::Ran(out) => {
+            let text = String::from_utf8_lossy(&out).to_string();
+            match text.lines().find_map(|l| l.strip_prefix("images_per_s ").and_then(|v| v.trim().parse().ok())) {
+                Some(v) => Peer::Ran((v, text.lines().next().unwrap_or("").to_string())),
+                None => Peer::Failed(format!("no figure in its output {text:?}")),
+            }
+        }
+        Peer::NotInstalled(w) => Peer::NotInstalled(w),
+        Peer::Failed(w) => Peer::Failed(w),
+        Peer::Skipped => Peer::Skipped,
+    }
+}
+
+/// Run the bench and print its table.
+pub fn bench_alexnet(args: &AlexnetBenchArgs) -> Result<()> {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let mut threads: Vec<usize> = args.threads.iter().map(|&t| if t == 0 { cores } else { t }).collect();
+    threads.dedup();
+    let archs: Vec<Arch> = args
+        .archs
+        .iter()
+        .map(|a| match a.as_str() {
+            "alexnet_small" => Ok(Arch::AlexnetSmall),
+            "alexnet" => Ok(Arch::Alexnet),
+            other => anyhow::bail!("--archs: {other:?} is not one of alexnet_small, alexnet"),
+        })
+        .collect::<Result<_>>()?;
+    println!(
+        "AlexNet training throughput, CPU ({cores} cores), SGD momentum 0.9 + weight decay, 3 outputs, best of 3; {}",
+        build_profile()
+    );
+    println!("Peer: PyTorch CPU ({}), the same architecture, batch and threads, one fixed batch tensor", python());
+    println!();
+    println!(
+        "| arch | LRN | input | batch | threads | steps | burn flex (img/s) | PyTorch CPU (img/s) | burn / PyTorch |"
+    );
+    println!("|---|---|---|---|---|---|---:|---:|---:|");
+    let mut info = None;
+    for &arch in &archs {
+        let (batch, iters) = match arch {
+            Arch::AlexnetSmall => (32, args.iterations),
+            _ => (8, (args.iterations / 5).max(1)),
+        };
+        for lrn in [true, false] {
+            for &t in &threads {
+                let b = burn_images_per_s(arch, lrn, batch, iters, t)?;
+                let peer = if args.skip_peers { Peer::Skipped } else { torch_images_per_s(arch, lrn, batch, iters, t) };
+                let (p, ratio) = match &peer {
+                    Peer::Ran((p, i)) => {
+                        info = Some(i.clone());
+                        (format!("{p:.1}"), format!("{:.2}x", b / p))
+                    }
+                    other => (other.describe(), "-".into()),
+                };
+                let side = arch.spec().input;
+                println!(
+                    "| {} | {} | {side}x{side} | {batch} | {t} | {iters} | {b:.1} | {p} | {ratio} |",
+                    arch.name(),
+                    if lrn { "yes" } else { "no" }
+                );
+            }
+        }
+    }
+    if let Some(i) = info {
+        println!();
+        println!("PyTorch: {i}");
+    }
+    Ok(())
+}
