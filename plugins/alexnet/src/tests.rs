@@ -402,3 +402,26 @@ fn pretrained_imports_match_pytorchs_forward_pass() {
         assert!(diff <= 1e-4 * size, "{layout}: logits differ from PyTorch's by {diff} of {size}");
     }
 }
+
+#[test]
+fn lrn_can_be_switched_off_and_a_saved_classifier_keeps_the_setting() {
+    let patches = synthetic_patches(2, 5);
+    let images: Vec<Rgb8Image> = patches.iter().map(|p| p.image.clone()).collect();
+    let fit = |lrn: Option<bool>| {
+        let mut c = AlexNet::new("classifier", AlexNetParams { lrn, ..small(2) }).unwrap();
+        c.fit(&classes(2), &patches, &ctx()).unwrap();
+        c
+    };
+    let (default, on, off) = (fit(None), fit(Some(true)), fit(Some(false)));
+    // alexnet_small has LRN: `lrn = true` is its default; without it the same weights and
+    // batches give other scores.
+    assert_eq!(default.score(&images).unwrap(), on.score(&images).unwrap());
+    let without = off.score(&images).unwrap();
+    assert_ne!(without, on.score(&images).unwrap());
+    // Saved and loaded by a classifier built with the same parameters: the same scores.
+    let dir = tempfile::tempdir().unwrap();
+    off.save(dir.path()).unwrap();
+    let mut back = AlexNet::new("classifier", AlexNetParams { lrn: Some(false), ..small(2) }).unwrap();
+    back.load(&classes(2), dir.path()).unwrap();
+    assert_eq!(back.score(&images).unwrap(), without);
+}
