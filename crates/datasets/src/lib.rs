@@ -16,6 +16,8 @@
 //! * [`rgbd_folder`]: a folder of one's own RGB-D pairs or organized PCD clouds, with
 //!   optional boxes.
 //! * [`bigbird`]: BigBird turntable objects (views, PBM masks; HDF5 depth with `--features hdf5`).
+//! * [`nyud`]: NYU Depth V2's labeled frames (`nyu_depth_v2_labeled.mat`, MATLAB v7.3, with
+//!   `--features hdf5`), the paper's background kitchens.
 
 pub mod bigbird;
 #[cfg(feature = "hdf5")]
@@ -24,6 +26,7 @@ pub mod calib;
 pub mod colmap;
 pub mod gmu;
 pub mod mat;
+pub mod nyud;
 pub mod ply;
 pub mod redwood;
 pub mod rgbd_folder;

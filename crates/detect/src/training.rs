@@ -566,8 +566,17 @@ fn crop_box(img: &Rgb8Image, b: &Box2) -> Option<Rgb8Image> {
     countertop_traits::crop(img, b).filter(|c| c.width > 0 && c.height > 0)
 }
 
-/// The background images of a folder (`.png`, `.jpg`, `.jpeg`), sorted by name.
+/// The most background images read from NYU Depth V2's labeled file (it has 225 kitchens).
+const MAX_NYUD_BACKGROUNDS: usize = 2000;
+
+/// The background images of a folder (`.png`, `.jpg`, `.jpeg`), sorted by name, or the
+/// kitchens of NYU Depth V2's labeled file (`nyu_depth_v2_labeled.mat`, the paper's
+/// backgrounds; needs `--features countertop-datasets/hdf5`).
 fn load_backgrounds(dir: &Path) -> Result<Vec<Rgb8Image>, DetectError> {
+    if dir.is_file() && dir.extension().is_some_and(|e| e.eq_ignore_ascii_case("mat")) {
+        return countertop_datasets::nyud::scene_type_images(dir, "kitchen", MAX_NYUD_BACKGROUNDS)
+            .map_err(|e| DetectError::Input(format!("backgrounds: {e}")));
+    }
     let rd = std::fs::read_dir(dir).map_err(|source| DetectError::Io { path: dir.to_owned(), source })?;
     let mut paths: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -1069,5 +1078,31 @@ mod tests {
             assert!(f.train.iter().all(|s| !f.test.contains(s)));
         }
         assert_eq!(folds[0].test, vec![2, 4, 5]);
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
+mod nyud_backgrounds {
+    use super::*;
+
+    #[test]
+    fn nyu_depth_v2s_labeled_file_gives_its_kitchens_or_says_how_to_read_it() {
+        let mat = Path::new(env!("CARGO_MANIFEST_DIR")).join("../datasets/tests/fixtures/nyud/labeled_tiny.mat");
+        match load_backgrounds(&mat) {
+            // Built with countertop-datasets' `hdf5` feature: the fixture's two kitchen frames.
+            Ok(images) => {
+                assert_eq!(images.len(), 2);
+                assert_eq!((images[0].width, images[0].height), (8, 6));
+            }
+            // Without it: the error names the file and the feature.
+            Err(e) => {
+                let e = e.to_string();
+                assert!(e.contains("labeled_tiny.mat") && e.contains("--features countertop-datasets/hdf5"), "{e}");
+            }
+        }
+        // Any other path is a folder of images, as before: one that is not there names itself.
+        let e = load_backgrounds(Path::new("/no/such/backgrounds")).unwrap_err().to_string();
+        assert!(e.contains("/no/such/backgrounds"), "{e}");
     }
 }

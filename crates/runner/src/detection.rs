@@ -22,7 +22,9 @@
 //! [detection]
 //! objects_path = "data/rgbd-dataset"      # one folder per class, named as the class
 //! objects_layout = "washington_objects"   # bigbird (default) | washington_objects
-//! backgrounds_path = "data/backgrounds"   # images without the objects (.png, .jpg)
+//! backgrounds_path = "data/backgrounds"   # images without the objects (.png, .jpg), or NYU Depth
+//!                                         # V2's nyu_depth_v2_labeled.mat (its kitchens; --features
+//!                                         # countertop-datasets/hdf5)
 //! ```
 //!
 //! `bigbird` is BigBird's `<object>/NP{c}_{angle}.jpg` with `masks/`; `washington_objects` the
