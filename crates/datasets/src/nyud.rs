@@ -28,6 +28,7 @@ fn err(path: &Path, m: impl Into<String>) -> DatasetError {
 #[cfg(feature = "hdf5")]
 pub struct Labeled {
     file: rust_hdf5::H5File,
+    images: rust_hdf5::H5Dataset,
     path: std::path::PathBuf,
     /// Frames (N).
     pub frames: usize,
@@ -61,7 +62,7 @@ impl Labeled {
                 ),
             ));
         }
-        Ok(Self { file, path: path.to_owned(), frames: shape[0], size: (shape[2], shape[3]) })
+        Ok(Self { file, images, path: path.to_owned(), frames: shape[0], size: (shape[2], shape[3]) })
     }
 
     /// Every frame's scene type (`sceneTypes`), in frame order.
@@ -100,9 +101,10 @@ impl Labeled {
             return Err(err(p, format!("frame {n} asked for, the file has {}", self.frames)));
         }
         let (w, h) = self.size;
-        let images = self.file.dataset("images").map_err(|e| err(p, format!("dataset `images`: {e}")))?;
-        let raw: Vec<u8> =
-            images.read_slice(&[n, 0, 0, 0], &[1, 3, w, h]).map_err(|e| err(p, format!("images, frame {n}: {e}")))?;
+        let raw: Vec<u8> = self
+            .images
+            .read_slice(&[n, 0, 0, 0], &[1, 3, w, h])
+            .map_err(|e| err(p, format!("images, frame {n}: {e}")))?;
         if raw.len() != 3 * w * h {
             return Err(err(p, format!("images, frame {n}: {} bytes read, expected {}", raw.len(), 3 * w * h)));
         }

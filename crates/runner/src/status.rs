@@ -61,11 +61,11 @@ pub fn probe(registry: &Registry, plan: &Plan, cache: &Cache) -> Result<Probe> {
     }
     for si in 0..n {
         for (mi, m) in plan.methods.iter().enumerate() {
-            let model = match &m.folds {
-                Some(_) => match trained.get(&(mi, proposal_training::fold_of(plan, m, si)?)) {
-                    Some(Some(k)) => Some(Some(k)),
-                    _ => None,
-                },
+            // The model's key for a learned method (unknown until it is in the cache), none else.
+            let model: Option<Option<&Key>> = match &m.folds {
+                Some(_) => {
+                    trained.get(&(mi, proposal_training::fold_of(plan, m, si)?)).and_then(Option::as_ref).map(Some)
+                }
                 None => Some(None),
             };
             if let (Some(p), Some(f), Some(model)) = (&po[si], &fu[si], model) {

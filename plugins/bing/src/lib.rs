@@ -38,8 +38,8 @@
 use countertop_core::{Box2, Proposal2d, Rgb8Image, Scene};
 use countertop_plugin_hmp_svm::svm::{DcdOptions, Loss, dcd};
 use countertop_traits::{
-    Built, ConfigError, Context, LearnedProposals, PluginError, ProposalGenerator, ProposalInput, ProposalSet,
-    ProposalUses, Registry, check, parse_params,
+    ConfigError, Context, LearnedProposals, PluginError, ProposalGenerator, ProposalInput, ProposalSet, ProposalUses,
+    Registry, check, factory,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -582,10 +582,18 @@ pub struct Bing {
 }
 
 impl Bing {
-    /// A generator with checked parameters (reading `params.model` when given).
-    pub fn new(params: BingParams) -> Result<Self, PluginError> {
-        params.validate("proposals").map_err(|e| PluginError::bad_input("bing", e.to_string()))?;
-        let model = params.model.as_deref().map(Model::load).transpose()?;
+    /// A generator with checked parameters (`section` names them in errors), reading
+    /// `params.model` when given.
+    pub fn new(section: &str, params: BingParams) -> Result<Self, ConfigError> {
+        params.validate(section)?;
+        let model = match &params.model {
+            Some(path) => Some(Model::load(path).map_err(|e| ConfigError::Invalid {
+                field: format!("{section}.model"),
+                value: path.display().to_string(),
+                expected: format!("a BING model file ({e})"),
+            })?),
+            None => None,
+        };
         Ok(Self { params, model })
     }
 
@@ -643,24 +651,9 @@ impl LearnedProposals for Bing {
     }
 }
 
-/// Build from a TOML section.
-fn build(section: &str, value: &toml::Value) -> Result<Built<dyn ProposalGenerator>, ConfigError> {
-    let params: BingParams = parse_params(section, value)?;
-    params.validate(section)?;
-    let resolved = toml::Table::try_from(&params).map_err(|e| ConfigError::Invalid {
-        field: section.into(),
-        value: "?".into(),
-        expected: format!("parameters that serialise to TOML ({e})"),
-    })?;
-    let plugin = Bing::new(params).map_err(|e| ConfigError::Invalid {
-        field: format!("{section}.model"),
-        value: "?".into(),
-        expected: format!("a BING model file ({e})"),
-    })?;
-    Ok(Built { plugin: Box::new(plugin), resolved })
-}
-
 /// Register `bing` as a proposal generator.
 pub fn register(registry: &mut Registry) {
-    registry.proposal_generators.register("bing", Box::new(build));
+    registry
+        .proposal_generators
+        .register("bing", factory(|s, p: BingParams| Ok(Box::new(Bing::new(s, p)?) as Box<dyn ProposalGenerator>)));
 }

@@ -141,7 +141,7 @@ pub fn trained(rc: &mut RunCtx, plan: &Plan, mi: usize, fold: usize) -> Result<(
     let shard = format!("{}/fold{}", method.name, fold + 1);
     let seed = seed(plan, method, fold);
     let quiet = rc.quiet;
-    let scratch = rc.scratch_dir().join("proposal_models").join(Key::of("m", 0, &serde_json::json!(key.0)).0);
+    let scratch = rc.scratch_dir().join("proposal_models").join(&key.0);
     let done: Done<TrainedModel> = rc.stage(STAGE, &shard, &key, Scope::series(&shard), true, |io| {
         let ctx = Context::new(seed).with_sink(io.sink);
         let _spin = crate::stages::Progress::spinner(format!("training {shard}"), quiet);
