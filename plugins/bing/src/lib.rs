@@ -487,7 +487,9 @@ pub fn train(scenes: &[&Scene], params: &BingParams, seed: u64) -> Result<Model,
             let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let (w, h) = (im.color.width, im.color.height);
             let mut neg = Vec::new();
-            for _ in 0..params.negatives_per_image {
+            // An empty frame has no windows (and no range to draw them from).
+            let draws = if w == 0 || h == 0 { 0 } else { params.negatives_per_image };
+            for _ in 0..draws {
                 let (x1, x2) = (rng.random_range(0..w), rng.random_range(0..w));
                 let (y1, y2) = (rng.random_range(0..h), rng.random_range(0..h));
                 let b = Box2::from_pixel_range(x1.min(x2), y1.min(y2), x1.max(x2), y1.max(y2));
