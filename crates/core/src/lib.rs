@@ -28,7 +28,7 @@ pub mod pcd;
 pub mod proposals;
 pub mod tensors;
 
-pub use boxes::{Box2, Cuboid};
+pub use boxes::{Box2, Cuboid, nms_indices};
 pub use camera::{Distortion, Intrinsics, Pose};
 pub use classes::{BIGBIRD_OBJECTS, BIGBIRD_SHORT_NAMES, ClassId, ClassSet, ObjectClass};
 pub use cloud::PointCloud;

@@ -1,32 +1,9 @@
 //! Greedy non-maximum suppression, as R-CNN applies it per class at test time (IoU 0.3).
 
 use crate::Detection;
+pub use countertop_core::nms_indices;
 use countertop_core::Box2;
 use std::collections::BTreeMap;
-
-/// Indices of the boxes kept by greedy NMS: repeatedly keep the highest-scoring remaining box
-/// and drop every remaining box whose IoU with it is **above** `iou_threshold` (R-CNN's `nms`).
-/// Kept indices are in order of decreasing score; ties keep input order. NaN scores rank last.
-pub fn nms_indices(boxes: &[Box2], scores: &[f32], iou_threshold: f32) -> Vec<usize> {
-    let n = boxes.len().min(scores.len());
-    let key = |i: usize| if scores[i].is_nan() { f32::NEG_INFINITY } else { scores[i] };
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&a, &b| key(b).total_cmp(&key(a)));
-    let mut suppressed = vec![false; n];
-    let mut keep = Vec::new();
-    for (k, &i) in order.iter().enumerate() {
-        if suppressed[i] {
-            continue;
-        }
-        keep.push(i);
-        for &j in &order[k + 1..] {
-            if !suppressed[j] && boxes[i].iou(&boxes[j]) > iou_threshold {
-                suppressed[j] = true;
-            }
-        }
-    }
-    keep
-}
 
 /// NMS per `(frame, class)`: the kept detections, grouped by frame then class (ascending), by
 /// decreasing score within a group.

@@ -37,6 +37,7 @@
 //! Backends: burn's `flex` CPU backend with rayon threads (the default); with the cargo
 //! feature `gpu`, `device = "cuda"` trains on CUDA device 0.
 
+pub mod checkpoint;
 pub mod data;
 pub mod model;
 
@@ -47,7 +48,7 @@ use burn::module::Module;
 use burn::nn::loss::CrossEntropyLossConfig;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::momentum::MomentumConfig;
-use burn::optim::{GradientsParams, ModuleOptimizer, SgdConfig};
+use burn::optim::{GradientsParams, SgdConfig};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use burn_store::{ModuleSnapshot, PyTorchToBurnAdapter, PytorchStore, SafetensorsStore};
@@ -58,7 +59,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-pub use model::{AlexNetModel, Arch, ArchSpec};
+pub use model::{AlexNetFeatures, AlexNetModel, Arch, ArchSpec};
 
 const NAME: &str = "alexnet";
 
@@ -362,50 +363,6 @@ impl AlexNet {
         load_weights(model, path, &self.params.pretrained_skip).map_err(|e| self.ext(e))
     }
 
-    fn save_checkpoint(
-        &self,
-        dir: &Path,
-        model: &AlexNetModel,
-        optim: &ModuleOptimizer,
-        state: &CheckpointState,
-    ) -> Result<(), PluginError> {
-        let io =
-            |what: &str, e: &dyn std::fmt::Display| self.ext(format!("cannot write {}: {e}", dir.join(what).display()));
-        std::fs::create_dir_all(dir).map_err(|e| io("", &e))?;
-        // state.json goes last, through a rename: a checkpoint is only used when it exists.
-        let _ = std::fs::remove_file(dir.join("state.json"));
-        model.clone().save_file(dir.join("model.bpk")).map_err(|e| io("model.bpk", &e))?;
-        optim.save(dir.join("optim.bpk")).map_err(|e| io("optim.bpk", &e))?;
-        let json = serde_json::to_string_pretty(state).map_err(|e| io("state.json", &e))?;
-        std::fs::write(dir.join("state.json.tmp"), json).map_err(|e| io("state.json.tmp", &e))?;
-        std::fs::rename(dir.join("state.json.tmp"), dir.join("state.json")).map_err(|e| io("state.json", &e))?;
-        Ok(())
-    }
-
-    /// The checkpoint in `dir` if it matches `fingerprint`: model, optimiser, state.
-    fn load_checkpoint(
-        &self,
-        dir: &Path,
-        fingerprint: &str,
-        model: AlexNetModel,
-        optim: ModuleOptimizer,
-    ) -> Result<(AlexNetModel, ModuleOptimizer, Option<CheckpointState>), PluginError> {
-        let state_path = dir.join("state.json");
-        let Ok(text) = std::fs::read_to_string(&state_path) else { return Ok((model, optim, None)) };
-        let state: CheckpointState = serde_json::from_str(&text)
-            .map_err(|e| self.ext(format!("{}: not a checkpoint state: {e}", state_path.display())))?;
-        if state.fingerprint != fingerprint {
-            return Ok((model, optim, None));
-        }
-        let model = model
-            .try_load_file(dir.join("model.bpk"))
-            .map_err(|e| self.ext(format!("cannot read {}: {e}", dir.join("model.bpk").display())))?;
-        let optim = optim
-            .load(dir.join("optim.bpk"))
-            .map_err(|e| self.ext(format!("cannot read {}: {e}", dir.join("optim.bpk").display())))?;
-        Ok((model, optim, Some(state)))
-    }
-
     /// A batch tensor `[n, 3, side, side]` of `images`, with a window per image.
     fn batch_tensor(&self, images: &[(&Rgb8Image, data::Window)], mean: [f32; 3], device: &Device) -> Tensor<4> {
         let side = self.params.arch.spec().input;
@@ -477,7 +434,9 @@ impl Classifier for AlexNet {
         // stage cache's), so that a killed training resumes when the run is started again.
         let checkpoint_dir = p.checkpoint_dir.clone().or_else(|| ctx.work_dir.map(|d| d.join("checkpoints")));
         if let Some(dir) = &checkpoint_dir {
-            let (m, o, state) = self.load_checkpoint(dir, &fingerprint, model, optim)?;
+            let (m, o, state) =
+                checkpoint::load(dir, model, optim, |s: &CheckpointState| s.fingerprint == fingerprint)
+                    .map_err(|e| self.ext(e))?;
             model = m;
             optim = o;
             if let Some(state) = state {
@@ -551,7 +510,7 @@ impl Classifier for AlexNet {
                     mean,
                     history: history.clone(),
                 };
-                self.save_checkpoint(dir, &model, &optim, &state)?;
+                checkpoint::save(dir, &model, &optim, &state).map_err(|e| self.ext(e))?;
             }
         }
         bar.finish();
@@ -657,6 +616,14 @@ impl Classifier for AlexNet {
 pub fn load_weights(model: &mut AlexNetModel, path: &Path, skip: &[String]) -> Result<(), String> {
     let keep: Vec<String> =
         model::param_paths().into_iter().filter(|p| !skip.iter().any(|s| p.starts_with(&format!("{s}.")))).collect();
+    load_weights_into(model, path, &keep)
+}
+
+/// Read the tensors `keep` (our names, `conv1.weight` ...) of a pretrained file into any
+/// module named as AlexNet's layers ([`AlexNetModel`], [`model::AlexNetFeatures`]), as
+/// [`load_weights`] describes; every name in `keep` must be found.
+pub fn load_weights_into<M: ModuleSnapshot>(model: &mut M, path: &Path, keep: &[String]) -> Result<(), String> {
+    let keep = keep.to_vec();
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     let result = if ext == "safetensors" {
         let mut store = SafetensorsStore::from_file(path);

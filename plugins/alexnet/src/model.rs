@@ -196,21 +196,19 @@ impl AlexNetModel {
     /// depend only on `rng`'s state.
     pub fn new(arch: Arch, outputs: usize, rng: &mut ChaCha8Rng, device: &Device) -> Self {
         let s = arch.spec();
-        let c = s.channels;
-        let (k1, s1, p1) = s.conv1;
-        let (k2, p2) = s.conv2;
-        let g = if s.grouped { 2 } else { 1 };
+        // The conv layers first, then the fully connected ones, from the same generator.
+        let f = AlexNetFeatures::new(arch, rng, device);
         Self {
-            conv1: conv(rng, device, 3, c[0], k1, s1, p1, 1),
-            conv2: conv(rng, device, c[0], c[1], k2, 1, p2, g),
-            conv3: conv(rng, device, c[1], c[2], 3, 1, 1, 1),
-            conv4: conv(rng, device, c[2], c[3], 3, 1, 1, g),
-            conv5: conv(rng, device, c[3], c[4], 3, 1, 1, g),
+            conv1: f.conv1,
+            conv2: f.conv2,
+            conv3: f.conv3,
+            conv4: f.conv4,
+            conv5: f.conv5,
             fc6: linear(rng, device, s.fc6_inputs(), s.fc),
             fc7: linear(rng, device, s.fc, s.fc),
             fc8: linear(rng, device, s.fc, outputs),
-            lrn: s.lrn.then(alexnet_lrn),
-            pool: MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).init(),
+            lrn: f.lrn,
+            pool: f.pool,
         }
     }
 
@@ -239,6 +237,67 @@ impl AlexNetModel {
         let x = drop(relu(self.fc6.forward(x)), &mut dropout);
         let x = drop(relu(self.fc7.forward(x)), &mut dropout);
         self.fc8.forward(x)
+    }
+}
+
+/// AlexNet's convolutional layers alone (`conv1`..`conv5` with their ReLUs, LRN and the two
+/// poolings after conv1 and conv2, not the one after conv5): a backbone for dense heads such
+/// as a region proposal network. Its parameters are named as [`AlexNetModel`]'s, so the same
+/// pretrained files load into it ([`crate::load_weights_into`]).
+#[derive(Module, Debug)]
+pub struct AlexNetFeatures {
+    /// conv1 (+ ReLU, LRN, pool).
+    pub conv1: Conv2d,
+    /// conv2 (+ ReLU, LRN, pool).
+    pub conv2: Conv2d,
+    /// conv3 (+ ReLU).
+    pub conv3: Conv2d,
+    /// conv4 (+ ReLU).
+    pub conv4: Conv2d,
+    /// conv5 (+ ReLU).
+    pub conv5: Conv2d,
+    lrn: Option<LocalResponseNorm>,
+    pool: MaxPool2d,
+}
+
+impl AlexNetFeatures {
+    /// Freshly initialised conv layers of `arch` (the same draws as the first five layers of
+    /// [`AlexNetModel::new`] from the same `rng` state).
+    pub fn new(arch: Arch, rng: &mut ChaCha8Rng, device: &Device) -> Self {
+        let s = arch.spec();
+        let c = s.channels;
+        let (k1, s1, p1) = s.conv1;
+        let (k2, p2) = s.conv2;
+        let g = if s.grouped { 2 } else { 1 };
+        Self {
+            conv1: conv(rng, device, 3, c[0], k1, s1, p1, 1),
+            conv2: conv(rng, device, c[0], c[1], k2, 1, p2, g),
+            conv3: conv(rng, device, c[1], c[2], 3, 1, 1, 1),
+            conv4: conv(rng, device, c[2], c[3], 3, 1, 1, g),
+            conv5: conv(rng, device, c[3], c[4], 3, 1, 1, g),
+            lrn: s.lrn.then(alexnet_lrn),
+            pool: MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).init(),
+        }
+    }
+
+    /// With LRN after conv1 and conv2 (`on`) or without.
+    pub fn with_lrn(mut self, on: bool) -> Self {
+        self.lrn = on.then(alexnet_lrn);
+        self
+    }
+
+    /// conv5's rectified output `[batch, channels[4], h, w]` for images `[batch, 3, H, W]` of
+    /// any size at least conv1's kernel.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let norm = |x: Tensor<4>| match &self.lrn {
+            Some(l) => l.forward(x),
+            None => x,
+        };
+        let x = self.pool.forward(norm(relu(self.conv1.forward(x))));
+        let x = self.pool.forward(norm(relu(self.conv2.forward(x))));
+        let x = relu(self.conv3.forward(x));
+        let x = relu(self.conv4.forward(x));
+        relu(self.conv5.forward(x))
     }
 }
 
