@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 pub mod bench_alexnet;
+pub mod bench_rpn;
 pub mod bench_meanshift;
 pub mod bench_proposals;
 pub mod bench_real;
@@ -403,6 +404,39 @@ pub enum BenchCommand {
         #[arg(long)]
         skip_peers: bool,
     },
+    /// Our region proposal network (burn) against torchvision's, trained on the same small
+    /// kitchens with the same schedule: training time and recall at equal proposals per frame
+    /// on held-out kitchens.
+    #[command(
+        after_help = "Examples:\n  cargo run --release -- bench rpn\n  countertop bench rpn --train-scenes 0,1 --test-scenes 2 --iterations 200 --threads 1\n\nPeer: pip install torch torchvision\n\nEnvironment:\n  PYTHON  the Python interpreter that has torch and torchvision (default: python3)"
+    )]
+    Rpn {
+        /// Small kitchens trained on (0 to 8), comma separated (default: the paper's third
+        /// fold's training kitchens).
+        #[arg(long, default_value = "0,1,2,3,4,5", value_delimiter = ',')]
+        train_scenes: Vec<usize>,
+        /// Small kitchens tested on.
+        #[arg(long, default_value = "6,7,8", value_delimiter = ',')]
+        test_scenes: Vec<usize>,
+        /// Every this many frames of a training kitchen is a training image.
+        #[arg(long, default_value_t = 5)]
+        frame_stride: u64,
+        /// Every this many frames of a test kitchen is tested.
+        #[arg(long, default_value_t = 5)]
+        test_stride: usize,
+        /// SGD steps (one image each).
+        #[arg(long, default_value_t = 1000)]
+        iterations: u64,
+        /// The network input's short side (pixels).
+        #[arg(long, default_value_t = 360)]
+        short_side: u32,
+        /// Ours only (no PyTorch).
+        #[arg(long)]
+        skip_peers: bool,
+        /// The experiment whose seed and dataset are used.
+        #[arg(long, default_value = "experiments/paper/table2_proposals.toml")]
+        experiment: PathBuf,
+    },
     /// Dense fusion throughput on the `small` preset's first kitchen (frames in memory),
     /// beside back-projection alone (the floor any fusion pays).
     #[command(after_help = "Example:\n  countertop bench fusion --frames 60")]
@@ -628,6 +662,31 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                 skip_peers,
             })
         }
+        Command::Bench {
+            what:
+                BenchCommand::Rpn {
+                    train_scenes,
+                    test_scenes,
+                    frame_stride,
+                    test_stride,
+                    iterations,
+                    short_side,
+                    skip_peers,
+                    experiment,
+                },
+        } => bench_rpn::bench_rpn(
+            registry,
+            &bench_rpn::RpnBenchArgs {
+                train_scenes,
+                test_scenes,
+                frame_stride,
+                test_stride,
+                iterations,
+                short_side,
+                skip_peers,
+                experiment,
+            },
+        ),
         Command::Bench { what: BenchCommand::Scale { voxels_mm, scene, experiment, unthinned_max_points } } => {
             bench_scale::bench_scale(
                 registry,

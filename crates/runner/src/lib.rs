@@ -63,6 +63,7 @@ pub fn builtin_registry() -> Registry {
     countertop_plugin_proposals3d::register(&mut r);
     countertop_plugin_selective_search::register(&mut r);
     countertop_plugin_bing::register(&mut r);
+    countertop_plugin_rpn::register(&mut r);
     countertop_plugin_hmp_svm::register(&mut r);
     countertop_plugin_alexnet::register(&mut r);
     r

@@ -143,7 +143,13 @@ pub fn trained(rc: &mut RunCtx, plan: &Plan, mi: usize, fold: usize) -> Result<(
     let quiet = rc.quiet;
     let scratch = rc.scratch_dir().join("proposal_models").join(&key.0);
     let done: Done<TrainedModel> = rc.stage(STAGE, &shard, &key, Scope::series(&shard), true, |io| {
+        // The stage's work folder survives an interruption: a learned generator's checkpoints
+        // go there, so a killed training resumes.
         let ctx = Context::new(seed).with_sink(io.sink);
+        let ctx = match io.work_dir {
+            Some(w) => ctx.with_work_dir(w),
+            None => ctx,
+        };
         let _spin = crate::stages::Progress::spinner(format!("training {shard}"), quiet);
         let out = scratch.join("trained");
         let _ = std::fs::remove_dir_all(&out);
