@@ -11,6 +11,8 @@
 #    executed by a test;
 #  - Chromium (Debian's `chromium`): the test of `countertop reproduce` renders its HTML report
 #    in a real headless browser;
+#  - torch 2.15.0 and torchvision 0.29.2 (PyPI): the AlexNet plugin's pretrained import is
+#    checked against PyTorch, and the RPN plugin is benched against torchvision's RPN;
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
 set -euo pipefail
 RERUN_VERSION=0.36.3
@@ -91,6 +93,13 @@ if ! python3 -c "import torch" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check "torch==2.15.0"
 fi
 python3 -c "import torch" >/dev/null 2>&1 || { echo "setup: python3 cannot import torch after installing it" >&2; exit 1; }
+# torchvision, the region proposal network's peer (`countertop bench rpn` and its test): 0.29.2
+# is the newest on PyPI and runs on torch 2.15 (it asks for torch >= 2.14, so pip keeps ours).
+if ! python3 -c "import torchvision" >/dev/null 2>&1; then
+    echo "setup: installing torchvision 0.29.2 (the RPN plugin's peer)"
+    python3 -m pip install --quiet --disable-pip-version-check "torchvision==0.29.2"
+fi
+python3 -c "import torchvision.ops" >/dev/null 2>&1 || { echo "setup: python3 cannot import torchvision after installing it" >&2; exit 1; }
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
 rerun_version="$(rerun --version 2>/dev/null || true)"
