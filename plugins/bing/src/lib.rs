@@ -27,9 +27,13 @@
 //! the negatives; their features come from the window cropped and resized to 8x8. Both stages
 //! use the dual coordinate descent linear SVM of the `hmp_svm` plugin (L2-regularised,
 //! squared hinge: liblinear's `-s 1`; the authors' stage I is liblinear's L1-regularised
-//! `-s 5`, which gives a sparser `w`, and their binarised approximation of `w` and of the
-//! gradients, which buys speed at some recall, is not implemented: the float path is the
-//! reference).
+//! `-s 5`, which gives a sparser `w`).
+//!
+//! **Binarised** (`binarised = true`, the paper's section 3.3): proposing scores stage I with
+//! [`BinaryFilter`], `w` approximated by `binary_bases` signed binary vectors and the normed
+//! gradients cut to their top `gradient_bits` bits, each window's score from ANDs and
+//! popcounts of 64-bit masks ([`stage1_binarised`]). Training and stage II stay float; the
+//! float path is the reference.
 //!
 //! The generator is learned: in an experiment, `countertop run` trains one per fold on the
 //! fold's training scenes (`folds` in the method's table) and proposes on its test scenes with
@@ -94,6 +98,17 @@ pub struct BingParams {
     /// A model trained before (`bing.json`): propose with it instead of training per fold.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model: Option<PathBuf>,
+    /// Propose with the paper's binarised approximation (section 3.3): stage I's `w` as
+    /// `binary_bases` signed binary vectors, the normed gradients as their top
+    /// `gradient_bits` bits, scores by AND and popcount. Off: the float path (the reference).
+    #[serde(default)]
+    pub binarised: bool,
+    /// The binarised path's `N_w` (the authors' 2).
+    #[serde(default = "d_bases")]
+    pub binary_bases: u32,
+    /// The binarised path's `N_g` (the authors' 4).
+    #[serde(default = "d_gradient_bits")]
+    pub gradient_bits: u32,
 }
 
 fn d_min_log2() -> u32 {
@@ -126,6 +141,12 @@ fn d_c2() -> f64 {
 fn d_min_positives() -> u64 {
     10
 }
+fn d_bases() -> u32 {
+    2
+}
+fn d_gradient_bits() -> u32 {
+    4
+}
 
 impl Default for BingParams {
     fn default() -> Self {
@@ -141,6 +162,9 @@ impl Default for BingParams {
             c_stage2: d_c2(),
             min_size_positives: d_min_positives(),
             model: None,
+            binarised: false,
+            binary_bases: d_bases(),
+            gradient_bits: d_gradient_bits(),
         }
     }
 }
@@ -158,6 +182,8 @@ impl BingParams {
         check::in_range(&format!("{section}.c_stage1"), self.c_stage1, 1e-6, 1e6)?;
         check::in_range(&format!("{section}.c_stage2"), self.c_stage2, 1e-6, 1e6)?;
         check::count(&format!("{section}.min_size_positives"), self.min_size_positives, 1, 1_000_000)?;
+        check::count(&format!("{section}.binary_bases"), u64::from(self.binary_bases), 1, 64)?;
+        check::count(&format!("{section}.gradient_bits"), u64::from(self.gradient_bits), 1, 8)?;
         Ok(())
     }
 
@@ -319,19 +345,91 @@ pub struct Scored {
     pub score: f32,
 }
 
+/// The paper's binarised stage-I filter (Cheng et al. 2014, section 3.3, Algorithm 1): `w`
+/// approximated by `sum_j beta_j a_j` with `a_j` in `{-1, 1}^64`, each `a_j` the sign of what
+/// the earlier ones leave and `beta_j = <a_j, residual> / 64`. Bit `8 dy + dx` of a mask is
+/// the filter's row `dy`, column `dx`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BinaryFilter {
+    /// `(a_j+, beta_j)`: the positions where `a_j` is +1, and its weight.
+    pub bases: Vec<(u64, f32)>,
+    /// The normed gradients' top bits used (`N_g`).
+    pub gradient_bits: u32,
+}
+
+impl BinaryFilter {
+    /// Approximate `w` (64 weights) by `bases` binary vectors.
+    pub fn new(w: &[f32], bases: u32, gradient_bits: u32) -> Self {
+        let mut residual: Vec<f32> = w.to_vec();
+        let mut out = Vec::new();
+        for _ in 0..bases {
+            let mut mask = 0u64;
+            let mut dot = 0f32;
+            for (i, &r) in residual.iter().enumerate().take(DIM) {
+                if r >= 0.0 {
+                    mask |= 1 << i;
+                    dot += r;
+                } else {
+                    dot -= r;
+                }
+            }
+            let beta = dot / DIM as f32;
+            for (i, r) in residual.iter_mut().enumerate().take(DIM) {
+                *r -= if mask >> i & 1 == 1 { beta } else { -beta };
+            }
+            out.push((mask, beta));
+        }
+        Self { bases: out, gradient_bits: gradient_bits.clamp(1, 8) }
+    }
+
+    /// The approximated filter `sum_j beta_j a_j`.
+    pub fn approximation(&self) -> [f32; DIM] {
+        let mut w = [0f32; DIM];
+        for &(mask, beta) in &self.bases {
+            for (i, v) in w.iter_mut().enumerate() {
+                *v += if mask >> i & 1 == 1 { beta } else { -beta };
+            }
+        }
+        w
+    }
+
+    /// A normed gradient value as the binarised path sees it: its top `gradient_bits` bits.
+    pub fn truncate(&self, g: u8) -> u8 {
+        let drop = 8 - self.gradient_bits;
+        (g >> drop) << drop
+    }
+}
+
+/// How stage I scores a window.
+enum Filter<'a> {
+    Float(&'a [f32]),
+    Binary(&'a BinaryFilter),
+}
+
 /// Stage I for one window size: every position scored, suppressed, the `per_size` best,
 /// best first. Empty when the size is more than twice the image on either side.
 pub fn stage1(image: &Rgb8Image, w: &[f32], width: u32, height: u32, nms_radius: u32, per_size: usize) -> Vec<Scored> {
-    let (iw, ih) = (image.width, image.height);
-    if iw == 0 || ih == 0 || width > 2 * iw || height > 2 * ih {
-        return Vec::new();
-    }
-    let (width, height) = (width.min(iw), height.min(ih));
-    let rw = ((WINDOW as f64 * f64::from(iw) / f64::from(width)).round() as u32).max(WINDOW as u32);
-    let rh = ((WINDOW as f64 * f64::from(ih) / f64::from(height)).round() as u32).max(WINDOW as u32);
-    let resized = image.resize_bilinear(rw, rh);
-    let g: Vec<f32> = normed_gradient(&resized).into_iter().map(|v| f32::from(v) / 255.0).collect();
-    let (rw, rh) = (rw as usize, rh as usize);
+    stage1_with(image, &Filter::Float(w), width, height, nms_radius, per_size)
+}
+
+/// [`stage1`] with the binarised filter: each window's score is
+/// `sum_j beta_j sum_k 2^(7-k) (2 |a_j+ AND b_k| - |b_k|) / 255` over the top `N_g` bit planes
+/// `b_k` of its 8x8 normed gradients (64-bit masks, popcounts): `<w~, g~> / 255` for the
+/// approximated filter `w~` and the truncated gradients `g~`, on the float path's scale.
+pub fn stage1_binarised(
+    image: &Rgb8Image,
+    filter: &BinaryFilter,
+    width: u32,
+    height: u32,
+    nms_radius: u32,
+    per_size: usize,
+) -> Vec<Scored> {
+    stage1_with(image, &Filter::Binary(filter), width, height, nms_radius, per_size)
+}
+
+/// Scores of every 8x8 window of a `rw x rh` normed-gradient map, by the float filter.
+fn float_scores(g8: &[u8], rw: usize, rh: usize, w: &[f32]) -> Vec<f32> {
+    let g: Vec<f32> = g8.iter().map(|&v| f32::from(v) / 255.0).collect();
     let (sw, sh) = (rw - WINDOW + 1, rh - WINDOW + 1);
     let mut scores = vec![0f32; sw * sh];
     for y in 0..sh {
@@ -345,6 +443,66 @@ pub fn stage1(image: &Rgb8Image, w: &[f32], width: u32, height: u32, nms_radius:
             }
         }
     }
+    scores
+}
+
+/// The same by the binarised filter: per bit plane, each pixel's 8-pixel row run as a byte
+/// (bit `dx` = pixel `x + dx`), eight of them stacked into a window's 64-bit mask.
+fn binary_scores(g8: &[u8], rw: usize, rh: usize, f: &BinaryFilter) -> Vec<f32> {
+    let (sw, sh) = (rw - WINDOW + 1, rh - WINDOW + 1);
+    let mut scores = vec![0f32; sw * sh];
+    let mut runs = vec![0u8; sw * rh];
+    for k in 0..f.gradient_bits {
+        let bit = 7 - k;
+        for y in 0..rh {
+            let row = &g8[y * rw..(y + 1) * rw];
+            for x in 0..sw {
+                let mut r = 0u8;
+                for dx in 0..WINDOW {
+                    r |= ((row[x + dx] >> bit) & 1) << dx;
+                }
+                runs[y * sw + x] = r;
+            }
+        }
+        let scale = f32::from(1u8 << bit) / 255.0;
+        for y in 0..sh {
+            for x in 0..sw {
+                let mut b = 0u64;
+                for dy in 0..WINDOW {
+                    b |= u64::from(runs[(y + dy) * sw + x]) << (8 * dy);
+                }
+                let nb = b.count_ones() as f32;
+                let s: f32 = f.bases.iter().map(|&(a, beta)| beta * (2.0 * (a & b).count_ones() as f32 - nb)).sum();
+                scores[y * sw + x] += scale * s;
+            }
+        }
+    }
+    scores
+}
+
+fn stage1_with(
+    image: &Rgb8Image,
+    filter: &Filter<'_>,
+    width: u32,
+    height: u32,
+    nms_radius: u32,
+    per_size: usize,
+) -> Vec<Scored> {
+    let (iw, ih) = (image.width, image.height);
+    if iw == 0 || ih == 0 || width > 2 * iw || height > 2 * ih {
+        return Vec::new();
+    }
+    let (width, height) = (width.min(iw), height.min(ih));
+    let rw = ((WINDOW as f64 * f64::from(iw) / f64::from(width)).round() as u32).max(WINDOW as u32);
+    let rh = ((WINDOW as f64 * f64::from(ih) / f64::from(height)).round() as u32).max(WINDOW as u32);
+    let resized = image.resize_bilinear(rw, rh);
+    let g8 = normed_gradient(&resized);
+    let (rw, rh) = (rw as usize, rh as usize);
+    let (sw, sh) = (rw - WINDOW + 1, rh - WINDOW + 1);
+    let scores = match filter {
+        Filter::Float(w) => float_scores(&g8, rw, rh, w),
+        Filter::Binary(f) => binary_scores(&g8, rw, rh, f),
+    };
     let mut order: Vec<u32> = (0..scores.len() as u32).collect();
     order.sort_by(|&a, &b| scores[b as usize].total_cmp(&scores[a as usize]).then(a.cmp(&b)));
     let mut suppressed = vec![false; scores.len()];
@@ -378,11 +536,13 @@ pub fn stage1(image: &Rgb8Image, w: &[f32], width: u32, height: u32, nms_radius:
 /// BING's proposals for one image with a trained model: every calibrated size's stage-I
 /// windows ranked by `v s + t`, exact duplicates dropped, at most `budget`.
 pub fn propose_image(image: &Rgb8Image, model: &Model, params: &BingParams) -> Vec<Proposal2d> {
+    let binary = BinaryFilter::new(&model.stage1, params.binary_bases, params.gradient_bits);
+    let filter = if params.binarised { Filter::Binary(&binary) } else { Filter::Float(&model.stage1) };
     let mut all: Vec<(f32, Box2)> = model
         .sizes
         .par_iter()
         .flat_map_iter(|s| {
-            stage1(image, &model.stage1, s.width, s.height, params.nms_radius, params.per_size as usize)
+            stage1_with(image, &filter, s.width, s.height, params.nms_radius, params.per_size as usize)
                 .into_iter()
                 .map(move |w| (s.v * w.score + s.t, w.bbox))
         })

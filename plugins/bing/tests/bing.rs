@@ -276,6 +276,68 @@ fn conformance() {
             ("c_stage1 = -1.0", "c_stage1"),
             ("frame_stride = 0", "frame_stride"),
             ("model = \"/no/such/bing.json\"", "model"),
+            ("gradient_bits = 9", "gradient_bits"),
+            ("binary_bases = 0", "binary_bases"),
         ],
     );
+}
+
+#[test]
+fn the_binarised_path_scores_the_approximated_filter_on_the_truncated_gradients() {
+    use countertop_plugin_bing::{BinaryFilter, stage1_binarised};
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let w: Vec<f32> = (0..DIM).map(|_| rng.random_range(-1.0..1.0)).collect();
+    // Algorithm 1 by hand on the first basis: a_1 = sign(w), beta_1 = mean |w|.
+    let f = BinaryFilter::new(&w, 2, 4);
+    let mean_abs = w.iter().map(|v| v.abs()).sum::<f32>() / DIM as f32;
+    assert!((f.bases[0].1 - mean_abs).abs() < 1e-6);
+    for (i, v) in w.iter().enumerate() {
+        assert_eq!(f.bases[0].0 >> i & 1 == 1, *v >= 0.0, "bit {i}");
+    }
+    // More bases approximate w better.
+    let err = |n: u32| -> f32 {
+        let a = BinaryFilter::new(&w, n, 8).approximation();
+        w.iter().zip(&a).map(|(x, y)| (x - y).powi(2)).sum()
+    };
+    assert!(err(1) > err(2) && err(2) > err(4) && err(4) > err(8), "{} {} {} {}", err(1), err(2), err(4), err(8));
+    assert_eq!(f.truncate(0b1011_0111), 0b1011_0000);
+
+    // Every window's popcount score is the float score of the approximated filter on the
+    // truncated gradients: the same best window and score.
+    let im = random_image(48, 40, 9);
+    let (width, height) = (16u32, 16u32);
+    let bin = stage1_binarised(&im, &f, width, height, 0, usize::MAX);
+    let (rw, rh) = (24usize, 20usize);
+    let g = normed_gradient(&im.resize_bilinear(rw as u32, rh as u32));
+    let wa = f.approximation();
+    let mut best = f32::NEG_INFINITY;
+    for y in 0..=rh - WINDOW {
+        for x in 0..=rw - WINDOW {
+            let mut s = 0f32;
+            for dy in 0..WINDOW {
+                for dx in 0..WINDOW {
+                    s += wa[dy * WINDOW + dx] * f32::from(f.truncate(g[(y + dy) * rw + x + dx])) / 255.0;
+                }
+            }
+            best = best.max(s);
+        }
+    }
+    assert_eq!(bin.len(), (rw - WINDOW + 1) * (rh - WINDOW + 1));
+    assert!((bin[0].score - best).abs() < 1e-3, "{} against {best}", bin[0].score);
+}
+
+#[test]
+fn binarised_proposals_recall_nearly_what_the_float_path_recalls() {
+    let training = scene_of("train", 0..12);
+    let test = scene_of("test", 100..110);
+    let params = BingParams { frame_stride: 1, budget_per_frame: 300, min_size_positives: 3, ..BingParams::default() };
+    let model = train(&[&training], &params, 7).unwrap();
+    let float = recall(&test, &model, &params, 0.5);
+    let binary = recall(&test, &model, &BingParams { binarised: true, ..params.clone() }, 0.5);
+    assert!(binary >= float - 0.1, "binarised {binary} against float {float}");
+    assert!(binary >= 0.8, "{binary}");
+    // With one basis and one gradient bit the approximation is coarse and the scores differ.
+    let im = scene_of("one", 200..201).frames[0].load().unwrap().color.clone();
+    let coarse = BingParams { binarised: true, binary_bases: 1, gradient_bits: 1, ..params.clone() };
+    assert_ne!(propose_image(&im, &model, &coarse), propose_image(&im, &model, &params));
 }
