@@ -14,8 +14,8 @@
 //! * **Anchors**: at every feature cell, `anchor_sizes` x `aspect_ratios` (height over width)
 //!   boxes of area `size²`, centred on the cell's top-left input pixel (torchvision's
 //!   `AnchorGenerator`, stride = input side / feature side, integer division).
-//! * **Training** (one image per step, SGD with momentum and weight decay): anchors with IoU
-//!   >= `fg_iou` to a ground-truth box are positive, and for every box the anchors of highest
+//! * **Training** (one image per step, SGD with momentum and weight decay): anchors with an
+//!   IoU of at least `fg_iou` to a ground-truth box are positive, and for every box the anchors of highest
 //!   IoU with it; IoU < `bg_iou` negative; the rest ignored. `batch_per_image` anchors are
 //!   sampled, at most `positive_fraction` of them positive. Loss: binary cross-entropy of the
 //!   objectness over the sampled anchors (mean) plus smooth L1 (beta 1/9) of the positives'
@@ -390,8 +390,8 @@ pub enum Label {
     Ignored,
 }
 
-/// Labels of `anchors` against `gts` (torchvision's `Matcher` with low-quality matches): IoU
-/// >= `fg` positive (matched to its best box), < `bg` negative, between ignored; and every
+/// Labels of `anchors` against `gts` (torchvision's `Matcher` with low-quality matches): an
+/// IoU of at least `fg` positive (matched to its best box), < `bg` negative, between ignored; and every
 /// anchor whose IoU with some box equals that box's best IoU (over 0) positive, matched to its
 /// own best box.
 pub fn assign(anchors: &[Box2], gts: &[Box2], fg: f32, bg: f32) -> Vec<Label> {
