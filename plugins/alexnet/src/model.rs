@@ -223,21 +223,27 @@ impl AlexNetModel {
     /// `Some((p, rng))` the fc6 and fc7 outputs are dropped with probability `p` (inverted
     /// dropout, masks drawn from `rng`); `None` is evaluation.
     pub fn forward(&self, x: Tensor<4>, dropout: Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
-        let norm = |x: Tensor<4>| match &self.lrn {
-            Some(l) => l.forward(x),
-            None => x,
-        };
-        let x = self.pool.forward(norm(relu(self.conv1.forward(x))));
-        let x = self.pool.forward(norm(relu(self.conv2.forward(x))));
-        let x = relu(self.conv3.forward(x));
-        let x = relu(self.conv4.forward(x));
-        let x = self.pool.forward(relu(self.conv5.forward(x)));
+        let convs = [&self.conv1, &self.conv2, &self.conv3, &self.conv4, &self.conv5];
+        let x = self.pool.forward(conv_stack(convs, self.lrn.as_ref(), &self.pool, x));
         let x: Tensor<2> = x.flatten(1, 3);
         let mut dropout = dropout;
         let x = drop(relu(self.fc6.forward(x)), &mut dropout);
         let x = drop(relu(self.fc7.forward(x)), &mut dropout);
         self.fc8.forward(x)
     }
+}
+
+/// conv1..conv5 with their ReLUs, LRN (when given) and the poolings after conv1 and conv2.
+fn conv_stack(c: [&Conv2d; 5], lrn: Option<&LocalResponseNorm>, pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
+    let norm = |x: Tensor<4>| match lrn {
+        Some(l) => l.forward(x),
+        None => x,
+    };
+    let x = pool.forward(norm(relu(c[0].forward(x))));
+    let x = pool.forward(norm(relu(c[1].forward(x))));
+    let x = relu(c[2].forward(x));
+    let x = relu(c[3].forward(x));
+    relu(c[4].forward(x))
 }
 
 /// AlexNet's convolutional layers alone (`conv1`..`conv5` with their ReLUs, LRN and the two
@@ -289,15 +295,7 @@ impl AlexNetFeatures {
     /// conv5's rectified output `[batch, channels[4], h, w]` for images `[batch, 3, H, W]` of
     /// any size at least conv1's kernel.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let norm = |x: Tensor<4>| match &self.lrn {
-            Some(l) => l.forward(x),
-            None => x,
-        };
-        let x = self.pool.forward(norm(relu(self.conv1.forward(x))));
-        let x = self.pool.forward(norm(relu(self.conv2.forward(x))));
-        let x = relu(self.conv3.forward(x));
-        let x = relu(self.conv4.forward(x));
-        relu(self.conv5.forward(x))
+        conv_stack([&self.conv1, &self.conv2, &self.conv3, &self.conv4, &self.conv5], self.lrn.as_ref(), &self.pool, x)
     }
 }
 

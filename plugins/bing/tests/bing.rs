@@ -3,14 +3,10 @@
 
 #![allow(clippy::unwrap_used)] // tests may unwrap
 
-use countertop_core::{
-    Box2, ClassId, ClassSet, DepthImage, Frame, FrameImages, FrameSource, GroundTruth, GtBox, Intrinsics, ObjectClass,
-    Rgb8Image, Scene,
-};
+use countertop_core::{Rgb8Image, Scene};
 use countertop_plugin_bing::{BingParams, DIM, Model, WINDOW, normed_gradient, propose_image, stage1, train};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use std::sync::Arc;
 
 fn grey(rows: &[&[u8]]) -> Rgb8Image {
     let mut im = Rgb8Image::new(rows[0].len() as u32, rows.len() as u32);
@@ -88,69 +84,8 @@ fn stage_one_scores_every_window_as_the_dot_product_of_its_8x8_normed_gradients(
     assert!(stage1(&im, &w, 128, 16, 2, 10).is_empty());
 }
 
-/// Images whose objects are solid rectangles on a smooth background: what has strong edges is
-/// an object. Returns the image and its boxes.
-fn boxed_image(seed: u64) -> (Rgb8Image, Vec<Box2>) {
-    let (w, h) = (160u32, 120u32);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut im = Rgb8Image::new(w, h);
-    let (a, b) = (rng.random_range(60..120u32), rng.random_range(60..120u32));
-    for j in 0..h {
-        for i in 0..w {
-            let v = (a + (i * 40 / w) + (j * b / 2 / h)) as u8;
-            im.put(i, j, [v, v.saturating_add(5), v.saturating_sub(5)]);
-        }
-    }
-    let mut boxes: Vec<Box2> = Vec::new();
-    while boxes.len() < 3 {
-        let (bw, bh) = (rng.random_range(18..60u32), rng.random_range(18..60u32));
-        let (x0, y0) = (rng.random_range(0..w - bw), rng.random_range(0..h - bh));
-        let b = Box2::from_pixel_range(x0, y0, x0 + bw - 1, y0 + bh - 1);
-        if boxes.iter().any(|o| o.intersection(&b).is_some()) {
-            continue;
-        }
-        let c = [rng.random_range(0..40u8), rng.random_range(180..255u8), rng.random_range(0..255u8)];
-        for j in y0..y0 + bh {
-            for i in x0..x0 + bw {
-                im.put(i, j, c);
-            }
-        }
-        boxes.push(b);
-    }
-    (im, boxes)
-}
-
 fn scene_of(name: &str, seeds: std::ops::Range<u64>) -> Scene {
-    let mut frames = Vec::new();
-    let mut boxes_per_frame = Vec::new();
-    for s in seeds {
-        let (color, boxes) = boxed_image(s);
-        let (w, h) = (color.width, color.height);
-        frames.push(Frame {
-            name: format!("frame_{s}"),
-            intrinsics: Intrinsics::pinhole(w, h, 100.0, 100.0, 80.0, 60.0),
-            world_from_camera: None,
-            source: FrameSource::InMemory(Arc::new(FrameImages { color, depth: DepthImage::new(w, h) })),
-        });
-        boxes_per_frame.push(
-            boxes
-                .into_iter()
-                .enumerate()
-                .map(|(k, bbox)| GtBox { instance: k as u32, class: ClassId(0), bbox, visible_fraction: Some(1.0) })
-                .collect(),
-        );
-    }
-    let mut classes = ClassSet::default();
-    classes.add(ObjectClass { name: "block".into(), evaluated: true, transparent: false });
-    Scene {
-        name: name.into(),
-        frames,
-        classes,
-        ground_truth: Some(GroundTruth { objects: Vec::new(), boxes_per_frame }),
-        sparse: None,
-        source_dir: None,
-        poses_metric: true,
-    }
+    countertop_traits::conformance::boxed_scene(name, seeds, 18..60)
 }
 
 fn recall(scene: &Scene, model: &Model, params: &BingParams, iou: f32) -> f64 {
