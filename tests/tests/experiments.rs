@@ -30,6 +30,48 @@ fn real_fixture(file: &Path, tmp: &Path) -> Option<(PathBuf, Vec<String>)> {
             countertop_synth::write::write_kitchen(&kitchens[0], &tmp.join("gmu"), || {}).unwrap();
             (tmp.join("gmu"), vec!["poses.kind=colmap_model".into()])
         }
+        "gmu_table4.toml" => {
+            // The kitchens in GMU's layout, the products' turntables in BigBird's and
+            // background images (a folder: NYUD's .mat needs the hdf5 feature, tested in
+            // countertop-datasets), all tiny; a few iterations of every baseline.
+            // Two kitchens: Scene Folds need a scene to train on and one to test.
+            // (the tiny preset has one kitchen: a second from another seed, renamed).
+            for seed in [0, 1] {
+                let mut k = countertop_synth::generate(countertop_synth::Preset::Tiny, seed).swap_remove(0);
+                k.name = format!("gmu_scene_00{}", seed + 1);
+                countertop_synth::write::write_kitchen(&k, &tmp.join("gmu"), || {}).unwrap();
+            }
+            countertop_synth::turntable::write_turntables(countertop_synth::Preset::Tiny, &tmp.join("bigbird"), || {})
+                .unwrap();
+            countertop_synth::turntable::write_backgrounds(countertop_synth::Preset::Tiny, 0, &tmp.join("bg"), || {})
+                .unwrap();
+            let mut more: Vec<String> = vec![
+                "poses.kind=colmap_model".into(),
+                format!("detection.objects_path={:?}", tmp.join("bigbird/BigBird").display().to_string()),
+                format!("detection.backgrounds_path={:?}", tmp.join("bg/backgrounds").display().to_string()),
+                "dataset.max_scenes=2".into(),
+                "dataset.max_frames=3".into(),
+                "detection.test_frame_step=1".into(),
+                "detection.max_proposals_per_frame=20".into(),
+                "detection.baseline.*.folds=2".into(),
+                "detection.baseline.*.scene_folds.frame_step=1".into(),
+                "detection.baseline.*.scene_folds.max_background=40".into(),
+                "detection.baseline.2.classifier.dictionary_images=12".into(),
+                "detection.baseline.2.classifier.ksvd_iterations=1".into(),
+                "detection.baseline.2.classifier.ksvd_samples=400".into(),
+            ];
+            for section in ["turntable", "turntable_background.turntable"] {
+                for (k, v) in [("viewpoints", 4), ("crops_per_view", 1), ("background_patches", 8)] {
+                    more.push(format!("detection.baseline.*.{section}.{k}={v}"));
+                }
+            }
+            more.push("detection.baseline.*.turntable_background.pastes_per_view=1".into());
+            for i in [0, 1, 3] {
+                more.push(format!("detection.baseline.{i}.classifier.iterations=2"));
+                more.push(format!("detection.baseline.{i}.classifier.batch_size=8"));
+            }
+            (tmp.join("gmu"), more)
+        }
         "washington_v2.toml" => {
             countertop_synth::washington::write_easy_scenes(
                 countertop_synth::Preset::Tiny,
