@@ -190,21 +190,38 @@ pub struct FusedKitchen {
     pub seed: u64,
 }
 
-/// Generate, load and fuse kitchen `scene` of the `small` preset as `experiment` would.
-pub fn fused_kitchen(registry: &Registry, experiment: &Path, scene: usize) -> Result<FusedKitchen> {
-    use countertop_runner::stages::{dataset, fusion, poses};
+/// The `small` kitchens `which` (indices 0 to 8) generated with `experiment`'s seed, and the
+/// experiment's plan with its dataset cut to them: `(plan, kitchens, seed)`.
+pub fn small_kitchens(
+    registry: &Registry,
+    experiment: &Path,
+    which: &[usize],
+) -> Result<(countertop_runner::plan::Plan, Vec<countertop_synth::scene::SynthScene>, u64)> {
     let seed = countertop_runner::load_experiment(experiment, &[])
         .with_context(|| format!("reading the experiment file {}", experiment.display()))?
         .0
         .experiment
         .seed;
-    let mut kitchens = countertop_synth::generate(countertop_synth::Preset::Small, seed);
-    if scene >= kitchens.len() {
-        bail!("--scene {scene}: the small preset has kitchens 0 to {}", kitchens.len() - 1);
+    let all = countertop_synth::generate(countertop_synth::Preset::Small, seed);
+    let mut kitchens = Vec::new();
+    for &i in which {
+        let Some(k) = all.get(i) else {
+            bail!("kitchen {i}: the small preset has kitchens 0 to {}", all.len() - 1);
+        };
+        kitchens.push(k.clone());
     }
-    let synth = kitchens.swap_remove(scene);
-    let only = format!("dataset={{ kind = \"builtin\", preset = \"small\", scenes = [\"{}\"] }}", synth.name);
+    let names: Vec<String> = kitchens.iter().map(|k| format!("\"{}\"", k.name)).collect();
+    let only = format!("dataset={{ kind = \"builtin\", preset = \"small\", scenes = [{}] }}", names.join(", "));
     let plan = countertop_runner::plan::Plan::build(registry, experiment, vec![only])?;
+    Ok((plan, kitchens, seed))
+}
+
+/// Generate, load and fuse kitchen `scene` of the `small` preset as `experiment` would.
+pub fn fused_kitchen(registry: &Registry, experiment: &Path, scene: usize) -> Result<FusedKitchen> {
+    use countertop_runner::stages::{dataset, fusion, poses};
+    let (plan, mut kitchens, seed) =
+        small_kitchens(registry, experiment, &[scene]).with_context(|| format!("--scene {scene}"))?;
+    let synth = kitchens.swap_remove(0);
     let ctx = Context::new(seed);
     eprintln!("rendering {} frames of {} ...", synth.poses.len(), synth.name);
     let loaded = dataset::compute(&plan, &plan.scenes[0], &ctx)?;

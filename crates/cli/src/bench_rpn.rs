@@ -19,6 +19,7 @@ use crate::peers::{Peer, build_profile, python, run_python};
 use anyhow::{Context as _, Result, bail};
 use countertop_core::{Box2, Rgb8Image, Scene};
 use countertop_plugin_rpn::{RpnParams, Trained, channel_mean, schedule, train, training_images};
+use countertop_plugin_selective_search::opencv::recall;
 use countertop_traits::{Context, Registry};
 use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
@@ -52,27 +53,12 @@ pub struct RpnBenchArgs {
 const BUDGETS: [usize; 4] = [100, 300, 1000, 3000];
 
 fn load_kitchens(registry: &Registry, experiment: &Path, which: &[usize]) -> Result<(Vec<Scene>, u64)> {
-    use countertop_runner::stages::dataset;
-    let seed = countertop_runner::load_experiment(experiment, &[])
-        .with_context(|| format!("reading the experiment file {}", experiment.display()))?
-        .0
-        .experiment
-        .seed;
-    let kitchens = countertop_synth::generate(countertop_synth::Preset::Small, seed);
-    let mut names = Vec::new();
-    for &i in which {
-        let Some(k) = kitchens.get(i) else {
-            bail!("kitchen {i}: the small preset has kitchens 0 to {}", kitchens.len() - 1);
-        };
-        names.push(format!("\"{}\"", k.name));
-    }
-    let only = format!("dataset={{ kind = \"builtin\", preset = \"small\", scenes = [{}] }}", names.join(", "));
-    let plan = countertop_runner::plan::Plan::build(registry, experiment, vec![only])?;
+    let (plan, _, seed) = crate::bench_proposals::small_kitchens(registry, experiment, which)?;
     let ctx = Context::new(seed);
     let mut out = Vec::new();
     for s in &plan.scenes {
         eprintln!("rendering {} ...", s.name);
-        out.push(dataset::compute(&plan, s, &ctx)?.scene);
+        out.push(countertop_runner::stages::dataset::compute(&plan, s, &ctx)?.scene);
     }
     Ok((out, seed))
 }
@@ -99,13 +85,11 @@ fn save_png(image: &Rgb8Image, path: &Path) -> Result<()> {
 
 /// Recall at `iou` of the best `k` of each frame's proposals, as (hits, boxes).
 fn recall_at(per_frame: &[Vec<Box2>], gts: &[Vec<Box2>], k: usize, iou: f32) -> (usize, usize) {
-    let (mut hit, mut all) = (0, 0);
-    for (props, gt) in per_frame.iter().zip(gts) {
-        let props = &props[..props.len().min(k)];
-        all += gt.len();
-        hit += gt.iter().filter(|g| props.iter().any(|p| p.iou(g) >= iou)).count();
-    }
-    (hit, all)
+    per_frame
+        .iter()
+        .zip(gts)
+        .filter_map(|(props, gt)| recall(&props[..props.len().min(k)], gt, iou))
+        .fold((0, 0), |(h, a), (dh, da)| (h + dh, a + da))
 }
 
 struct PeerOut {
@@ -212,7 +196,12 @@ pub fn bench_rpn(registry: &Registry, args: &RpnBenchArgs) -> Result<()> {
             .zip(&test_frames)
             .map(|(b, (_, (sx, sy)))| {
                 b.into_iter()
-                    .map(|b| Box2 { min_x: b.min_x / sx, min_y: b.min_y / sy, max_x: b.max_x / sx, max_y: b.max_y / sy })
+                    .map(|b| Box2 {
+                        min_x: b.min_x / sx,
+                        min_y: b.min_y / sy,
+                        max_x: b.max_x / sx,
+                        max_y: b.max_y / sy,
+                    })
                     .collect()
             })
             .collect()

@@ -19,10 +19,10 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 pub mod bench_alexnet;
-pub mod bench_rpn;
 pub mod bench_meanshift;
 pub mod bench_proposals;
 pub mod bench_real;
+pub mod bench_rpn;
 pub mod bench_scale;
 pub mod cache_cmd;
 pub mod compare;

@@ -995,15 +995,32 @@ fn bench_alexnet_tables_burn_against_pytorch_with_and_without_lrn() {
 fn bench_rpn_trains_ours_and_torchvisions_on_the_same_kitchens_and_tables_both() {
     let o = countertop()
         .args([
-            "bench", "rpn", "--train-scenes", "0", "--test-scenes", "1", "--iterations", "4", "--frame-stride", "30",
-            "--test-stride", "30", "--short-side", "180", "--threads", "1",
+            "bench",
+            "rpn",
+            "--train-scenes",
+            "0",
+            "--test-scenes",
+            "1",
+            "--iterations",
+            "4",
+            "--frame-stride",
+            "30",
+            "--test-stride",
+            "30",
+            "--short-side",
+            "180",
+            "--threads",
+            "1",
         ])
         .current_dir(workspace())
         .output()
         .unwrap();
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{out}\n{}", String::from_utf8_lossy(&o.stderr));
-    assert!(out.contains("4 steps, 1 image each; backbone alexnet_small, input short side 180 px; 1 threads each"), "{out}");
+    assert!(
+        out.contains("4 steps, 1 image each; backbone alexnet_small, input short side 180 px; 1 threads each"),
+        "{out}"
+    );
     let cells = |prefix: &str| -> Vec<String> {
         let row = out.lines().find(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix} row:\n{out}"));
         row.split('|').map(|c| c.trim().to_string()).collect()
@@ -1011,7 +1028,8 @@ fn bench_rpn_trains_ours_and_torchvisions_on_the_same_kitchens_and_tables_both()
     let ours = cells("| ours (burn flex) |");
     let theirs = cells("| torchvision (PyTorch CPU) |");
     for row in [&ours, &theirs] {
-        let train: f64 = row[2].parse().unwrap_or_else(|_| panic!("torchvision did not run (scripts/setup.sh): {row:?}"));
+        let train: f64 =
+            row[2].parse().unwrap_or_else(|_| panic!("torchvision did not run (scripts/setup.sh): {row:?}"));
         assert!(train > 0.0, "{row:?}");
         // Recall grows with the budget and is a percentage.
         let r: Vec<f64> = row[5..9].iter().map(|c| c.trim_end_matches('%').parse().unwrap()).collect();

@@ -1,8 +1,8 @@
 //! Greedy non-maximum suppression, as R-CNN applies it per class at test time (IoU 0.3).
 
 use crate::Detection;
-pub use countertop_core::nms_indices;
 use countertop_core::Box2;
+pub use countertop_core::nms_indices;
 use std::collections::BTreeMap;
 
 /// NMS per `(frame, class)`: the kept detections, grouped by frame then class (ascending), by

@@ -271,6 +271,18 @@ pub struct ProposalSet {
     pub planes: Vec<Plane>,
 }
 
+impl ProposalSet {
+    /// An image-only generator's set: `propose` run on each frame's colour image in turn (a
+    /// frame that cannot be loaded is the error), no 3D proposals, no planes.
+    pub fn from_frames(
+        scene: &Scene,
+        mut propose: impl FnMut(&Rgb8Image) -> Result<Vec<Proposal2d>, PluginError>,
+    ) -> Result<Self, PluginError> {
+        let per_frame = scene.frames.iter().map(|f| propose(&f.load()?.color)).collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { proposals3d: Vec::new(), per_frame, planes: Vec::new() })
+    }
+}
+
 /// Which parts of a [`ProposalInput`] a generator reads, so that a cached run recomputes its
 /// proposals only when one of them changes (an image-only method does not depend on the fused
 /// cloud, the plane detector or the clusterer).

@@ -39,15 +39,16 @@ pub fn load<M: Module, S: DeserializeOwned>(
 ) -> Result<(M, ModuleOptimizer, Option<S>), String> {
     let state_path = dir.join("state.json");
     let Ok(text) = std::fs::read_to_string(&state_path) else { return Ok((model, optim, None)) };
-    let state: S = serde_json::from_str(&text)
-        .map_err(|e| format!("{}: not a checkpoint state: {e}", state_path.display()))?;
+    let state: S =
+        serde_json::from_str(&text).map_err(|e| format!("{}: not a checkpoint state: {e}", state_path.display()))?;
     if !accept(&state) {
         return Ok((model, optim, None));
     }
     let model = model
         .try_load_file(dir.join("model.bpk"))
         .map_err(|e| format!("cannot read {}: {e}", dir.join("model.bpk").display()))?;
-    let optim =
-        optim.load(dir.join("optim.bpk")).map_err(|e| format!("cannot read {}: {e}", dir.join("optim.bpk").display()))?;
+    let optim = optim
+        .load(dir.join("optim.bpk"))
+        .map_err(|e| format!("cannot read {}: {e}", dir.join("optim.bpk").display()))?;
     Ok((model, optim, Some(state)))
 }

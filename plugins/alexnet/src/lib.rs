@@ -434,9 +434,8 @@ impl Classifier for AlexNet {
         // stage cache's), so that a killed training resumes when the run is started again.
         let checkpoint_dir = p.checkpoint_dir.clone().or_else(|| ctx.work_dir.map(|d| d.join("checkpoints")));
         if let Some(dir) = &checkpoint_dir {
-            let (m, o, state) =
-                checkpoint::load(dir, model, optim, |s: &CheckpointState| s.fingerprint == fingerprint)
-                    .map_err(|e| self.ext(e))?;
+            let (m, o, state) = checkpoint::load(dir, model, optim, |s: &CheckpointState| s.fingerprint == fingerprint)
+                .map_err(|e| self.ext(e))?;
             model = m;
             optim = o;
             if let Some(state) = state {

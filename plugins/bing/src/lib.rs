@@ -536,8 +536,11 @@ fn stage1_with(
 /// BING's proposals for one image with a trained model: every calibrated size's stage-I
 /// windows ranked by `v s + t`, exact duplicates dropped, at most `budget`.
 pub fn propose_image(image: &Rgb8Image, model: &Model, params: &BingParams) -> Vec<Proposal2d> {
-    let binary = BinaryFilter::new(&model.stage1, params.binary_bases, params.gradient_bits);
-    let filter = if params.binarised { Filter::Binary(&binary) } else { Filter::Float(&model.stage1) };
+    let binary = params.binarised.then(|| BinaryFilter::new(&model.stage1, params.binary_bases, params.gradient_bits));
+    let filter = match &binary {
+        Some(b) => Filter::Binary(b),
+        None => Filter::Float(&model.stage1),
+    };
     let mut all: Vec<(f32, Box2)> = model
         .sizes
         .par_iter()
@@ -790,13 +793,7 @@ impl ProposalGenerator for Bing {
                 "not trained: give the method `folds` (the run trains one model per fold) or `model = \"bing.json\"`",
             ));
         };
-        let per_frame = input
-            .scene
-            .frames
-            .iter()
-            .map(|frame| Ok(propose_image(&frame.load()?.color, model, &self.params)))
-            .collect::<Result<Vec<_>, PluginError>>()?;
-        Ok(ProposalSet { proposals3d: Vec::new(), per_frame, planes: Vec::new() })
+        ProposalSet::from_frames(input.scene, |image| Ok(propose_image(image, model, &self.params)))
     }
 }
 

@@ -46,6 +46,8 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use burn_store::{ModuleSnapshot, SafetensorsStore};
 use countertop_core::{Box2, Proposal2d, Rgb8Image, Scene, nms_indices};
+use countertop_plugin_alexnet::data::Fnv;
+use countertop_plugin_alexnet::model::param_paths;
 use countertop_plugin_alexnet::{AlexNetFeatures, Arch, checkpoint, load_weights_into};
 use countertop_traits::{
     ConfigError, Context, LearnedProposals, LogItem, PluginError, ProposalGenerator, ProposalInput, ProposalSet,
@@ -56,6 +58,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -275,10 +278,18 @@ impl RpnParams {
     pub fn validate(&self, section: &str) -> Result<(), ConfigError> {
         let f = |k: &str| format!("{section}.{k}");
         if self.anchor_sizes.is_empty() || self.anchor_sizes.iter().any(|s| !(s.is_finite() && *s >= 1.0)) {
-            return Err(invalid(f("anchor_sizes"), format!("{:?}", self.anchor_sizes), "a non-empty list of sides >= 1 px"));
+            return Err(invalid(
+                f("anchor_sizes"),
+                format!("{:?}", self.anchor_sizes),
+                "a non-empty list of sides >= 1 px",
+            ));
         }
         if self.aspect_ratios.is_empty() || self.aspect_ratios.iter().any(|r| !(r.is_finite() && *r > 0.0)) {
-            return Err(invalid(f("aspect_ratios"), format!("{:?}", self.aspect_ratios), "a non-empty list of ratios > 0"));
+            return Err(invalid(
+                f("aspect_ratios"),
+                format!("{:?}", self.aspect_ratios),
+                "a non-empty list of ratios > 0",
+            ));
         }
         let spec = self.backbone.spec();
         check::count(&f("short_side"), u64::from(self.short_side), spec.conv1.0 as u64 * 4, 4096)?;
@@ -339,7 +350,12 @@ pub fn cell_anchors(sizes: &[f64], ratios: &[f64]) -> Vec<[f32; 4]> {
         let wr = 1.0 / hr;
         for &s in sizes {
             let (ws, hs) = (wr * s, hr * s);
-            out.push([(-ws / 2.0).round() as f32, (-hs / 2.0).round() as f32, (ws / 2.0).round() as f32, (hs / 2.0).round() as f32]);
+            out.push([
+                (-ws / 2.0).round() as f32,
+                (-hs / 2.0).round() as f32,
+                (ws / 2.0).round() as f32,
+                (hs / 2.0).round() as f32,
+            ]);
         }
     }
     out
@@ -395,17 +411,16 @@ pub enum Label {
 /// anchor whose IoU with some box equals that box's best IoU (over 0) positive, matched to its
 /// own best box.
 pub fn assign(anchors: &[Box2], gts: &[Box2], fg: f32, bg: f32) -> Vec<Label> {
+    let ious: Vec<Vec<f32>> = gts.iter().map(|gt| anchors.iter().map(|an| an.iou(gt)).collect()).collect();
     let mut best = vec![(0f32, usize::MAX); anchors.len()];
-    let mut gt_best = vec![0f32; gts.len()];
-    for (g, gt) in gts.iter().enumerate() {
-        for (a, an) in anchors.iter().enumerate() {
-            let v = an.iou(gt);
+    for (g, row) in ious.iter().enumerate() {
+        for (a, &v) in row.iter().enumerate() {
             if v > best[a].0 || best[a].1 == usize::MAX {
                 best[a] = (v, g);
             }
-            gt_best[g] = gt_best[g].max(v);
         }
     }
+    let gt_best: Vec<f32> = ious.iter().map(|row| row.iter().copied().fold(0.0, f32::max)).collect();
     let mut labels: Vec<Label> = best
         .iter()
         .map(|&(v, g)| {
@@ -418,12 +433,12 @@ pub fn assign(anchors: &[Box2], gts: &[Box2], fg: f32, bg: f32) -> Vec<Label> {
             }
         })
         .collect();
-    for (g, gt) in gts.iter().enumerate() {
-        if gt_best[g] <= 0.0 {
+    for (row, &top) in ious.iter().zip(&gt_best) {
+        if top <= 0.0 {
             continue;
         }
-        for (a, an) in anchors.iter().enumerate() {
-            if an.iou(gt) == gt_best[g] {
+        for (a, &v) in row.iter().enumerate() {
+            if v == top {
                 labels[a] = Label::Positive(best[a].1);
             }
         }
@@ -598,7 +613,8 @@ pub fn training_images(scenes: &[&Scene], params: &RpnParams) -> Result<Vec<Trai
                 continue;
             }
             let (iw, ih, sx, sy) = params.input_size(color.width, color.height);
-            let image = if (iw, ih) == (color.width, color.height) { color.clone() } else { color.resize_bilinear(iw, ih) };
+            let image =
+                if (iw, ih) == (color.width, color.height) { color.clone() } else { color.resize_bilinear(iw, ih) };
             let boxes = boxes
                 .iter()
                 .map(|b| Box2 { min_x: b.min_x * sx, min_y: b.min_y * sy, max_x: b.max_x * sx, max_y: b.max_y * sy })
@@ -699,18 +715,6 @@ fn ext(message: impl Into<String>) -> PluginError {
     PluginError::External { plugin: NAME.to_string(), message: message.into() }
 }
 
-/// FNV-1a over the bytes (a checkpoint's fingerprint).
-fn fnv(parts: &[&[u8]]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for p in parts {
-        for &b in *p {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    }
-    format!("{h:016x}")
-}
-
 /// Train on `images` (at input size) for `params.iterations` steps with `seed`. Logs each
 /// step to `ctx` and checkpoints into `checkpoint_dir` (resuming from a matching one there).
 pub fn train(
@@ -742,16 +746,17 @@ pub fn train(
         "seed": seed,
     })
     .to_string();
-    let mut parts: Vec<&[u8]> = vec![key.as_bytes()];
-    let boxes_bytes: Vec<u8> = images
-        .iter()
-        .flat_map(|im| im.boxes.iter().flat_map(|b| [b.min_x, b.min_y, b.max_x, b.max_y]).flat_map(f32::to_le_bytes))
-        .collect();
-    parts.push(&boxes_bytes);
-    for im in images {
-        parts.push(&im.image.data);
+    let mut h = Fnv::default();
+    h.write(key.as_bytes());
+    for b in images.iter().flat_map(|im| &im.boxes) {
+        for v in [b.min_x, b.min_y, b.max_x, b.max_y] {
+            h.write(&v.to_le_bytes());
+        }
     }
-    let fingerprint = fnv(&parts);
+    for im in images {
+        h.write(&im.image.data);
+    }
+    let fingerprint = format!("{:016x}", h.finish());
     let mut start = 0u64;
     let mut history = Vec::new();
     if let Some(dir) = checkpoint_dir {
@@ -771,8 +776,7 @@ pub fn train(
     if start == 0
         && let Some(path) = &params.pretrained
     {
-        let keep: Vec<String> =
-            ["conv1", "conv2", "conv3", "conv4", "conv5"].iter().flat_map(|l| [format!("{l}.weight"), format!("{l}.bias")]).collect();
+        let keep: Vec<String> = param_paths().into_iter().filter(|p| p.starts_with("conv")).collect();
         load_weights_into(&mut net.backbone, path, &keep).map_err(ext)?;
     }
     let plan = schedule(images.len(), params.iterations, params.augment, seed);
@@ -789,11 +793,14 @@ pub fn train(
         let im = &images[i];
         let (img, boxes) = if flip {
             let w = im.image.width as f32;
-            let b: Vec<Box2> =
-                im.boxes.iter().map(|b| Box2 { min_x: w - b.max_x, min_y: b.min_y, max_x: w - b.min_x, max_y: b.max_y }).collect();
-            (mirror(&im.image), b)
+            let b: Vec<Box2> = im
+                .boxes
+                .iter()
+                .map(|b| Box2 { min_x: w - b.max_x, min_y: b.min_y, max_x: w - b.min_x, max_y: b.max_y })
+                .collect();
+            (Cow::Owned(mirror(&im.image)), Cow::Owned(b))
         } else {
-            (im.image.clone(), im.boxes.clone())
+            (Cow::Borrowed(&im.image), Cow::Borrowed(&im.boxes))
         };
         let (iw, ih) = (img.width, img.height);
         let x = Tensor::<4>::from_data(
@@ -812,13 +819,15 @@ pub fn train(
         let sampled: Vec<i64> = pos.iter().chain(&neg).map(|&k| k as i64).collect();
         let targets: Vec<f32> = pos.iter().map(|_| 1.0).chain(neg.iter().map(|_| 0.0)).collect();
         let idx = Tensor::<1, Int>::from_data(TensorData::new(sampled.clone(), [sampled.len()]), &device);
+        // The positives lead `sampled`.
+        let pidx = &sampled[..pos.len()];
         let logits = obj.select(0, idx);
         let y = Tensor::<1>::from_data(TensorData::new(targets.clone(), [targets.len()]), &device);
         // Binary cross-entropy with logits, stable form: max(x, 0) - x y + log(1 + exp(-|x|)).
-        let bce = logits.clone().clamp_min(0.0) - logits.clone() * y + logits.clone().abs().neg().exp().add_scalar(1.0).log();
+        let bce =
+            logits.clone().clamp_min(0.0) - logits.clone() * y + logits.clone().abs().neg().exp().add_scalar(1.0).log();
         let mut loss = bce.mean();
         if !pos.is_empty() {
-            let pidx: Vec<i64> = pos.iter().map(|&k| k as i64).collect();
             let t: Vec<f32> = pos
                 .iter()
                 .flat_map(|&k| match labels[k] {
@@ -826,7 +835,7 @@ pub fn train(
                     _ => [0.0; 4],
                 })
                 .collect();
-            let pred = reg.select(0, Tensor::<1, Int>::from_data(TensorData::new(pidx, [pos.len()]), &device));
+            let pred = reg.select(0, Tensor::<1, Int>::from_data(TensorData::new(pidx.to_vec(), [pos.len()]), &device));
             let t = Tensor::<2>::from_data(TensorData::new(t, [pos.len(), 4]), &device);
             let d = (pred - t).abs();
             let quad = d.clone().powf_scalar(2.0).mul_scalar(0.5 / SMOOTH_L1_BETA);
@@ -848,7 +857,8 @@ pub fn train(
         }
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optim.step(params.learning_rate, net, grads);
-        let step = TrainStep { iteration: it + 1, loss: loss_value, accuracy: correct as f32 / targets.len().max(1) as f32 };
+        let step =
+            TrainStep { iteration: it + 1, loss: loss_value, accuracy: correct as f32 / targets.len().max(1) as f32 };
         history.push(step);
         ctx.log(LogItem::TrainingStep { step: step.iteration, loss: step.loss, accuracy: step.accuracy })?;
         bar.set_message(format!("loss {:.4} acc {:.3}", step.loss, step.accuracy));
@@ -856,7 +866,8 @@ pub fn train(
         if let Some(dir) = checkpoint_dir
             && ((it + 1) % params.checkpoint_every == 0 || it + 1 == params.iterations)
         {
-            let state = CheckpointState { fingerprint: fingerprint.clone(), iteration: it + 1, history: history.clone() };
+            let state =
+                CheckpointState { fingerprint: fingerprint.clone(), iteration: it + 1, history: history.clone() };
             checkpoint::save(dir, &net, &optim, &state).map_err(ext)?;
         }
     }
@@ -935,7 +946,11 @@ impl Trained {
                 saved.backbone.name(),
                 as_params.anchors_per_cell(),
                 result.errors.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("; "),
-                if result.missing.is_empty() { String::new() } else { format!(" missing tensors {:?}", result.missing) }
+                if result.missing.is_empty() {
+                    String::new()
+                } else {
+                    format!(" missing tensors {:?}", result.missing)
+                }
             )));
         }
         Ok(Self { net, saved })
@@ -958,7 +973,8 @@ impl Trained {
                 s.backbone.name()
             )));
         }
-        let resized = if (iw, ih) == (image.width, image.height) { image.clone() } else { image.resize_bilinear(iw, ih) };
+        let resized =
+            if (iw, ih) == (image.width, image.height) { image.clone() } else { image.resize_bilinear(iw, ih) };
         let mean = s.mean.map(|v| v as f32);
         let x = Tensor::<4>::from_data(
             TensorData::new(input_values(&resized, mean, s.pixel_scale as f32), [1, 3, ih as usize, iw as usize]),
@@ -1004,8 +1020,11 @@ impl Trained {
                     max_x: (b.max_x / sx).clamp(0.0, fw_img),
                     max_y: (b.max_y / sy).clamp(0.0, fh_img),
                 };
-                (b.width() > 0.0 && b.height() > 0.0)
-                    .then(|| Proposal2d { bbox: b, score: 1.0 / (1.0 + (-scores[k]).exp()), proposal3d: None })
+                (b.width() > 0.0 && b.height() > 0.0).then(|| Proposal2d {
+                    bbox: b,
+                    score: 1.0 / (1.0 + (-scores[k]).exp()),
+                    proposal3d: None,
+                })
             })
             .collect())
     }
@@ -1063,13 +1082,7 @@ impl ProposalGenerator for Rpn {
                 "not trained: give the method `folds` (the run trains one model per fold) or `model = \"rpn.json\"`",
             ));
         };
-        let per_frame = input
-            .scene
-            .frames
-            .iter()
-            .map(|frame| t.propose(&frame.load()?.color, &self.params))
-            .collect::<Result<Vec<_>, PluginError>>()?;
-        Ok(ProposalSet { proposals3d: Vec::new(), per_frame, planes: Vec::new() })
+        ProposalSet::from_frames(input.scene, |image| t.propose(image, &self.params))
     }
 }
 

@@ -58,7 +58,15 @@ fn matching_and_box_coding_follow_faster_rcnn() {
     assert!((back.min_x - b.min_x).abs() < 1e-4 && (back.max_y - b.max_y).abs() < 1e-4, "{back:?}");
     // Sampling: at most half positive, negatives fill, never an ignored anchor.
     let labels: Vec<Label> = (0..100)
-        .map(|i| if i < 10 { Label::Positive(0) } else if i < 20 { Label::Ignored } else { Label::Negative })
+        .map(|i| {
+            if i < 10 {
+                Label::Positive(0)
+            } else if i < 20 {
+                Label::Ignored
+            } else {
+                Label::Negative
+            }
+        })
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let (p, n) = sample(&labels, 16, 0.5, &mut rng);
@@ -122,8 +130,9 @@ fn it_overfits_one_image_to_full_recall_with_few_proposals() {
     // Its three boxes among its ten best proposals, at IoU 0.7.
     assert_eq!(recall(&t, &scene, &params, 0.7), 1.0);
     // An untrained network (one step at a tiny rate) does not find them in its ten.
-    let untrained = train(&images, &RpnParams { iterations: 1, learning_rate: 1e-9, ..params.clone() }, 5, &Context::new(0), None)
-        .unwrap();
+    let untrained =
+        train(&images, &RpnParams { iterations: 1, learning_rate: 1e-9, ..params.clone() }, 5, &Context::new(0), None)
+            .unwrap();
     assert!(recall(&untrained, &scene, &params, 0.7) < 1.0);
     // Saved and read back, it proposes the same.
     let dir = tempfile::tempdir().unwrap();
@@ -151,10 +160,11 @@ fn training_resumes_from_its_checkpoint_and_diverging_training_is_an_error() {
         assert!((x - y).abs() <= 1e-4 * x.abs().max(1.0), "{a:?} vs {b:?}");
     }
     // A learning rate that blows up names the step where the loss stopped being finite.
-    let e = train(&images, &RpnParams { learning_rate: 1e6, iterations: 30, ..params.clone() }, 9, &Context::new(0), None)
-        .err()
-        .unwrap()
-        .to_string();
+    let e =
+        train(&images, &RpnParams { learning_rate: 1e6, iterations: 30, ..params.clone() }, 9, &Context::new(0), None)
+            .err()
+            .unwrap()
+            .to_string();
     assert!(e.contains("diverged at step") && e.contains("learning_rate"), "{e}");
 }
 
