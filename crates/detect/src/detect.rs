@@ -114,10 +114,26 @@ pub fn detect_frame(
     num_classes: usize,
     params: &DetectParams,
 ) -> Result<FrameDetections, DetectError> {
+    let mut out = detect_frame_with(frame, image, proposals, &[classifier], num_classes, params)?;
+    Ok(out.pop().unwrap_or_default())
+}
+
+/// [`detect_frame`] for several classifiers over the same classes (a baseline's replicates):
+/// each batch of crops is cut once and scored by every classifier in turn, so the result for
+/// each classifier is what [`detect_frame`] gives it alone. One [`FrameDetections`] per
+/// classifier, in order.
+pub fn detect_frame_with(
+    frame: usize,
+    image: &Rgb8Image,
+    proposals: &[Proposal2d],
+    classifiers: &[&dyn Classifier],
+    num_classes: usize,
+    params: &DetectParams,
+) -> Result<Vec<FrameDetections>, DetectError> {
     params.check()?;
-    let mut candidates = Vec::new();
-    let mut background = Vec::new();
-    let mut decided = Vec::new();
+    let mut candidates = vec![Vec::new(); classifiers.len()];
+    let mut out = vec![FrameDetections::default(); classifiers.len()];
+    let mut decided = vec![Vec::new(); classifiers.len()];
     // Crop one batch at a time: a frame has thousands of proposals.
     let mut pending = proposals.iter().enumerate();
     loop {
@@ -135,50 +151,52 @@ pub fn detect_frame(
         if patches.is_empty() {
             break;
         }
-        let scores = classifier.score(&patches)?;
-        if scores.len() != patches.len() {
-            return Err(DetectError::Input(format!(
-                "classifier {}: returned {} score vectors for {} patches",
-                classifier.name(),
-                scores.len(),
-                patches.len()
-            )));
-        }
-        for (&k, s) in chunk.iter().zip(&scores) {
-            if s.len() != num_classes + 1 {
+        for (ci, classifier) in classifiers.iter().enumerate() {
+            let scores = classifier.score(&patches)?;
+            if scores.len() != patches.len() {
                 return Err(DetectError::Input(format!(
-                    "classifier {}: returned {} scores for a patch, expected {} ({} classes + background)",
+                    "classifier {}: returned {} score vectors for {} patches",
                     classifier.name(),
-                    s.len(),
-                    num_classes + 1,
-                    num_classes
+                    scores.len(),
+                    patches.len()
                 )));
             }
-            if let Some(bad) = s.iter().find(|v| !v.is_finite()) {
-                return Err(DetectError::Input(format!(
-                    "classifier {}: returned a non-finite score {bad}",
-                    classifier.name()
-                )));
-            }
-            let bbox = proposals[k].bbox;
-            background.push(BackgroundScore { frame, bbox, score: s[num_classes] });
-            // First maximum wins ties, so the decision does not depend on float noise order.
-            let best = (0..s.len()).fold(0, |b, c| if s[c] > s[b] { c } else { b });
-            if best < num_classes {
-                decided.push(Detection { frame, class: best, score: s[best], bbox });
-            }
-            for (class, &score) in s[..num_classes].iter().enumerate() {
-                if params.score_threshold.is_none_or(|t| score > t) {
-                    candidates.push(Detection { frame, class, score, bbox });
+            for (&k, s) in chunk.iter().zip(&scores) {
+                if s.len() != num_classes + 1 {
+                    return Err(DetectError::Input(format!(
+                        "classifier {}: returned {} scores for a patch, expected {} ({} classes + background)",
+                        classifier.name(),
+                        s.len(),
+                        num_classes + 1,
+                        num_classes
+                    )));
+                }
+                if let Some(bad) = s.iter().find(|v| !v.is_finite()) {
+                    return Err(DetectError::Input(format!(
+                        "classifier {}: returned a non-finite score {bad}",
+                        classifier.name()
+                    )));
+                }
+                let bbox = proposals[k].bbox;
+                out[ci].background.push(BackgroundScore { frame, bbox, score: s[num_classes] });
+                // First maximum wins ties, so the decision does not depend on float noise order.
+                let best = (0..s.len()).fold(0, |b, c| if s[c] > s[b] { c } else { b });
+                if best < num_classes {
+                    decided[ci].push(Detection { frame, class: best, score: s[best], bbox });
+                }
+                for (class, &score) in s[..num_classes].iter().enumerate() {
+                    if params.score_threshold.is_none_or(|t| score > t) {
+                        candidates[ci].push(Detection { frame, class, score, bbox });
+                    }
                 }
             }
         }
     }
-    Ok(FrameDetections {
-        detections: nms(&candidates, params.nms_iou),
-        background,
-        decided: nms(&decided, params.nms_iou),
-    })
+    for ((o, c), d) in out.iter_mut().zip(&candidates).zip(&decided) {
+        o.detections = nms(c, params.nms_iou);
+        o.decided = nms(d, params.nms_iou);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -270,6 +288,50 @@ mod tests {
         )
         .unwrap();
         assert_eq!(clf.calls.lock().unwrap().last().unwrap().clone(), vec![(12, 12)]);
+    }
+
+    /// Class 0 green, class 1 red: another classifier of the same classes.
+    struct SwappedColours(ColourClassifier);
+
+    impl Classifier for SwappedColours {
+        fn name(&self) -> &str {
+            "swapped"
+        }
+        fn fit(&mut self, _: &ClassSet, _: &[Patch], _: &Context) -> Result<(), PluginError> {
+            Ok(())
+        }
+        fn score(&self, patches: &[Rgb8Image]) -> Result<Vec<Vec<f32>>, PluginError> {
+            Ok(self.0.score(patches)?.into_iter().map(|s| vec![s[1], s[0], s[2] + 0.3]).collect())
+        }
+    }
+
+    #[test]
+    fn several_classifiers_share_the_crops_and_each_gets_its_own_result() {
+        let mut img = Rgb8Image::new(100, 40);
+        for j in 0..40 {
+            for i in 0..100 {
+                img.put(i, j, if i < 50 { [255, 0, 0] } else { [0, 255, 0] });
+            }
+        }
+        let p = |x0, x1| Proposal2d { bbox: Box2::new(x0, 10.0, x1, 30.0), score: 1.0, proposal3d: None };
+        let proposals = [p(10.0, 30.0), p(40.0, 60.0), p(60.0, 80.0), p(200.0, 220.0), p(0.0, 100.0)];
+        let params = DetectParams { batch_size: 2, score_threshold: Some(0.2), ..Default::default() };
+        let (a, b) = (
+            ColourClassifier { calls: Mutex::new(Vec::new()) },
+            SwappedColours(ColourClassifier { calls: Mutex::new(Vec::new()) }),
+        );
+        let both = detect_frame_with(3, &img, &proposals, &[&a, &b], 2, &params).unwrap();
+        assert_eq!(both.len(), 2);
+        // The same batches (four crops on the image, two per call) reached both.
+        let seen = a.calls.lock().unwrap().clone();
+        assert_eq!(seen.iter().map(Vec::len).collect::<Vec<_>>(), vec![2, 2]);
+        assert_eq!(seen, b.0.calls.lock().unwrap().clone());
+        // Each result is what the classifier gives alone.
+        assert_eq!(both[0], detect_frame(3, &img, &proposals, &a, 2, &params).unwrap());
+        assert_eq!(both[1], detect_frame(3, &img, &proposals, &b, 2, &params).unwrap());
+        assert_ne!(both[0], both[1]);
+        assert!(both[1].background.iter().all(|s| (s.score - 0.4).abs() < 1e-6));
+        assert!(detect_frame_with(3, &img, &proposals, &[], 2, &params).unwrap().is_empty());
     }
 
     #[test]

@@ -21,7 +21,7 @@ pub mod training;
 
 pub use ap::{ApMethod, ApReport, BackgroundScore, ClassAp, GtBox2, background_ap, class_ap, evaluate};
 pub use crop::{context_box, crop_with_context};
-pub use detect::{DetectParams, FrameDetections, detect_frame};
+pub use detect::{DetectParams, FrameDetections, detect_frame, detect_frame_with};
 pub use nms::{nms, nms_indices};
 pub use training::{
     Fold, ObjectsLayout, SceneFoldParams, TrainingCounts, TrainingSet, TurntableBackgroundParams, TurntableObjects,

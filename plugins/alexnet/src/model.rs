@@ -5,7 +5,7 @@
 use burn::module::{Module, Param};
 use burn::nn::conv::Conv2d;
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
-use burn::nn::{Linear, LocalResponseNorm, LocalResponseNormConfig, PaddingConfig2d};
+use burn::nn::{Linear, PaddingConfig2d};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
@@ -136,17 +136,66 @@ pub struct AlexNetModel {
     /// fc8: the class scores (logits), classes + background.
     pub fc8: Linear,
     /// After conv1 and conv2, where the architecture has it.
-    lrn: Option<LocalResponseNorm>,
+    lrn: Option<Lrn>,
     pool: MaxPool2d,
 }
 
 /// AlexNet's LRN: `b_i = a_i / (k + alpha * sum_{j=i-n/2}^{i+n/2} a_j^2)^beta` with n = 5,
-/// alpha = 1e-4, beta = 0.75, k = 2 (Krizhevsky et al. 2012, section 3.3). burn's
-/// `LocalResponseNorm` divides alpha by the window size (PyTorch/Caffe convention) and
-/// zero-pads the channel ends, so the paper's alpha is passed multiplied by n.
-pub fn alexnet_lrn() -> LocalResponseNorm {
-    const N: usize = 5;
-    LocalResponseNormConfig::new(N).with_alpha(1e-4 * N as f64).with_beta(0.75).with_k(2.0).init()
+/// alpha = 1e-4, beta = 0.75, k = 2 (Krizhevsky et al. 2012, section 3.3), the window cut at
+/// the channel ends.
+pub fn alexnet_lrn() -> Lrn {
+    Lrn { size: 5, alpha: 1e-4, beta: 0.75, k: 2.0 }
+}
+
+/// Local response normalisation across channels (see [`alexnet_lrn`]), the window sum taken
+/// as one matrix product of a constant banded `[C, C]` matrix with the squares `[N, C, H*W]`,
+/// so forward and backward are each one GEMM and a few element-wise passes.
+///
+/// Written here rather than taken from burn: burn 0.22's `LocalResponseNorm` moves the
+/// channels last and average-pools a `[N*H*W, 1, C]` tensor, and on the `flex` backend that
+/// pooling and its gradient took about half of `alexnet_small`'s inference time and a fifth
+/// of a training step (`countertop bench alexnet`). The same formula: the tests compare the two.
+#[derive(Module, Debug)]
+pub struct Lrn {
+    /// Channels in the window `n`.
+    pub size: usize,
+    /// `alpha` as the paper writes it (applied to the sum, not to the mean).
+    pub alpha: f64,
+    /// Exponent.
+    pub beta: f64,
+    /// Additive constant.
+    pub k: f64,
+}
+
+impl Lrn {
+    /// The banded matrix: `alpha` where channel `j` is in channel `i`'s window.
+    fn band(&self, c: usize, device: &Device) -> Tensor<3> {
+        let (before, after) = ((self.size - 1) / 2, self.size / 2);
+        let band: Vec<f32> = (0..c * c)
+            .map(|ij| {
+                let (i, j) = (ij / c, ij % c);
+                if j + before >= i && j <= i + after { self.alpha as f32 } else { 0.0 }
+            })
+            .collect();
+        Tensor::<3>::from_data(TensorData::new(band, [1, c, c]), device)
+    }
+
+    /// Normalise `x` `[N, C, H, W]` across its channels.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let [n, c, h, w] = x.dims();
+        let squares: Tensor<3> = (x.clone() * x.clone()).reshape([n, c, h * w]);
+        let sums = self.band(c, &x.device()).expand([n, c, c]).matmul(squares);
+        let base = sums.add_scalar(self.k);
+        // t^0.75 = sqrt(t) * sqrt(sqrt(t)): two square roots cost far less than a `powf` per
+        // element (which took most of the rest of this layer's time).
+        let denominator = if self.beta == 0.75 {
+            let root = base.sqrt();
+            root.clone() * root.sqrt()
+        } else {
+            base.powf_scalar(self.beta)
+        };
+        x / denominator.reshape([n, c, h, w])
+    }
 }
 
 /// A uniform He (Kaiming) initialisation from our own seeded generator, so that the initial
@@ -234,7 +283,7 @@ impl AlexNetModel {
 }
 
 /// conv1..conv5 with their ReLUs, LRN (when given) and the poolings after conv1 and conv2.
-fn conv_stack(c: [&Conv2d; 5], lrn: Option<&LocalResponseNorm>, pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
+fn conv_stack(c: [&Conv2d; 5], lrn: Option<&Lrn>, pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
     let norm = |x: Tensor<4>| match lrn {
         Some(l) => l.forward(x),
         None => x,
@@ -262,7 +311,7 @@ pub struct AlexNetFeatures {
     pub conv4: Conv2d,
     /// conv5 (+ ReLU).
     pub conv5: Conv2d,
-    lrn: Option<LocalResponseNorm>,
+    lrn: Option<Lrn>,
     pool: MaxPool2d,
 }
 
@@ -338,6 +387,7 @@ pub fn param_paths() -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
 
     #[test]
     fn spec_sizes_match_the_paper() {
@@ -349,6 +399,33 @@ mod tests {
         assert_eq!(Arch::AlexnetSmall.spec().final_side(), 3);
         // torchvision: 224 -> (224 + 4 - 11) / 4 + 1 = 55 -> 27 -> 13 -> 6; 256 * 36 = 9216.
         assert_eq!(Arch::AlexnetTorchvision.spec().fc6_inputs(), 9216);
+    }
+
+    /// Ours against burn's `LocalResponseNorm` (which divides alpha by n) on random
+    /// activations, values and input gradients, at the channel ends too.
+    #[test]
+    fn lrn_matches_burns_local_response_norm_forward_and_backward() {
+        use burn::nn::LocalResponseNormConfig;
+        let device = Device::flex().autodiff();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let shape = [2, 9, 4, 5];
+        let n: usize = shape.iter().product();
+        let a: Vec<f32> = (0..n).map(|_| rng.random_range(-30.0f32..30.0)).collect();
+        let r: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let theirs = LocalResponseNormConfig::new(5).with_alpha(5e-4).with_beta(0.75).with_k(2.0).init();
+        let run = |ours: bool| {
+            let x = Tensor::<4>::from_data(TensorData::new(a.clone(), shape), &device).require_grad();
+            let w = Tensor::<4>::from_data(TensorData::new(r.clone(), shape), &device);
+            let y = if ours { alexnet_lrn().forward(x.clone()) } else { theirs.forward(x.clone()) };
+            let grads = (y.clone() * w).sum().backward();
+            let g: Vec<f32> = x.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+            let y: Vec<f32> = y.into_data().try_to_vec().unwrap();
+            (y, g)
+        };
+        let ((y0, g0), (y1, g1)) = (run(true), run(false));
+        for (u, v) in y0.iter().zip(&y1).chain(g0.iter().zip(&g1)) {
+            assert!((u - v).abs() <= 1e-5 * (1.0 + v.abs()), "{u} vs {v}");
+        }
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! Stage `detection_scoring` (per baseline and scene): every test frame's best-ranked
 //! proposals scored by each replicate's classifier (the fold's that did not train on the
 //! scene), per-class NMS; the background score of every scored proposal; the first
-//! replicate's decisions, which the recording shows.
+//! replicate's decisions, which the recording shows. Each batch of a frame's crops is cut once
+//! and scored by every replicate; each replicate's `test_seconds` is an equal share.
 //!
 //! Artifact: `scoring.safetensors`: per replicate `r`, `r{r}.detections.{frame,class,score,bbox}`
 //! and `r{r}.background.{frame,score,bbox}` (frame: the index in the scene), and
@@ -107,20 +108,23 @@ pub fn run(
             let images = frame.load()?;
             let props = &proposals[fi];
             let props = &props[..props.len().min(section.max_proposals_per_frame as usize)];
-            for (r, t) in trained.iter().enumerate() {
-                let start = Instant::now();
-                let classifier =
-                    t.value.classifier.as_deref().ok_or_else(|| anyhow::anyhow!("{field}: no classifier"))?;
-                let fd = countertop_detect::detect_frame(fi, &images.color, props, classifier, n, &params)
-                    .with_context(|| {
-                        format!("detection baseline `{}` (replicate {r}): frame {}", b.name, frame.name)
-                    })?;
+            // Every replicate scores the same crops, cut once per batch.
+            let start = Instant::now();
+            let classifiers = trained
+                .iter()
+                .map(|t| t.value.classifier.as_deref().ok_or_else(|| anyhow::anyhow!("{field}: no classifier")))
+                .collect::<Result<Vec<_>>>()?;
+            let scored = countertop_detect::detect_frame_with(fi, &images.color, props, &classifiers, n, &params)
+                .with_context(|| format!("detection baseline `{}`: frame {}", b.name, frame.name))?;
+            // The crops are shared: each replicate is charged an equal part of the frame's time.
+            let seconds = start.elapsed().as_secs_f64() / trained.len().max(1) as f64;
+            for (r, fd) in scored.into_iter().enumerate() {
                 if r == 0 {
                     out.decided.extend(fd.decided);
                 }
                 out.replicates[r].0.extend(fd.detections);
                 out.replicates[r].1.extend(fd.background);
-                out.test_seconds[r] += start.elapsed().as_secs_f64();
+                out.test_seconds[r] += seconds;
             }
             pb.inc(1);
         }
