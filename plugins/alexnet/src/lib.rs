@@ -39,6 +39,7 @@
 
 pub mod checkpoint;
 pub mod data;
+pub mod infer;
 pub mod model;
 
 use std::path::{Path, PathBuf};
@@ -204,6 +205,14 @@ struct Trained {
     model: AlexNetModel,
     mean: [f32; 3],
     outputs: usize,
+    /// The weights copied out for scoring on the CPU ([`infer`]), on the first `score`.
+    forward: std::sync::OnceLock<Result<infer::Forward, String>>,
+}
+
+impl Trained {
+    fn new(model: AlexNetModel, mean: [f32; 3], outputs: usize) -> Self {
+        Self { model, mean, outputs, forward: std::sync::OnceLock::new() }
+    }
 }
 
 /// The AlexNet classifier.
@@ -364,7 +373,8 @@ impl AlexNet {
     }
 
     /// A batch tensor `[n, 3, side, side]` of `images`, with a window per image.
-    fn batch_tensor(&self, images: &[(&Rgb8Image, data::Window)], mean: [f32; 3], device: &Device) -> Tensor<4> {
+    /// Images `[n, 3, side, side]`, resampled from their windows and normalised.
+    fn batch_values(&self, images: &[(&Rgb8Image, data::Window)], mean: [f32; 3]) -> Vec<f32> {
         let side = self.params.arch.spec().input;
         let plane = 3 * side * side;
         let mut buf = vec![0f32; images.len() * plane];
@@ -378,7 +388,12 @@ impl AlexNet {
                 &mut buf[k * plane..(k + 1) * plane],
             );
         }
-        Tensor::<4>::from_data(TensorData::new(buf, [images.len(), 3, side, side]), device)
+        buf
+    }
+
+    fn batch_tensor(&self, images: &[(&Rgb8Image, data::Window)], mean: [f32; 3], device: &Device) -> Tensor<4> {
+        let side = self.params.arch.spec().input;
+        Tensor::<4>::from_data(TensorData::new(self.batch_values(images, mean), [images.len(), 3, side, side]), device)
     }
 }
 
@@ -516,7 +531,7 @@ impl Classifier for AlexNet {
         if let Ok(mut h) = self.history.lock() {
             *h = history;
         }
-        self.trained = Some(Trained { model, mean, outputs });
+        self.trained = Some(Trained::new(model, mean, outputs));
         Ok(())
     }
 
@@ -577,7 +592,7 @@ impl Classifier for AlexNet {
         if let Ok(mut h) = self.history.lock() {
             *h = saved.history;
         }
-        self.trained = Some(Trained { model, mean: saved.mean.map(|v| v as f32), outputs });
+        self.trained = Some(Trained::new(model, saved.mean.map(|v| v as f32), outputs));
         Ok(())
     }
 
@@ -588,13 +603,26 @@ impl Classifier for AlexNet {
         for (i, img) in patches.iter().enumerate() {
             check_image(self, img, &format!("patch {i}"))?;
         }
+        let mut out = Vec::with_capacity(patches.len());
+        fn window(chunk: &[Rgb8Image]) -> Vec<(&Rgb8Image, data::Window)> {
+            chunk.iter().map(|img| (img, data::Window::full(img))).collect()
+        }
+        if !cfg!(feature = "gpu") {
+            // On the CPU: our batched forward pass (see `infer`), burn's numbers to float rounding.
+            let forward = t
+                .forward
+                .get_or_init(|| infer::Forward::new(&t.model, self.params.arch.spec().input))
+                .as_ref()
+                .map_err(|e| self.ext(e.clone()))?;
+            for chunk in patches.chunks(forward.batch()) {
+                out.extend(forward.probabilities(&self.batch_values(&window(chunk), t.mean), chunk.len()));
+            }
+            return Ok(out);
+        }
         let model = t.model.valid();
         let device = self.device.clone().inner();
-        let mut out = Vec::with_capacity(patches.len());
         for chunk in patches.chunks(64) {
-            let items: Vec<(&Rgb8Image, data::Window)> =
-                chunk.iter().map(|img| (img, data::Window::full(img))).collect();
-            let x = self.batch_tensor(&items, t.mean, &device);
+            let x = self.batch_tensor(&window(chunk), t.mean, &device);
             let probs = softmax(model.forward(x, None), 1);
             let v: Vec<f32> = probs
                 .into_data()

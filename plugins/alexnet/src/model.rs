@@ -136,7 +136,7 @@ pub struct AlexNetModel {
     /// fc8: the class scores (logits), classes + background.
     pub fc8: Linear,
     /// After conv1 and conv2, where the architecture has it.
-    lrn: Option<Lrn>,
+    pub(crate) lrn: Option<Lrn>,
     pool: MaxPool2d,
 }
 

@@ -1,0 +1,376 @@
+//! Scoring on the CPU without burn's tensor graph: a trained [`AlexNetModel`]'s forward pass in
+//! evaluation mode (no dropout), its weights copied out once, each convolution one im2col and
+//! one GEMM per group over the whole batch.
+//!
+//! Written here rather than run through burn because of how burn 0.22's `flex` backend
+//! convolves: one im2col tile of at most 512 output pixels per image, one GEMM per tile that
+//! packs the weights again each time, and an NCHW to NHWC copy of every input on one thread.
+//! On `alexnet_small`'s maps (32x32 down to 7x7) those GEMMs are small and the packing and
+//! copies cost as much as the arithmetic. Batching every image's columns into one product per
+//! layer gives faer's GEMM large operands (see `countertop
+//! bench alexnet`'s scoring column). Training stays on burn (it needs the gradients); this path
+//! only reads the weights, and the tests hold it to burn's own forward pass.
+//!
+//! Activations are kept channel-major, `[C, N, H, W]`: a GEMM's output rows are then the next
+//! layer's channel planes, with no transposition between layers.
+
+use crate::model::{AlexNetModel, Lrn};
+use burn::nn::Linear;
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::Conv2d;
+use faer::{Accum, MatMut, MatRef, Par};
+use rayon::prelude::*;
+
+/// Channel-major activations `[c, n, h, w]`.
+struct Maps {
+    data: Vec<f32>,
+    c: usize,
+    n: usize,
+    h: usize,
+    w: usize,
+}
+
+struct Conv {
+    /// `[c_out, c_in / groups, k, k]`, row-major (burn's and PyTorch's layout).
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    c_in: usize,
+    c_out: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    groups: usize,
+}
+
+struct Dense {
+    /// `[d_in, d_out]`, row-major (burn's layout).
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    d_in: usize,
+    d_out: usize,
+}
+
+/// A trained network's weights, ready to score batches.
+pub struct Forward {
+    convs: Vec<Conv>,
+    fcs: Vec<Dense>,
+    lrn: Option<Lrn>,
+    side: usize,
+}
+
+fn values(t: burn::tensor::Tensor<1>) -> Result<Vec<f32>, String> {
+    t.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| format!("cannot read a weight tensor: {e:?}"))
+}
+
+fn conv(c: &Conv2d) -> Result<Conv, String> {
+    let [c_out, c_in_g, k, k2] = c.weight.dims();
+    let pad = match c.padding {
+        PaddingConfig2d::Explicit(a, b, l, r) if a == b && b == l && l == r => a,
+        PaddingConfig2d::Valid => 0,
+        ref p => return Err(format!("unsupported convolution padding {p:?}")),
+    };
+    if k != k2 || c.stride[0] != c.stride[1] || c.dilation != [1, 1] {
+        return Err(format!(
+            "unsupported convolution: kernel {k}x{k2}, stride {:?}, dilation {:?}",
+            c.stride, c.dilation
+        ));
+    }
+    Ok(Conv {
+        weight: values(c.weight.val().flatten(0, 3))?,
+        bias: match &c.bias {
+            Some(b) => values(b.val())?,
+            None => vec![0.0; c_out],
+        },
+        c_in: c_in_g * c.groups,
+        c_out,
+        k,
+        stride: c.stride[0],
+        pad,
+        groups: c.groups,
+    })
+}
+
+fn dense(l: &Linear) -> Result<Dense, String> {
+    let [d_in, d_out] = l.weight.dims();
+    Ok(Dense {
+        weight: values(l.weight.val().flatten(0, 1))?,
+        bias: match &l.bias {
+            Some(b) => values(b.val())?,
+            None => vec![0.0; d_out],
+        },
+        d_in,
+        d_out,
+    })
+}
+
+/// `dst[m, n] = lhs[m, k] * rhs[k, n]`, all row-major and contiguous.
+fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], rhs: &[f32]) {
+    let par = if rayon::current_num_threads() > 1 && m * n * k >= 64 * 64 * 64 { Par::rayon(0) } else { Par::Seq };
+    faer::linalg::matmul::matmul(
+        MatMut::from_row_major_slice_mut(&mut dst[..m * n], m, n),
+        Accum::Replace,
+        MatRef::from_row_major_slice(&lhs[..m * k], m, k),
+        MatRef::from_row_major_slice(&rhs[..k * n], k, n),
+        1.0,
+        par,
+    );
+}
+
+impl Conv {
+    /// Convolution, bias and ReLU.
+    fn forward(&self, x: &Maps) -> Maps {
+        let (k, s, p) = (self.k, self.stride, self.pad);
+        let oh = (x.h + 2 * p - k) / s + 1;
+        let ow = (x.w + 2 * p - k) / s + 1;
+        let (cg, og) = (self.c_in / self.groups, self.c_out / self.groups);
+        let rows = cg * k * k;
+        let cols_n = x.n * oh * ow;
+        let mut out = vec![0f32; self.c_out * cols_n];
+        // The input planes with `p` zeros around each image, so every patch row is one run.
+        let (hp, wp) = (x.h + 2 * p, x.w + 2 * p);
+        let mut padded = vec![0f32; x.c * x.n * hp * wp];
+        padded.par_chunks_mut(hp * wp).zip(x.data.par_chunks(x.h * x.w)).for_each(|(dst, src)| {
+            for (y, line) in src.chunks(x.w).enumerate() {
+                dst[(y + p) * wp + p..(y + p) * wp + p + x.w].copy_from_slice(line);
+            }
+        });
+        let plane = x.n * hp * wp;
+        let mut cols = vec![0f32; rows * cols_n];
+        for g in 0..self.groups {
+            // im2col: row (c, kh, kw), column (n, y, x).
+            cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
+                let c = g * cg + r / (k * k);
+                let (kh, kw) = ((r / k) % k, r % k);
+                let src = &padded[c * plane..(c + 1) * plane];
+                for (ny, dst) in row.chunks_mut(ow).enumerate() {
+                    let (n, y) = (ny / oh, ny % oh);
+                    let line = &src[(n * hp + y * s + kh) * wp + kw..(n * hp + y * s + kh + 1) * wp];
+                    if s == 1 {
+                        dst.copy_from_slice(&line[..ow]);
+                    } else {
+                        for (d, v) in dst.iter_mut().zip(line.iter().step_by(s)) {
+                            *d = *v;
+                        }
+                    }
+                }
+            });
+            let w = &self.weight[g * og * rows..(g + 1) * og * rows];
+            matmul(og, cols_n, rows, &mut out[g * og * cols_n..(g + 1) * og * cols_n], w, &cols);
+        }
+        out.par_chunks_mut(cols_n).zip(&self.bias).for_each(|(plane, &b)| {
+            for v in plane {
+                *v = (*v + b).max(0.0);
+            }
+        });
+        Maps { data: out, c: self.c_out, n: x.n, h: oh, w: ow }
+    }
+}
+
+/// LRN across channels, as [`Lrn::forward`] computes it.
+fn lrn(l: &Lrn, x: &Maps) -> Maps {
+    let plane = x.n * x.h * x.w;
+    let (before, after) = ((l.size - 1) / 2, l.size / 2);
+    let mut out = vec![0f32; x.data.len()];
+    let (alpha, k, beta) = (l.alpha as f32, l.k as f32, l.beta as f32);
+    out.par_chunks_mut(plane).enumerate().for_each(|(c, dst)| {
+        let (lo, hi) = (c.saturating_sub(before), (c + after).min(x.c - 1));
+        let mut sums = vec![0f32; plane];
+        for j in lo..=hi {
+            for (s, &v) in sums.iter_mut().zip(&x.data[j * plane..(j + 1) * plane]) {
+                *s += v * v;
+            }
+        }
+        for ((d, &v), &s) in dst.iter_mut().zip(&x.data[c * plane..(c + 1) * plane]).zip(&sums) {
+            let t = k + alpha * s;
+            let denominator = if beta == 0.75 { t.sqrt() * t.sqrt().sqrt() } else { t.powf(beta) };
+            *d = v / denominator;
+        }
+    });
+    Maps { data: out, ..*x }
+}
+
+/// 3x3 max pooling with stride 2, no padding (the network's [`burn::nn::pool::MaxPool2d`]).
+fn max_pool(x: &Maps) -> Maps {
+    let (oh, ow) = ((x.h - 3) / 2 + 1, (x.w - 3) / 2 + 1);
+    let mut out = vec![0f32; x.c * x.n * oh * ow];
+    out.par_chunks_mut(oh * ow).zip(x.data.par_chunks(x.h * x.w)).for_each(|(dst, src)| {
+        for y in 0..oh {
+            for xo in 0..ow {
+                let mut m = f32::NEG_INFINITY;
+                for dy in 0..3 {
+                    for v in &src[(2 * y + dy) * x.w + 2 * xo..(2 * y + dy) * x.w + 2 * xo + 3] {
+                        m = m.max(*v);
+                    }
+                }
+                dst[y * ow + xo] = m;
+            }
+        }
+    });
+    Maps { data: out, h: oh, w: ow, ..*x }
+}
+
+impl Dense {
+    /// `[n, d_out]` from `[n, d_in]`, with ReLU if `relu`.
+    fn forward(&self, x: &[f32], n: usize, relu: bool) -> Vec<f32> {
+        let mut out = vec![0f32; n * self.d_out];
+        matmul(n, self.d_out, self.d_in, &mut out, x, &self.weight);
+        for row in out.chunks_mut(self.d_out) {
+            for (v, b) in row.iter_mut().zip(&self.bias) {
+                *v += b;
+                if relu {
+                    *v = v.max(0.0);
+                }
+            }
+        }
+        out
+    }
+}
+
+impl std::fmt::Debug for Forward {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let params: usize = self.convs.iter().map(|c| c.weight.len() + c.bias.len()).sum::<usize>()
+            + self.fcs.iter().map(|d| d.weight.len() + d.bias.len()).sum::<usize>();
+        f.debug_struct("Forward")
+            .field("side", &self.side)
+            .field("lrn", &self.lrn)
+            .field("parameters", &params)
+            .finish()
+    }
+}
+
+impl Forward {
+    /// Copy `model`'s weights (on any device) for scoring.
+    pub fn new(model: &AlexNetModel, side: usize) -> Result<Self, String> {
+        let convs = [&model.conv1, &model.conv2, &model.conv3, &model.conv4, &model.conv5]
+            .into_iter()
+            .map(conv)
+            .collect::<Result<Vec<_>, _>>()?;
+        let fcs = [&model.fc6, &model.fc7, &model.fc8].into_iter().map(dense).collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { convs, fcs, lrn: model.lrn.clone(), side })
+    }
+
+    /// Images per GEMM batch: at most 64, fewer where one image's im2col columns are large
+    /// (the full AlexNet), so the column buffer stays under about 64 MB.
+    pub fn batch(&self) -> usize {
+        let mut side = self.side;
+        let mut most = 0usize;
+        for (i, c) in self.convs.iter().enumerate() {
+            side = (side + 2 * c.pad - c.k) / c.stride + 1;
+            most = most.max(c.c_in / c.groups * c.k * c.k * side * side);
+            if i < 2 {
+                side = (side - 3) / 2 + 1;
+            }
+        }
+        ((16usize << 20) / most.max(1)).clamp(1, 64)
+    }
+
+    /// Class probabilities (softmax of the logits) `[n][outputs]` for `n` images given as
+    /// `[n, 3, side, side]` (the training batches' layout and normalisation).
+    pub fn probabilities(&self, images: &[f32], n: usize) -> Vec<Vec<f32>> {
+        self.logits(images, n)
+            .chunks(self.fcs[2].d_out)
+            .map(|l| {
+                let m = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let e: Vec<f32> = l.iter().map(|v| (v - m).exp()).collect();
+                let s: f32 = e.iter().sum();
+                e.into_iter().map(|v| v / s).collect()
+            })
+            .collect()
+    }
+
+    /// The logits `[n, outputs]` (row-major) of `n` images `[n, 3, side, side]`.
+    pub fn logits(&self, images: &[f32], n: usize) -> Vec<f32> {
+        let plane = self.side * self.side;
+        assert_eq!(images.len(), n * 3 * plane, "images: expected [n, 3, side, side]");
+        // [n, 3, h, w] -> [3, n, h, w].
+        let mut data = vec![0f32; images.len()];
+        for i in 0..n {
+            for c in 0..3 {
+                data[(c * n + i) * plane..(c * n + i + 1) * plane]
+                    .copy_from_slice(&images[(i * 3 + c) * plane..(i * 3 + c + 1) * plane]);
+            }
+        }
+        let mut x = Maps { data, c: 3, n, h: self.side, w: self.side };
+        for (i, conv) in self.convs.iter().enumerate() {
+            x = conv.forward(&x);
+            if i < 2 {
+                if let Some(l) = &self.lrn {
+                    x = lrn(l, &x);
+                }
+                x = max_pool(&x);
+            }
+        }
+        x = max_pool(&x);
+        // Flatten as burn does, per image (c, y, x).
+        let hw = x.h * x.w;
+        let d = x.c * hw;
+        let mut flat = vec![0f32; n * d];
+        for i in 0..n {
+            for c in 0..x.c {
+                flat[i * d + c * hw..i * d + (c + 1) * hw]
+                    .copy_from_slice(&x.data[(c * n + i) * hw..(c * n + i + 1) * hw]);
+            }
+        }
+        let h = self.fcs[0].forward(&flat, n, true);
+        let h = self.fcs[1].forward(&h, n, true);
+        self.fcs[2].forward(&h, n, false)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
+mod tests {
+    use super::*;
+    use crate::model::Arch;
+    use burn::tensor::{Device, Tensor, TensorData};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Our forward pass against burn's on the same weights and images: every architecture,
+    /// LRN on and off, a batch split across GEMM batches, logits within 1e-4 relative.
+    #[test]
+    fn logits_equal_burns_forward_pass() {
+        let device = Device::flex();
+        for (arch, lrn, n) in [
+            (Arch::AlexnetSmall, true, 70),
+            (Arch::AlexnetSmall, false, 5),
+            (Arch::Alexnet, true, 2),
+            (Arch::AlexnetTorchvision, false, 2),
+        ] {
+            let mut rng = ChaCha8Rng::seed_from_u64(7);
+            let model = AlexNetModel::new(arch, 12, &mut rng, &device).with_lrn(lrn);
+            let side = arch.spec().input;
+            let images: Vec<f32> = (0..n * 3 * side * side).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+            let x = Tensor::<4>::from_data(TensorData::new(images.clone(), [n, 3, side, side]), &device);
+            let want: Vec<f32> = model.forward(x, None).into_data().try_to_vec().unwrap();
+            let forward = Forward::new(&model, side).unwrap();
+            let mut got = Vec::new();
+            let per = forward.batch().min(32);
+            let plane = 3 * side * side;
+            for (i, chunk) in images.chunks(per * plane).enumerate() {
+                let m = chunk.len() / plane;
+                got.extend(forward.logits(chunk, m));
+                assert!(i * per + m <= n);
+            }
+            assert_eq!(got.len(), want.len());
+            let scale = want.iter().fold(0f32, |a, v| a.max(v.abs()));
+            assert!(scale > 1e-3, "{arch:?}: logits all near zero, the test would say nothing");
+            for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!((g - w).abs() <= 1e-4 * scale.max(1.0), "{arch:?} lrn {lrn}: logit {k}: {g} vs {w}");
+            }
+            let p = forward.probabilities(&images[..plane], 1);
+            assert!((p[0].iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn the_full_alexnet_scores_in_smaller_gemm_batches() {
+        let device = Device::flex();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let small = Forward::new(&AlexNetModel::new(Arch::AlexnetSmall, 3, &mut rng, &device), 64).unwrap();
+        let full = Forward::new(&AlexNetModel::new(Arch::Alexnet, 3, &mut rng, &device), 227).unwrap();
+        assert_eq!(small.batch(), 64);
+        // conv1's columns: 3 * 11 * 11 rows x 55 * 55 pixels = 1.1 M values an image.
+        assert_eq!(full.batch(), (16 << 20) / (363 * 55 * 55));
+    }
+}
