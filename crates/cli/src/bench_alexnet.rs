@@ -8,11 +8,16 @@
 //! and the first step do not count), which also resamples the patches into each batch;
 //! PyTorch's (plugins/alexnet/examples/bench_train.py) steps on one fixed batch tensor, so the
 //! ratio does not favour burn. Threads: burn's rayon pool and `torch.set_num_threads`.
+//!
+//! A second table times scoring (evaluation forward passes and softmax, batches of 64, what a
+//! detection stage does): through `Classifier::score` with `scoring = "batched"` (the plugin's
+//! own forward pass) and `"burn"` (burn's, on `flex`), both including the patches' resampling,
+//! against PyTorch's forward under `torch.no_grad()` on one fixed batch tensor.
 
 use crate::peers::{Peer, build_profile, python, run_python};
 use anyhow::{Context as _, Result};
 use countertop_core::{ClassSet, ObjectClass, Rgb8Image};
-use countertop_plugin_alexnet::{AlexNet, AlexNetParams, Arch};
+use countertop_plugin_alexnet::{AlexNet, AlexNetParams, Arch, Scoring};
 use countertop_traits::{Classifier, Context, Patch};
 use std::ffi::OsStr;
 use std::time::Instant;
@@ -74,7 +79,41 @@ fn burn_images_per_s(arch: Arch, lrn: bool, batch: u64, iterations: u64, threads
     Ok((batch * iterations) as f64 / best.max(1e-9))
 }
 
+/// Images scored per second through `Classifier::score` (best of 3 calls on `batches` batches
+/// of 64 patches at the input size, after a warm-up call).
+fn burn_scores_per_s(arch: Arch, lrn: bool, scoring: Scoring, batches: u64, threads: usize) -> Result<f64> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("a rayon pool")?;
+    let classes = ClassSet {
+        classes: (0..2).map(|i| ObjectClass { name: format!("c{i}"), evaluated: true, transparent: false }).collect(),
+    };
+    let side = arch.spec().input as u32;
+    let params = AlexNetParams {
+        arch,
+        lrn: Some(lrn),
+        batch_size: 8,
+        iterations: 1,
+        scoring,
+        progress: false,
+        ..Default::default()
+    };
+    let mut c = AlexNet::new("classifier", params)?;
+    pool.install(|| c.fit(&classes, &patches(8, side), &Context::new(0)))?;
+    let images: Vec<Rgb8Image> = patches((64 * batches) as usize, side).into_iter().map(|p| p.image).collect();
+    pool.install(|| c.score(&images[..64]))?;
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        let t = Instant::now();
+        pool.install(|| c.score(&images))?;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(images.len() as f64 / best.max(1e-9))
+}
+
 fn torch_images_per_s(arch: Arch, lrn: bool, batch: u64, iterations: u64, threads: usize) -> Peer<(f64, String)> {
+    torch_run(arch, lrn, batch, iterations, threads, "train")
+}
+
+fn torch_run(arch: Arch, lrn: bool, batch: u64, iterations: u64, threads: usize, mode: &str) -> Peer<(f64, String)> {
     let args: Vec<String> = vec![
         arch.name().into(),
         batch.to_string(),
@@ -82,6 +121,7 @@ fn torch_images_per_s(arch: Arch, lrn: bool, batch: u64, iterations: u64, thread
         "3".into(),
         if lrn { "1" } else { "0" }.into(),
         threads.to_string(),
+        mode.into(),
     ];
     let args: Vec<&OsStr> = args.iter().map(OsStr::new).collect();
     match run_python(SCRIPT, &args, "torch", Some(threads)) {
@@ -144,6 +184,39 @@ pub fn bench_alexnet(args: &AlexnetBenchArgs) -> Result<()> {
                     "| {} | {} | {side}x{side} | {batch} | {t} | {iters} | {b:.1} | {p} | {ratio} |",
                     arch.name(),
                     if lrn { "yes" } else { "no" }
+                );
+            }
+        }
+    }
+    println!();
+    println!("Scoring throughput (softmax of an evaluation forward pass, batches of 64), best of 3");
+    println!();
+    println!(
+        "| arch | LRN | threads | ours, batched (img/s) | burn flex forward (img/s) | PyTorch CPU no_grad (img/s) | batched / PyTorch | batched / burn |"
+    );
+    println!("|---|---|---|---:|---:|---:|---:|---:|");
+    for &arch in &archs {
+        let batches = match arch {
+            Arch::AlexnetSmall => args.iterations.max(1),
+            _ => (args.iterations / 5).max(1),
+        };
+        for lrn in [true, false] {
+            for &t in &threads {
+                let ours = burn_scores_per_s(arch, lrn, Scoring::Batched, batches, t)?;
+                let theirs = burn_scores_per_s(arch, lrn, Scoring::Burn, batches, t)?;
+                let peer = if args.skip_peers { Peer::Skipped } else { torch_run(arch, lrn, 64, batches, t, "score") };
+                let (p, ratio) = match &peer {
+                    Peer::Ran((p, i)) => {
+                        info = Some(i.clone());
+                        (format!("{p:.1}"), format!("{:.2}x", ours / p))
+                    }
+                    other => (other.describe(), "-".into()),
+                };
+                println!(
+                    "| {} | {} | {t} | {ours:.1} | {theirs:.1} | {p} | {ratio} | {:.2}x |",
+                    arch.name(),
+                    if lrn { "yes" } else { "no" },
+                    ours / theirs
                 );
             }
         }

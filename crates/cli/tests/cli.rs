@@ -987,6 +987,15 @@ fn bench_alexnet_tables_burn_against_pytorch_with_and_without_lrn() {
         // The ratio is the two figures' (to the printed precision).
         let ratio: f64 = cells[9].trim_end_matches('x').parse().unwrap();
         assert!((ratio - burn / torch).abs() < 0.02 + 0.01 * ratio, "{row}");
+        // The scoring table: ours batched, burn's forward, PyTorch's, and both ratios.
+        let prefix = format!("| alexnet_small | {lrn} | 1 |");
+        let row = out.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("no {prefix} row:\n{out}"));
+        let cells: Vec<f64> =
+            row.split('|').map(str::trim).skip(4).filter_map(|c| c.trim_end_matches('x').parse().ok()).collect();
+        assert_eq!(cells.len(), 5, "{row}");
+        assert!(cells[..3].iter().all(|v| *v > 0.0), "{row}");
+        assert!((cells[3] - cells[0] / cells[2]).abs() < 0.02 + 0.01 * cells[3], "{row}");
+        assert!((cells[4] - cells[0] / cells[1]).abs() < 0.02 + 0.01 * cells[4], "{row}");
     }
     assert!(out.contains("PyTorch: threads 1 torch 2.15.0"), "{out}");
 }

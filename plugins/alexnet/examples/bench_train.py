@@ -1,7 +1,9 @@
 """PyTorch CPU peer of `countertop bench alexnet`: the same two AlexNet architectures (grouped
 convs, LRN with the paper's constants, or without LRN), SGD with momentum and weight decay, the
 same batch and thread count; prints `images_per_s <value>` (the best of three timings of ITERS
-steps, after a warm-up step). Usage: bench_train.py ARCH BATCH ITERS OUTPUTS [LRN 1|0] [THREADS].
+steps, after a warm-up step). With MODE `score`, the steps are evaluation forward passes and
+softmaxes under `torch.no_grad()` (what scoring proposals does) instead of SGD steps.
+Usage: bench_train.py ARCH BATCH ITERS OUTPUTS [LRN 1|0] [THREADS] [MODE train|score].
 Exits with status 3 when torch cannot be imported."""
 import sys
 import time
@@ -54,7 +56,15 @@ def main():
     x = torch.rand(batch, 3, side, side) - 0.5
     y = torch.randint(0, outputs, (batch,))
 
+    scoring = len(sys.argv) > 7 and sys.argv[7] == "score"
+    if scoring:
+        model.eval()
+
     def step():
+        if scoring:
+            with torch.no_grad():
+                torch.softmax(model(x), 1)
+            return
         opt.zero_grad()
         loss = loss_fn(model(x), y)
         loss.backward()

@@ -119,9 +119,25 @@ pub struct AlexNetParams {
     /// `"cpu"` (burn flex backend, multi-threaded) or `"cuda"` (needs the `gpu` feature).
     #[serde(default = "d_device")]
     pub device: String,
+    /// How `score` runs on the CPU: `"batched"`, our forward pass with one GEMM per layer over
+    /// the whole batch ([`infer`]), or `"burn"`, the network's own forward pass on `flex`. The
+    /// same numbers to float rounding; on `"cuda"` burn always scores.
+    #[serde(default)]
+    pub scoring: Scoring,
     /// Draw a progress bar (loss and accuracy) on stderr while training.
     #[serde(default = "d_progress")]
     pub progress: bool,
+}
+
+/// See [`AlexNetParams::scoring`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scoring {
+    /// [`infer::Forward`].
+    #[default]
+    Batched,
+    /// burn's forward pass.
+    Burn,
 }
 
 fn d_arch() -> Arch {
@@ -180,6 +196,7 @@ impl Default for AlexNetParams {
             pretrained: None,
             pretrained_skip: d_pretrained_skip(),
             device: d_device(),
+            scoring: Scoring::default(),
             progress: d_progress(),
         }
     }
@@ -607,7 +624,7 @@ impl Classifier for AlexNet {
         fn window(chunk: &[Rgb8Image]) -> Vec<(&Rgb8Image, data::Window)> {
             chunk.iter().map(|img| (img, data::Window::full(img))).collect()
         }
-        if !cfg!(feature = "gpu") {
+        if self.params.device == "cpu" && self.params.scoring == Scoring::Batched {
             // On the CPU: our batched forward pass (see `infer`), burn's numbers to float rounding.
             let forward = t
                 .forward
