@@ -425,3 +425,28 @@ fn lrn_can_be_switched_off_and_a_saved_classifier_keeps_the_setting() {
     back.load(&classes(2), dir.path()).unwrap();
     assert_eq!(back.score(&images).unwrap(), without);
 }
+
+#[test]
+fn batched_scoring_gives_burns_scores_and_a_loaded_classifier_scores_alike() {
+    let patches = synthetic_patches(6, 9);
+    let images: Vec<Rgb8Image> = patches.iter().map(|p| p.image.clone()).collect();
+    let mut burn = AlexNet::new("classifier", AlexNetParams { scoring: Scoring::Burn, ..small(30) }).unwrap();
+    burn.fit(&classes(2), &patches, &ctx()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    burn.save(dir.path()).unwrap();
+    let mut batched = AlexNet::new("classifier", small(30)).unwrap();
+    batched.load(&classes(2), dir.path()).unwrap();
+    let (want, got) = (burn.score(&images).unwrap(), batched.score(&images).unwrap());
+    assert_eq!(want.len(), images.len());
+    // Trained probabilities, not a uniform 1/3: the comparison says something.
+    assert!(want.iter().any(|p| p.iter().any(|v| *v > 0.5)), "{want:?}");
+    for (w, g) in want.iter().zip(&got) {
+        assert_eq!(w.len(), 3);
+        for (a, b) in w.iter().zip(g) {
+            assert!((a - b).abs() < 1e-5, "burn {w:?} against batched {g:?}");
+        }
+    }
+    // The parameter is checked like any other.
+    let bad: Result<AlexNetParams, _> = toml::from_str("scoring = \"fast\"");
+    assert!(bad.is_err());
+}
