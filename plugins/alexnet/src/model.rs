@@ -10,6 +10,7 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Which network `arch` selects.
@@ -288,11 +289,68 @@ fn conv_stack(c: [&Conv2d; 5], lrn: Option<&Lrn>, pool: &MaxPool2d, x: Tensor<4>
         Some(l) => l.forward(x),
         None => x,
     };
-    let x = pool.forward(norm(relu(c[0].forward(x))));
+    let x = pool.forward(norm(relu(first_conv(c[0], x))));
     let x = pool.forward(norm(relu(c[1].forward(x))));
     let x = relu(c[2].forward(x));
     let x = relu(c[3].forward(x));
     relu(c[4].forward(x))
+}
+
+/// conv1 on the input images as one matrix product: the images' im2col columns are built
+/// here from their values (the input needs no gradient, so they are constants of the graph),
+/// and the product `W [c_out, 3 k k] x cols [3 k k, N oh ow]` is one GEMM forward and one for
+/// the weights' gradient. The same numbers as `c.forward(x)` to float rounding.
+///
+/// Why: burn 0.22's `flex` convolution runs one GEMM per 512-pixel tile of each image (and
+/// its weight gradient through a generic convolution of the swapped tensors).
+fn first_conv(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let [n, ch, h, w] = x.dims();
+    let [co, _, k, _] = c.weight.dims();
+    let (s, p) = (
+        c.stride[0],
+        match c.padding {
+            PaddingConfig2d::Explicit(a, ..) => a,
+            _ => 0,
+        },
+    );
+    // On a GPU build the values would make a round trip through the host: burn's own there.
+    if c.groups != 1 || x.is_require_grad() || cfg!(feature = "gpu") {
+        return c.forward(x);
+    }
+    let oh = (h + 2 * p - k) / s + 1;
+    let ow = (w + 2 * p - k) / s + 1;
+    let device = x.device();
+    let Ok(v) = x.clone().into_data().convert::<f32>().try_to_vec::<f32>() else { return c.forward(x) };
+    let cols_n = n * oh * ow;
+    let rows = ch * k * k;
+    let mut cols = vec![0f32; rows * cols_n];
+    cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
+        let (ci, kh, kw) = (r / (k * k), (r / k) % k, r % k);
+        for b in 0..n {
+            let img = &v[(b * ch + ci) * h * w..(b * ch + ci + 1) * h * w];
+            for y in 0..oh {
+                let iy = (y * s + kh) as isize - p as isize;
+                let dst = &mut row[(b * oh + y) * ow..(b * oh + y + 1) * ow];
+                if iy < 0 || iy >= h as isize {
+                    continue;
+                }
+                let line = &img[iy as usize * w..(iy as usize + 1) * w];
+                for (xo, d) in dst.iter_mut().enumerate() {
+                    let ix = (xo * s + kw) as isize - p as isize;
+                    if ix >= 0 && (ix as usize) < w {
+                        *d = line[ix as usize];
+                    }
+                }
+            }
+        }
+    });
+    let cols = Tensor::<2>::from_data(TensorData::new(cols, [rows, cols_n]), &device);
+    let weight: Tensor<2> = c.weight.val().reshape([co, rows]);
+    let mut y = weight.matmul(cols);
+    if let Some(b) = &c.bias {
+        y = y + b.val().reshape([co, 1]);
+    }
+    y.reshape([co, n, oh, ow]).swap_dims(0, 1)
 }
 
 /// AlexNet's convolutional layers alone (`conv1`..`conv5` with their ReLUs, LRN and the two
@@ -425,6 +483,45 @@ mod tests {
         let ((y0, g0), (y1, g1)) = (run(true), run(false));
         for (u, v) in y0.iter().zip(&y1).chain(g0.iter().zip(&g1)) {
             assert!((u - v).abs() <= 1e-5 * (1.0 + v.abs()), "{u} vs {v}");
+        }
+    }
+
+    /// conv1 as one matrix product against burn's convolution: outputs and the weights' and
+    /// bias's gradients, for the small (5x5 stride 2 pad 2) and full (11x11 stride 4) conv1.
+    #[test]
+    fn first_conv_matches_burns_convolution_and_its_gradients() {
+        let device = Device::flex().autodiff();
+        for (arch, side) in [(Arch::AlexnetSmall, 20), (Arch::Alexnet, 31)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let f = AlexNetFeatures::new(arch, &mut rng, &device);
+            let shape = [3, 3, side, side];
+            let n: usize = shape.iter().product();
+            let a: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let x = Tensor::<4>::from_data(TensorData::new(a, shape), &device);
+            let run = |ours: bool| {
+                let y = if ours { first_conv(&f.conv1, x.clone()) } else { f.conv1.forward(x.clone()) };
+                let r = Tensor::<4>::from_data(
+                    TensorData::new(
+                        (0..y.dims().iter().product::<usize>()).map(|i| (i % 7) as f32 - 3.0).collect(),
+                        y.dims(),
+                    ),
+                    &device,
+                );
+                let grads = (y.clone() * r).sum().backward();
+                let gw: Vec<f32> = f.conv1.weight.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+                let gb: Vec<f32> =
+                    f.conv1.bias.as_ref().unwrap().grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+                let y: Vec<f32> = y.into_data().try_to_vec().unwrap();
+                (y, gw, gb)
+            };
+            let (ours, theirs) = (run(true), run(false));
+            for (u, v) in [(&ours.0, &theirs.0), (&ours.1, &theirs.1), (&ours.2, &theirs.2)] {
+                assert_eq!(u.len(), v.len());
+                let scale = v.iter().fold(1f32, |m, x| m.max(x.abs()));
+                for (a, b) in u.iter().zip(v.iter()) {
+                    assert!((a - b).abs() <= 1e-4 * scale, "{arch:?}: {a} vs {b}");
+                }
+            }
         }
     }
 
