@@ -22,12 +22,27 @@ use faer::{Accum, MatMut, MatRef, Par};
 use rayon::prelude::*;
 
 /// Channel-major activations `[c, n, h, w]`.
-struct Maps {
-    data: Vec<f32>,
-    c: usize,
-    n: usize,
-    h: usize,
-    w: usize,
+pub(crate) struct Maps {
+    pub(crate) data: Vec<f32>,
+    pub(crate) c: usize,
+    pub(crate) n: usize,
+    pub(crate) h: usize,
+    pub(crate) w: usize,
+}
+
+impl Maps {
+    /// From `n` images `[n, c, h, w]` (NCHW).
+    pub(crate) fn from_nchw(v: &[f32], n: usize, c: usize, h: usize, w: usize) -> Self {
+        let plane = h * w;
+        let mut data = vec![0f32; v.len()];
+        for i in 0..n {
+            for ch in 0..c {
+                data[(ch * n + i) * plane..(ch * n + i + 1) * plane]
+                    .copy_from_slice(&v[(i * c + ch) * plane..(i * c + ch + 1) * plane]);
+            }
+        }
+        Self { data, c, n, h, w }
+    }
 }
 
 struct Conv {
@@ -126,34 +141,8 @@ impl Conv {
         let rows = cg * k * k;
         let cols_n = x.n * oh * ow;
         let mut out = vec![0f32; self.c_out * cols_n];
-        // The input planes with `p` zeros around each image, so every patch row is one run.
-        let (hp, wp) = (x.h + 2 * p, x.w + 2 * p);
-        let mut padded = vec![0f32; x.c * x.n * hp * wp];
-        padded.par_chunks_mut(hp * wp).zip(x.data.par_chunks(x.h * x.w)).for_each(|(dst, src)| {
-            for (y, line) in src.chunks(x.w).enumerate() {
-                dst[(y + p) * wp + p..(y + p) * wp + p + x.w].copy_from_slice(line);
-            }
-        });
-        let plane = x.n * hp * wp;
-        let mut cols = vec![0f32; rows * cols_n];
         for g in 0..self.groups {
-            // im2col: row (c, kh, kw), column (n, y, x).
-            cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
-                let c = g * cg + r / (k * k);
-                let (kh, kw) = ((r / k) % k, r % k);
-                let src = &padded[c * plane..(c + 1) * plane];
-                for (ny, dst) in row.chunks_mut(ow).enumerate() {
-                    let (n, y) = (ny / oh, ny % oh);
-                    let line = &src[(n * hp + y * s + kh) * wp + kw..(n * hp + y * s + kh + 1) * wp];
-                    if s == 1 {
-                        dst.copy_from_slice(&line[..ow]);
-                    } else {
-                        for (d, v) in dst.iter_mut().zip(line.iter().step_by(s)) {
-                            *d = *v;
-                        }
-                    }
-                }
-            });
+            let cols = im2col(x, k, s, p, g * cg..(g + 1) * cg);
             let w = &self.weight[g * og * rows..(g + 1) * og * rows];
             matmul(og, cols_n, rows, &mut out[g * og * cols_n..(g + 1) * og * cols_n], w, &cols);
         }
@@ -166,18 +155,56 @@ impl Conv {
     }
 }
 
+/// The im2col matrix of channels `channels` of `x` for a `k`x`k` kernel, stride `s`, padding
+/// `p`: row (c, kh, kw), column (n, y, x), row-major `[channels.len() k k, n oh ow]`.
+pub(crate) fn im2col(x: &Maps, k: usize, s: usize, p: usize, channels: std::ops::Range<usize>) -> Vec<f32> {
+    let oh = (x.h + 2 * p - k) / s + 1;
+    let ow = (x.w + 2 * p - k) / s + 1;
+    let cols_n = x.n * oh * ow;
+    // The input planes with `p` zeros around each image, so every patch row is one run.
+    let (hp, wp) = (x.h + 2 * p, x.w + 2 * p);
+    let plane = x.n * hp * wp;
+    let first = channels.start;
+    let mut padded = vec![0f32; channels.len() * plane];
+    padded.par_chunks_mut(hp * wp).zip(x.data[first * x.n * x.h * x.w..].par_chunks(x.h * x.w)).for_each(
+        |(dst, src)| {
+            for (y, line) in src.chunks(x.w).enumerate() {
+                dst[(y + p) * wp + p..(y + p) * wp + p + x.w].copy_from_slice(line);
+            }
+        },
+    );
+    let mut cols = vec![0f32; channels.len() * k * k * cols_n];
+    cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
+        let (kh, kw) = ((r / k) % k, r % k);
+        let src = &padded[(r / (k * k)) * plane..(r / (k * k) + 1) * plane];
+        for (ny, dst) in row.chunks_mut(ow).enumerate() {
+            let (n, y) = (ny / oh, ny % oh);
+            let line = &src[(n * hp + y * s + kh) * wp + kw..(n * hp + y * s + kh + 1) * wp];
+            if s == 1 {
+                dst.copy_from_slice(&line[..ow]);
+            } else {
+                for (d, v) in dst.iter_mut().zip(line.iter().step_by(s)) {
+                    *d = *v;
+                }
+            }
+        }
+    });
+    cols
+}
+
 /// LRN across channels, as [`Lrn::forward`] computes it.
 fn lrn(l: &Lrn, x: &Maps) -> Maps {
     let plane = x.n * x.h * x.w;
     let (before, after) = ((l.size - 1) / 2, l.size / 2);
     let mut out = vec![0f32; x.data.len()];
     let (alpha, k, beta) = (l.alpha as f32, l.k as f32, l.beta as f32);
+    let squares: Vec<f32> = x.data.par_iter().map(|v| v * v).collect();
     out.par_chunks_mut(plane).enumerate().for_each(|(c, dst)| {
         let (lo, hi) = (c.saturating_sub(before), (c + after).min(x.c - 1));
         let mut sums = vec![0f32; plane];
         for j in lo..=hi {
-            for (s, &v) in sums.iter_mut().zip(&x.data[j * plane..(j + 1) * plane]) {
-                *s += v * v;
+            for (s, &q) in sums.iter_mut().zip(&squares[j * plane..(j + 1) * plane]) {
+                *s += q;
             }
         }
         for ((d, &v), &s) in dst.iter_mut().zip(&x.data[c * plane..(c + 1) * plane]).zip(&sums) {
@@ -282,15 +309,7 @@ impl Forward {
     pub fn logits(&self, images: &[f32], n: usize) -> Vec<f32> {
         let plane = self.side * self.side;
         assert_eq!(images.len(), n * 3 * plane, "images: expected [n, 3, side, side]");
-        // [n, 3, h, w] -> [3, n, h, w].
-        let mut data = vec![0f32; images.len()];
-        for i in 0..n {
-            for c in 0..3 {
-                data[(c * n + i) * plane..(c * n + i + 1) * plane]
-                    .copy_from_slice(&images[(i * 3 + c) * plane..(i * 3 + c + 1) * plane]);
-            }
-        }
-        let mut x = Maps { data, c: 3, n, h: self.side, w: self.side };
+        let mut x = Maps::from_nchw(images, n, 3, self.side, self.side);
         for (i, conv) in self.convs.iter().enumerate() {
             x = conv.forward(&x);
             if i < 2 {

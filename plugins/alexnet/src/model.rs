@@ -10,7 +10,6 @@ use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Which network `arch` selects.
@@ -323,27 +322,7 @@ fn first_conv(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let Ok(v) = x.clone().into_data().convert::<f32>().try_to_vec::<f32>() else { return c.forward(x) };
     let cols_n = n * oh * ow;
     let rows = ch * k * k;
-    let mut cols = vec![0f32; rows * cols_n];
-    cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
-        let (ci, kh, kw) = (r / (k * k), (r / k) % k, r % k);
-        for b in 0..n {
-            let img = &v[(b * ch + ci) * h * w..(b * ch + ci + 1) * h * w];
-            for y in 0..oh {
-                let iy = (y * s + kh) as isize - p as isize;
-                let dst = &mut row[(b * oh + y) * ow..(b * oh + y + 1) * ow];
-                if iy < 0 || iy >= h as isize {
-                    continue;
-                }
-                let line = &img[iy as usize * w..(iy as usize + 1) * w];
-                for (xo, d) in dst.iter_mut().enumerate() {
-                    let ix = (xo * s + kw) as isize - p as isize;
-                    if ix >= 0 && (ix as usize) < w {
-                        *d = line[ix as usize];
-                    }
-                }
-            }
-        }
-    });
+    let cols = crate::infer::im2col(&crate::infer::Maps::from_nchw(&v, n, ch, h, w), k, s, p, 0..ch);
     let cols = Tensor::<2>::from_data(TensorData::new(cols, [rows, cols_n]), &device);
     let weight: Tensor<2> = c.weight.val().reshape([co, rows]);
     let mut y = weight.matmul(cols);
@@ -443,6 +422,7 @@ pub fn param_paths() -> Vec<String> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
     use rand::SeedableRng;
