@@ -121,3 +121,22 @@ fn the_held_out_frames_read_with_their_boxes() {
         assert_eq!(s.ground_truth.as_ref().unwrap().boxes_per_frame[0].len(), boxes, "{scene}");
     }
 }
+
+#[test]
+fn the_tum_frame_reads_with_its_folders_camera_and_boxes() {
+    let desk = countertop_tests::workspace().join("tests/real/tum_heldout/desk");
+    let opts = FolderOptions { intrinsics: None, depth_units_per_m: 1000.0, max_frames: None };
+    let (s, notes) = load_scene(&desk, &opts).unwrap();
+    let k = &s.frames[0].intrinsics;
+    assert_eq!((k.width, k.height, k.fx, k.fy, k.cx, k.cy), (640, 480, 525.0, 525.0, 319.5, 239.5));
+    assert!(notes.found.iter().any(|n| n.contains("camera.toml")), "{notes:?}");
+    // 16-bit PNG at 5000 units per metre (camera.toml), not the dataset's 1000: the centre
+    // pixel holds 10920 (2.184 m); 248 250 pixels have depth (numpy on the same file).
+    let images = s.frames[0].load().unwrap();
+    assert!((images.depth.get(320, 240).unwrap() - 2.184).abs() < 1e-5);
+    assert_eq!(valid_depth(&s.frames[0]), 248_250);
+    // 27 objects: 13 solid, 8 transparent, 5 flat (not evaluated), 1 without depth.
+    let gt = s.ground_truth.as_ref().unwrap();
+    assert_eq!(gt.boxes_per_frame[0].len(), 27);
+    assert_eq!(s.classes.classes.iter().filter(|c| c.evaluated).count(), 22);
+}

@@ -11,9 +11,9 @@
 //!    comparison is at equal boxes per frame too.
 //! 2. Planes: the `[planes]` detector on the frame's own cloud (as single view makes it:
 //!    `frame_voxel_size_m`, `max_depth_m`) against Open3D's `segment_plane` applied as many
-//!    times as ours found planes, at the same distance threshold, with its iterations swept
-//!    upwards until its coverage (the share of the cloud's points that some plane took)
-//!    reaches ours; the best it reached is reported.
+//!    times as ours found planes (once where ours found none), at the same distance
+//!    threshold, with its iterations swept upwards until its coverage (the share of the
+//!    cloud's points that some plane took) reaches ours; the best it reached is reported.
 
 use crate::peers::{Peer, open3d_planes, python, timed};
 use anyhow::{Context as _, Result, bail};
@@ -173,11 +173,14 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
             let ours = coverage(cloud.len(), &found);
             // Open3D's coverage, iterations, seconds and version (or why it did not run).
             let mut theirs = "- | - | - | -".to_string();
-            if !args.skip_peers && !found.is_empty() {
+            if !args.skip_peers {
+                // As many planes as ours found; one when ours found none, so a frame where our
+                // detector finds nothing shows what one plane would have taken.
+                let n_planes = found.len().max(1);
                 let mut best: Option<(f64, u32, f64, String)> = None;
                 for it in OPEN3D_SWEEP {
                     eprintln!("  Open3D planes, {it} iterations ...");
-                    match open3d_planes(&cloud.positions_m, found.len(), threshold, it, seed, Some(1), tmp.path())? {
+                    match open3d_planes(&cloud.positions_m, n_planes, threshold, it, seed, Some(1), tmp.path())? {
                         Peer::Ran(r) => {
                             let c = r.inliers().iter().filter(|t| **t).count() as f64 / cloud.len().max(1) as f64;
                             if best.as_ref().is_none_or(|b| c > b.0) {
@@ -236,7 +239,7 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
     println!("{all}");
     println!();
     println!(
-        "Planes on each frame's own cloud ({:.0} mm voxels, depth to {} m): coverage = share of its points some plane took; Open3D segment_plane as many times as ours found planes at the same {:.1} cm, iterations swept until it reaches ours (the best it reached), one thread",
+        "Planes on each frame's own cloud ({:.0} mm voxels, depth to {} m): coverage = share of its points some plane took; Open3D segment_plane as many times as ours found planes (once where ours found none) at the same {:.1} cm, iterations swept until it reaches ours (the best it reached), one thread",
         1000.0 * fp.voxel_size_m,
         fp.max_depth_m,
         100.0 * threshold

@@ -3,10 +3,13 @@
 //! or TIFF, depth 16-bit), and organized PCD clouds (`<name>.pcd`, colour and depth in one
 //! file). A folder of such folders is a dataset of scenes.
 //!
-//! The colour camera comes from the configuration, else from a PCL grabber file beside the
-//! frame (`<name>.xml`, its `<rgb>` focal lengths and principal point), else, for a PCD
-//! cloud, from the cloud's grid ([`countertop_core::pcd::PcdCloud::recover_intrinsics`]);
-//! a pair with none of these is an error that says so. A scene of one frame has that frame's
+//! The colour camera comes from the scene folder's `camera.toml` ([`CAMERA_FILE`]: `fx`, `fy`,
+//! `cx`, `cy`, optionally the `width` and `height` they are for and the depth images'
+//! `depth_units_per_m`; for a folder of frames from a sensor other than the dataset's), else
+//! from the configuration, else from a PCL grabber file beside the frame (`<name>.xml`, its
+//! `<rgb>` focal lengths and principal point), else, for a PCD cloud, from the cloud's grid
+//! ([`countertop_core::pcd::PcdCloud::recover_intrinsics`]); a pair with none of these is an
+//! error that says so. A scene of one frame has that frame's
 //! camera as its world (the identity pose); longer scenes have no poses (a pose source must
 //! give them).
 //!
@@ -34,6 +37,67 @@ pub const DEPTH_SUFFIXES: [&str; 2] = ["_depth", "-depth"];
 const IMAGE_EXTENSIONS: [&str; 5] = ["png", "jpg", "jpeg", "tif", "tiff"];
 /// The ground-truth file of a scene folder.
 pub const BOXES_FILE: &str = "boxes.toml";
+/// A scene folder's own camera: its frames' intrinsics and depth units.
+pub const CAMERA_FILE: &str = "camera.toml";
+
+/// A scene folder's `camera.toml`: the pinhole camera of its colour (and registered depth)
+/// images, e.g. for a TUM RGB-D frame `fx = 525.0`, `fy = 525.0`, `cx = 319.5`, `cy = 239.5`,
+/// `depth_units_per_m = 5000.0`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraFile {
+    /// Focal lengths and principal point, pixels.
+    pub fx: f64,
+    /// See `fx`.
+    pub fy: f64,
+    /// See `fx`.
+    pub cx: f64,
+    /// See `fx`.
+    pub cy: f64,
+    /// The image size these are for (absent: the frames' own; scaled when they differ).
+    pub width: Option<u32>,
+    /// See `width`.
+    pub height: Option<u32>,
+    /// Depth units per metre of the folder's 16-bit depth images (absent: the dataset's).
+    pub depth_units_per_m: Option<f32>,
+}
+
+/// A TOML parse error of `path` as a format error at its line.
+fn toml_error(path: &Path, text: &str, e: &toml::de::Error, hint: &str) -> DatasetError {
+    let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
+    DatasetError::format(path, line, format!("{}{hint}", e.message()))
+}
+
+/// Read and check `dir/camera.toml`, if there is one.
+pub fn read_camera_file(dir: &Path) -> Result<Option<CameraFile>, DatasetError> {
+    let path = dir.join(CAMERA_FILE);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = read_text(&path)?;
+    let cam: CameraFile = toml::from_str(&text).map_err(|e| {
+        toml_error(&path, &text, &e, " (expected fx, fy, cx, cy, and optionally width, height, depth_units_per_m)")
+    })?;
+    for (field, v) in [("fx", cam.fx), ("fy", cam.fy)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(DatasetError::format(&path, None, format!("{field} = {v}: a focal length must be positive")));
+        }
+    }
+    for (field, v) in [("cx", cam.cx), ("cy", cam.cy)] {
+        if !v.is_finite() {
+            return Err(DatasetError::format(&path, None, format!("{field} = {v}: must be a finite number of pixels")));
+        }
+    }
+    if cam.width.is_some() != cam.height.is_some() || cam.width == Some(0) || cam.height == Some(0) {
+        return Err(DatasetError::format(&path, None, "width and height: give both, positive, or neither"));
+    }
+    if let Some(u) = cam.depth_units_per_m
+        && !(u.is_finite() && u > 0.0)
+    {
+        return Err(DatasetError::format(&path, None, format!("depth_units_per_m = {u}: must be positive")));
+    }
+    Ok(Some(cam))
+}
 
 /// How to read a folder.
 #[derive(Debug, Clone)]
@@ -169,11 +233,13 @@ fn image_size(path: &Path) -> Result<(u32, u32), DatasetError> {
     image::image_dimensions(path).map_err(|e| DatasetError::Io { path: path.to_owned(), message: e.to_string() })
 }
 
-/// One frame's camera: the configured one, the grabber XML beside it, or the PCD grid's.
+/// One frame's camera: the folder's `camera.toml`, the configured one, the grabber XML beside
+/// it, or the PCD grid's.
 fn intrinsics_of(
     dir: &Path,
     f: &FrameFiles,
     opts: &FolderOptions,
+    camera: Option<&CameraFile>,
     notes: &mut LoadNotes,
 ) -> Result<Intrinsics, DatasetError> {
     let is_pcd = countertop_core::images::is_pcd(&f.color);
@@ -201,6 +267,12 @@ fn intrinsics_of(
             c
         }
     };
+    if let Some(c) = camera {
+        let (cw, ch) = (c.width.unwrap_or(w), c.height.unwrap_or(h));
+        let k = Intrinsics::pinhole(cw, ch, c.fx, c.fy, c.cx, c.cy);
+        k.validate().map_err(|m| DatasetError::format(&dir.join(CAMERA_FILE), None, m))?;
+        return Ok(if (cw, ch) == (w, h) { k } else { k.scaled_to(w, h) });
+    }
     if let Some(k) = &opts.intrinsics {
         return Ok(if (k.width, k.height) == (w, h) { k.clone() } else { k.scaled_to(w, h) });
     }
@@ -221,8 +293,8 @@ fn intrinsics_of(
         None => Err(DatasetError::Missing {
             path: xml,
             what: format!(
-                "the colour camera of {}: give dataset.intrinsics (width, height, fx, fy, cx, cy) or put a PCL \
-                 grabber XML beside the frame",
+                "the colour camera of {}: put a camera.toml (fx, fy, cx, cy) in its folder, give \
+                 dataset.intrinsics (width, height, fx, fy, cx, cy) or put a PCL grabber XML beside the frame",
                 f.color.display()
             ),
         }),
@@ -248,10 +320,24 @@ pub fn load_scene(dir: &Path, opts: &FolderOptions) -> Result<(Scene, LoadNotes)
         files.truncate(m.max(1));
     }
     let single = files.len() == 1;
+    let camera = read_camera_file(dir)?;
+    if let Some(c) = &camera {
+        notes.found.push(format!(
+            "{}: fx {} fy {} cx {} cy {}{}{}",
+            dir.join(CAMERA_FILE).display(),
+            c.fx,
+            c.fy,
+            c.cx,
+            c.cy,
+            c.depth_units_per_m.map(|u| format!(", {u} depth units per metre")).unwrap_or_default(),
+            if opts.intrinsics.is_some() { " (used for this folder instead of dataset.intrinsics)" } else { "" }
+        ));
+    }
+    let depth_units = camera.as_ref().and_then(|c| c.depth_units_per_m).unwrap_or(opts.depth_units_per_m);
     let mut frames = Vec::with_capacity(files.len());
     for f in &files {
-        let intrinsics = intrinsics_of(dir, f, opts, &mut notes)?;
-        let units = if countertop_core::images::is_pcd(&f.depth) { 1.0 } else { opts.depth_units_per_m };
+        let intrinsics = intrinsics_of(dir, f, opts, camera.as_ref(), &mut notes)?;
+        let units = if countertop_core::images::is_pcd(&f.depth) { 1.0 } else { depth_units };
         frames.push(Frame {
             name: f.name.clone(),
             intrinsics,
@@ -321,10 +407,7 @@ pub fn read_boxes(
     warnings: &mut Vec<String>,
 ) -> Result<(ClassSet, GroundTruth), DatasetError> {
     let text = read_text(path)?;
-    let file: BoxesFile = toml::from_str(&text).map_err(|e| {
-        let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1));
-        DatasetError::format(path, line, e.message().to_string())
-    })?;
+    let file: BoxesFile = toml::from_str(&text).map_err(|e| toml_error(path, &text, &e, ""))?;
     let mut classes = ClassSet::default();
     let mut boxes_per_frame = vec![Vec::new(); frames.len()];
     for (k, o) in file.object.iter().enumerate() {
@@ -427,6 +510,37 @@ mod tests {
         assert_eq!(scene.classes.len(), 2);
         assert!(!scene.classes.classes[1].evaluated, "flat objects are not evaluated");
         assert!(scene.frames.iter().all(|f| f.world_from_camera.is_none()), "two frames: no poses");
+    }
+
+    #[test]
+    fn a_folders_camera_file_gives_its_intrinsics_and_depth_units() {
+        let tmp = tempfile::tempdir().unwrap();
+        let d = tmp.path();
+        pair(d, "a", 64, 48);
+        // Given for 640x480, the images are 64x48: scaled; depth 1500 units at 5000 per metre.
+        std::fs::write(
+            d.join(CAMERA_FILE),
+            "fx = 525.0\nfy = 520.0\ncx = 319.5\ncy = 239.5\nwidth = 640\nheight = 480\ndepth_units_per_m = 5000.0\n",
+        )
+        .unwrap();
+        let configured = Intrinsics::pinhole(64, 48, 10.0, 10.0, 32.0, 24.0);
+        let opts = FolderOptions { intrinsics: Some(configured), depth_units_per_m: 1000.0, max_frames: None };
+        let (scene, notes) = load_scene(d, &opts).unwrap();
+        let k = &scene.frames[0].intrinsics;
+        assert!((k.fx - 52.5).abs() < 1e-9 && (k.fy - 52.0).abs() < 1e-9, "{k:?}");
+        assert_eq!(scene.frames[0].load().unwrap().depth.get(3, 3), Some(0.3));
+        assert!(notes.found.iter().any(|n| n.contains("camera.toml") && n.contains("instead of dataset.intrinsics")));
+        for (text, says) in [
+            ("fx = 525.0\nfy = 525.0\ncx = 1.0\n", "cy"),
+            ("fx = -1.0\nfy = 525.0\ncx = 1.0\ncy = 1.0\n", "fx = -1"),
+            ("fx = 1.0\nfy = 1.0\ncx = 1.0\ncy = 1.0\nwidth = 640\n", "width and height"),
+            ("fx = 1.0\nfy = 1.0\ncx = 1.0\ncy = 1.0\ndepth_units_per_m = 0.0\n", "depth_units_per_m"),
+            ("fx = 1.0\nfy = 1.0\ncx = 1.0\ncy = 1.0\nk1 = 0.1\n", "k1"),
+        ] {
+            std::fs::write(d.join(CAMERA_FILE), text).unwrap();
+            let e = load_scene(d, &opts).unwrap_err().to_string();
+            assert!(e.contains("camera.toml") && e.contains(says), "{text:?}: {e}");
+        }
     }
 
     #[test]

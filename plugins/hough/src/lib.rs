@@ -375,14 +375,26 @@ impl PlaneDetector for Hough {
                 trash += 1;
                 continue;
             };
-            let nf64 = nf.map(|x| x as f64);
-            let mut inliers: Vec<u32> =
-                remaining.iter().copied().filter(|&i| dist(nf64, df as f64, pts[i as usize]) <= thr).collect();
-            // A second refit on the true inliers sharpens the plane.
+            let within = |n: [f64; 3], r: f64| -> Vec<u32> {
+                remaining.iter().copied().filter(|&i| dist(n, r, pts[i as usize]) <= thr).collect()
+            };
+            // A refit with too few inliers is tried at the cell's own plane before the candidate
+            // is thrown away: on a Kinect's far depth, whose values are quantised into layers
+            // centimetres apart, the points near a fronto-parallel cell span two layers and
+            // their least-squares plane lies between them, within the threshold of none (seen
+            // on PCL's five_people.pcd, where that cell won every vote and no plane was found).
+            let mut inliers = within(nf.map(|x| x as f64), df as f64);
+            if (inliers.len() as u64) < p.min_plane_size {
+                let at_cell = within(nc, rc);
+                if at_cell.len() > inliers.len() {
+                    inliers = at_cell;
+                }
+            }
+            // A second refit on the true inliers sharpens the plane (on one quantisation layer
+            // it is that layer).
             if let Some((n2, d2)) = fit_plane(inliers.iter().map(|&i| pts[i as usize])) {
                 let n2_64 = n2.map(|x| x as f64);
-                inliers =
-                    remaining.iter().copied().filter(|&i| dist(n2_64, d2 as f64, pts[i as usize]) <= thr).collect();
+                inliers = within(n2_64, d2 as f64);
                 let (n2, d2) = if p.consensus_iterations > 0 {
                     let band: Vec<u32> = remaining
                         .iter()
@@ -594,6 +606,41 @@ mod tests {
         assert_eq!(on_plane(&largest[0]), left, "the largest component only");
         assert_eq!(on_plane(&all[0]), total, "both patches");
         assert!(all[0].distance_m.abs() < 0.005 && all[0].normal[2].abs() > 0.999, "{:?}", all[0]);
+    }
+
+    /// A distant wall as a Kinect gives it: its depth quantised into two layers 10 cm apart
+    /// (the sensor's step at about 6 m), 1.5 m by 1 m each, on a 1 cm grid.
+    fn two_depth_layers() -> PointCloud {
+        let mut pts = Vec::new();
+        for i in 0..150 {
+            for j in 0..100 {
+                let z = if (i / 10 + j / 10) % 2 == 0 { 5.9 } else { 5.8 };
+                pts.push([-0.75 + i as f32 * 0.01, -0.5 + j as f32 * 0.01, z]);
+            }
+        }
+        PointCloud::from_positions(pts)
+    }
+
+    #[test]
+    fn a_quantised_wall_is_found_layer_by_layer() {
+        // Triples inside one layer agree exactly, so its cell fills first; the points near
+        // that cell span both layers and their least-squares plane lies between them (z =
+        // 5.85), 5 cm from every point: the cell's own plane is kept instead. (Before, the
+        // candidate had no inliers, the same cell won again and again, and no plane was
+        // found at all.)
+        let cloud = two_depth_layers();
+        let p = HoughParams { min_plane_size: 1000, max_planes: 2, ..HoughParams::default() };
+        let planes = Hough::new("planes", p).unwrap().detect(&cloud, &Context::new(5)).unwrap();
+        assert_eq!(planes.len(), 2, "{:?}", planes.iter().map(|p| (p.normal, p.distance_m)).collect::<Vec<_>>());
+        let mut at: Vec<f32> = planes.iter().map(|p| p.distance_m).collect();
+        at.sort_by(f32::total_cmp);
+        for (got, want) in at.iter().zip([5.8, 5.9]) {
+            assert!((got - want).abs() < 0.002, "{at:?}");
+        }
+        for pl in &planes {
+            assert!(pl.normal[2].abs() > 0.9999, "{:?}", pl.normal);
+            assert_eq!(pl.inliers.len(), 7500, "every point of its layer");
+        }
     }
 
     #[test]
