@@ -140,3 +140,43 @@ fn the_tum_frame_reads_with_its_folders_camera_and_boxes() {
     assert_eq!(gt.boxes_per_frame[0].len(), 27);
     assert_eq!(s.classes.classes.iter().filter(|c| c.evaluated).count(), 22);
 }
+
+/// `experiments/real/pcl.toml` run on another folder (`--set dataset.path=...`).
+fn run_real_on(dir: &str) -> (serde_json::Value, PathBuf, tempfile::TempDir) {
+    let tmp = tempfile::tempdir().unwrap();
+    let exp = countertop_tests::workspace().join("experiments/real/pcl.toml");
+    let path = countertop_tests::workspace().join(dir).display().to_string();
+    let out = run(
+        &builtin_registry(),
+        &exp,
+        &RunOptions {
+            overrides: vec![format!("dataset.path={path:?}")],
+            out: Some(tmp.path().join("run")),
+            quiet: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    (out.results, out.dir, tmp)
+}
+
+#[test]
+fn the_held_out_frames_keep_their_people_and_the_tum_desk_its_objects() {
+    // PCL's corridor (five people, 1.6 to 1.8 m tall, touching; a monitor with 9% depth) and
+    // the mug: 6 of the 7 when measured. Before the Hough fix for quantised depth and the 2 m
+    // cuboids: 3 of 7 (the corridor had no plane at all, every person exceeded 1.2 m).
+    let (r, dir, _tmp) = run_real_on("tests/real/pcl_heldout");
+    let sv = &r["proposals"]["single_view"];
+    let found = |k: &str| sv["recall_at_0.5"][k].as_f64().unwrap();
+    for person in ["person_green_shirt", "person_blue_top", "person_dark_shirt"] {
+        assert_eq!(found(person), 1.0, "{person}: {sv}");
+    }
+    assert!(found("avg_without_transparent") >= 5.0 / 7.0, "{sv}");
+    let tree = countertop_record::inspect::entity_tree(&dir.join("run.rrd")).unwrap();
+    assert!(tree.keys().any(|k| k.ends_with("world/people/camera/misses/single_view")), "the missed monitor");
+    // The TUM RGB-D desk (another lab, sensor and scene; boxed before any run): 9 of its 13
+    // solid objects when measured.
+    let (r, _, _tmp) = run_real_on("tests/real/tum_heldout");
+    let sv = &r["proposals"]["single_view"];
+    assert!(sv["recall_at_0.5"]["avg_without_transparent"].as_f64().unwrap() >= 8.0 / 13.0, "{sv}");
+}

@@ -107,6 +107,9 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
         let scene = poses::compute(&plan, &loaded.scene, &ctx)?.apply(&loaded.scene);
         eprintln!("{}: {} frame(s) ...", scene.name, scene.frames.len());
         let gt = evaluation::gt_per_frame(&scene, plan.file.evaluation.min_visible_fraction);
+        // Seeded as `countertop run` seeds the scene's proposals stage, so the table is the
+        // run's figures (the Hough detector's and the clusterers' draws depend on it).
+        let stage_ctx = Context::new(countertop_runner::stages::stage_seed(plan.seed(), proposals::STAGE, planned));
         let mut sets: Vec<Vec<Vec<Proposal2d>>> = Vec::new();
         for m in &plan.methods {
             let fused = if m.resolved.get("kind").and_then(|k| k.as_str()) == Some("multi_view") {
@@ -124,7 +127,7 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
                 plan.clusterer.plugin.as_ref(),
                 &scene,
                 fused.as_ref(),
-                &ctx,
+                &stage_ctx,
             )?;
             sets.push(set.per_frame);
         }
@@ -168,7 +171,7 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
 
             // Planes on this frame's own cloud.
             let cloud = countertop_pipeline::fusion::images_cloud(&images[fi], &frame.intrinsics, &fp);
-            let (found, ours_s) = timed(|| planes.plugin.detect(&cloud, &ctx));
+            let (found, ours_s) = timed(|| planes.plugin.detect(&cloud, &stage_ctx));
             let found = found?;
             let ours = coverage(cloud.len(), &found);
             // Open3D's coverage, iterations, seconds and version (or why it did not run).
