@@ -8,7 +8,8 @@
 //!    frame's solid objects (evaluated, and not transparent or without depth), and boxes per
 //!    frame. OpenCV's fast-mode Selective Search on the same frames: all its boxes, and its
 //!    first N (N = the largest budget among our methods; OpenCV's own order), so the
-//!    comparison is at equal boxes per frame too.
+//!    comparison is at equal boxes per frame too. Below it, each method's missed solid
+//!    objects by name, with the best IoU any of its boxes reached.
 //! 2. Planes: the `[planes]` detector on the frame's own cloud (as single view makes it:
 //!    `frame_voxel_size_m`, `max_depth_m`) against Open3D's `segment_plane` applied as many
 //!    times as ours found planes (once where ours found none), at the same distance
@@ -51,6 +52,19 @@ fn solid(scene: &Scene, gt: &[GtBox]) -> Vec<Box2> {
     gt.iter()
         .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated && !c.transparent))
         .map(|g| g.bbox)
+        .collect()
+}
+
+/// The frame's solid objects that no box of `props` matches at IoU `t`: each name with the
+/// best IoU any box reached, so a researcher sees which objects were missed and by how far.
+fn misses(scene: &Scene, gt: &[GtBox], props: &[Box2], t: f32) -> Vec<String> {
+    gt.iter()
+        .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated && !c.transparent))
+        .filter_map(|g| {
+            let best = props.iter().map(|b| b.iou(&g.bbox)).fold(0.0f32, f32::max);
+            let name = scene.classes.get(g.class).map(|c| c.name.clone()).unwrap_or_default();
+            (best < t).then(|| format!("{name} ({best:.2})"))
+        })
         .collect()
 }
 
@@ -101,6 +115,7 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
     let tmp = tempfile::tempdir().context("creating a temporary folder for the peers' data")?;
     let mut recall_rows = Vec::new();
     let mut plane_rows = Vec::new();
+    let mut miss_rows = Vec::new();
     let mut pooled: Vec<((usize, usize), (usize, usize))> = vec![((0, 0), (0, 0)); plan.methods.len() + 2];
     for planned in &plan.scenes {
         let loaded = dataset::compute(&plan, planned, &ctx)?;
@@ -154,7 +169,13 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
                 cells.push(format!("{} | {} | {}", pct(a), pct(b), boxes.len()));
             };
             for (k, set) in sets.iter().enumerate() {
-                add(k, &set[fi].iter().map(|p| p.bbox).collect::<Vec<_>>());
+                let boxes: Vec<Box2> = set[fi].iter().map(|p| p.bbox).collect();
+                add(k, &boxes);
+                let missed = misses(&scene, &gt[fi], &boxes, 0.5);
+                if !missed.is_empty() {
+                    let method = &plan.methods[k].name;
+                    miss_rows.push(format!("| {} | {} | {method} | {} |", scene.name, frame.name, missed.join(", ")));
+                }
             }
             match &cv {
                 Peer::Ran(r) => {
@@ -241,6 +262,15 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
     }
     println!("{all}");
     println!();
+    if !miss_rows.is_empty() {
+        println!("Solid objects missed at IoU 0.5 (in brackets: the best IoU any box of the method reached)");
+        println!("| scene | frame | method | missed |");
+        println!("|---|---|---|---|");
+        for r in &miss_rows {
+            println!("{r}");
+        }
+        println!();
+    }
     println!(
         "Planes on each frame's own cloud ({:.0} mm voxels, depth to {} m): coverage = share of its points some plane took; Open3D segment_plane as many times as ours found planes (once where ours found none) at the same {:.1} cm, iterations swept until it reaches ours (the best it reached), one thread",
         1000.0 * fp.voxel_size_m,

@@ -933,6 +933,16 @@ fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes() {
         assert!(out.contains(row), "{row}:\n{out}");
     }
     assert!(out.contains("| all | | |") && out.contains("/21)"), "{out}");
+    // Every solid object single view missed is named, with how close it came: as many names
+    // as the pooled row says are missing.
+    let all = out.lines().find(|l| l.starts_with("| all | | |")).unwrap();
+    let found: usize = all.split(" (").nth(1).and_then(|t| t.split('/').next()).unwrap().parse().unwrap();
+    let named: usize = out
+        .lines()
+        .filter(|l| l.contains(" | single_view | "))
+        .map(|l| l.split(" | single_view | ").nth(1).unwrap().matches(" (0.").count())
+        .sum();
+    assert_eq!(named, 21 - found, "{out}");
     let planes = out.split("Planes on each frame's own cloud").nth(1).expect("the planes table");
     assert_eq!(planes.lines().filter(|l| l.starts_with("| ") && l.contains("% |")).count(), 3, "{planes}");
     let o = countertop().args(["bench", "proposals", "--real", "/nonexistent/frames"]).output().unwrap();
