@@ -57,21 +57,8 @@ fn pcl_clouds_and_tiffs_read_as_pcl_wrote_them() {
 
 #[test]
 fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let exp = countertop_tests::workspace().join("experiments/real/pcl.toml");
-    // The experiment names its data relative to the workspace.
-    let text = std::fs::read_to_string(&exp)
-        .unwrap()
-        .replace("path = \"tests/real/pcl\"", &format!("path = {:?}", real().display().to_string()));
-    let file = tmp.path().join("pcl.toml");
-    std::fs::write(&file, text).unwrap();
-    let out = run(
-        &builtin_registry(),
-        &file,
-        &RunOptions { out: Some(tmp.path().join("run")), quiet: true, ..Default::default() },
-    )
-    .unwrap();
-    let p = &out.results["proposals"];
+    let (results, dir, _tmp) = run_real_on("tests/real/pcl");
+    let p = &results["proposals"];
     for method in ["single_view", "selective_search"] {
         let rep = &p[method];
         // 23 boxes are evaluated: 25 objects less the two flat ones; each its own class.
@@ -95,7 +82,7 @@ fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
         .unwrap();
     assert!(at_07 >= 0.35, "recall at IoU 0.7: {at_07} (measured 10 of 23 boxes, 43.5%)");
     // The recording shows, over each frame, what came closest to every missed object.
-    let tree = countertop_record::inspect::entity_tree(&out.dir.join("run.rrd")).unwrap();
+    let tree = countertop_record::inspect::entity_tree(&dir.join("run.rrd")).unwrap();
     for scene in ["floor_bottles", "floor_laptop", "office"] {
         let path = format!("world/{scene}/camera/misses/single_view");
         assert!(
@@ -104,7 +91,7 @@ fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
             tree.keys().collect::<Vec<_>>()
         );
     }
-    let md = std::fs::read_to_string(out.dir.join("results.md")).unwrap();
+    let md = std::fs::read_to_string(dir.join("results.md")).unwrap();
     assert!(md.contains("the dataset's own objects") && md.contains("| laptop | 1 |"), "{md}");
     assert!(!md.contains("coca cola"), "the paper's product columns do not apply to these objects:\n{md}");
 }
@@ -141,7 +128,8 @@ fn the_tum_frame_reads_with_its_folders_camera_and_boxes() {
     assert_eq!(s.classes.classes.iter().filter(|c| c.evaluated).count(), 22);
 }
 
-/// `experiments/real/pcl.toml` run on another folder (`--set dataset.path=...`).
+/// `experiments/real/pcl.toml` run on a folder of the workspace (`--set dataset.path=...`:
+/// the file names its data relative to the workspace).
 fn run_real_on(dir: &str) -> (serde_json::Value, PathBuf, tempfile::TempDir) {
     let tmp = tempfile::tempdir().unwrap();
     let exp = countertop_tests::workspace().join("experiments/real/pcl.toml");

@@ -46,20 +46,22 @@ fn pct((a, b): (usize, usize)) -> String {
     if b == 0 { "-".into() } else { format!("{:.0}% ({a}/{b})", 100.0 * a as f64 / b as f64) }
 }
 
-/// The frame's solid ground truth: evaluated classes the sensor sees (not transparent, not
-/// without depth).
+/// Whether `g` is a solid object: of an evaluated class the sensor sees (not transparent,
+/// not without depth).
+fn is_solid(scene: &Scene, g: &GtBox) -> bool {
+    scene.classes.get(g.class).is_some_and(|c| c.evaluated && !c.transparent)
+}
+
+/// The frame's solid ground truth.
 fn solid(scene: &Scene, gt: &[GtBox]) -> Vec<Box2> {
-    gt.iter()
-        .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated && !c.transparent))
-        .map(|g| g.bbox)
-        .collect()
+    gt.iter().filter(|g| is_solid(scene, g)).map(|g| g.bbox).collect()
 }
 
 /// The frame's solid objects that no box of `props` matches at IoU `t`: each name with the
 /// best IoU any box reached, so a researcher sees which objects were missed and by how far.
 fn misses(scene: &Scene, gt: &[GtBox], props: &[Box2], t: f32) -> Vec<String> {
     gt.iter()
-        .filter(|g| scene.classes.get(g.class).is_some_and(|c| c.evaluated && !c.transparent))
+        .filter(|g| is_solid(scene, g))
         .filter_map(|g| {
             let best = props.iter().map(|b| b.iou(&g.bbox)).fold(0.0f32, f32::max);
             let name = scene.classes.get(g.class).map(|c| c.name.clone()).unwrap_or_default();

@@ -78,19 +78,14 @@ pub fn read_camera_file(dir: &Path) -> Result<Option<CameraFile>, DatasetError> 
     let cam: CameraFile = toml::from_str(&text).map_err(|e| {
         toml_error(&path, &text, &e, " (expected fx, fy, cx, cy, and optionally width, height, depth_units_per_m)")
     })?;
-    for (field, v) in [("fx", cam.fx), ("fy", cam.fy)] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(DatasetError::format(&path, None, format!("{field} = {v}: a focal length must be positive")));
-        }
-    }
-    for (field, v) in [("cx", cam.cx), ("cy", cam.cy)] {
-        if !v.is_finite() {
-            return Err(DatasetError::format(&path, None, format!("{field} = {v}: must be a finite number of pixels")));
-        }
-    }
-    if cam.width.is_some() != cam.height.is_some() || cam.width == Some(0) || cam.height == Some(0) {
+    if cam.width.is_some() != cam.height.is_some() {
         return Err(DatasetError::format(&path, None, "width and height: give both, positive, or neither"));
     }
+    // Focal lengths, principal point and size as every camera reader checks them (an absent
+    // size is the frames' own, checked when they are read).
+    Intrinsics::pinhole(cam.width.unwrap_or(1), cam.height.unwrap_or(1), cam.fx, cam.fy, cam.cx, cam.cy)
+        .validate()
+        .map_err(|m| DatasetError::format(&path, None, m))?;
     if let Some(u) = cam.depth_units_per_m
         && !(u.is_finite() && u > 0.0)
     {
@@ -270,7 +265,6 @@ fn intrinsics_of(
     if let Some(c) = camera {
         let (cw, ch) = (c.width.unwrap_or(w), c.height.unwrap_or(h));
         let k = Intrinsics::pinhole(cw, ch, c.fx, c.fy, c.cx, c.cy);
-        k.validate().map_err(|m| DatasetError::format(&dir.join(CAMERA_FILE), None, m))?;
         return Ok(if (cw, ch) == (w, h) { k } else { k.scaled_to(w, h) });
     }
     if let Some(k) = &opts.intrinsics {
