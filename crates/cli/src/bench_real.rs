@@ -35,6 +35,8 @@ pub struct RealBenchArgs {
     pub experiment: PathBuf,
     /// Ours only (no Python peers).
     pub skip_peers: bool,
+    /// `KEY=VALUE` overrides of the experiment file, applied after the dataset's.
+    pub set: Vec<String>,
 }
 
 /// `(found, of)` at IoU `t` over the solid boxes (`(0, 0)` without any).
@@ -90,7 +92,8 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
         bail!("--real {}: no such folder (an rgbd_folder dataset: frames and boxes.toml)", args.dir.display());
     }
     let over = format!("dataset={{ kind = \"rgbd_folder\", path = {:?} }}", args.dir.display().to_string());
-    let plan = countertop_runner::plan::Plan::build(registry, &args.experiment, vec![over])?;
+    let overrides: Vec<String> = std::iter::once(over).chain(args.set.iter().cloned()).collect();
+    let plan = countertop_runner::plan::Plan::build(registry, &args.experiment, overrides)?;
     let seed = plan.file.experiment.seed;
     let ctx = Context::new(seed);
     let budget = plan
@@ -245,7 +248,10 @@ pub fn bench_real(registry: &Registry, args: &RealBenchArgs) -> Result<()> {
     println!(
         "Proposals on the real annotated frames of {} ({}; solid objects: evaluated, not transparent, with depth; {})",
         args.dir.display(),
-        args.experiment.display(),
+        std::iter::once(args.experiment.display().to_string())
+            .chain(args.set.iter().map(|s| format!("--set {s}")))
+            .collect::<Vec<_>>()
+            .join(" "),
         crate::peers::build_profile()
     );
     let mut head = "| scene | frame | solid objects |".to_string();

@@ -340,7 +340,7 @@ pub enum BenchCommand {
     /// points found), Selective Search vs OpenCV's (recall at IoU 0.5), and the whole
     /// pipeline's time. Peers that are not installed get a row saying so.
     #[command(
-        after_help = "Examples:\n  countertop bench proposals --scene 0 --frames 6\n  countertop bench proposals --real tests/real/pcl        # real annotated frames\n\nPeers: pip install scikit-learn open3d opencv-contrib-python-headless\n\nEnvironment:\n  PYTHON  the Python interpreter that has the peers (default: python3)"
+        after_help = "Examples:\n  countertop bench proposals --scene 0 --frames 6\n  countertop bench proposals --real tests/real/pcl        # real annotated frames\n  countertop bench proposals --real tests/real/pcl --set planes.hough.polish_iterations=1000\n\nPeers: pip install scikit-learn open3d opencv-contrib-python-headless\n\nEnvironment:\n  PYTHON  the Python interpreter that has the peers (default: python3)"
     )]
     Proposals {
         /// Which `small` kitchen (0 to 8).
@@ -362,6 +362,10 @@ pub enum BenchCommand {
         /// beside OpenCV's Selective Search, and plane coverage beside Open3D's.
         #[arg(long, value_name = "DIR")]
         real: Option<PathBuf>,
+        /// With --real: override a value of the experiment file, as `run --set` does (e.g.
+        /// `planes.hough.polish_iterations=1000`). Repeatable.
+        #[arg(long = "set", value_name = "KEY=VALUE", requires = "real")]
+        set: Vec<String>,
     },
     /// How the multi-view proposals grow with the cloud: one `small` kitchen fused from every
     /// pixel at ever smaller voxels (about 100k to 10 M points), the experiment file's
@@ -699,11 +703,11 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             registry,
             &bench_meanshift::MeanshiftBenchArgs { sizes, bandwidth_m, experiment, sklearn_max_points, skip_peers },
         ),
-        Command::Bench { what: BenchCommand::Proposals { real: Some(dir), experiment, skip_peers, .. } } => {
+        Command::Bench { what: BenchCommand::Proposals { real: Some(dir), experiment, skip_peers, set, .. } } => {
             let experiment = experiment.unwrap_or_else(bench_real::default_experiment);
-            bench_real::bench_real(registry, &bench_real::RealBenchArgs { dir, experiment, skip_peers })
+            bench_real::bench_real(registry, &bench_real::RealBenchArgs { dir, experiment, skip_peers, set })
         }
-        Command::Bench { what: BenchCommand::Proposals { scene, frames, skip_peers, experiment, real: None } } => {
+        Command::Bench { what: BenchCommand::Proposals { scene, frames, skip_peers, experiment, real: None, .. } } => {
             let experiment = experiment.unwrap_or_else(|| PathBuf::from("experiments/benchmark.toml"));
             bench_proposals::bench_proposals(
                 registry,

@@ -917,7 +917,7 @@ fn notebooks_execute_on_a_smoke_run_and_a_reduced_table4_run() {
 }
 
 #[test]
-fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes() {
+fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes_and_takes_overrides() {
     let o = countertop()
         .current_dir(workspace())
         .args(["bench", "proposals", "--real", "tests/real/pcl", "--skip-peers"])
@@ -943,8 +943,38 @@ fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes() {
         .map(|l| l.split(" | single_view | ").nth(1).unwrap().matches(" (0.").count())
         .sum();
     assert_eq!(named, 21 - found, "{out}");
-    let planes = out.split("Planes on each frame's own cloud").nth(1).expect("the planes table");
-    assert_eq!(planes.lines().filter(|l| l.starts_with("| ") && l.contains("% |")).count(), 3, "{planes}");
+    // Each frame's plane coverage (the `ours coverage` column), in frame order.
+    let coverage = |out: &str| -> Vec<f64> {
+        let planes = out.split("Planes on each frame's own cloud").nth(1).expect("the planes table");
+        planes
+            .lines()
+            .filter(|l| l.starts_with("| ") && l.contains("% |"))
+            .map(|l| l.split(" | ").nth(4).unwrap().trim_end_matches('%').parse().unwrap())
+            .collect()
+    };
+    let plain = coverage(&out);
+    assert_eq!(plain.len(), 3, "{out}");
+    // One component swapped by --set: the polished planes cover at least as much of every
+    // frame, and the table says what was set.
+    let o = countertop()
+        .current_dir(workspace())
+        .args(["bench", "proposals", "--real", "tests/real/pcl", "--skip-peers"])
+        .args(["--set", "planes.hough.polish_iterations=300"])
+        .output()
+        .unwrap();
+    let polished = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(polished.contains("--set planes.hough.polish_iterations=300"), "{polished}");
+    let more = coverage(&polished);
+    assert!(more.iter().zip(&plain).all(|(a, b)| a >= b), "{more:?} against {plain:?}");
+    assert!(more.iter().zip(&plain).any(|(a, b)| a > b), "{more:?} against {plain:?}");
+    let o = countertop()
+        .current_dir(workspace())
+        .args(["bench", "proposals", "--real", "tests/real/pcl", "--set", "planes.hough.polish_iters=3"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("polish_iters"), "{e}");
     let o = countertop().args(["bench", "proposals", "--real", "/nonexistent/frames"]).output().unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("/nonexistent/frames") && e.contains("boxes.toml"), "{e}");

@@ -87,6 +87,18 @@ pub struct HoughParams {
     /// noisy wall the inliers within a centimetre are stripes that the grid does not connect.
     #[serde(default)]
     pub every_component: bool,
+    /// Beyond 3DTK: after the last plane is found, each plane in turn is replaced by the
+    /// plane that holds the most of the points no other plane holds (within
+    /// `max_point_plane_dist_m`), among this many planes through three of those points and
+    /// their least-squares refits, if it holds more of them than the plane does (0 = off);
+    /// up to three rounds over the planes, until none gains. A plane never takes another's
+    /// points and the number of planes stays, so the share of the cloud they cover can only
+    /// grow. Why: the accumulator's planes come in the order their cells fill, not by size,
+    /// and on real depth an early plane fitted across two noisy surfaces keeps the later ones
+    /// from points they would hold; Open3D's `segment_plane`, applied as many times, takes
+    /// the largest each time and covered up to 4 points more of PCL's frames without this.
+    #[serde(default)]
+    pub polish_iterations: u64,
 }
 
 fn d_rho_step() -> f64 {
@@ -153,6 +165,7 @@ impl Default for HoughParams {
             max_samples: d_samples(),
             consensus_iterations: 0,
             every_component: false,
+            polish_iterations: 0,
         }
     }
 }
@@ -202,6 +215,7 @@ impl Hough {
         check::in_range(&f("stop_fraction"), p.stop_fraction, 0.0, 1.0)?;
         check::count(&f("max_samples"), p.max_samples, 1, 100_000_000_000)?;
         check::in_range(&f("consensus_iterations"), p.consensus_iterations as f64, 0.0, 1e6)?;
+        check::in_range(&f("polish_iterations"), p.polish_iterations as f64, 0.0, 1e6)?;
         let ring_cells = (0..p.phi_num)
             .map(|i| {
                 let phi = (i as f64 + 0.5) * PI / p.phi_num as f64;
@@ -428,12 +442,165 @@ impl PlaneDetector for Hough {
                 trash += 1;
             }
         }
+        if p.polish_iterations > 0 {
+            polish(pts, &mut planes, thr, p.polish_iterations, &mut rng);
+        }
         planes.sort_by_key(|pl| std::cmp::Reverse(pl.inliers.len()));
         if ctx.recording() {
             ctx.log(LogItem::Planes { cloud, planes: &planes })?;
         }
         Ok(planes)
     }
+}
+
+/// See `HoughParams::polish_iterations`. Two passes, each of which only keeps a change that
+/// makes the planes hold more points in all:
+///
+/// 1. The planes again, largest first, as `segment_plane` takes them: each step, the plane
+///    that holds the most of the points left, among the detector's planes and the best
+///    candidates through three of those points ([`screened_candidates`]), each refitted.
+/// 2. Block coordinate ascent: each plane in turn against the points no other plane holds
+///    (its own and the free ones), replaced by the best refitted candidate if that holds more
+///    of them; up to three rounds, until none gains. A plane never takes another's points.
+fn polish(pts: &[[f32; 3]], planes: &mut Vec<Plane>, thr: f64, iterations: u64, rng: &mut ChaCha8Rng) {
+    const FREE: u32 = u32::MAX;
+    const ROUNDS: usize = 3;
+    const RESTARTS: usize = 3;
+    let as64 = |p: &Plane| (p.normal.map(|x| x as f64), p.distance_m as f64);
+    // The pool's points within `thr` of a plane.
+    let within = |pool: &[u32], (n, d): ([f64; 3], f64)| -> Vec<u32> {
+        pool.iter()
+            .copied()
+            .filter(|&i| {
+                let q = pts[i as usize];
+                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
+            })
+            .collect()
+    };
+    // The largest inlier set among the candidate planes: the three that hold the most are
+    // refitted by least squares while the refit holds more (planes through three points are
+    // as noisy as the points); with the least-squares plane of that set.
+    let best_of = |pool: &[u32], candidates: &[([f64; 3], f64)]| -> Option<Plane> {
+        let mut counted: Vec<Vec<u32>> = candidates.iter().map(|&c| within(pool, c)).collect();
+        counted.sort_by_key(|m| std::cmp::Reverse(m.len()));
+        let mut best: Option<Vec<u32>> = None;
+        for mut members in counted.into_iter().take(3) {
+            for _ in 0..5 {
+                let Some((nf, df)) = fit_plane(members.iter().map(|&i| pts[i as usize])) else { break };
+                let again = within(pool, (nf.map(|x| x as f64), df as f64));
+                if again.len() <= members.len() {
+                    break;
+                }
+                members = again;
+            }
+            if members.len() > best.as_ref().map_or(0, Vec::len) {
+                best = Some(members);
+            }
+        }
+        let members = best?;
+        let (normal, distance_m) = fit_plane(members.iter().map(|&i| pts[i as usize]))?;
+        Some(Plane { normal, distance_m, inliers: members })
+    };
+    let total = |ps: &[Plane]| ps.iter().map(|p| p.inliers.len()).sum::<usize>();
+
+    // 1. Largest first, RESTARTS times (each with its own candidates; greedy choices are
+    // not the best set, and another draw of candidates makes other choices).
+    let seeds: Vec<([f64; 3], f64)> = planes.iter().map(as64).collect();
+    for _ in 0..RESTARTS {
+        let mut taken = vec![false; pts.len()];
+        let mut greedy = Vec::with_capacity(planes.len());
+        for _ in 0..planes.len() {
+            let pool: Vec<u32> = (0..pts.len() as u32).filter(|&i| !taken[i as usize]).collect();
+            let mut candidates = seeds.clone();
+            candidates.extend(screened_candidates(pts, &pool, thr, iterations, rng));
+            let Some(plane) = best_of(&pool, &candidates) else { break };
+            for &i in &plane.inliers {
+                taken[i as usize] = true;
+            }
+            greedy.push(plane);
+        }
+        if greedy.len() == planes.len() && total(&greedy) > total(planes) {
+            *planes = greedy;
+        }
+    }
+
+    // 2. Each plane against the points no other holds.
+    let mut owner = vec![FREE; pts.len()];
+    for (j, pl) in planes.iter().enumerate() {
+        for &i in &pl.inliers {
+            owner[i as usize] = j as u32;
+        }
+    }
+    for _round in 0..ROUNDS {
+        let mut gained = false;
+        for j in 0..planes.len() {
+            let mine = j as u32;
+            let pool: Vec<u32> =
+                (0..pts.len() as u32).filter(|&i| owner[i as usize] == FREE || owner[i as usize] == mine).collect();
+            let candidates = screened_candidates(pts, &pool, thr, iterations, rng);
+            let Some(plane) = best_of(&pool, &candidates) else { continue };
+            if plane.inliers.len() <= planes[j].inliers.len() {
+                continue;
+            }
+            for &i in &planes[j].inliers {
+                owner[i as usize] = FREE;
+            }
+            for &i in &plane.inliers {
+                owner[i as usize] = mine;
+            }
+            planes[j] = plane;
+            gained = true;
+        }
+        if !gained {
+            break;
+        }
+    }
+}
+
+/// The 8 best of `iterations` planes through three random points of `pool`, by the number
+/// of points within `thr` among a random sample of 4096 of `pool` (all of it when smaller):
+/// so that each candidate costs a sample's count, not the pool's.
+fn screened_candidates(
+    pts: &[[f32; 3]],
+    pool: &[u32],
+    thr: f64,
+    iterations: u64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<([f64; 3], f64)> {
+    const SAMPLE: usize = 4096;
+    const KEEP: usize = 8;
+    if pool.len() < 3 {
+        return Vec::new();
+    }
+    let sample: Vec<u32> = if pool.len() <= SAMPLE {
+        pool.to_vec()
+    } else {
+        (0..SAMPLE).map(|_| pool[rng.random_range(0..pool.len())]).collect()
+    };
+    let mut screened: Vec<(usize, [f64; 3], f64)> = Vec::new();
+    for _ in 0..iterations {
+        let pick = |rng: &mut ChaCha8Rng| pts[pool[rng.random_range(0..pool.len())] as usize];
+        let (a, b, c) = (pick(rng), pick(rng), pick(rng));
+        let (ab, ac) = (sub(b, a), sub(c, a));
+        let n = [ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]];
+        let len = norm(n);
+        if len < 1e-12 {
+            continue;
+        }
+        let n = n.map(|x| x / len);
+        let d = n[0] * a[0] as f64 + n[1] * a[1] as f64 + n[2] * a[2] as f64;
+        let count = sample
+            .iter()
+            .filter(|&&i| {
+                let q = pts[i as usize];
+                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
+            })
+            .count();
+        screened.push((count, n, d));
+    }
+    // Stable: ties keep their draw order.
+    screened.sort_by_key(|s| std::cmp::Reverse(s.0));
+    screened.into_iter().take(KEEP).map(|(_, n, d)| (n, d)).collect()
 }
 
 /// Among `iterations` planes through three random points of `band`, the one with the most
@@ -505,7 +672,12 @@ mod tests {
         countertop_traits::conformance::plane_detector(
             &r,
             "hough",
-            &[("rho_step_m = 0.0", "rho_step_m"), ("phi_num = 2", "phi_num"), ("stop_fraction = 2.0", "stop_fraction")],
+            &[
+                ("rho_step_m = 0.0", "rho_step_m"),
+                ("phi_num = 2", "phi_num"),
+                ("stop_fraction = 2.0", "stop_fraction"),
+                ("polish_iterations = 2000000", "polish_iterations"),
+            ],
         );
     }
 
@@ -606,6 +778,48 @@ mod tests {
         assert_eq!(on_plane(&largest[0]), left, "the largest component only");
         assert_eq!(on_plane(&all[0]), total, "both patches");
         assert!(all[0].distance_m.abs() < 0.005 && all[0].normal[2].abs() > 0.999, "{:?}", all[0]);
+    }
+
+    /// The polish takes the plane through both patches of the split floor, which the
+    /// largest-component detector had cut to its left patch: every point of z = 0 and no
+    /// other (the stripes 2 cm off lie beyond the 1.2 cm threshold).
+    #[test]
+    fn polish_grows_a_plane_to_the_points_it_could_hold() {
+        let cloud = split_noisy_floor();
+        let detect = |polish_iterations: u64| {
+            let p = HoughParams { polish_iterations, max_planes: 1, ..HoughParams::default() };
+            Hough::new("planes", p).unwrap().detect(&cloud, &Context::new(2)).unwrap()
+        };
+        let flat: Vec<u32> = (0..cloud.len() as u32).filter(|&i| cloud.positions_m[i as usize][2] == 0.0).collect();
+        let left = flat.iter().filter(|&&i| cloud.positions_m[i as usize][0] < 0.6).count();
+        let before = detect(0);
+        assert_eq!(before[0].inliers.len(), left, "without the polish, the left patch");
+        let after = detect(500);
+        assert_eq!(after.len(), 1);
+        assert_eq!(after[0].inliers, flat, "with it, every point of z = 0 and nothing else");
+        assert!(after[0].distance_m.abs() < 0.001 && after[0].normal[2].abs() > 0.9999, "{:?}", after[0].normal);
+    }
+
+    /// On the room scene with a loose threshold, where the detector's planes leave points a
+    /// plane could take: the polish keeps the number of planes and their disjointness, and the
+    /// planes hold more points than before.
+    #[test]
+    fn polish_never_lowers_the_coverage_nor_shares_a_point() {
+        let (cloud, _) = scene();
+        let detect = |polish_iterations: u64| {
+            let p = HoughParams { polish_iterations, max_point_plane_dist_m: 0.002, ..HoughParams::default() };
+            Hough::new("planes", p).unwrap().detect(&cloud, &Context::new(4)).unwrap()
+        };
+        let held = |ps: &[Plane]| ps.iter().map(|p| p.inliers.len()).sum::<usize>();
+        let (before, after) = (detect(0), detect(300));
+        assert_eq!(before.len(), after.len());
+        assert!(held(&after) > held(&before), "{} <= {}", held(&after), held(&before));
+        let mut all: Vec<u32> = after.iter().flat_map(|p| p.inliers.clone()).collect();
+        let n = all.len();
+        all.sort_unstable();
+        all.dedup();
+        assert_eq!(all.len(), n, "a point in two planes");
+        assert_eq!(after, detect(300), "deterministic");
     }
 
     /// A distant wall as a Kinect gives it: its depth quantised into two layers 10 cm apart
