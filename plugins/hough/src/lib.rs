@@ -533,22 +533,22 @@ fn polish(pts: &[[f32; 3]], planes: &mut Vec<Plane>, thr: f64, iterations: u64, 
     }
     for _round in 0..ROUNDS {
         let mut gained = false;
-        for j in 0..planes.len() {
+        for (j, current) in planes.iter_mut().enumerate() {
             let mine = j as u32;
             let pool: Vec<u32> =
                 (0..pts.len() as u32).filter(|&i| owner[i as usize] == FREE || owner[i as usize] == mine).collect();
             let candidates = screened_candidates(pts, &pool, thr, iterations, rng);
             let Some(plane) = best_of(&pool, &candidates) else { continue };
-            if plane.inliers.len() <= planes[j].inliers.len() {
+            if plane.inliers.len() <= current.inliers.len() {
                 continue;
             }
-            for &i in &planes[j].inliers {
+            for &i in &current.inliers {
                 owner[i as usize] = FREE;
             }
             for &i in &plane.inliers {
                 owner[i as usize] = mine;
             }
-            planes[j] = plane;
+            *current = plane;
             gained = true;
         }
         if !gained {
