@@ -662,6 +662,7 @@ pub fn register(registry: &mut Registry) {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
 
