@@ -480,26 +480,34 @@ fn polish(pts: &[[f32; 3]], planes: &mut Vec<Plane>, thr: f64, iterations: u64, 
     // The largest inlier set among the candidate planes: the three that hold the most are
     // refitted by least squares while the refit holds more (planes through three points are
     // as noisy as the points); with the least-squares plane of that set.
-    let best_of = |pool: &[u32], candidates: &[([f64; 3], f64)]| -> Option<Plane> {
+    let refined = |pool: &[u32], candidates: &[([f64; 3], f64)]| -> Vec<Vec<u32>> {
         let mut counted: Vec<Vec<u32>> = candidates.iter().map(|&c| within(pool, c)).collect();
         counted.sort_by_key(|m| std::cmp::Reverse(m.len()));
-        let mut best: Option<Vec<u32>> = None;
-        for mut members in counted.into_iter().take(3) {
-            for _ in 0..5 {
-                let Some((nf, df)) = fit_plane(members.iter().map(|&i| pts[i as usize])) else { break };
-                let again = within(pool, (nf.map(|x| x as f64), df as f64));
-                if again.len() <= members.len() {
-                    break;
+        let mut out: Vec<Vec<u32>> = counted
+            .into_iter()
+            .take(3)
+            .map(|mut members| {
+                for _ in 0..5 {
+                    let Some((nf, df)) = fit_plane(members.iter().map(|&i| pts[i as usize])) else { break };
+                    let again = within(pool, (nf.map(|x| x as f64), df as f64));
+                    if again.len() <= members.len() {
+                        break;
+                    }
+                    members = again;
                 }
-                members = again;
-            }
-            if members.len() > best.as_ref().map_or(0, Vec::len) {
-                best = Some(members);
-            }
-        }
-        let members = best?;
+                members
+            })
+            .collect();
+        out.sort_by_key(|m| std::cmp::Reverse(m.len()));
+        out.dedup();
+        out
+    };
+    let as_plane = |members: Vec<u32>| -> Option<Plane> {
         let (normal, distance_m) = fit_plane(members.iter().map(|&i| pts[i as usize]))?;
         Some(Plane { normal, distance_m, inliers: members })
+    };
+    let best_of = |pool: &[u32], candidates: &[([f64; 3], f64)]| -> Option<Plane> {
+        as_plane(refined(pool, candidates).into_iter().next()?)
     };
     let total = |ps: &[Plane]| ps.iter().map(|p| p.inliers.len()).sum::<usize>();
 
@@ -513,7 +521,30 @@ fn polish(pts: &[[f32; 3]], planes: &mut Vec<Plane>, thr: f64, iterations: u64, 
             let pool: Vec<u32> = (0..pts.len() as u32).filter(|&i| !taken[i as usize]).collect();
             let mut candidates = seeds.clone();
             candidates.extend(screened_candidates(pts, &pool, thr, iterations, rng));
-            let Some(plane) = best_of(&pool, &candidates) else { break };
+            // One step of look-ahead: of the best three, the one that leaves the largest
+            // next plane, by the two together (the largest alone can tilt into its
+            // neighbour's points and cost that one more than it gains).
+            let options = refined(&pool, &candidates);
+            let mut pick: Option<(usize, Vec<u32>)> = None;
+            let last = greedy.len() + 1 == planes.len();
+            for members in options {
+                let score = if last {
+                    members.len()
+                } else {
+                    let mut mine = vec![false; pts.len()];
+                    for &i in &members {
+                        mine[i as usize] = true;
+                    }
+                    let rest: Vec<u32> = pool.iter().copied().filter(|&i| !mine[i as usize]).collect();
+                    let mut next = seeds.clone();
+                    next.extend(screened_candidates(pts, &rest, thr, iterations, rng));
+                    members.len() + refined(&rest, &next).first().map_or(0, Vec::len)
+                };
+                if pick.as_ref().is_none_or(|(s, _)| score > *s) {
+                    pick = Some((score, members));
+                }
+            }
+            let Some(plane) = pick.and_then(|(_, m)| as_plane(m)) else { break };
             for &i in &plane.inliers {
                 taken[i as usize] = true;
             }
