@@ -87,16 +87,18 @@ pub struct HoughParams {
     /// noisy wall the inliers within a centimetre are stripes that the grid does not connect.
     #[serde(default)]
     pub every_component: bool,
-    /// Beyond 3DTK: after the last plane is found, each plane in turn is replaced by the
-    /// plane that holds the most of the points no other plane holds (within
-    /// `max_point_plane_dist_m`), among this many planes through three of those points and
-    /// their least-squares refits, if it holds more of them than the plane does (0 = off);
-    /// up to three rounds over the planes, until none gains. A plane never takes another's
-    /// points and the number of planes stays, so the share of the cloud they cover can only
-    /// grow. Why: the accumulator's planes come in the order their cells fill, not by size,
-    /// and on real depth an early plane fitted across two noisy surfaces keeps the later ones
-    /// from points they would hold; Open3D's `segment_plane`, applied as many times, takes
-    /// the largest each time and covered up to 4 points more of PCL's frames without this.
+    /// Beyond 3DTK: after the last plane is found, the planes are polished for coverage
+    /// (0 = off; otherwise the planes through three points tried per search). First they are
+    /// taken again largest first, as Open3D's `segment_plane` takes them, among the
+    /// detector's own planes and the best of this many planes through three of the points
+    /// left (with least-squares refits and one step of look-ahead; three times over); then
+    /// each plane in turn is moved to the best such plane of the points no other plane holds
+    /// (up to three rounds). A change is kept only when the planes hold more points in all
+    /// and a plane never takes another's, so the number of planes stays and the share of the
+    /// cloud they cover can only grow. Why: the accumulator's planes come in the order their
+    /// cells fill, not by size, and on real depth an early plane fitted across two noisy
+    /// surfaces keeps later ones from points they would hold. The polished planes are slabs
+    /// wherever most points lie, objects' faces included (README, "Real frames").
     #[serde(default)]
     pub polish_iterations: u64,
 }
@@ -456,12 +458,13 @@ impl PlaneDetector for Hough {
 /// See `HoughParams::polish_iterations`. Two passes, each of which only keeps a change that
 /// makes the planes hold more points in all:
 ///
-/// 1. The planes again, largest first, as `segment_plane` takes them: each step, the plane
-///    that holds the most of the points left, among the detector's planes and the best
-///    candidates through three of those points ([`screened_candidates`]), each refitted.
+/// 1. The planes again, largest first, `RESTARTS` times: each step takes, of the three
+///    largest (refitted) among the detector's planes and the best candidates through three of
+///    the points left ([`screened_candidates`]), the one whose inliers and the next step's
+///    largest plane hold the most together.
 /// 2. Block coordinate ascent: each plane in turn against the points no other plane holds
 ///    (its own and the free ones), replaced by the best refitted candidate if that holds more
-///    of them; up to three rounds, until none gains. A plane never takes another's points.
+///    of them; up to `ROUNDS` rounds, until none gains. A plane never takes another's points.
 fn polish(pts: &[[f32; 3]], planes: &mut Vec<Plane>, thr: f64, iterations: u64, rng: &mut ChaCha8Rng) {
     const FREE: u32 = u32::MAX;
     const ROUNDS: usize = 3;
