@@ -472,13 +472,7 @@ fn polish(pts: &[[f32; 3]], planes: &mut Vec<Plane>, thr: f64, iterations: u64, 
     let as64 = |p: &Plane| (p.normal.map(|x| x as f64), p.distance_m as f64);
     // The pool's points within `thr` of a plane.
     let within = |pool: &[u32], (n, d): ([f64; 3], f64)| -> Vec<u32> {
-        pool.iter()
-            .copied()
-            .filter(|&i| {
-                let q = pts[i as usize];
-                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
-            })
-            .collect()
+        pool.iter().copied().filter(|&i| near(pts[i as usize], n, d, thr)).collect()
     };
     // The largest inlier set among the candidate planes: the three that hold the most are
     // refitted by least squares while the refit holds more (planes through three points are
@@ -613,28 +607,33 @@ fn screened_candidates(
     };
     let mut screened: Vec<(usize, [f64; 3], f64)> = Vec::new();
     for _ in 0..iterations {
-        let pick = |rng: &mut ChaCha8Rng| pts[pool[rng.random_range(0..pool.len())] as usize];
-        let (a, b, c) = (pick(rng), pick(rng), pick(rng));
-        let (ab, ac) = (sub(b, a), sub(c, a));
-        let n = [ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]];
-        let len = norm(n);
-        if len < 1e-12 {
-            continue;
-        }
-        let n = n.map(|x| x / len);
-        let d = n[0] * a[0] as f64 + n[1] * a[1] as f64 + n[2] * a[2] as f64;
-        let count = sample
-            .iter()
-            .filter(|&&i| {
-                let q = pts[i as usize];
-                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
-            })
-            .count();
+        let Some((n, d)) = random_plane(pts, pool, rng) else { continue };
+        let count = sample.iter().filter(|&&i| near(pts[i as usize], n, d, thr)).count();
         screened.push((count, n, d));
     }
     // Stable: ties keep their draw order.
     screened.sort_by_key(|s| std::cmp::Reverse(s.0));
     screened.into_iter().take(KEEP).map(|(_, n, d)| (n, d)).collect()
+}
+
+/// The plane through three random points of `of` (three draws from `rng`), unless they are
+/// collinear: unit normal and distance from the origin.
+fn random_plane(pts: &[[f32; 3]], of: &[u32], rng: &mut ChaCha8Rng) -> Option<([f64; 3], f64)> {
+    let pick = |rng: &mut ChaCha8Rng| pts[of[rng.random_range(0..of.len())] as usize];
+    let (a, b, c) = (pick(rng), pick(rng), pick(rng));
+    let (ab, ac) = (sub(b, a), sub(c, a));
+    let n = [ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]];
+    let len = norm(n);
+    if len < 1e-12 {
+        return None;
+    }
+    let n = n.map(|x| x / len);
+    Some((n, n[0] * a[0] as f64 + n[1] * a[1] as f64 + n[2] * a[2] as f64))
+}
+
+/// Whether `q` lies within `thr` of the plane `n . p = d`.
+fn near(q: [f32; 3], n: [f64; 3], d: f64, thr: f64) -> bool {
+    (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
 }
 
 /// Among `iterations` planes through three random points of `band`, the one with the most
@@ -654,37 +653,15 @@ fn best_consensus(
     let mut best: Option<([f64; 3], f64, usize)> = None;
     let mut best_count = to_beat;
     for _ in 0..iterations {
-        let pick = |rng: &mut ChaCha8Rng| pts[band[rng.random_range(0..band.len())] as usize];
-        let (a, b, c) = (pick(rng), pick(rng), pick(rng));
-        let (ab, ac) = (sub(b, a), sub(c, a));
-        let n = [ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2], ab[0] * ac[1] - ab[1] * ac[0]];
-        let len = norm(n);
-        if len < 1e-12 {
-            continue;
-        }
-        let n = n.map(|x| x / len);
-        let d = n[0] * a[0] as f64 + n[1] * a[1] as f64 + n[2] * a[2] as f64;
-        let count = band
-            .iter()
-            .filter(|&&i| {
-                let q = pts[i as usize];
-                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
-            })
-            .count();
+        let Some((n, d)) = random_plane(pts, band, rng) else { continue };
+        let count = band.iter().filter(|&&i| near(pts[i as usize], n, d, thr)).count();
         if count > best_count {
             best_count = count;
             best = Some((n, d, count));
         }
     }
     let (n, d, _) = best?;
-    let members: Vec<u32> = band
-        .iter()
-        .copied()
-        .filter(|&i| {
-            let q = pts[i as usize];
-            (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - d).abs() <= thr
-        })
-        .collect();
+    let members: Vec<u32> = band.iter().copied().filter(|&i| near(pts[i as usize], n, d, thr)).collect();
     Some((n, d, members))
 }
 
