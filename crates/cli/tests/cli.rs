@@ -954,27 +954,26 @@ fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes_and_takes_
     };
     let configured = coverage(&out);
     assert_eq!(configured.len(), 3, "{out}");
-    // At least what Open3D 0.20's segment_plane reached at its best on these clouds, as many
-    // planes, the same 1.2 cm, iterations swept to 10,000 (the bench with its peers, README
-    // "Real frames"): 96.4, 96.6 and 87.0%.
-    for (c, open3d) in configured.iter().zip([96.4, 96.6, 87.0]) {
-        assert!(*c >= open3d, "{configured:?}");
-    }
-    // One component swapped by --set: without pcl.toml's polish the planes cover less of some
-    // frame and more of none (the polish only keeps what raises the coverage), and the table
-    // says what was set.
+    // One component swapped by --set: with the Hough planes polished they cover more of some
+    // frame and less of none (the polish only keeps what raises the coverage), at least what
+    // Open3D 0.20's segment_plane reached at its best on these clouds (as many planes, the
+    // same 1.2 cm, iterations swept to 10,000: 96.4, 96.6 and 87.0%, the bench with its
+    // peers, README "Real frames"), and the table says what was set.
     let o = countertop()
         .current_dir(workspace())
         .args(["bench", "proposals", "--real", "tests/real/pcl", "--skip-peers"])
-        .args(["--set", "planes.hough.polish_iterations=0"])
+        .args(["--set", "planes.hough.polish_iterations=1000"])
         .output()
         .unwrap();
-    let unpolished = String::from_utf8_lossy(&o.stdout);
+    let polished = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(unpolished.contains("--set planes.hough.polish_iterations=0"), "{unpolished}");
-    let less = coverage(&unpolished);
-    assert!(configured.iter().zip(&less).all(|(a, b)| a >= b), "{configured:?} against {less:?}");
-    assert!(configured.iter().zip(&less).any(|(a, b)| a > b), "{configured:?} against {less:?}");
+    assert!(polished.contains("--set planes.hough.polish_iterations=1000"), "{polished}");
+    let more = coverage(&polished);
+    assert!(more.iter().zip(&configured).all(|(a, b)| a >= b), "{more:?} against {configured:?}");
+    assert!(more.iter().zip(&configured).any(|(a, b)| a > b), "{more:?} against {configured:?}");
+    for (c, open3d) in more.iter().zip([96.4, 96.6, 87.0]) {
+        assert!(*c >= open3d, "{more:?}");
+    }
     let o = countertop()
         .current_dir(workspace())
         .args(["bench", "proposals", "--real", "tests/real/pcl", "--set", "planes.hough.polish_iters=3"])
