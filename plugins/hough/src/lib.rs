@@ -95,7 +95,8 @@ pub struct HoughParams {
     /// each plane in turn is moved to the best such plane of the points no other plane holds
     /// (up to three rounds). A change is kept only when the planes hold more points in all
     /// and a plane never takes another's, so the number of planes stays and the share of the
-    /// cloud they cover can only grow. Why: the accumulator's planes come in the order their
+    /// cloud they cover can only grow. A polished plane keeps all its inliers, whatever
+    /// `every_component` says. Why: the accumulator's planes come in the order their
     /// cells fill, not by size, and on real depth an early plane fitted across two noisy
     /// surfaces keeps later ones from points they would hold. The polished planes are slabs
     /// wherever most points lie, objects' faces included (README, "Real frames").
@@ -812,9 +813,9 @@ mod tests {
         assert!(after[0].distance_m.abs() < 0.001 && after[0].normal[2].abs() > 0.9999, "{:?}", after[0].normal);
     }
 
-    /// On the room scene with a loose threshold, where the detector's planes leave points a
-    /// plane could take: the polish keeps the number of planes and their disjointness, and the
-    /// planes hold more points than before.
+    /// On the room scene at a 2 mm threshold (its noise is 3 mm), where the detector's planes
+    /// leave points a plane could take: the polish keeps the number of planes and their
+    /// disjointness, and the planes hold more points than before.
     #[test]
     fn polish_never_lowers_the_coverage_nor_shares_a_point() {
         let (cloud, _) = scene();
