@@ -382,18 +382,15 @@ impl PlaneDetector for Hough {
             // The cell is coarse: gather with a margin of half a rho cell plus the offset a half
             // cell of angle (about 0.01 rad) makes at this distance from the origin, then refit.
             let margin = thr + 0.5 * p.rho_step_m + 0.02 * norm(sub(pts[i1], [0.0; 3]));
-            let dist = |n: [f64; 3], r: f64, q: [f32; 3]| {
-                (n[0] * q[0] as f64 + n[1] * q[1] as f64 + n[2] * q[2] as f64 - r).abs()
-            };
-            let near: Vec<u32> =
-                remaining.iter().copied().filter(|&i| dist(nc, rc, pts[i as usize]) <= margin).collect();
-            let refit = fit_plane(near.iter().map(|&i| pts[i as usize]));
+            let gathered: Vec<u32> =
+                remaining.iter().copied().filter(|&i| near(pts[i as usize], nc, rc, margin)).collect();
+            let refit = fit_plane(gathered.iter().map(|&i| pts[i as usize]));
             let Some((nf, df)) = refit else {
                 trash += 1;
                 continue;
             };
             let within = |n: [f64; 3], r: f64| -> Vec<u32> {
-                remaining.iter().copied().filter(|&i| dist(n, r, pts[i as usize]) <= thr).collect()
+                remaining.iter().copied().filter(|&i| near(pts[i as usize], n, r, thr)).collect()
             };
             // A refit with too few inliers is tried at the cell's own plane before the candidate
             // is thrown away: on a Kinect's far depth, whose values are quantised into layers
@@ -416,7 +413,7 @@ impl PlaneDetector for Hough {
                     let band: Vec<u32> = remaining
                         .iter()
                         .copied()
-                        .filter(|&i| dist(n2_64, d2 as f64, pts[i as usize]) <= 3.0 * thr)
+                        .filter(|&i| near(pts[i as usize], n2_64, d2 as f64, 3.0 * thr))
                         .collect();
                     match best_consensus(pts, &band, thr, p.consensus_iterations, inliers.len(), &mut rng) {
                         Some((nb, db, members)) => {
