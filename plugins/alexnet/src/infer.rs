@@ -118,16 +118,20 @@ fn dense(l: &Linear) -> Result<Dense, String> {
     })
 }
 
+/// `dst = lhs * rhs` with faer, on the current rayon pool's threads when it has more than one
+/// and the product is large enough to share.
+pub(crate) fn gemm(dst: MatMut<'_, f32>, lhs: MatRef<'_, f32>, rhs: MatRef<'_, f32>) {
+    let work = dst.nrows() * dst.ncols() * lhs.ncols();
+    let par = if rayon::current_num_threads() > 1 && work >= 64 * 64 * 64 { Par::rayon(0) } else { Par::Seq };
+    faer::linalg::matmul::matmul(dst, Accum::Replace, lhs, rhs, 1.0, par);
+}
+
 /// `dst[m, n] = lhs[m, k] * rhs[k, n]`, all row-major and contiguous.
 fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], rhs: &[f32]) {
-    let par = if rayon::current_num_threads() > 1 && m * n * k >= 64 * 64 * 64 { Par::rayon(0) } else { Par::Seq };
-    faer::linalg::matmul::matmul(
+    gemm(
         MatMut::from_row_major_slice_mut(&mut dst[..m * n], m, n),
-        Accum::Replace,
         MatRef::from_row_major_slice(&lhs[..m * k], m, k),
         MatRef::from_row_major_slice(&rhs[..k * n], k, n),
-        1.0,
-        par,
     );
 }
 

@@ -38,6 +38,7 @@
 //! feature `gpu`, `device = "cuda"` trains on CUDA device 0.
 
 pub mod checkpoint;
+pub mod conv;
 pub mod data;
 pub mod infer;
 pub mod model;

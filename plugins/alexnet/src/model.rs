@@ -2,6 +2,7 @@
 //! training, built from the same layer types (grouped convolutions, LRN, overlapping max
 //! pooling, two dropout-regularised fully connected layers).
 
+use crate::conv::{conv2d, max_pool2d};
 use burn::module::{Module, Param};
 use burn::nn::conv::Conv2d;
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
@@ -180,8 +181,26 @@ impl Lrn {
         Tensor::<3>::from_data(TensorData::new(band, [1, c, c]), device)
     }
 
-    /// Normalise `x` `[N, C, H, W]` across its channels.
+    /// Normalise `x` `[N, C, H, W]` across its channels: on the CPU (`flex`) through
+    /// [`crate::conv::LrnOp`] (one pass forward and one backward, the gradient in closed form),
+    /// elsewhere as [`Lrn::forward_composite`].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if !crate::conv::on_flex(&x) {
+            return self.forward_composite(x);
+        }
+        let (before, after) = ((self.size - 1) / 2, self.size / 2);
+        Tensor::from_dispatch(<burn::backend::Dispatch as crate::conv::LrnOp>::lrn_across_channels(
+            x.into_dispatch(),
+            before,
+            after,
+            self.alpha,
+            self.beta,
+            self.k,
+        ))
+    }
+
+    /// The same normalisation from burn's differentiable operations, for any backend.
+    pub fn forward_composite(&self, x: Tensor<4>) -> Tensor<4> {
         let [n, c, h, w] = x.dims();
         let squares: Tensor<3> = (x.clone() * x.clone()).reshape([n, c, h * w]);
         let sums = self.band(c, &x.device()).expand([n, c, c]).matmul(squares);
@@ -273,7 +292,7 @@ impl AlexNetModel {
     /// dropout, masks drawn from `rng`); `None` is evaluation.
     pub fn forward(&self, x: Tensor<4>, dropout: Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
         let convs = [&self.conv1, &self.conv2, &self.conv3, &self.conv4, &self.conv5];
-        let x = self.pool.forward(conv_stack(convs, self.lrn.as_ref(), &self.pool, x));
+        let x = max_pool2d(&self.pool, conv_stack(convs, self.lrn.as_ref(), &self.pool, x));
         let x: Tensor<2> = x.flatten(1, 3);
         let mut dropout = dropout;
         let x = drop(relu(self.fc6.forward(x)), &mut dropout);
@@ -282,54 +301,18 @@ impl AlexNetModel {
     }
 }
 
-/// conv1..conv5 with their ReLUs, LRN (when given) and the poolings after conv1 and conv2.
+/// conv1..conv5 with their ReLUs, LRN (when given) and the poolings after conv1 and conv2; the
+/// convolutions through [`conv2d`] (batched GEMMs with their own backward pass on the CPU).
 fn conv_stack(c: [&Conv2d; 5], lrn: Option<&Lrn>, pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
     let norm = |x: Tensor<4>| match lrn {
         Some(l) => l.forward(x),
         None => x,
     };
-    let x = pool.forward(norm(relu(first_conv(c[0], x))));
-    let x = pool.forward(norm(relu(c[1].forward(x))));
-    let x = relu(c[2].forward(x));
-    let x = relu(c[3].forward(x));
-    relu(c[4].forward(x))
-}
-
-/// conv1 on the input images as one matrix product: the images' im2col columns are built
-/// here from their values (the input needs no gradient, so they are constants of the graph),
-/// and the product `W [c_out, 3 k k] x cols [3 k k, N oh ow]` is one GEMM forward and one for
-/// the weights' gradient. The same numbers as `c.forward(x)` to float rounding.
-///
-/// Why: burn 0.22's `flex` convolution runs one GEMM per 512-pixel tile of each image (and
-/// its weight gradient through a generic convolution of the swapped tensors).
-fn first_conv(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    let [n, ch, h, w] = x.dims();
-    let [co, _, k, _] = c.weight.dims();
-    let (s, p) = (
-        c.stride[0],
-        match c.padding {
-            PaddingConfig2d::Explicit(a, ..) => a,
-            _ => 0,
-        },
-    );
-    // On a GPU build the values would make a round trip through the host: burn's own there.
-    if c.groups != 1 || x.is_require_grad() || cfg!(feature = "gpu") {
-        return c.forward(x);
-    }
-    let oh = (h + 2 * p - k) / s + 1;
-    let ow = (w + 2 * p - k) / s + 1;
-    let device = x.device();
-    let Ok(v) = x.clone().into_data().convert::<f32>().try_to_vec::<f32>() else { return c.forward(x) };
-    let cols_n = n * oh * ow;
-    let rows = ch * k * k;
-    let cols = crate::infer::im2col(&crate::infer::Maps::from_nchw(&v, n, ch, h, w), k, s, p, 0..ch);
-    let cols = Tensor::<2>::from_data(TensorData::new(cols, [rows, cols_n]), &device);
-    let weight: Tensor<2> = c.weight.val().reshape([co, rows]);
-    let mut y = weight.matmul(cols);
-    if let Some(b) = &c.bias {
-        y = y + b.val().reshape([co, 1]);
-    }
-    y.reshape([co, n, oh, ow]).swap_dims(0, 1)
+    let x = max_pool2d(pool, norm(relu(conv2d(c[0], x))));
+    let x = max_pool2d(pool, norm(relu(conv2d(c[1], x))));
+    let x = relu(conv2d(c[2], x));
+    let x = relu(conv2d(c[3], x));
+    relu(conv2d(c[4], x))
 }
 
 /// AlexNet's convolutional layers alone (`conv1`..`conv5` with their ReLUs, LRN and the two
@@ -439,8 +422,9 @@ mod tests {
         assert_eq!(Arch::AlexnetTorchvision.spec().fc6_inputs(), 9216);
     }
 
-    /// Ours against burn's `LocalResponseNorm` (which divides alpha by n) on random
-    /// activations, values and input gradients, at the channel ends too.
+    /// Ours (the CPU extension and the composite form) against burn's `LocalResponseNorm`
+    /// (which divides alpha by n) on random activations, values and input gradients, at the
+    /// channel ends too.
     #[test]
     fn lrn_matches_burns_local_response_norm_forward_and_backward() {
         use burn::nn::LocalResponseNormConfig;
@@ -451,57 +435,103 @@ mod tests {
         let a: Vec<f32> = (0..n).map(|_| rng.random_range(-30.0f32..30.0)).collect();
         let r: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
         let theirs = LocalResponseNormConfig::new(5).with_alpha(5e-4).with_beta(0.75).with_k(2.0).init();
-        let run = |ours: bool| {
+        let run = |ours: usize| {
             let x = Tensor::<4>::from_data(TensorData::new(a.clone(), shape), &device).require_grad();
             let w = Tensor::<4>::from_data(TensorData::new(r.clone(), shape), &device);
-            let y = if ours { alexnet_lrn().forward(x.clone()) } else { theirs.forward(x.clone()) };
+            let y = match ours {
+                0 => alexnet_lrn().forward(x.clone()),
+                1 => alexnet_lrn().forward_composite(x.clone()),
+                _ => theirs.forward(x.clone()),
+            };
             let grads = (y.clone() * w).sum().backward();
             let g: Vec<f32> = x.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
             let y: Vec<f32> = y.into_data().try_to_vec().unwrap();
             (y, g)
         };
-        let ((y0, g0), (y1, g1)) = (run(true), run(false));
-        for (u, v) in y0.iter().zip(&y1).chain(g0.iter().zip(&g1)) {
-            assert!((u - v).abs() <= 1e-5 * (1.0 + v.abs()), "{u} vs {v}");
+        let (theirs_y, theirs_g) = run(2);
+        for ours in [0, 1] {
+            let (y, g) = run(ours);
+            for (u, v) in y.iter().zip(&theirs_y).chain(g.iter().zip(&theirs_g)) {
+                assert!((u - v).abs() <= 1e-5 * (1.0 + v.abs()), "{} {u} vs {v}", ["LrnOp", "composite"][ours]);
+            }
         }
     }
 
-    /// conv1 as one matrix product against burn's convolution: outputs and the weights' and
-    /// bias's gradients, for the small (5x5 stride 2 pad 2) and full (11x11 stride 4) conv1.
+    /// `conv2d` (the GEMM extension) against burn's convolution, values and the input's,
+    /// weights' and bias's gradients, on every conv layer of the small and the full network
+    /// (strided, padded, grouped), with an input that needs no gradient (conv1) too.
     #[test]
-    fn first_conv_matches_burns_convolution_and_its_gradients() {
+    fn gemm_convolution_matches_burns_and_its_gradients() {
         let device = Device::flex().autodiff();
         for (arch, side) in [(Arch::AlexnetSmall, 20), (Arch::Alexnet, 31)] {
             let mut rng = ChaCha8Rng::seed_from_u64(5);
             let f = AlexNetFeatures::new(arch, &mut rng, &device);
-            let shape = [3, 3, side, side];
-            let n: usize = shape.iter().product();
-            let a: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
-            let x = Tensor::<4>::from_data(TensorData::new(a, shape), &device);
-            let run = |ours: bool| {
-                let y = if ours { first_conv(&f.conv1, x.clone()) } else { f.conv1.forward(x.clone()) };
-                let r = Tensor::<4>::from_data(
-                    TensorData::new(
-                        (0..y.dims().iter().product::<usize>()).map(|i| (i % 7) as f32 - 3.0).collect(),
-                        y.dims(),
-                    ),
-                    &device,
-                );
-                let grads = (y.clone() * r).sum().backward();
-                let gw: Vec<f32> = f.conv1.weight.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
-                let gb: Vec<f32> =
-                    f.conv1.bias.as_ref().unwrap().grad(&grads).unwrap().into_data().try_to_vec().unwrap();
-                let y: Vec<f32> = y.into_data().try_to_vec().unwrap();
-                (y, gw, gb)
-            };
-            let (ours, theirs) = (run(true), run(false));
-            for (u, v) in [(&ours.0, &theirs.0), (&ours.1, &theirs.1), (&ours.2, &theirs.2)] {
-                assert_eq!(u.len(), v.len());
-                let scale = v.iter().fold(1f32, |m, x| m.max(x.abs()));
-                for (a, b) in u.iter().zip(v.iter()) {
-                    assert!((a - b).abs() <= 1e-4 * scale, "{arch:?}: {a} vs {b}");
+            for (layer, c) in [&f.conv1, &f.conv2, &f.conv3, &f.conv4, &f.conv5].into_iter().enumerate() {
+                // A bias that is not zero (the initialisation's is).
+                let mut c = c.clone();
+                let c_out = c.weight.dims()[0];
+                let b: Vec<f32> = (0..c_out).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+                c.bias = Some(Param::from_data(TensorData::new(b, [c_out]), &device));
+                let c = &c;
+                let c_in = c.weight.dims()[1] * c.groups;
+                let side = if layer == 0 { side } else { 9 };
+                let shape = [3, c_in, side, side];
+                let n: usize = shape.iter().product();
+                let a: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+                let tracked = layer > 0;
+                let run = |ours: bool| {
+                    let x = Tensor::<4>::from_data(TensorData::new(a.clone(), shape), &device);
+                    let x = if tracked { x.require_grad() } else { x };
+                    let y = if ours { conv2d(c, x.clone()) } else { c.forward(x.clone()) };
+                    let r = Tensor::<4>::from_data(
+                        TensorData::new(
+                            (0..y.dims().iter().product::<usize>()).map(|i| (i % 7) as f32 - 3.0).collect(),
+                            y.dims(),
+                        ),
+                        &device,
+                    );
+                    let grads = (y.clone() * r).sum().backward();
+                    let gw: Vec<f32> = c.weight.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+                    let gb: Vec<f32> = c.bias.as_ref().unwrap().grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+                    let gx: Vec<f32> = match x.grad(&grads) {
+                        Some(g) => g.into_data().try_to_vec().unwrap(),
+                        None => Vec::new(),
+                    };
+                    assert_eq!(gx.is_empty(), !tracked, "{arch:?} conv{}: input gradient", layer + 1);
+                    let y: Vec<f32> = y.into_data().try_to_vec().unwrap();
+                    (y, gw, gb, gx)
+                };
+                let (ours, theirs) = (run(true), run(false));
+                for (u, v) in [(&ours.0, &theirs.0), (&ours.1, &theirs.1), (&ours.2, &theirs.2), (&ours.3, &theirs.3)] {
+                    assert_eq!(u.len(), v.len());
+                    let scale = v.iter().fold(1f32, |m, x| m.max(x.abs()));
+                    for (a, b) in u.iter().zip(v.iter()) {
+                        assert!((a - b).abs() <= 1e-4 * scale, "{arch:?} conv{}: {a} vs {b}", layer + 1);
+                    }
                 }
             }
+        }
+    }
+
+    /// `max_pool2d` (the extension) against burn's 3x3 stride-2 pooling: values and the
+    /// input's gradient, on a side the windows cover exactly (15) and one they do not (16).
+    #[test]
+    fn max_pooling_matches_burns_and_its_gradient() {
+        let device = Device::flex().autodiff();
+        let pool = MaxPool2dConfig::new([3, 3]).with_strides([2, 2]).init();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for side in [15, 16] {
+            let shape = [2, 3, side, side];
+            let a: Vec<f32> = (0..shape.iter().product()).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let run = |ours: bool| {
+                let x = Tensor::<4>::from_data(TensorData::new(a.clone(), shape), &device).require_grad();
+                let y = if ours { max_pool2d(&pool, x.clone()) } else { pool.forward(x.clone()) };
+                let r: Vec<f32> = (0..y.dims().iter().product::<usize>()).map(|i| (i % 5) as f32 - 2.0).collect();
+                let grads = (y.clone() * Tensor::<4>::from_data(TensorData::new(r, y.dims()), &device)).sum().backward();
+                let g: Vec<f32> = x.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+                (y.dims(), y.into_data().try_to_vec::<f32>().unwrap(), g)
+            };
+            assert_eq!(run(true), run(false), "side {side}");
         }
     }
 

@@ -1,0 +1,596 @@
+//! Convolution for training on the CPU: a burn backend extension (`GemmConv`) whose forward pass
+//! is one im2col and one faer GEMM per group over the whole batch, and whose backward pass is
+//! written here too: the weights' gradient one GEMM per group against the forward pass's
+//! columns (kept), the input's one GEMM per group and a col2im, the bias's a row sum.
+//!
+//! Why not burn's `Conv2d::forward` on `flex`: burn 0.22's `flex` convolution runs one GEMM per
+//! 512-pixel im2col tile of each image (repacking the weights each time), its weight gradient
+//! goes through a generic convolution of the swapped tensors and its input gradient through
+//! `conv_transpose2d`'s loops; on `alexnet_small`'s 32x32 to 7x7 maps those took most of a
+//! training step (`countertop bench alexnet`). The scoring path (`infer.rs`) batches the same
+//! way; this is that layout with gradients, inside burn's autodiff graph, so the optimiser,
+//! checkpoints and the rest of the network stay burn's.
+//!
+//! Only the `flex` backend (with or without autodiff) implements it; [`conv2d`] falls back to
+//! burn's convolution on any other device (a CUDA build's GPU), for another dtype and for
+//! convolutions outside what it computes (unequal strides or padding, dilation).
+
+use crate::infer::{Maps, gemm, im2col};
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Dispatch, Flex, TensorMetadata, backend_extension};
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::Conv2d;
+use burn::tensor::{DType, Device, Tensor, TensorData};
+use faer::{MatMut, MatRef};
+use rayon::prelude::*;
+use std::borrow::Cow;
+use std::sync::Arc;
+
+/// A grouped 2D convolution with square kernels, equal strides and equal padding on every side.
+#[backend_extension(Flex, Autodiff)]
+pub trait GemmConv: burn::backend::Backend {
+    /// `x` `[n, c_in, h, w]`, `weight` `[c_out, c_in / groups, k, k]`, `bias` `[c_out]`: the
+    /// convolution `[n, c_out, oh, ow]`, the same numbers as burn's `conv2d` to float rounding.
+    fn gemm_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        stride: usize,
+        pad: usize,
+        groups: usize,
+    ) -> FloatTensor<Self>;
+}
+
+/// `c.forward(x)` through [`GemmConv`] where it applies (an f32 tensor on the `flex` device, a
+/// bias, square kernels, equal strides and padding, no dilation), burn's own otherwise.
+pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let pad = match c.padding {
+        PaddingConfig2d::Explicit(a, b, l, r) if a == b && b == l && l == r => Some(a),
+        PaddingConfig2d::Valid => Some(0),
+        _ => None,
+    };
+    let applies = c.kernel_size[0] == c.kernel_size[1]
+        && c.stride[0] == c.stride[1]
+        && c.dilation == [1, 1]
+        && c.weight.val().dtype() == DType::F32
+        && on_flex(&x);
+    match (&c.bias, pad) {
+        (Some(bias), Some(pad)) if applies => Tensor::from_dispatch(<Dispatch as GemmConv>::gemm_conv2d(
+            x.into_dispatch(),
+            c.weight.val().into_dispatch(),
+            bias.val().into_dispatch(),
+            c.stride[0],
+            pad,
+            c.groups,
+        )),
+        _ => c.forward(x),
+    }
+}
+
+/// The sizes of one convolution.
+#[derive(Debug, Clone, Copy)]
+struct Geometry {
+    n: usize,
+    c_in: usize,
+    h: usize,
+    w: usize,
+    c_out: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+    groups: usize,
+    oh: usize,
+    ow: usize,
+}
+
+impl Geometry {
+    fn new(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize, groups: usize) -> Self {
+        let (xs, ws) = (x.shape(), weight.shape());
+        let (n, c_in, h, w) = (xs[0], xs[1], xs[2], xs[3]);
+        let (c_out, k) = (ws[0], ws[2]);
+        assert!(
+            groups > 0 && c_in % groups == 0 && c_out % groups == 0 && ws[1] * groups == c_in && ws[3] == k,
+            "gemm_conv2d: input {xs:?} and weight {ws:?} do not fit {groups} groups of square kernels"
+        );
+        assert!(
+            stride > 0 && h + 2 * pad >= k && w + 2 * pad >= k,
+            "gemm_conv2d: a {k}x{k} kernel does not fit the {h}x{w} input padded by {pad}"
+        );
+        let oh = (h + 2 * pad - k) / stride + 1;
+        let ow = (w + 2 * pad - k) / stride + 1;
+        Self { n, c_in, h, w, c_out, k, stride, pad, groups, oh, ow }
+    }
+
+    /// Rows of one group's im2col matrix (`c_in / groups * k * k`).
+    fn rows(&self) -> usize {
+        self.c_in / self.groups * self.k * self.k
+    }
+
+    /// Its columns (`n * oh * ow`).
+    fn cols(&self) -> usize {
+        self.n * self.oh * self.ow
+    }
+}
+
+/// The f32 values of a tensor in row-major order (a copy only where it is not contiguous f32).
+fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
+    if let Some(v) = t.as_slice::<f32>() {
+        return Cow::Borrowed(v);
+    }
+    let data = t.clone().into_data().convert::<f32>();
+    // `convert::<f32>()` has just made the data f32, which is all `to_vec::<f32>` checks.
+    #[allow(clippy::expect_used)]
+    Cow::Owned(data.try_to_vec::<f32>().expect("f32 data after convert::<f32>()"))
+}
+
+fn tensor(values: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+/// Each group's im2col matrix `[rows, cols]` of the NCHW input `x`.
+fn columns(x: &[f32], g: &Geometry) -> Vec<Vec<f32>> {
+    let maps = Maps::from_nchw(x, g.n, g.c_in, g.h, g.w);
+    let cg = g.c_in / g.groups;
+    (0..g.groups).map(|i| im2col(&maps, g.k, g.stride, g.pad, i * cg..(i + 1) * cg)).collect()
+}
+
+/// The convolution `[n, c_out, oh, ow]` from each group's columns.
+fn forward(cols: &[Vec<f32>], weight: &[f32], bias: &[f32], g: &Geometry) -> FlexTensor {
+    let (rows, n_cols, og) = (g.rows(), g.cols(), g.c_out / g.groups);
+    // Channel-major `[c_out, n, oh, ow]`: each group's product fills its rows.
+    let mut cm = vec![0f32; g.c_out * n_cols];
+    for (i, c) in cols.iter().enumerate() {
+        gemm(
+            MatMut::from_row_major_slice_mut(&mut cm[i * og * n_cols..(i + 1) * og * n_cols], og, n_cols),
+            MatRef::from_row_major_slice(&weight[i * og * rows..(i + 1) * og * rows], og, rows),
+            MatRef::from_row_major_slice(c, rows, n_cols),
+        );
+    }
+    let plane = g.oh * g.ow;
+    let mut out = vec![0f32; g.c_out * n_cols];
+    out.par_chunks_mut(plane).enumerate().for_each(|(p, dst)| {
+        let (i, co) = (p / g.c_out, p % g.c_out);
+        let src = &cm[(co * g.n + i) * plane..(co * g.n + i + 1) * plane];
+        for (d, s) in dst.iter_mut().zip(src) {
+            *d = s + bias[co];
+        }
+    });
+    tensor(out, [g.n, g.c_out, g.oh, g.ow])
+}
+
+/// The columns to keep for the backward pass are dropped above this size (all groups
+/// together) and rebuilt from the input then: the full AlexNet's conv1 at a batch of 128 would
+/// keep 560 MB.
+const KEEP_COLUMNS_BYTES: usize = 256 << 20;
+
+/// What the backward pass needs of the forward pass.
+#[derive(Clone)]
+struct Saved {
+    geometry: Geometry,
+    weight: Arc<[f32]>,
+    /// The forward pass's columns, or the input to rebuild them from.
+    cols: Result<Arc<Vec<Vec<f32>>>, Arc<[f32]>>,
+}
+
+impl std::fmt::Debug for Saved {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Saved").field("geometry", &self.geometry).field("columns_kept", &self.cols.is_ok()).finish()
+    }
+}
+
+impl GemmConv for Flex {
+    fn gemm_conv2d(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        stride: usize,
+        pad: usize,
+        groups: usize,
+    ) -> FlexTensor {
+        let g = Geometry::new(&x, &weight, stride, pad, groups);
+        forward(&columns(&values(&x), &g), &values(&weight), &values(&bias), &g)
+    }
+}
+
+#[derive(Debug)]
+struct GemmConvBackward;
+
+impl Backward<Flex, 3> for GemmConvBackward {
+    type State = Saved;
+
+    fn backward(self, ops: Ops<Saved, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x, node_w, node_b] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let s = ops.state;
+        let g = s.geometry;
+        let (rows, n_cols, og, plane) = (g.rows(), g.cols(), g.c_out / g.groups, g.oh * g.ow);
+        let dy = values(&grad);
+        // The output's gradient channel-major, `[c_out, n oh ow]`: one GEMM operand per group.
+        let mut dy_cm = vec![0f32; g.c_out * n_cols];
+        dy_cm.par_chunks_mut(plane).enumerate().for_each(|(p, dst)| {
+            let (co, i) = (p / g.n, p % g.n);
+            dst.copy_from_slice(&dy[(i * g.c_out + co) * plane..(i * g.c_out + co + 1) * plane]);
+        });
+        if let Some(node) = node_b {
+            let db: Vec<f32> = dy_cm.par_chunks(n_cols).map(|r| r.iter().sum()).collect();
+            grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(db, [g.c_out])));
+        }
+        if let Some(node) = node_w {
+            let rebuilt;
+            let cols: &[Vec<f32>] = match &s.cols {
+                Ok(c) => c,
+                Err(x) => {
+                    rebuilt = columns(x, &g);
+                    &rebuilt
+                }
+            };
+            let mut dw = vec![0f32; g.c_out * rows];
+            for (i, c) in cols.iter().enumerate() {
+                gemm(
+                    MatMut::from_row_major_slice_mut(&mut dw[i * og * rows..(i + 1) * og * rows], og, rows),
+                    MatRef::from_row_major_slice(&dy_cm[i * og * n_cols..(i + 1) * og * n_cols], og, n_cols),
+                    MatRef::from_row_major_slice(c, rows, n_cols).transpose(),
+                );
+            }
+            grads.register::<Flex>(node.id, tensor(dw, [g.c_out, g.c_in / g.groups, g.k, g.k]));
+        }
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, tensor(input_gradient(&dy_cm, &s.weight, &g), [g.n, g.c_in, g.h, g.w]));
+        }
+    }
+}
+
+/// The input's gradient `[n, c_in, h, w]`: per group the columns' gradient `W_g^T dY_g`, each
+/// column's values added back where im2col took them (col2im).
+fn input_gradient(dy_cm: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
+    let (rows, n_cols, og, cg, k) = (g.rows(), g.cols(), g.c_out / g.groups, g.c_in / g.groups, g.k);
+    let (hp, wp) = (g.h + 2 * g.pad, g.w + 2 * g.pad);
+    let (s, hw) = (g.stride, g.h * g.w);
+    let mut dx = vec![0f32; g.n * g.c_in * hw];
+    let mut dcols = vec![0f32; rows * n_cols];
+    // Padded planes `[cg, n, hp, wp]` of one group, reused.
+    let mut padded = vec![0f32; cg * g.n * hp * wp];
+    for gi in 0..g.groups {
+        gemm(
+            MatMut::from_row_major_slice_mut(&mut dcols, rows, n_cols),
+            MatRef::from_row_major_slice(&weight[gi * og * rows..(gi + 1) * og * rows], og, rows).transpose(),
+            MatRef::from_row_major_slice(&dy_cm[gi * og * n_cols..(gi + 1) * og * n_cols], og, n_cols),
+        );
+        // A channel's k*k rows all land in its own planes: one task per channel.
+        padded.par_chunks_mut(g.n * hp * wp).enumerate().for_each(|(c, planes)| {
+            planes.fill(0.0);
+            for kk in 0..k * k {
+                let (kh, kw) = (kk / k, kk % k);
+                let row = &dcols[(c * k * k + kk) * n_cols..(c * k * k + kk + 1) * n_cols];
+                for (ny, line) in row.chunks(g.ow).enumerate() {
+                    let (i, y) = (ny / g.oh, ny % g.oh);
+                    let base = (i * hp + y * s + kh) * wp + kw;
+                    if s == 1 {
+                        for (d, v) in planes[base..base + g.ow].iter_mut().zip(line) {
+                            *d += v;
+                        }
+                    } else {
+                        for (xo, v) in line.iter().enumerate() {
+                            planes[base + xo * s] += v;
+                        }
+                    }
+                }
+            }
+        });
+        // Crop the padding into this group's channels of `dx`.
+        dx.par_chunks_mut(hw).enumerate().for_each(|(p, dst)| {
+            let (i, ch) = (p / g.c_in, p % g.c_in);
+            if ch / cg != gi {
+                return;
+            }
+            let src = &padded[((ch % cg) * g.n + i) * hp * wp..((ch % cg) * g.n + i + 1) * hp * wp];
+            for (y, line) in dst.chunks_mut(g.w).enumerate() {
+                line.copy_from_slice(&src[(y + g.pad) * wp + g.pad..(y + g.pad) * wp + g.pad + g.w]);
+            }
+        });
+    }
+    dx
+}
+
+impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
+    fn gemm_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        stride: usize,
+        pad: usize,
+        groups: usize,
+    ) -> FloatTensor<Self> {
+        match GemmConvBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let g = Geometry::new(x.primitive(), weight.primitive(), stride, pad, groups);
+                let xv = values(x.primitive());
+                let cols = columns(&xv, &g);
+                let w = values(weight.primitive());
+                let out = forward(&cols, &w, &values(bias.primitive()), &g);
+                let bytes = g.groups * g.rows() * g.cols() * std::mem::size_of::<f32>();
+                let cols = if bytes <= KEEP_COLUMNS_BYTES { Ok(Arc::new(cols)) } else { Err(Arc::from(&*xv)) };
+                prep.finish(Saved { geometry: g, weight: Arc::from(&*w), cols }, out)
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(Flex::gemm_conv2d(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), stride, pad, groups))
+            }
+        }
+    }
+}
+
+/// AlexNet's LRN across channels (see [`crate::model::Lrn`]) with its closed-form gradient:
+/// `y_i = x_i d_i^-b`, `d_i = k + a sum_{j in W(i)} x_j^2`, so
+/// `dL/dx_i = g_i d_i^-b - 2ab x_i sum_{j: i in W(j)} g_j x_j d_j^(-b-1)`.
+#[backend_extension(Flex, Autodiff)]
+pub trait LrnOp: burn::backend::Backend {
+    /// `x` `[n, c, h, w]` normalised across its channels, the window `before` channels below
+    /// and `after` above each, cut at the ends.
+    fn lrn_across_channels(
+        x: FloatTensor<Self>,
+        before: usize,
+        after: usize,
+        alpha: f64,
+        beta: f64,
+        k: f64,
+    ) -> FloatTensor<Self>;
+}
+
+/// `true` where [`LrnOp`] and [`GemmConv`] run: an f32 tensor on the `flex` device.
+pub fn on_flex(x: &Tensor<4>) -> bool {
+    x.dtype() == DType::F32 && x.device().inner() == Device::flex()
+}
+
+/// `d^-beta`, by two square roots at AlexNet's 0.75 (far cheaper than `powf`).
+fn inverse_power(d: f32, beta: f32) -> f32 {
+    if beta == 0.75 { 1.0 / (d.sqrt() * d.sqrt().sqrt()) } else { d.powf(-beta) }
+}
+
+/// The LRN's output and its denominators `d` (`[n, c, h, w]` each) of the NCHW values `x`.
+fn lrn_forward(x: &[f32], shape: &[usize], window: (usize, usize), alpha: f32, beta: f32, k: f32) -> (Vec<f32>, Vec<f32>) {
+    let (c, hw) = (shape[1], shape[2] * shape[3]);
+    let mut y = vec![0f32; x.len()];
+    let mut d = vec![0f32; x.len()];
+    y.par_chunks_mut(c * hw).zip(d.par_chunks_mut(c * hw)).zip(x.par_chunks(c * hw)).for_each(|((y, d), x)| {
+        for ch in 0..c {
+            let (lo, hi) = (ch.saturating_sub(window.0), (ch + window.1).min(c - 1));
+            let dst = &mut d[ch * hw..(ch + 1) * hw];
+            dst.fill(0.0);
+            for j in lo..=hi {
+                for (s, v) in dst.iter_mut().zip(&x[j * hw..(j + 1) * hw]) {
+                    *s += v * v;
+                }
+            }
+            for ((s, out), v) in dst.iter_mut().zip(&mut y[ch * hw..(ch + 1) * hw]).zip(&x[ch * hw..(ch + 1) * hw]) {
+                *s = k + alpha * *s;
+                *out = v * inverse_power(*s, beta);
+            }
+        }
+    });
+    (y, d)
+}
+
+impl LrnOp for Flex {
+    fn lrn_across_channels(x: FlexTensor, before: usize, after: usize, alpha: f64, beta: f64, k: f64) -> FlexTensor {
+        let shape = x.shape();
+        let (y, _) = lrn_forward(&values(&x), &shape, (before, after), alpha as f32, beta as f32, k as f32);
+        FlexTensor::from_data(TensorData::new(y, shape))
+    }
+}
+
+#[derive(Debug)]
+struct LrnBackward;
+
+/// What the LRN's backward pass keeps: the input, the denominators and the constants.
+#[derive(Clone)]
+struct LrnSaved {
+    x: Arc<[f32]>,
+    d: Arc<Vec<f32>>,
+    shape: [usize; 4],
+    window: (usize, usize),
+    alpha: f32,
+    beta: f32,
+}
+
+impl std::fmt::Debug for LrnSaved {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LrnSaved").field("shape", &self.shape).field("window", &self.window).finish()
+    }
+}
+
+impl Backward<Flex, 1> for LrnBackward {
+    type State = LrnSaved;
+
+    fn backward(self, ops: Ops<LrnSaved, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let Some(node) = node_x else { return };
+        let s = ops.state;
+        let g = values(&grad);
+        let (c, hw) = (s.shape[1], s.shape[2] * s.shape[3]);
+        let (alpha, beta) = (s.alpha, s.beta);
+        let mut dx = vec![0f32; s.x.len()];
+        dx.par_chunks_mut(c * hw)
+            .zip(s.x.par_chunks(c * hw))
+            .zip(g.par_chunks(c * hw))
+            .zip(s.d.par_chunks(c * hw))
+            .for_each(|(((dx, x), g), d)| {
+                // t_j = g_j x_j d_j^(-b-1), then each channel gathers the t of the windows it is in.
+                let t: Vec<f32> =
+                    x.iter().zip(g).zip(d).map(|((x, g), d)| g * x * inverse_power(*d, beta) / d).collect();
+                for ch in 0..c {
+                    // i is in W(j) for j from i - after to i + before.
+                    let (lo, hi) = (ch.saturating_sub(s.window.1), (ch + s.window.0).min(c - 1));
+                    let dst = &mut dx[ch * hw..(ch + 1) * hw];
+                    for j in lo..=hi {
+                        for (acc, tj) in dst.iter_mut().zip(&t[j * hw..(j + 1) * hw]) {
+                            *acc += tj;
+                        }
+                    }
+                    let range = ch * hw..(ch + 1) * hw;
+                    for (((acc, x), g), d) in dst.iter_mut().zip(&x[range.clone()]).zip(&g[range.clone()]).zip(&d[range]) {
+                        *acc = g * inverse_power(*d, beta) - 2.0 * alpha * beta * x * *acc;
+                    }
+                }
+            });
+        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, s.shape)));
+    }
+}
+
+impl<C: CheckpointStrategy> LrnOp for Autodiff<Flex, C> {
+    fn lrn_across_channels(
+        x: FloatTensor<Self>,
+        before: usize,
+        after: usize,
+        alpha: f64,
+        beta: f64,
+        k: f64,
+    ) -> FloatTensor<Self> {
+        match LrnBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let shape = x.primitive().shape();
+                let xv = values(x.primitive());
+                let (alpha, beta) = (alpha as f32, beta as f32);
+                let (y, d) = lrn_forward(&xv, &shape, (before, after), alpha, beta, k as f32);
+                let saved = LrnSaved {
+                    x: Arc::from(&*xv),
+                    d: Arc::new(d),
+                    shape: [shape[0], shape[1], shape[2], shape[3]],
+                    window: (before, after),
+                    alpha,
+                    beta,
+                };
+                prep.finish(saved, FlexTensor::from_data(TensorData::new(y, shape)))
+            }
+            OpsKind::UnTracked(prep) => {
+                prep.finish(Flex::lrn_across_channels(x.into_primitive(), before, after, alpha, beta, k))
+            }
+        }
+    }
+}
+
+/// Max pooling without padding (AlexNet's 3x3, stride 2), its backward pass sending each
+/// output's gradient to the input it took (the first of equal maxima, as burn's does).
+///
+/// Why: burn 0.22's `flex` max pooling goes through its 3D pooling with indices, which took
+/// about a sixth of a training step of `alexnet_small`.
+#[backend_extension(Flex, Autodiff)]
+pub trait MaxPoolOp: burn::backend::Backend {
+    /// `x` `[n, c, h, w]` max-pooled over `kernel`x`kernel` windows `stride` apart.
+    fn max_pool_unpadded(x: FloatTensor<Self>, kernel: usize, stride: usize) -> FloatTensor<Self>;
+}
+
+/// The pooled planes `[n, c, oh, ow]` and, for each output, the index in its input plane of
+/// the value it took.
+fn pool_forward(x: &[f32], shape: &[usize], kernel: usize, stride: usize) -> ([usize; 4], Vec<f32>, Vec<u32>) {
+    let (h, w) = (shape[2], shape[3]);
+    assert!(h >= kernel && w >= kernel && stride > 0, "max pooling: a {kernel}x{kernel} window does not fit {h}x{w}");
+    let (oh, ow) = ((h - kernel) / stride + 1, (w - kernel) / stride + 1);
+    let planes = shape[0] * shape[1];
+    let mut y = vec![0f32; planes * oh * ow];
+    let mut at = vec![0u32; planes * oh * ow];
+    y.par_chunks_mut(oh * ow).zip(at.par_chunks_mut(oh * ow)).zip(x.par_chunks(h * w)).for_each(|((y, at), src)| {
+        for yo in 0..oh {
+            for xo in 0..ow {
+                let (mut best, mut arg) = (f32::NEG_INFINITY, (yo * stride * w + xo * stride) as u32);
+                for dy in 0..kernel {
+                    let row = (yo * stride + dy) * w + xo * stride;
+                    for (dx, &v) in src[row..row + kernel].iter().enumerate() {
+                        if v > best {
+                            best = v;
+                            arg = (row + dx) as u32;
+                        }
+                    }
+                }
+                y[yo * ow + xo] = best;
+                at[yo * ow + xo] = arg;
+            }
+        }
+    });
+    ([shape[0], shape[1], oh, ow], y, at)
+}
+
+impl MaxPoolOp for Flex {
+    fn max_pool_unpadded(x: FlexTensor, kernel: usize, stride: usize) -> FlexTensor {
+        let (shape, y, _) = pool_forward(&values(&x), &x.shape(), kernel, stride);
+        tensor(y, shape)
+    }
+}
+
+#[derive(Debug)]
+struct MaxPoolBackward;
+
+/// Where each output came from, and the input's shape.
+#[derive(Clone)]
+struct PoolSaved {
+    at: Arc<Vec<u32>>,
+    input: [usize; 4],
+    output: [usize; 4],
+}
+
+impl std::fmt::Debug for PoolSaved {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PoolSaved").field("input", &self.input).field("output", &self.output).finish()
+    }
+}
+
+impl Backward<Flex, 1> for MaxPoolBackward {
+    type State = PoolSaved;
+
+    fn backward(self, ops: Ops<PoolSaved, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let Some(node) = node_x else { return };
+        let s = ops.state;
+        let g = values(&grad);
+        let (hw, ohw) = (s.input[2] * s.input[3], s.output[2] * s.output[3]);
+        let mut dx = vec![0f32; s.input.iter().product()];
+        dx.par_chunks_mut(hw).zip(g.par_chunks(ohw)).zip(s.at.par_chunks(ohw)).for_each(|((dx, g), at)| {
+            for (&i, &v) in at.iter().zip(g) {
+                dx[i as usize] += v;
+            }
+        });
+        grads.register::<Flex>(node.id, tensor(dx, s.input));
+    }
+}
+
+impl<C: CheckpointStrategy> MaxPoolOp for Autodiff<Flex, C> {
+    fn max_pool_unpadded(x: FloatTensor<Self>, kernel: usize, stride: usize) -> FloatTensor<Self> {
+        match MaxPoolBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let shape = x.primitive().shape();
+                let (output, y, at) = pool_forward(&values(x.primitive()), &shape, kernel, stride);
+                let saved =
+                    PoolSaved { at: Arc::new(at), input: [shape[0], shape[1], shape[2], shape[3]], output };
+                prep.finish(saved, tensor(y, output))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::max_pool_unpadded(x.into_primitive(), kernel, stride)),
+        }
+    }
+}
+
+/// `pool.forward(x)` through [`MaxPoolOp`] on the CPU (`flex`, f32) where the pooling has no
+/// padding and no dilation, burn's own otherwise.
+pub fn max_pool2d(pool: &burn::nn::pool::MaxPool2d, x: Tensor<4>) -> Tensor<4> {
+    let unpadded = matches!(pool.padding, PaddingConfig2d::Valid | PaddingConfig2d::Explicit(0, 0, 0, 0));
+    if unpadded
+        && pool.kernel_size[0] == pool.kernel_size[1]
+        && pool.stride[0] == pool.stride[1]
+        && pool.dilation == [1, 1]
+        && !pool.ceil_mode
+        && on_flex(&x)
+    {
+        Tensor::from_dispatch(<Dispatch as MaxPoolOp>::max_pool_unpadded(
+            x.into_dispatch(),
+            pool.kernel_size[0],
+            pool.stride[0],
+        ))
+    } else {
+        pool.forward(x)
+    }
+}
