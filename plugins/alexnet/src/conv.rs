@@ -11,11 +11,18 @@
 //! way; this is that layout with gradients, inside burn's autodiff graph, so the optimiser,
 //! checkpoints and the rest of the network stay burn's.
 //!
-//! Only the `flex` backend (with or without autodiff) implements it; [`conv2d`] falls back to
-//! burn's convolution on any other device (a CUDA build's GPU), for another dtype and for
-//! convolutions outside what it computes (unequal strides or padding, dilation).
+//! The extensions here take and give *channel-major* maps, `[c, n, h, w]`: a GEMM's output rows
+//! are then the next layer's channel planes, so the network's conv stack runs without a
+//! transposition between layers (one `swap_dims` at each end, see `model::conv_stack`); LRN
+//! (`LrnOp`) and max pooling (`MaxPoolOp`, which does not care about the order of the first
+//! two dimensions) join it there. [`conv2d`] and [`lrn`] wrap them for NCHW tensors.
+//!
+//! Only the `flex` backend (with or without autodiff) implements them; the wrappers fall back
+//! to burn's operations on any other device (a CUDA build's GPU), for another dtype and for
+//! convolutions outside what they compute (unequal strides or padding, dilation, no bias).
 
-use crate::infer::{Maps, gemm, im2col};
+use crate::infer::{gemm, im2col_of};
+use crate::model::Lrn;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -34,8 +41,9 @@ use std::sync::Arc;
 /// A grouped 2D convolution with square kernels, equal strides and equal padding on every side.
 #[backend_extension(Flex, Autodiff)]
 pub trait GemmConv: burn::backend::Backend {
-    /// `x` `[n, c_in, h, w]`, `weight` `[c_out, c_in / groups, k, k]`, `bias` `[c_out]`: the
-    /// convolution `[n, c_out, oh, ow]`, the same numbers as burn's `conv2d` to float rounding.
+    /// `x` `[c_in, n, h, w]` (channel-major), `weight` `[c_out, c_in / groups, k, k]`, `bias`
+    /// `[c_out]`: the convolution `[c_out, n, oh, ow]`, the same numbers as burn's `conv2d` of
+    /// the NCHW maps to float rounding.
     fn gemm_conv2d(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -46,30 +54,55 @@ pub trait GemmConv: burn::backend::Backend {
     ) -> FloatTensor<Self>;
 }
 
-/// `c.forward(x)` through [`GemmConv`] where it applies (an f32 tensor on the `flex` device, a
-/// bias, square kernels, equal strides and padding, no dilation), burn's own otherwise.
-pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+/// The padding of `c` when [`GemmConv`] computes it: f32 weights, square kernels, equal
+/// strides and padding, no dilation.
+pub fn fits(c: &Conv2d) -> Option<usize> {
     let pad = match c.padding {
-        PaddingConfig2d::Explicit(a, b, l, r) if a == b && b == l && l == r => Some(a),
-        PaddingConfig2d::Valid => Some(0),
-        _ => None,
+        PaddingConfig2d::Explicit(a, b, l, r) if a == b && b == l && l == r => a,
+        PaddingConfig2d::Valid => 0,
+        _ => return None,
     };
-    let applies = c.kernel_size[0] == c.kernel_size[1]
+    let fits = c.kernel_size[0] == c.kernel_size[1]
         && c.stride[0] == c.stride[1]
         && c.dilation == [1, 1]
-        && c.weight.val().dtype() == DType::F32
-        && on_flex(&x);
-    match (&c.bias, pad) {
-        (Some(bias), Some(pad)) if applies => Tensor::from_dispatch(<Dispatch as GemmConv>::gemm_conv2d(
-            x.into_dispatch(),
-            c.weight.val().into_dispatch(),
-            bias.val().into_dispatch(),
-            c.stride[0],
-            pad,
-            c.groups,
-        )),
+        && c.weight.val().dtype() == DType::F32;
+    fits.then_some(pad)
+}
+
+/// `c` on channel-major maps `x` `[c_in, n, h, w]` through [`GemmConv`]; the caller has
+/// checked [`fits`] and [`on_flex`].
+pub fn conv2d_channel_major(c: &Conv2d, x: Tensor<4>, pad: usize) -> Tensor<4> {
+    let bias = match &c.bias {
+        Some(b) => b.val(),
+        None => Tensor::zeros([c.weight.dims()[0]], &x.device()),
+    };
+    Tensor::from_dispatch(<Dispatch as GemmConv>::gemm_conv2d(
+        x.into_dispatch(),
+        c.weight.val().into_dispatch(),
+        bias.into_dispatch(),
+        c.stride[0],
+        pad,
+        c.groups,
+    ))
+}
+
+/// `c.forward(x)` on NCHW maps, through [`GemmConv`] where it applies, burn's own otherwise.
+pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    match fits(c) {
+        Some(pad) if on_flex(&x) => conv2d_channel_major(c, x.swap_dims(0, 1), pad).swap_dims(0, 1),
         _ => c.forward(x),
     }
+}
+
+/// `l.forward(x)` on channel-major maps `[c, n, h, w]` through [`LrnOp`] (on the CPU, f32).
+pub fn lrn_channel_major(l: &Lrn, x: Tensor<4>) -> Tensor<4> {
+    let (before, after) = ((l.size - 1) / 2, l.size / 2);
+    Tensor::from_dispatch(<Dispatch as LrnOp>::lrn_across_channels(x.into_dispatch(), before, after, l.alpha, l.beta, l.k))
+}
+
+/// `l` on NCHW maps, through [`LrnOp`] on the CPU, as `Lrn::forward_composite` elsewhere.
+pub fn lrn(l: &Lrn, x: Tensor<4>) -> Tensor<4> {
+    if on_flex(&x) { lrn_channel_major(l, x.swap_dims(0, 1)).swap_dims(0, 1) } else { l.forward_composite(x) }
 }
 
 /// The sizes of one convolution.
@@ -91,7 +124,7 @@ struct Geometry {
 impl Geometry {
     fn new(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize, groups: usize) -> Self {
         let (xs, ws) = (x.shape(), weight.shape());
-        let (n, c_in, h, w) = (xs[0], xs[1], xs[2], xs[3]);
+        let (c_in, n, h, w) = (xs[0], xs[1], xs[2], xs[3]);
         let (c_out, k) = (ws[0], ws[2]);
         assert!(
             groups > 0 && c_in % groups == 0 && c_out % groups == 0 && ws[1] * groups == c_in && ws[3] == k,
@@ -132,35 +165,30 @@ fn tensor(values: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
 
-/// Each group's im2col matrix `[rows, cols]` of the NCHW input `x`.
+/// Each group's im2col matrix `[rows, cols]` of the channel-major input `x`.
 fn columns(x: &[f32], g: &Geometry) -> Vec<Vec<f32>> {
-    let maps = Maps::from_nchw(x, g.n, g.c_in, g.h, g.w);
     let cg = g.c_in / g.groups;
-    (0..g.groups).map(|i| im2col(&maps, g.k, g.stride, g.pad, i * cg..(i + 1) * cg)).collect()
+    (0..g.groups).map(|i| im2col_of(x, g.n, g.h, g.w, g.k, g.stride, g.pad, i * cg..(i + 1) * cg)).collect()
 }
 
-/// The convolution `[n, c_out, oh, ow]` from each group's columns.
+/// The convolution `[c_out, n, oh, ow]` from each group's columns: each group's product fills
+/// its rows of the output.
 fn forward(cols: &[Vec<f32>], weight: &[f32], bias: &[f32], g: &Geometry) -> FlexTensor {
     let (rows, n_cols, og) = (g.rows(), g.cols(), g.c_out / g.groups);
-    // Channel-major `[c_out, n, oh, ow]`: each group's product fills its rows.
-    let mut cm = vec![0f32; g.c_out * n_cols];
+    let mut out = vec![0f32; g.c_out * n_cols];
     for (i, c) in cols.iter().enumerate() {
         gemm(
-            MatMut::from_row_major_slice_mut(&mut cm[i * og * n_cols..(i + 1) * og * n_cols], og, n_cols),
+            MatMut::from_row_major_slice_mut(&mut out[i * og * n_cols..(i + 1) * og * n_cols], og, n_cols),
             MatRef::from_row_major_slice(&weight[i * og * rows..(i + 1) * og * rows], og, rows),
             MatRef::from_row_major_slice(c, rows, n_cols),
         );
     }
-    let plane = g.oh * g.ow;
-    let mut out = vec![0f32; g.c_out * n_cols];
-    out.par_chunks_mut(plane).enumerate().for_each(|(p, dst)| {
-        let (i, co) = (p / g.c_out, p % g.c_out);
-        let src = &cm[(co * g.n + i) * plane..(co * g.n + i + 1) * plane];
-        for (d, s) in dst.iter_mut().zip(src) {
-            *d = s + bias[co];
+    out.par_chunks_mut(n_cols).zip(bias).for_each(|(row, b)| {
+        for v in row {
+            *v += b;
         }
     });
-    tensor(out, [g.n, g.c_out, g.oh, g.ow])
+    tensor(out, [g.c_out, g.n, g.oh, g.ow])
 }
 
 /// The columns to keep for the backward pass are dropped above this size (all groups
@@ -172,9 +200,9 @@ const KEEP_COLUMNS_BYTES: usize = 256 << 20;
 #[derive(Clone)]
 struct Saved {
     geometry: Geometry,
-    weight: Arc<[f32]>,
+    weight: FlexTensor,
     /// The forward pass's columns, or the input to rebuild them from.
-    cols: Result<Arc<Vec<Vec<f32>>>, Arc<[f32]>>,
+    cols: Result<Arc<Vec<Vec<f32>>>, FlexTensor>,
 }
 
 impl std::fmt::Debug for Saved {
@@ -208,14 +236,9 @@ impl Backward<Flex, 3> for GemmConvBackward {
         let grad = grads.consume::<Flex>(&ops.node);
         let s = ops.state;
         let g = s.geometry;
-        let (rows, n_cols, og, plane) = (g.rows(), g.cols(), g.c_out / g.groups, g.oh * g.ow);
-        let dy = values(&grad);
-        // The output's gradient channel-major, `[c_out, n oh ow]`: one GEMM operand per group.
-        let mut dy_cm = vec![0f32; g.c_out * n_cols];
-        dy_cm.par_chunks_mut(plane).enumerate().for_each(|(p, dst)| {
-            let (co, i) = (p / g.n, p % g.n);
-            dst.copy_from_slice(&dy[(i * g.c_out + co) * plane..(i * g.c_out + co + 1) * plane]);
-        });
+        let (rows, n_cols, og) = (g.rows(), g.cols(), g.c_out / g.groups);
+        // The output's gradient `[c_out, n oh ow]`: one GEMM operand per group.
+        let dy_cm = values(&grad);
         if let Some(node) = node_b {
             let db: Vec<f32> = dy_cm.par_chunks(n_cols).map(|r| r.iter().sum()).collect();
             grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(db, [g.c_out])));
@@ -225,7 +248,7 @@ impl Backward<Flex, 3> for GemmConvBackward {
             let cols: &[Vec<f32>] = match &s.cols {
                 Ok(c) => c,
                 Err(x) => {
-                    rebuilt = columns(x, &g);
+                    rebuilt = columns(&values(x), &g);
                     &rebuilt
                 }
             };
@@ -240,18 +263,18 @@ impl Backward<Flex, 3> for GemmConvBackward {
             grads.register::<Flex>(node.id, tensor(dw, [g.c_out, g.c_in / g.groups, g.k, g.k]));
         }
         if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, tensor(input_gradient(&dy_cm, &s.weight, &g), [g.n, g.c_in, g.h, g.w]));
+            grads.register::<Flex>(node.id, tensor(input_gradient(&dy_cm, &values(&s.weight), &g), [g.c_in, g.n, g.h, g.w]));
         }
     }
 }
 
-/// The input's gradient `[n, c_in, h, w]`: per group the columns' gradient `W_g^T dY_g`, each
+/// The input's gradient `[c_in, n, h, w]`: per group the columns' gradient `W_g^T dY_g`, each
 /// column's values added back where im2col took them (col2im).
 fn input_gradient(dy_cm: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
     let (rows, n_cols, og, cg, k) = (g.rows(), g.cols(), g.c_out / g.groups, g.c_in / g.groups, g.k);
     let (hp, wp) = (g.h + 2 * g.pad, g.w + 2 * g.pad);
     let (s, hw) = (g.stride, g.h * g.w);
-    let mut dx = vec![0f32; g.n * g.c_in * hw];
+    let mut dx = vec![0f32; g.c_in * g.n * hw];
     let mut dcols = vec![0f32; rows * n_cols];
     // Padded planes `[cg, n, hp, wp]` of one group, reused.
     let mut padded = vec![0f32; cg * g.n * hp * wp];
@@ -261,38 +284,37 @@ fn input_gradient(dy_cm: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
             MatRef::from_row_major_slice(&weight[gi * og * rows..(gi + 1) * og * rows], og, rows).transpose(),
             MatRef::from_row_major_slice(&dy_cm[gi * og * n_cols..(gi + 1) * og * n_cols], og, n_cols),
         );
-        // A channel's k*k rows all land in its own planes: one task per channel.
-        padded.par_chunks_mut(g.n * hp * wp).enumerate().for_each(|(c, planes)| {
-            planes.fill(0.0);
-            for kk in 0..k * k {
-                let (kh, kw) = (kk / k, kk % k);
-                let row = &dcols[(c * k * k + kk) * n_cols..(c * k * k + kk + 1) * n_cols];
-                for (ny, line) in row.chunks(g.ow).enumerate() {
-                    let (i, y) = (ny / g.oh, ny % g.oh);
-                    let base = (i * hp + y * s + kh) * wp + kw;
-                    if s == 1 {
-                        for (d, v) in planes[base..base + g.ow].iter_mut().zip(line) {
-                            *d += v;
-                        }
-                    } else {
-                        for (xo, v) in line.iter().enumerate() {
-                            planes[base + xo * s] += v;
+        // A channel's k*k rows all land in its own planes: one task per channel, which then
+        // crops the padding into its planes of `dx`.
+        let group_dx = &mut dx[gi * cg * g.n * hw..(gi + 1) * cg * g.n * hw];
+        padded.par_chunks_mut(g.n * hp * wp).zip(group_dx.par_chunks_mut(g.n * hw)).enumerate().for_each(
+            |(c, (planes, dst))| {
+                planes.fill(0.0);
+                for kk in 0..k * k {
+                    let (kh, kw) = (kk / k, kk % k);
+                    let row = &dcols[(c * k * k + kk) * n_cols..(c * k * k + kk + 1) * n_cols];
+                    for (ny, line) in row.chunks(g.ow).enumerate() {
+                        let (i, y) = (ny / g.oh, ny % g.oh);
+                        let base = (i * hp + y * s + kh) * wp + kw;
+                        if s == 1 {
+                            for (d, v) in planes[base..base + g.ow].iter_mut().zip(line) {
+                                *d += v;
+                            }
+                        } else {
+                            for (xo, v) in line.iter().enumerate() {
+                                planes[base + xo * s] += v;
+                            }
                         }
                     }
                 }
-            }
-        });
-        // Crop the padding into this group's channels of `dx`.
-        dx.par_chunks_mut(hw).enumerate().for_each(|(p, dst)| {
-            let (i, ch) = (p / g.c_in, p % g.c_in);
-            if ch / cg != gi {
-                return;
-            }
-            let src = &padded[((ch % cg) * g.n + i) * hp * wp..((ch % cg) * g.n + i + 1) * hp * wp];
-            for (y, line) in dst.chunks_mut(g.w).enumerate() {
-                line.copy_from_slice(&src[(y + g.pad) * wp + g.pad..(y + g.pad) * wp + g.pad + g.w]);
-            }
-        });
+                for (i, image) in dst.chunks_mut(hw).enumerate() {
+                    for (y, line) in image.chunks_mut(g.w).enumerate() {
+                        let at = (i * hp + y + g.pad) * wp + g.pad;
+                        line.copy_from_slice(&planes[at..at + g.w]);
+                    }
+                }
+            },
+        );
     }
     dx
 }
@@ -314,8 +336,8 @@ impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
                 let w = values(weight.primitive());
                 let out = forward(&cols, &w, &values(bias.primitive()), &g);
                 let bytes = g.groups * g.rows() * g.cols() * std::mem::size_of::<f32>();
-                let cols = if bytes <= KEEP_COLUMNS_BYTES { Ok(Arc::new(cols)) } else { Err(Arc::from(&*xv)) };
-                prep.finish(Saved { geometry: g, weight: Arc::from(&*w), cols }, out)
+                let cols = if bytes <= KEEP_COLUMNS_BYTES { Ok(Arc::new(cols)) } else { Err(x.primitive().clone()) };
+                prep.finish(Saved { geometry: g, weight: weight.primitive().clone(), cols }, out)
             }
             OpsKind::UnTracked(prep) => {
                 prep.finish(Flex::gemm_conv2d(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), stride, pad, groups))
@@ -329,8 +351,8 @@ impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
 /// `dL/dx_i = g_i d_i^-b - 2ab x_i sum_{j: i in W(j)} g_j x_j d_j^(-b-1)`.
 #[backend_extension(Flex, Autodiff)]
 pub trait LrnOp: burn::backend::Backend {
-    /// `x` `[n, c, h, w]` normalised across its channels, the window `before` channels below
-    /// and `after` above each, cut at the ends.
+    /// Channel-major maps `x` `[c, n, h, w]` normalised across their channels, the window
+    /// `before` channels below and `after` above each, cut at the ends.
     fn lrn_across_channels(
         x: FloatTensor<Self>,
         before: usize,
@@ -346,39 +368,58 @@ pub fn on_flex(x: &Tensor<4>) -> bool {
     x.dtype() == DType::F32 && x.device().inner() == Device::flex()
 }
 
-/// `d^-beta`, by two square roots at AlexNet's 0.75 (far cheaper than `powf`).
-fn inverse_power(d: f32, beta: f32) -> f32 {
-    if beta == 0.75 { 1.0 / (d.sqrt() * d.sqrt().sqrt()) } else { d.powf(-beta) }
+/// `d^-beta` for each of `d`, by two square roots at AlexNet's 0.75 (far cheaper than `powf`;
+/// the test on `beta` outside the loop, so that it vectorises).
+fn inverse_powers(d: &[f32], out: &mut [f32], beta: f32) {
+    if beta == 0.75 {
+        for (o, d) in out.iter_mut().zip(d) {
+            *o = 1.0 / (d.sqrt() * d.sqrt().sqrt());
+        }
+    } else {
+        for (o, d) in out.iter_mut().zip(d) {
+            *o = d.powf(-beta);
+        }
+    }
 }
 
-/// The LRN's output and its denominators `d` (`[n, c, h, w]` each) of the NCHW values `x`.
-fn lrn_forward(x: &[f32], shape: &[usize], window: (usize, usize), alpha: f32, beta: f32, k: f32) -> (Vec<f32>, Vec<f32>) {
-    let (c, hw) = (shape[1], shape[2] * shape[3]);
+/// The LRN's output, its denominators `d` and their powers `d^-beta` (`[c, n, h, w]` each) of
+/// the channel-major values `x`, one task per channel.
+fn lrn_forward(
+    x: &[f32],
+    shape: &[usize],
+    window: (usize, usize),
+    alpha: f32,
+    beta: f32,
+    k: f32,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let (c, plane) = (shape[0], shape[1] * shape[2] * shape[3]);
     let mut y = vec![0f32; x.len()];
     let mut d = vec![0f32; x.len()];
-    y.par_chunks_mut(c * hw).zip(d.par_chunks_mut(c * hw)).zip(x.par_chunks(c * hw)).for_each(|((y, d), x)| {
-        for ch in 0..c {
+    let mut scale = vec![0f32; x.len()];
+    y.par_chunks_mut(plane).zip(d.par_chunks_mut(plane)).zip(scale.par_chunks_mut(plane)).enumerate().for_each(
+        |(ch, ((y, d), scale))| {
             let (lo, hi) = (ch.saturating_sub(window.0), (ch + window.1).min(c - 1));
-            let dst = &mut d[ch * hw..(ch + 1) * hw];
-            dst.fill(0.0);
             for j in lo..=hi {
-                for (s, v) in dst.iter_mut().zip(&x[j * hw..(j + 1) * hw]) {
+                for (s, v) in d.iter_mut().zip(&x[j * plane..(j + 1) * plane]) {
                     *s += v * v;
                 }
             }
-            for ((s, out), v) in dst.iter_mut().zip(&mut y[ch * hw..(ch + 1) * hw]).zip(&x[ch * hw..(ch + 1) * hw]) {
+            for s in d.iter_mut() {
                 *s = k + alpha * *s;
-                *out = v * inverse_power(*s, beta);
             }
-        }
-    });
-    (y, d)
+            inverse_powers(d, scale, beta);
+            for ((out, v), f) in y.iter_mut().zip(&x[ch * plane..(ch + 1) * plane]).zip(scale.iter()) {
+                *out = v * f;
+            }
+        },
+    );
+    (y, d, scale)
 }
 
 impl LrnOp for Flex {
     fn lrn_across_channels(x: FlexTensor, before: usize, after: usize, alpha: f64, beta: f64, k: f64) -> FlexTensor {
         let shape = x.shape();
-        let (y, _) = lrn_forward(&values(&x), &shape, (before, after), alpha as f32, beta as f32, k as f32);
+        let (y, ..) = lrn_forward(&values(&x), &shape, (before, after), alpha as f32, beta as f32, k as f32);
         FlexTensor::from_data(TensorData::new(y, shape))
     }
 }
@@ -389,8 +430,10 @@ struct LrnBackward;
 /// What the LRN's backward pass keeps: the input, the denominators and the constants.
 #[derive(Clone)]
 struct LrnSaved {
-    x: Arc<[f32]>,
+    x: FlexTensor,
     d: Arc<Vec<f32>>,
+    /// `d^-beta`.
+    scale: Arc<Vec<f32>>,
     shape: [usize; 4],
     window: (usize, usize),
     alpha: f32,
@@ -412,32 +455,26 @@ impl Backward<Flex, 1> for LrnBackward {
         let Some(node) = node_x else { return };
         let s = ops.state;
         let g = values(&grad);
-        let (c, hw) = (s.shape[1], s.shape[2] * s.shape[3]);
+        let x = values(&s.x);
+        let (c, plane) = (s.shape[0], s.shape[1] * s.shape[2] * s.shape[3]);
         let (alpha, beta) = (s.alpha, s.beta);
-        let mut dx = vec![0f32; s.x.len()];
-        dx.par_chunks_mut(c * hw)
-            .zip(s.x.par_chunks(c * hw))
-            .zip(g.par_chunks(c * hw))
-            .zip(s.d.par_chunks(c * hw))
-            .for_each(|(((dx, x), g), d)| {
-                // t_j = g_j x_j d_j^(-b-1), then each channel gathers the t of the windows it is in.
-                let t: Vec<f32> =
-                    x.iter().zip(g).zip(d).map(|((x, g), d)| g * x * inverse_power(*d, beta) / d).collect();
-                for ch in 0..c {
-                    // i is in W(j) for j from i - after to i + before.
-                    let (lo, hi) = (ch.saturating_sub(s.window.1), (ch + s.window.0).min(c - 1));
-                    let dst = &mut dx[ch * hw..(ch + 1) * hw];
-                    for j in lo..=hi {
-                        for (acc, tj) in dst.iter_mut().zip(&t[j * hw..(j + 1) * hw]) {
-                            *acc += tj;
-                        }
-                    }
-                    let range = ch * hw..(ch + 1) * hw;
-                    for (((acc, x), g), d) in dst.iter_mut().zip(&x[range.clone()]).zip(&g[range.clone()]).zip(&d[range]) {
-                        *acc = g * inverse_power(*d, beta) - 2.0 * alpha * beta * x * *acc;
-                    }
+        // t_j = g_j x_j d_j^(-b-1); then each channel gathers the t of the windows it is in.
+        let t: Vec<f32> =
+            x.par_iter().zip(&*g).zip(&*s.d).zip(&*s.scale).map(|(((x, g), d), f)| g * x * f / d).collect();
+        let mut dx = vec![0f32; x.len()];
+        dx.par_chunks_mut(plane).enumerate().for_each(|(ch, dst)| {
+            // i is in W(j) for j from i - after to i + before.
+            let (lo, hi) = (ch.saturating_sub(s.window.1), (ch + s.window.0).min(c - 1));
+            for j in lo..=hi {
+                for (acc, tj) in dst.iter_mut().zip(&t[j * plane..(j + 1) * plane]) {
+                    *acc += tj;
                 }
-            });
+            }
+            let range = ch * plane..(ch + 1) * plane;
+            for (((acc, x), g), f) in dst.iter_mut().zip(&x[range.clone()]).zip(&g[range.clone()]).zip(&s.scale[range]) {
+                *acc = g * f - 2.0 * alpha * beta * x * *acc;
+            }
+        });
         grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, s.shape)));
     }
 }
@@ -456,10 +493,11 @@ impl<C: CheckpointStrategy> LrnOp for Autodiff<Flex, C> {
                 let shape = x.primitive().shape();
                 let xv = values(x.primitive());
                 let (alpha, beta) = (alpha as f32, beta as f32);
-                let (y, d) = lrn_forward(&xv, &shape, (before, after), alpha, beta, k as f32);
+                let (y, d, scale) = lrn_forward(&xv, &shape, (before, after), alpha, beta, k as f32);
                 let saved = LrnSaved {
-                    x: Arc::from(&*xv),
+                    x: x.primitive().clone(),
                     d: Arc::new(d),
+                    scale: Arc::new(scale),
                     shape: [shape[0], shape[1], shape[2], shape[3]],
                     window: (before, after),
                     alpha,
@@ -475,7 +513,8 @@ impl<C: CheckpointStrategy> LrnOp for Autodiff<Flex, C> {
 }
 
 /// Max pooling without padding (AlexNet's 3x3, stride 2), its backward pass sending each
-/// output's gradient to the input it took (the first of equal maxima, as burn's does).
+/// output's gradient to the input it took (the first of equal maxima). Each of the
+/// `shape[0] * shape[1]` planes is pooled alone, so NCHW and channel-major maps alike.
 ///
 /// Why: burn 0.22's `flex` max pooling goes through its 3D pooling with indices, which took
 /// about a sixth of a training step of `alexnet_small`.

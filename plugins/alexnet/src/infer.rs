@@ -162,18 +162,33 @@ impl Conv {
 /// The im2col matrix of channels `channels` of `x` for a `k`x`k` kernel, stride `s`, padding
 /// `p`: row (c, kh, kw), column (n, y, x), row-major `[channels.len() k k, n oh ow]`.
 pub(crate) fn im2col(x: &Maps, k: usize, s: usize, p: usize, channels: std::ops::Range<usize>) -> Vec<f32> {
-    let oh = (x.h + 2 * p - k) / s + 1;
-    let ow = (x.w + 2 * p - k) / s + 1;
-    let cols_n = x.n * oh * ow;
+    im2col_of(&x.data, x.n, x.h, x.w, k, s, p, channels)
+}
+
+/// [`im2col`] of channel-major planes `data` `[c, n, h, w]`.
+#[allow(clippy::too_many_arguments)] // the maps' sizes and the kernel's, named at the call sites
+pub(crate) fn im2col_of(
+    data: &[f32],
+    n: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+    channels: std::ops::Range<usize>,
+) -> Vec<f32> {
+    let oh = (h + 2 * p - k) / s + 1;
+    let ow = (w + 2 * p - k) / s + 1;
+    let cols_n = n * oh * ow;
     // The input planes with `p` zeros around each image, so every patch row is one run.
-    let (hp, wp) = (x.h + 2 * p, x.w + 2 * p);
-    let plane = x.n * hp * wp;
+    let (hp, wp) = (h + 2 * p, w + 2 * p);
+    let plane = n * hp * wp;
     let first = channels.start;
     let mut padded = vec![0f32; channels.len() * plane];
-    padded.par_chunks_mut(hp * wp).zip(x.data[first * x.n * x.h * x.w..].par_chunks(x.h * x.w)).for_each(
+    padded.par_chunks_mut(hp * wp).zip(data[first * n * h * w..].par_chunks(h * w)).for_each(
         |(dst, src)| {
-            for (y, line) in src.chunks(x.w).enumerate() {
-                dst[(y + p) * wp + p..(y + p) * wp + p + x.w].copy_from_slice(line);
+            for (y, line) in src.chunks(w).enumerate() {
+                dst[(y + p) * wp + p..(y + p) * wp + p + w].copy_from_slice(line);
             }
         },
     );

@@ -59,6 +59,7 @@ use countertop_traits::{Classifier, ConfigError, Context, LogItem, Patch, Plugin
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use model::{AlexNetFeatures, AlexNetModel, Arch, ArchSpec};
@@ -396,16 +397,10 @@ impl AlexNet {
         let side = self.params.arch.spec().input;
         let plane = 3 * side * side;
         let mut buf = vec![0f32; images.len() * plane];
-        for (k, (img, w)) in images.iter().enumerate() {
-            data::sample_into(
-                img,
-                *w,
-                side,
-                mean,
-                self.params.pixel_scale as f32,
-                &mut buf[k * plane..(k + 1) * plane],
-            );
-        }
+        let scale = self.params.pixel_scale as f32;
+        buf.par_chunks_mut(plane).zip(images.par_iter()).for_each(|(out, (img, w))| {
+            data::sample_into(img, *w, side, mean, scale, out);
+        });
         buf
     }
 

@@ -2,7 +2,7 @@
 //! training, built from the same layer types (grouped convolutions, LRN, overlapping max
 //! pooling, two dropout-regularised fully connected layers).
 
-use crate::conv::{conv2d, max_pool2d};
+use crate::conv::{conv2d_channel_major, fits, lrn_channel_major, max_pool2d, on_flex};
 use burn::module::{Module, Param};
 use burn::nn::conv::Conv2d;
 use burn::nn::pool::{MaxPool2d, MaxPool2dConfig};
@@ -185,18 +185,7 @@ impl Lrn {
     /// [`crate::conv::LrnOp`] (one pass forward and one backward, the gradient in closed form),
     /// elsewhere as [`Lrn::forward_composite`].
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        if !crate::conv::on_flex(&x) {
-            return self.forward_composite(x);
-        }
-        let (before, after) = ((self.size - 1) / 2, self.size / 2);
-        Tensor::from_dispatch(<burn::backend::Dispatch as crate::conv::LrnOp>::lrn_across_channels(
-            x.into_dispatch(),
-            before,
-            after,
-            self.alpha,
-            self.beta,
-            self.k,
-        ))
+        crate::conv::lrn(self, x)
     }
 
     /// The same normalisation from burn's differentiable operations, for any backend.
@@ -291,8 +280,21 @@ impl AlexNetModel {
     /// `Some((p, rng))` the fc6 and fc7 outputs are dropped with probability `p` (inverted
     /// dropout, masks drawn from `rng`); `None` is evaluation.
     pub fn forward(&self, x: Tensor<4>, dropout: Option<(f64, &mut ChaCha8Rng)>) -> Tensor<2> {
+        let extensions = on_flex(&x);
+        self.forward_with(x, dropout, extensions)
+    }
+
+    /// [`AlexNetModel::forward`] with the conv layers through the CPU extensions
+    /// (`extensions`) or burn's operations.
+    pub(crate) fn forward_with(
+        &self,
+        x: Tensor<4>,
+        dropout: Option<(f64, &mut ChaCha8Rng)>,
+        extensions: bool,
+    ) -> Tensor<2> {
         let convs = [&self.conv1, &self.conv2, &self.conv3, &self.conv4, &self.conv5];
-        let x = max_pool2d(&self.pool, conv_stack(convs, self.lrn.as_ref(), &self.pool, x));
+        let x = conv_stack_with(convs, self.lrn.as_ref(), &self.pool, x, extensions);
+        let x = if extensions { max_pool2d(&self.pool, x) } else { self.pool.forward(x) };
         let x: Tensor<2> = x.flatten(1, 3);
         let mut dropout = dropout;
         let x = drop(relu(self.fc6.forward(x)), &mut dropout);
@@ -301,18 +303,43 @@ impl AlexNetModel {
     }
 }
 
-/// conv1..conv5 with their ReLUs, LRN (when given) and the poolings after conv1 and conv2; the
-/// convolutions through [`conv2d`] (batched GEMMs with their own backward pass on the CPU).
+/// conv1..conv5 with their ReLUs, LRN (when given) and the poolings after conv1 and conv2. On
+/// the CPU (`flex`, f32) through the extensions of [`crate::conv`] on channel-major maps (one
+/// `swap_dims` at each end), elsewhere through burn's own operations.
 fn conv_stack(c: [&Conv2d; 5], lrn: Option<&Lrn>, pool: &MaxPool2d, x: Tensor<4>) -> Tensor<4> {
-    let norm = |x: Tensor<4>| match lrn {
-        Some(l) => l.forward(x),
-        None => x,
-    };
-    let x = max_pool2d(pool, norm(relu(conv2d(c[0], x))));
-    let x = max_pool2d(pool, norm(relu(conv2d(c[1], x))));
-    let x = relu(conv2d(c[2], x));
-    let x = relu(conv2d(c[3], x));
-    relu(conv2d(c[4], x))
+    let extensions = on_flex(&x);
+    conv_stack_with(c, lrn, pool, x, extensions)
+}
+
+/// [`conv_stack`], through the CPU extensions (`extensions`, where every layer fits them) or
+/// through burn's operations.
+fn conv_stack_with(c: [&Conv2d; 5], lrn: Option<&Lrn>, pool: &MaxPool2d, x: Tensor<4>, extensions: bool) -> Tensor<4> {
+    let pads: Option<Vec<usize>> = c.iter().map(|c| fits(c)).collect();
+    match pads {
+        Some(p) if extensions => {
+            let norm = |x: Tensor<4>| match lrn {
+                Some(l) => lrn_channel_major(l, x),
+                None => x,
+            };
+            let x = x.swap_dims(0, 1);
+            let x = max_pool2d(pool, norm(relu(conv2d_channel_major(c[0], x, p[0]))));
+            let x = max_pool2d(pool, norm(relu(conv2d_channel_major(c[1], x, p[1]))));
+            let x = relu(conv2d_channel_major(c[2], x, p[2]));
+            let x = relu(conv2d_channel_major(c[3], x, p[3]));
+            relu(conv2d_channel_major(c[4], x, p[4])).swap_dims(0, 1)
+        }
+        _ => {
+            let norm = |x: Tensor<4>| match lrn {
+                Some(l) => l.forward_composite(x),
+                None => x,
+            };
+            let x = pool.forward(norm(relu(c[0].forward(x))));
+            let x = pool.forward(norm(relu(c[1].forward(x))));
+            let x = relu(c[2].forward(x));
+            let x = relu(c[3].forward(x));
+            relu(c[4].forward(x))
+        }
+    }
 }
 
 /// AlexNet's convolutional layers alone (`conv1`..`conv5` with their ReLUs, LRN and the two
@@ -408,6 +435,7 @@ pub fn param_paths() -> Vec<String> {
 #[allow(clippy::unwrap_used)] // tests may unwrap
 mod tests {
     use super::*;
+    use crate::conv::conv2d;
     use rand::SeedableRng;
 
     #[test]
@@ -532,6 +560,41 @@ mod tests {
                 (y.dims(), y.into_data().try_to_vec::<f32>().unwrap(), g)
             };
             assert_eq!(run(true), run(false), "side {side}");
+        }
+    }
+
+    /// The whole network through the CPU extensions against burn's operations: logits and the
+    /// gradient of every parameter, with LRN and without, for the small and the full network.
+    #[test]
+    fn the_network_through_the_extensions_equals_it_through_burns_operations() {
+        let device = Device::flex().autodiff();
+        for (arch, lrn, n) in [(Arch::AlexnetSmall, true, 3), (Arch::AlexnetSmall, false, 2), (Arch::Alexnet, true, 1)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(11);
+            let model = AlexNetModel::new(arch, 4, &mut rng, &device).with_lrn(lrn);
+            let side = arch.spec().input;
+            let a: Vec<f32> = (0..n * 3 * side * side).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+            let run = |extensions: bool| {
+                let x = Tensor::<4>::from_data(TensorData::new(a.clone(), [n, 3, side, side]), &device);
+                let y = model.forward_with(x, None, extensions);
+                let r: Vec<f32> = (0..n * 4).map(|i| (i % 3) as f32 - 1.0).collect();
+                let grads = (y.clone() * Tensor::<2>::from_data(TensorData::new(r, [n, 4]), &device)).sum().backward();
+                let mut out: Vec<Vec<f32>> = vec![y.into_data().try_to_vec().unwrap()];
+                for c in [&model.conv1, &model.conv2, &model.conv3, &model.conv4, &model.conv5] {
+                    out.push(c.weight.grad(&grads).unwrap().into_data().try_to_vec().unwrap());
+                    out.push(c.bias.as_ref().unwrap().grad(&grads).unwrap().into_data().try_to_vec().unwrap());
+                }
+                out.push(model.fc6.weight.grad(&grads).unwrap().into_data().try_to_vec().unwrap());
+                out
+            };
+            let (ours, theirs) = (run(true), run(false));
+            for (k, (u, v)) in ours.iter().zip(&theirs).enumerate() {
+                assert_eq!(u.len(), v.len());
+                let scale = v.iter().fold(0f32, |m, x| m.max(x.abs()));
+                assert!(scale > 0.0, "{arch:?}: tensor {k} is all zero, the comparison would say nothing");
+                for (a, b) in u.iter().zip(v) {
+                    assert!((a - b).abs() <= 1e-4 * scale, "{arch:?} lrn {lrn}: tensor {k}: {a} vs {b}");
+                }
+            }
         }
     }
 
