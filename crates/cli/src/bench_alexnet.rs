@@ -1,6 +1,7 @@
-//! `countertop bench alexnet`: AlexNet training throughput (images/s) with burn's `flex` CPU
-//! backend against PyTorch CPU on the same architecture, batch and thread count, with and
-//! without LRN, in one run.
+//! `countertop bench alexnet`: AlexNet training throughput (images/s) with burn on the CPU
+//! (the `flex` backend, whose convolutions, LRN and max pooling the plugin replaces with its own
+//! backend extensions, `plugins/alexnet/src/conv.rs`) against PyTorch CPU on the same
+//! architecture, batch and thread count, with and without LRN, in one run.
 //!
 //! Each figure times whole SGD steps (momentum 0.9, weight decay, cross-entropy on 3 outputs),
 //! after a warm-up step, the best of three. burn's side trains through `Classifier::fit`
@@ -11,8 +12,9 @@
 //!
 //! A second table times scoring (evaluation forward passes and softmax, batches of 64, what a
 //! detection stage does): through `Classifier::score` with `scoring = "batched"` (the plugin's
-//! own forward pass) and `"burn"` (burn's, on `flex`), both including the patches' resampling,
-//! against PyTorch's forward under `torch.no_grad()` on one fixed batch tensor.
+//! own forward pass) and `"burn"` (burn's graph, on `flex` with the same extensions), both
+//! including the patches' resampling, against PyTorch's forward under `torch.no_grad()` on one
+//! fixed batch tensor.
 
 use crate::peers::{Peer, build_profile, python, run_python};
 use anyhow::{Context as _, Result};
@@ -159,7 +161,7 @@ pub fn bench_alexnet(args: &AlexnetBenchArgs) -> Result<()> {
     println!("Peer: PyTorch CPU ({}), the same architecture, batch and threads, one fixed batch tensor", python());
     println!();
     println!(
-        "| arch | LRN | input | batch | threads | steps | burn flex (img/s) | PyTorch CPU (img/s) | burn / PyTorch |"
+        "| arch | LRN | input | batch | threads | steps | burn, flex + extensions (img/s) | PyTorch CPU (img/s) | burn / PyTorch |"
     );
     println!("|---|---|---|---|---|---|---:|---:|---:|");
     let mut info = None;
@@ -192,7 +194,7 @@ pub fn bench_alexnet(args: &AlexnetBenchArgs) -> Result<()> {
     println!("Scoring throughput (softmax of an evaluation forward pass, batches of 64), best of 3");
     println!();
     println!(
-        "| arch | LRN | threads | ours, batched (img/s) | burn flex forward (img/s) | PyTorch CPU no_grad (img/s) | batched / PyTorch | batched / burn |"
+        "| arch | LRN | threads | ours, batched (img/s) | burn forward, flex + extensions (img/s) | PyTorch CPU no_grad (img/s) | batched / PyTorch | batched / burn |"
     );
     println!("|---|---|---|---:|---:|---:|---:|---:|");
     for &arch in &archs {

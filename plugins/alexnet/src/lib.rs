@@ -122,8 +122,9 @@ pub struct AlexNetParams {
     #[serde(default = "d_device")]
     pub device: String,
     /// How `score` runs on the CPU: `"batched"`, our forward pass with one GEMM per layer over
-    /// the whole batch ([`infer`]), or `"burn"`, the network's own forward pass on `flex`. The
-    /// same numbers to float rounding; on `"cuda"` burn always scores.
+    /// the whole batch ([`infer`]), or `"burn"`, the network's own forward pass on `flex` (the
+    /// training graph's, through [`conv`]'s extensions). The same numbers to float rounding; on
+    /// `"cuda"` burn always scores.
     #[serde(default)]
     pub scoring: Scoring,
     /// Draw a progress bar (loss and accuracy) on stderr while training.
