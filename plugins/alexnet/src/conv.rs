@@ -97,7 +97,14 @@ pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
 /// `l.forward(x)` on channel-major maps `[c, n, h, w]` through [`LrnOp`] (on the CPU, f32).
 pub fn lrn_channel_major(l: &Lrn, x: Tensor<4>) -> Tensor<4> {
     let (before, after) = ((l.size - 1) / 2, l.size / 2);
-    Tensor::from_dispatch(<Dispatch as LrnOp>::lrn_across_channels(x.into_dispatch(), before, after, l.alpha, l.beta, l.k))
+    Tensor::from_dispatch(<Dispatch as LrnOp>::lrn_across_channels(
+        x.into_dispatch(),
+        before,
+        after,
+        l.alpha,
+        l.beta,
+        l.k,
+    ))
 }
 
 /// `l` on NCHW maps, through [`LrnOp`] on the CPU, as `Lrn::forward_composite` elsewhere.
@@ -263,7 +270,10 @@ impl Backward<Flex, 3> for GemmConvBackward {
             grads.register::<Flex>(node.id, tensor(dw, [g.c_out, g.c_in / g.groups, g.k, g.k]));
         }
         if let Some(node) = node_x {
-            grads.register::<Flex>(node.id, tensor(input_gradient(&dy_cm, &values(&s.weight), &g), [g.c_in, g.n, g.h, g.w]));
+            grads.register::<Flex>(
+                node.id,
+                tensor(input_gradient(&dy_cm, &values(&s.weight), &g), [g.c_in, g.n, g.h, g.w]),
+            );
         }
     }
 }
@@ -339,9 +349,14 @@ impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
                 let cols = if bytes <= KEEP_COLUMNS_BYTES { Ok(Arc::new(cols)) } else { Err(x.primitive().clone()) };
                 prep.finish(Saved { geometry: g, weight: weight.primitive().clone(), cols }, out)
             }
-            OpsKind::UnTracked(prep) => {
-                prep.finish(Flex::gemm_conv2d(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), stride, pad, groups))
-            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::gemm_conv2d(
+                x.into_primitive(),
+                weight.into_primitive(),
+                bias.into_primitive(),
+                stride,
+                pad,
+                groups,
+            )),
         }
     }
 }
@@ -471,7 +486,8 @@ impl Backward<Flex, 1> for LrnBackward {
                 }
             }
             let range = ch * plane..(ch + 1) * plane;
-            for (((acc, x), g), f) in dst.iter_mut().zip(&x[range.clone()]).zip(&g[range.clone()]).zip(&s.scale[range]) {
+            for (((acc, x), g), f) in dst.iter_mut().zip(&x[range.clone()]).zip(&g[range.clone()]).zip(&s.scale[range])
+            {
                 *acc = g * f - 2.0 * alpha * beta * x * *acc;
             }
         });
@@ -604,8 +620,7 @@ impl<C: CheckpointStrategy> MaxPoolOp for Autodiff<Flex, C> {
             OpsKind::Tracked(prep) => {
                 let shape = x.primitive().shape();
                 let (output, y, at) = pool_forward(&values(x.primitive()), &shape, kernel, stride);
-                let saved =
-                    PoolSaved { at: Arc::new(at), input: [shape[0], shape[1], shape[2], shape[3]], output };
+                let saved = PoolSaved { at: Arc::new(at), input: [shape[0], shape[1], shape[2], shape[3]], output };
                 prep.finish(saved, tensor(y, output))
             }
             OpsKind::UnTracked(prep) => prep.finish(Flex::max_pool_unpadded(x.into_primitive(), kernel, stride)),

@@ -185,13 +185,11 @@ pub(crate) fn im2col_of(
     let plane = n * hp * wp;
     let first = channels.start;
     let mut padded = vec![0f32; channels.len() * plane];
-    padded.par_chunks_mut(hp * wp).zip(data[first * n * h * w..].par_chunks(h * w)).for_each(
-        |(dst, src)| {
-            for (y, line) in src.chunks(w).enumerate() {
-                dst[(y + p) * wp + p..(y + p) * wp + p + w].copy_from_slice(line);
-            }
-        },
-    );
+    padded.par_chunks_mut(hp * wp).zip(data[first * n * h * w..].par_chunks(h * w)).for_each(|(dst, src)| {
+        for (y, line) in src.chunks(w).enumerate() {
+            dst[(y + p) * wp + p..(y + p) * wp + p + w].copy_from_slice(line);
+        }
+    });
     let mut cols = vec![0f32; channels.len() * k * k * cols_n];
     cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
         let (kh, kw) = ((r / k) % k, r % k);

@@ -555,7 +555,8 @@ mod tests {
                 let x = Tensor::<4>::from_data(TensorData::new(a.clone(), shape), &device).require_grad();
                 let y = if ours { max_pool2d(&pool, x.clone()) } else { pool.forward(x.clone()) };
                 let r: Vec<f32> = (0..y.dims().iter().product::<usize>()).map(|i| (i % 5) as f32 - 2.0).collect();
-                let grads = (y.clone() * Tensor::<4>::from_data(TensorData::new(r, y.dims()), &device)).sum().backward();
+                let grads =
+                    (y.clone() * Tensor::<4>::from_data(TensorData::new(r, y.dims()), &device)).sum().backward();
                 let g: Vec<f32> = x.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
                 (y.dims(), y.into_data().try_to_vec::<f32>().unwrap(), g)
             };
@@ -568,7 +569,8 @@ mod tests {
     #[test]
     fn the_network_through_the_extensions_equals_it_through_burns_operations() {
         let device = Device::flex().autodiff();
-        for (arch, lrn, n) in [(Arch::AlexnetSmall, true, 3), (Arch::AlexnetSmall, false, 2), (Arch::Alexnet, true, 1)] {
+        for (arch, lrn, n) in [(Arch::AlexnetSmall, true, 3), (Arch::AlexnetSmall, false, 2), (Arch::Alexnet, true, 1)]
+        {
             let mut rng = ChaCha8Rng::seed_from_u64(11);
             let model = AlexNetModel::new(arch, 4, &mut rng, &device).with_lrn(lrn);
             let side = arch.spec().input;
