@@ -1,7 +1,8 @@
-//! Convolution for training on the CPU: a burn backend extension (`GemmConv`) whose forward pass
-//! is one im2col and one faer GEMM per group over the whole batch, and whose backward pass is
-//! written here too: the weights' gradient one GEMM per group against the forward pass's
-//! columns (kept), the input's one GEMM per group and a col2im, the bias's a row sum.
+//! Convolution, LRN and max pooling for training on the CPU, as burn backend extensions with
+//! their backward passes written here. The convolution (`GemmConv`) is one im2col and one faer
+//! GEMM per group over the whole batch; the weights' gradient one GEMM per group against the
+//! forward pass's columns (kept), the input's one GEMM per group and a col2im, the bias's a row
+//! sum.
 //!
 //! Why not burn's `Conv2d::forward` on `flex`: burn 0.22's `flex` convolution runs one GEMM per
 //! 512-pixel im2col tile of each image (repacking the weights each time), its weight gradient
@@ -19,7 +20,7 @@
 //!
 //! Only the `flex` backend (with or without autodiff) implements them; the wrappers fall back
 //! to burn's operations on any other device (a CUDA build's GPU), for another dtype and for
-//! convolutions outside what they compute (unequal strides or padding, dilation, no bias).
+//! convolutions outside what they compute (unequal strides or padding, dilation).
 
 use crate::infer::{gemm, im2col_of};
 use crate::model::Lrn;
