@@ -443,14 +443,14 @@ impl LrnOp for Flex {
 #[derive(Debug)]
 struct LrnBackward;
 
-/// What the LRN's backward pass keeps: the input, the denominators and the constants.
+/// What the LRN's backward pass keeps: the input (channel-major), the denominators and the
+/// constants.
 #[derive(Clone)]
 struct LrnSaved {
     x: FlexTensor,
     d: Arc<Vec<f32>>,
     /// `d^-beta`.
     scale: Arc<Vec<f32>>,
-    shape: [usize; 4],
     window: (usize, usize),
     alpha: f32,
     beta: f32,
@@ -458,7 +458,7 @@ struct LrnSaved {
 
 impl std::fmt::Debug for LrnSaved {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LrnSaved").field("shape", &self.shape).field("window", &self.window).finish()
+        f.debug_struct("LrnSaved").field("x", &self.x).field("window", &self.window).finish()
     }
 }
 
@@ -472,7 +472,8 @@ impl Backward<Flex, 1> for LrnBackward {
         let s = ops.state;
         let g = values(&grad);
         let x = values(&s.x);
-        let (c, plane) = (s.shape[0], s.shape[1] * s.shape[2] * s.shape[3]);
+        let shape = s.x.shape();
+        let (c, plane) = (shape[0], shape[1] * shape[2] * shape[3]);
         let (alpha, beta) = (s.alpha, s.beta);
         // t_j = g_j x_j d_j^(-b-1); then each channel gathers the t of the windows it is in.
         let t: Vec<f32> =
@@ -492,7 +493,7 @@ impl Backward<Flex, 1> for LrnBackward {
                 *acc = g * f - 2.0 * alpha * beta * x * *acc;
             }
         });
-        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, s.shape)));
+        grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(dx, shape)));
     }
 }
 
@@ -515,7 +516,6 @@ impl<C: CheckpointStrategy> LrnOp for Autodiff<Flex, C> {
                     x: x.primitive().clone(),
                     d: Arc::new(d),
                     scale: Arc::new(scale),
-                    shape: [shape[0], shape[1], shape[2], shape[3]],
                     window: (before, after),
                     alpha,
                     beta,

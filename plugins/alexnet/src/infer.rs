@@ -146,7 +146,7 @@ impl Conv {
         let cols_n = x.n * oh * ow;
         let mut out = vec![0f32; self.c_out * cols_n];
         for g in 0..self.groups {
-            let cols = im2col(x, k, s, p, g * cg..(g + 1) * cg);
+            let cols = im2col_of(&x.data, x.n, x.h, x.w, k, s, p, g * cg..(g + 1) * cg);
             let w = &self.weight[g * og * rows..(g + 1) * og * rows];
             matmul(og, cols_n, rows, &mut out[g * og * cols_n..(g + 1) * og * cols_n], w, &cols);
         }
@@ -159,13 +159,9 @@ impl Conv {
     }
 }
 
-/// The im2col matrix of channels `channels` of `x` for a `k`x`k` kernel, stride `s`, padding
-/// `p`: row (c, kh, kw), column (n, y, x), row-major `[channels.len() k k, n oh ow]`.
-pub(crate) fn im2col(x: &Maps, k: usize, s: usize, p: usize, channels: std::ops::Range<usize>) -> Vec<f32> {
-    im2col_of(&x.data, x.n, x.h, x.w, k, s, p, channels)
-}
-
-/// [`im2col`] of channel-major planes `data` `[c, n, h, w]`.
+/// The im2col matrix of channels `channels` of the channel-major planes `data` `[c, n, h, w]`
+/// for a `k`x`k` kernel, stride `s`, padding `p`: row (c, kh, kw), column (n, y, x), row-major
+/// `[channels.len() k k, n oh ow]`.
 #[allow(clippy::too_many_arguments)] // the maps' sizes and the kernel's, named at the call sites
 pub(crate) fn im2col_of(
     data: &[f32],
