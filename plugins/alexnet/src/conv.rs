@@ -24,6 +24,7 @@
 
 use crate::infer::{gemm, im2col_of};
 use crate::model::Lrn;
+use crate::scratch::Scratch;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -39,12 +40,14 @@ use rayon::prelude::*;
 use std::borrow::Cow;
 use std::sync::Arc;
 
-/// A grouped 2D convolution with square kernels, equal strides and equal padding on every side.
+/// A grouped 2D convolution with square kernels, equal strides and equal padding on every side,
+/// and optionally the ReLU after it.
 #[backend_extension(Flex, Autodiff)]
 pub trait GemmConv: burn::backend::Backend {
     /// `x` `[c_in, n, h, w]` (channel-major), `weight` `[c_out, c_in / groups, k, k]`, `bias`
     /// `[c_out]`: the convolution `[c_out, n, oh, ow]`, the same numbers as burn's `conv2d` of
-    /// the NCHW maps to float rounding.
+    /// the NCHW maps to float rounding; with `relu`, burn's `relu` of it (one pass over the
+    /// output instead of two, and no ReLU node in the graph).
     fn gemm_conv2d(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -52,6 +55,7 @@ pub trait GemmConv: burn::backend::Backend {
         stride: usize,
         pad: usize,
         groups: usize,
+        relu: bool,
     ) -> FloatTensor<Self>;
 }
 
@@ -70,9 +74,9 @@ pub fn fits(c: &Conv2d) -> Option<usize> {
     fits.then_some(pad)
 }
 
-/// `c` on channel-major maps `x` `[c_in, n, h, w]` through [`GemmConv`]; the caller has
-/// checked [`fits`] and [`on_flex`].
-pub fn conv2d_channel_major(c: &Conv2d, x: Tensor<4>, pad: usize) -> Tensor<4> {
+/// `c` on channel-major maps `x` `[c_in, n, h, w]` through [`GemmConv`], with the ReLU after
+/// it when `relu`; the caller has checked [`fits`] and [`on_flex`].
+pub fn conv2d_channel_major(c: &Conv2d, x: Tensor<4>, pad: usize, relu: bool) -> Tensor<4> {
     let bias = match &c.bias {
         Some(b) => b.val(),
         None => Tensor::zeros([c.weight.dims()[0]], &x.device()),
@@ -84,13 +88,16 @@ pub fn conv2d_channel_major(c: &Conv2d, x: Tensor<4>, pad: usize) -> Tensor<4> {
         c.stride[0],
         pad,
         c.groups,
+        relu,
     ))
 }
 
-/// `c.forward(x)` on NCHW maps, through [`GemmConv`] where it applies, burn's own otherwise.
-pub fn conv2d(c: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+/// `c.forward(x)` on NCHW maps, and the ReLU after it when `relu`, through [`GemmConv`] where
+/// it applies, burn's own otherwise.
+pub fn conv2d(c: &Conv2d, x: Tensor<4>, relu: bool) -> Tensor<4> {
     match fits(c) {
-        Some(pad) if on_flex(&x) => conv2d_channel_major(c, x.swap_dims(0, 1), pad).swap_dims(0, 1),
+        Some(pad) if on_flex(&x) => conv2d_channel_major(c, x.swap_dims(0, 1), pad, relu).swap_dims(0, 1),
+        _ if relu => burn::tensor::activation::relu(c.forward(x)),
         _ => c.forward(x),
     }
 }
@@ -174,14 +181,14 @@ fn tensor(values: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
 }
 
 /// Each group's im2col matrix `[rows, cols]` of the channel-major input `x`.
-fn columns(x: &[f32], g: &Geometry) -> Vec<Vec<f32>> {
+fn columns(x: &[f32], g: &Geometry) -> Vec<Scratch> {
     let cg = g.c_in / g.groups;
     (0..g.groups).map(|i| im2col_of(x, g.n, g.h, g.w, g.k, g.stride, g.pad, i * cg..(i + 1) * cg)).collect()
 }
 
-/// The convolution `[c_out, n, oh, ow]` from each group's columns: each group's product fills
-/// its rows of the output.
-fn forward(cols: &[Vec<f32>], weight: &[f32], bias: &[f32], g: &Geometry) -> FlexTensor {
+/// The convolution `[c_out, n, oh, ow]` (rectified when `relu`) from each group's columns: each
+/// group's product fills its rows of the output.
+fn forward(cols: &[Scratch], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> FlexTensor {
     let (rows, n_cols, og) = (g.rows(), g.cols(), g.c_out / g.groups);
     let mut out = vec![0f32; g.c_out * n_cols];
     for (i, c) in cols.iter().enumerate() {
@@ -192,8 +199,16 @@ fn forward(cols: &[Vec<f32>], weight: &[f32], bias: &[f32], g: &Geometry) -> Fle
         );
     }
     out.par_chunks_mut(n_cols).zip(bias).for_each(|(row, b)| {
-        for v in row {
-            *v += b;
+        if relu {
+            // burn's `relu`: zero where `v <= 0` (a NaN stays).
+            for v in row {
+                let s = *v + b;
+                *v = if s <= 0.0 { 0.0 } else { s };
+            }
+        } else {
+            for v in row {
+                *v += b;
+            }
         }
     });
     tensor(out, [g.c_out, g.n, g.oh, g.ow])
@@ -210,12 +225,19 @@ struct Saved {
     geometry: Geometry,
     weight: FlexTensor,
     /// The forward pass's columns, or the input to rebuild them from.
-    cols: Result<Arc<Vec<Vec<f32>>>, FlexTensor>,
+    cols: Result<Arc<Vec<Scratch>>, FlexTensor>,
+    /// The rectified output, where the ReLU was fused in: its gradient passes where it is
+    /// positive.
+    relu_output: Option<FlexTensor>,
 }
 
 impl std::fmt::Debug for Saved {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Saved").field("geometry", &self.geometry).field("columns_kept", &self.cols.is_ok()).finish()
+        f.debug_struct("Saved")
+            .field("geometry", &self.geometry)
+            .field("columns_kept", &self.cols.is_ok())
+            .field("relu", &self.relu_output.is_some())
+            .finish()
     }
 }
 
@@ -227,9 +249,10 @@ impl GemmConv for Flex {
         stride: usize,
         pad: usize,
         groups: usize,
+        relu: bool,
     ) -> FlexTensor {
         let g = Geometry::new(&x, &weight, stride, pad, groups);
-        forward(&columns(&values(&x), &g), &values(&weight), &values(&bias), &g)
+        forward(&columns(&values(&x), &g), &values(&weight), &values(&bias), &g, relu)
     }
 }
 
@@ -245,15 +268,31 @@ impl Backward<Flex, 3> for GemmConvBackward {
         let s = ops.state;
         let g = s.geometry;
         let (rows, n_cols, og) = (g.rows(), g.cols(), g.c_out / g.groups);
-        // The output's gradient `[c_out, n oh ow]`: one GEMM operand per group.
-        let dy_cm = values(&grad);
+        // The output's gradient `[c_out, n oh ow]`: one GEMM operand per group; through the
+        // fused ReLU, zero where its output is not positive (burn's `relu_backward`).
+        let dy_in = values(&grad);
+        let masked;
+        let dy_cm: &[f32] = match &s.relu_output {
+            Some(y) => {
+                let y = values(y);
+                let mut m = Scratch::dirty(dy_in.len());
+                m.par_chunks_mut(4096).zip(dy_in.par_chunks(4096)).zip(y.par_chunks(4096)).for_each(|((m, d), y)| {
+                    for ((m, d), y) in m.iter_mut().zip(d).zip(y) {
+                        *m = if *y <= 0.0 { 0.0 } else { *d };
+                    }
+                });
+                masked = m;
+                &masked
+            }
+            None => &dy_in,
+        };
         if let Some(node) = node_b {
             let db: Vec<f32> = dy_cm.par_chunks(n_cols).map(|r| r.iter().sum()).collect();
             grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(db, [g.c_out])));
         }
         if let Some(node) = node_w {
             let rebuilt;
-            let cols: &[Vec<f32>] = match &s.cols {
+            let cols: &[Scratch] = match &s.cols {
                 Ok(c) => c,
                 Err(x) => {
                     rebuilt = columns(&values(x), &g);
@@ -273,7 +312,7 @@ impl Backward<Flex, 3> for GemmConvBackward {
         if let Some(node) = node_x {
             grads.register::<Flex>(
                 node.id,
-                tensor(input_gradient(&dy_cm, &values(&s.weight), &g), [g.c_in, g.n, g.h, g.w]),
+                tensor(input_gradient(dy_cm, &values(&s.weight), &g), [g.c_in, g.n, g.h, g.w]),
             );
         }
     }
@@ -286,9 +325,11 @@ fn input_gradient(dy_cm: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
     let (hp, wp) = (g.h + 2 * g.pad, g.w + 2 * g.pad);
     let (s, hw) = (g.stride, g.h * g.w);
     let mut dx = vec![0f32; g.c_in * g.n * hw];
-    let mut dcols = vec![0f32; rows * n_cols];
+    // Both written in full before they are read (the GEMM's output; each channel's planes are
+    // cleared by its task).
+    let mut dcols = Scratch::dirty(rows * n_cols);
     // Padded planes `[cg, n, hp, wp]` of one group, reused.
-    let mut padded = vec![0f32; cg * g.n * hp * wp];
+    let mut padded = Scratch::dirty(cg * g.n * hp * wp);
     for gi in 0..g.groups {
         gemm(
             MatMut::from_row_major_slice_mut(&mut dcols, rows, n_cols),
@@ -338,6 +379,7 @@ impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
         stride: usize,
         pad: usize,
         groups: usize,
+        relu: bool,
     ) -> FloatTensor<Self> {
         match GemmConvBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
@@ -345,10 +387,11 @@ impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
                 let xv = values(x.primitive());
                 let cols = columns(&xv, &g);
                 let w = values(weight.primitive());
-                let out = forward(&cols, &w, &values(bias.primitive()), &g);
+                let out = forward(&cols, &w, &values(bias.primitive()), &g, relu);
                 let bytes = g.groups * g.rows() * g.cols() * std::mem::size_of::<f32>();
                 let cols = if bytes <= KEEP_COLUMNS_BYTES { Ok(Arc::new(cols)) } else { Err(x.primitive().clone()) };
-                prep.finish(Saved { geometry: g, weight: weight.primitive().clone(), cols }, out)
+                let relu_output = relu.then(|| out.clone());
+                prep.finish(Saved { geometry: g, weight: weight.primitive().clone(), cols, relu_output }, out)
             }
             OpsKind::UnTracked(prep) => prep.finish(Flex::gemm_conv2d(
                 x.into_primitive(),
@@ -357,6 +400,7 @@ impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
                 stride,
                 pad,
                 groups,
+                relu,
             )),
         }
     }
@@ -557,10 +601,10 @@ fn pool_forward(x: &[f32], shape: &[usize], kernel: usize, stride: usize) -> ([u
                 for dy in 0..kernel {
                     let row = (yo * stride + dy) * w + xo * stride;
                     for (dx, &v) in src[row..row + kernel].iter().enumerate() {
-                        if v > best {
-                            best = v;
-                            arg = (row + dx) as u32;
-                        }
+                        // Selects, not a branch: which value wins is data, not a pattern.
+                        let better = v > best;
+                        best = if better { v } else { best };
+                        arg = if better { (row + dx) as u32 } else { arg };
                     }
                 }
                 y[yo * ow + xo] = best;

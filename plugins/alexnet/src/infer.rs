@@ -15,6 +15,7 @@
 //! layer's channel planes, with no transposition between layers.
 
 use crate::model::{AlexNetModel, Lrn};
+use crate::scratch::Scratch;
 use burn::nn::Linear;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
@@ -172,7 +173,7 @@ pub(crate) fn im2col_of(
     s: usize,
     p: usize,
     channels: std::ops::Range<usize>,
-) -> Vec<f32> {
+) -> Scratch {
     let oh = (h + 2 * p - k) / s + 1;
     let ow = (w + 2 * p - k) / s + 1;
     let cols_n = n * oh * ow;
@@ -180,13 +181,14 @@ pub(crate) fn im2col_of(
     let (hp, wp) = (h + 2 * p, w + 2 * p);
     let plane = n * hp * wp;
     let first = channels.start;
-    let mut padded = vec![0f32; channels.len() * plane];
+    let mut padded = Scratch::zeroed(channels.len() * plane);
     padded.par_chunks_mut(hp * wp).zip(data[first * n * h * w..].par_chunks(h * w)).for_each(|(dst, src)| {
         for (y, line) in src.chunks(w).enumerate() {
             dst[(y + p) * wp + p..(y + p) * wp + p + w].copy_from_slice(line);
         }
     });
-    let mut cols = vec![0f32; channels.len() * k * k * cols_n];
+    // Every value is written below.
+    let mut cols = Scratch::dirty(channels.len() * k * k * cols_n);
     cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
         let (kh, kw) = ((r / k) % k, r % k);
         let src = &padded[(r / (k * k)) * plane..(r / (k * k) + 1) * plane];

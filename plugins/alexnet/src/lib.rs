@@ -42,6 +42,7 @@ pub mod conv;
 pub mod data;
 pub mod infer;
 pub mod model;
+mod scratch;
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};

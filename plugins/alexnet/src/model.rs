@@ -322,11 +322,11 @@ fn conv_stack_with(c: [&Conv2d; 5], lrn: Option<&Lrn>, pool: &MaxPool2d, x: Tens
                 None => x,
             };
             let x = x.swap_dims(0, 1);
-            let x = max_pool2d(pool, norm(relu(conv2d_channel_major(c[0], x, p[0]))));
-            let x = max_pool2d(pool, norm(relu(conv2d_channel_major(c[1], x, p[1]))));
-            let x = relu(conv2d_channel_major(c[2], x, p[2]));
-            let x = relu(conv2d_channel_major(c[3], x, p[3]));
-            relu(conv2d_channel_major(c[4], x, p[4])).swap_dims(0, 1)
+            let x = max_pool2d(pool, norm(conv2d_channel_major(c[0], x, p[0], true)));
+            let x = max_pool2d(pool, norm(conv2d_channel_major(c[1], x, p[1], true)));
+            let x = conv2d_channel_major(c[2], x, p[2], true);
+            let x = conv2d_channel_major(c[3], x, p[3], true);
+            conv2d_channel_major(c[4], x, p[4], true).swap_dims(0, 1)
         }
         _ => {
             let norm = |x: Tensor<4>| match lrn {
@@ -487,7 +487,8 @@ mod tests {
 
     /// `conv2d` (the GEMM extension) against burn's convolution, values and the input's,
     /// weights' and bias's gradients, on every conv layer of the small and the full network
-    /// (strided, padded, grouped), with an input that needs no gradient (conv1) too.
+    /// (strided, padded, grouped), with an input that needs no gradient (conv1) too; alone and
+    /// with the ReLU fused in against burn's `relu` after it.
     #[test]
     fn gemm_convolution_matches_burns_and_its_gradients() {
         let device = Device::flex().autodiff();
@@ -507,34 +508,47 @@ mod tests {
                 let n: usize = shape.iter().product();
                 let a: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
                 let tracked = layer > 0;
-                let run = |ours: bool| {
-                    let x = Tensor::<4>::from_data(TensorData::new(a.clone(), shape), &device);
-                    let x = if tracked { x.require_grad() } else { x };
-                    let y = if ours { conv2d(c, x.clone()) } else { c.forward(x.clone()) };
-                    let r = Tensor::<4>::from_data(
-                        TensorData::new(
-                            (0..y.dims().iter().product::<usize>()).map(|i| (i % 7) as f32 - 3.0).collect(),
-                            y.dims(),
-                        ),
-                        &device,
-                    );
-                    let grads = (y.clone() * r).sum().backward();
-                    let gw: Vec<f32> = c.weight.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
-                    let gb: Vec<f32> = c.bias.as_ref().unwrap().grad(&grads).unwrap().into_data().try_to_vec().unwrap();
-                    let gx: Vec<f32> = match x.grad(&grads) {
-                        Some(g) => g.into_data().try_to_vec().unwrap(),
-                        None => Vec::new(),
+                for relu in [false, true] {
+                    let run = |ours: bool| {
+                        let x = Tensor::<4>::from_data(TensorData::new(a.clone(), shape), &device);
+                        let x = if tracked { x.require_grad() } else { x };
+                        let y = match (ours, relu) {
+                            (true, _) => conv2d(c, x.clone(), relu),
+                            (false, false) => c.forward(x.clone()),
+                            (false, true) => burn::tensor::activation::relu(c.forward(x.clone())),
+                        };
+                        let r = Tensor::<4>::from_data(
+                            TensorData::new(
+                                (0..y.dims().iter().product::<usize>()).map(|i| (i % 7) as f32 - 3.0).collect(),
+                                y.dims(),
+                            ),
+                            &device,
+                        );
+                        let grads = (y.clone() * r).sum().backward();
+                        let gw: Vec<f32> = c.weight.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+                        let gb: Vec<f32> =
+                            c.bias.as_ref().unwrap().grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+                        let gx: Vec<f32> = match x.grad(&grads) {
+                            Some(g) => g.into_data().try_to_vec().unwrap(),
+                            None => Vec::new(),
+                        };
+                        assert_eq!(gx.is_empty(), !tracked, "{arch:?} conv{}: input gradient", layer + 1);
+                        let y: Vec<f32> = y.into_data().try_to_vec().unwrap();
+                        (y, gw, gb, gx)
                     };
-                    assert_eq!(gx.is_empty(), !tracked, "{arch:?} conv{}: input gradient", layer + 1);
-                    let y: Vec<f32> = y.into_data().try_to_vec().unwrap();
-                    (y, gw, gb, gx)
-                };
-                let (ours, theirs) = (run(true), run(false));
-                for (u, v) in [(&ours.0, &theirs.0), (&ours.1, &theirs.1), (&ours.2, &theirs.2), (&ours.3, &theirs.3)] {
-                    assert_eq!(u.len(), v.len());
-                    let scale = v.iter().fold(1f32, |m, x| m.max(x.abs()));
-                    for (a, b) in u.iter().zip(v.iter()) {
-                        assert!((a - b).abs() <= 1e-4 * scale, "{arch:?} conv{}: {a} vs {b}", layer + 1);
+                    let (ours, theirs) = (run(true), run(false));
+                    for (u, v) in
+                        [(&ours.0, &theirs.0), (&ours.1, &theirs.1), (&ours.2, &theirs.2), (&ours.3, &theirs.3)]
+                    {
+                        assert_eq!(u.len(), v.len());
+                        let scale = v.iter().fold(1f32, |m, x| m.max(x.abs()));
+                        for (a, b) in u.iter().zip(v.iter()) {
+                            assert!(
+                                (a - b).abs() <= 1e-4 * scale,
+                                "{arch:?} conv{} (relu {relu}): {a} vs {b}",
+                                layer + 1
+                            );
+                        }
                     }
                 }
             }
