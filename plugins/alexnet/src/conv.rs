@@ -2,7 +2,8 @@
 //! their backward passes written here. The convolution (`GemmConv`) is one im2col and one faer
 //! GEMM per group over the whole batch; the weights' gradient one GEMM per group against the
 //! forward pass's columns (kept), the input's one GEMM per group and a col2im, the bias's a row
-//! sum.
+//! sum. The ReLU after it is fused in (`relu`), and its column buffers are recycled
+//! (`crate::scratch`).
 //!
 //! Why not burn's `Conv2d::forward` on `flex`: burn 0.22's `flex` convolution runs one GEMM per
 //! 512-pixel im2col tile of each image (repacking the weights each time), its weight gradient
