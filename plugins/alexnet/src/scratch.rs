@@ -37,8 +37,10 @@ impl Spares {
     }
 }
 
-/// The process's spares: at most 1 GiB.
-static SPARE: Mutex<Spares> = Mutex::new(Spares { bufs: Vec::new(), cap: 1 << 30 });
+/// The process's spares: at most 512 MiB, several times a training step's columns for
+/// `alexnet_small` (about 80 MB at a batch of 32). A buffer the cap has no room for (the full
+/// AlexNet's at the paper's batch of 128 are 448 to 562 MB each) is freed, as before.
+static SPARE: Mutex<Spares> = Mutex::new(Spares { bufs: Vec::new(), cap: 512 << 20 });
 
 /// A buffer of f32 values taken from the spares (or allocated), handed back when dropped.
 #[derive(Debug, Default)]
