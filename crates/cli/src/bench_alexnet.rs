@@ -5,8 +5,9 @@
 //!
 //! Each figure times whole SGD steps (momentum 0.9, weight decay, cross-entropy on 3 outputs),
 //! after a warm-up step, the best of three. burn's side trains through `Classifier::fit`
-//! (the difference between a run of `iterations + 1` steps and one of 1 step, so that set-up
-//! and the first step do not count), which also resamples the patches into each batch;
+//! (the difference between the best of three runs of `iterations + 1` steps and the best of
+//! three of 1 step, after a discarded warm-up run, so that set-up and the first step do not
+//! count), which also resamples the patches into each batch;
 //! PyTorch's (plugins/alexnet/examples/bench_train.py) steps on one fixed batch tensor, so the
 //! ratio does not favour burn. Threads: burn's rayon pool and `torch.set_num_threads`.
 //!
@@ -73,12 +74,16 @@ fn burn_images_per_s(arch: Arch, lrn: bool, batch: u64, iterations: u64, threads
         pool.install(|| c.fit(&classes, &data, &Context::new(0)))?;
         Ok(t.elapsed().as_secs_f64())
     };
-    let one = run(1)?;
-    let mut best = f64::INFINITY;
+    // A discarded warm-up run first, then the best of three of each length: a single cold
+    // one-step run would be slower than the warm ones it is subtracted from and so inflate
+    // whichever figure a process measures first.
+    run(1)?;
+    let (mut one, mut full) = (f64::INFINITY, f64::INFINITY);
     for _ in 0..3 {
-        best = best.min(run(iterations + 1)? - one);
+        one = one.min(run(1)?);
+        full = full.min(run(iterations + 1)?);
     }
-    Ok((batch * iterations) as f64 / best.max(1e-9))
+    Ok((batch * iterations) as f64 / (full - one).max(1e-9))
 }
 
 /// Images scored per second through `Classifier::score` (best of 3 calls on `batches` batches
