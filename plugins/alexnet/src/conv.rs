@@ -23,7 +23,7 @@
 //! to burn's operations on any other device (a CUDA build's GPU), for another dtype and for
 //! convolutions outside what they compute (unequal strides or padding, dilation).
 
-use crate::infer::{gemm, im2col_of};
+use crate::infer::{add_bias, gemm, im2col_of};
 use crate::model::Lrn;
 use crate::scratch::Scratch;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -199,19 +199,7 @@ fn forward(cols: &[Scratch], weight: &[f32], bias: &[f32], g: &Geometry, relu: b
             MatRef::from_row_major_slice(c, rows, n_cols),
         );
     }
-    out.par_chunks_mut(n_cols).zip(bias).for_each(|(row, b)| {
-        if relu {
-            // burn's `relu`: zero where `v <= 0` (a NaN stays).
-            for v in row {
-                let s = *v + b;
-                *v = if s <= 0.0 { 0.0 } else { s };
-            }
-        } else {
-            for v in row {
-                *v += b;
-            }
-        }
-    });
+    add_bias(&mut out, n_cols, bias, relu);
     tensor(out, [g.c_out, g.n, g.oh, g.ow])
 }
 

@@ -151,13 +151,20 @@ impl Conv {
             let w = &self.weight[g * og * rows..(g + 1) * og * rows];
             matmul(og, cols_n, rows, &mut out[g * og * cols_n..(g + 1) * og * cols_n], w, &cols);
         }
-        out.par_chunks_mut(cols_n).zip(&self.bias).for_each(|(plane, &b)| {
-            for v in plane {
-                *v = (*v + b).max(0.0);
-            }
-        });
+        add_bias(&mut out, cols_n, &self.bias, true);
         Maps { data: out, c: self.c_out, n: x.n, h: oh, w: ow }
     }
+}
+
+/// Adds `bias[c]` to each channel-major plane `c` (`plane` values each) of `out`, and with
+/// `relu` rectifies the sums as burn's `relu` does (zero where `v <= 0`, a NaN stays).
+pub(crate) fn add_bias(out: &mut [f32], plane: usize, bias: &[f32], relu: bool) {
+    out.par_chunks_mut(plane).zip(bias).for_each(|(row, b)| {
+        for v in row {
+            let s = *v + b;
+            *v = if relu && s <= 0.0 { 0.0 } else { s };
+        }
+    });
 }
 
 /// The im2col matrix of channels `channels` of the channel-major planes `data` `[c, n, h, w]`
