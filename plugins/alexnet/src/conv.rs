@@ -1,16 +1,15 @@
 //! Convolution, LRN and max pooling for training on the CPU, as burn backend extensions with
-//! their backward passes written here. The convolution (`GemmConv`) is one im2col and one faer
-//! GEMM per group over the whole batch; the weights' gradient one GEMM per group against the
-//! forward pass's columns (kept), the input's one GEMM per group and a col2im, the bias's a row
-//! sum. The ReLU after it is fused in (`relu`), and its column buffers are recycled
-//! (`crate::scratch`).
+//! their backward passes written here. The convolution (`GemmConv`) is `crate::tiled`'s: per
+//! tile of images an im2col and a faer GEMM per group, the weights' gradient one GEMM per group
+//! and tile against the tile's columns (built again from the saved input), the input's one GEMM
+//! per group and tile and a col2im, the bias's a sum. The ReLU after it is fused in (`relu`).
 //!
 //! Why not burn's `Conv2d::forward` on `flex`: burn 0.22's `flex` convolution runs one GEMM per
 //! 512-pixel im2col tile of each image (repacking the weights each time), its weight gradient
 //! goes through a generic convolution of the swapped tensors and its input gradient through
 //! `conv_transpose2d`'s loops; on `alexnet_small`'s 32x32 to 7x7 maps those took most of a
-//! training step (`countertop bench alexnet`). The scoring path (`infer.rs`) batches the same
-//! way; this is that layout with gradients, inside burn's autodiff graph, so the optimiser,
+//! training step (`countertop bench alexnet`). The scoring path (`infer.rs`) runs the same
+//! forward code; this is it with gradients, inside burn's autodiff graph, so the optimiser,
 //! checkpoints and the rest of the network stay burn's.
 //!
 //! The extensions here take and give *channel-major* maps, `[c, n, h, w]`: a GEMM's output rows
@@ -23,9 +22,8 @@
 //! to burn's operations on any other device (a CUDA build's GPU), for another dtype and for
 //! convolutions outside what they compute (unequal strides or padding, dilation).
 
-use crate::infer::{add_bias, gemm, im2col_of};
 use crate::model::Lrn;
-use crate::scratch::Scratch;
+use crate::tiled::{self, Geometry};
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -36,7 +34,6 @@ use burn::backend::{Autodiff, Dispatch, Flex, TensorMetadata, backend_extension}
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{DType, Device, Tensor, TensorData};
-use faer::{MatMut, MatRef};
 use rayon::prelude::*;
 use std::borrow::Cow;
 use std::sync::Arc;
@@ -121,51 +118,6 @@ pub fn lrn(l: &Lrn, x: Tensor<4>) -> Tensor<4> {
     if on_flex(&x) { lrn_channel_major(l, x.swap_dims(0, 1)).swap_dims(0, 1) } else { l.forward_composite(x) }
 }
 
-/// The sizes of one convolution.
-#[derive(Debug, Clone, Copy)]
-struct Geometry {
-    n: usize,
-    c_in: usize,
-    h: usize,
-    w: usize,
-    c_out: usize,
-    k: usize,
-    stride: usize,
-    pad: usize,
-    groups: usize,
-    oh: usize,
-    ow: usize,
-}
-
-impl Geometry {
-    fn new(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize, groups: usize) -> Self {
-        let (xs, ws) = (x.shape(), weight.shape());
-        let (c_in, n, h, w) = (xs[0], xs[1], xs[2], xs[3]);
-        let (c_out, k) = (ws[0], ws[2]);
-        assert!(
-            groups > 0 && c_in % groups == 0 && c_out % groups == 0 && ws[1] * groups == c_in && ws[3] == k,
-            "gemm_conv2d: input {xs:?} and weight {ws:?} do not fit {groups} groups of square kernels"
-        );
-        assert!(
-            stride > 0 && h + 2 * pad >= k && w + 2 * pad >= k,
-            "gemm_conv2d: a {k}x{k} kernel does not fit the {h}x{w} input padded by {pad}"
-        );
-        let oh = (h + 2 * pad - k) / stride + 1;
-        let ow = (w + 2 * pad - k) / stride + 1;
-        Self { n, c_in, h, w, c_out, k, stride, pad, groups, oh, ow }
-    }
-
-    /// Rows of one group's im2col matrix (`c_in / groups * k * k`).
-    fn rows(&self) -> usize {
-        self.c_in / self.groups * self.k * self.k
-    }
-
-    /// Its columns (`n * oh * ow`).
-    fn cols(&self) -> usize {
-        self.n * self.oh * self.ow
-    }
-}
-
 /// The f32 values of a tensor in row-major order (a copy only where it is not contiguous f32).
 fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
     if let Some(v) = t.as_slice::<f32>() {
@@ -177,44 +129,26 @@ fn values(t: &FlexTensor) -> Cow<'_, [f32]> {
     Cow::Owned(data.try_to_vec::<f32>().expect("f32 data after convert::<f32>()"))
 }
 
+/// The sizes of the convolution of `x` `[c_in, n, h, w]` by `weight`.
+fn geometry(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize, groups: usize) -> Geometry {
+    let dims = |t: &FlexTensor| -> [usize; 4] {
+        let s = t.shape();
+        [s[0], s[1], s[2], s[3]]
+    };
+    Geometry::new(dims(x), dims(weight), stride, pad, groups)
+}
+
 fn tensor(values: Vec<f32>, shape: [usize; 4]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
-
-/// Each group's im2col matrix `[rows, cols]` of the channel-major input `x`.
-fn columns(x: &[f32], g: &Geometry) -> Vec<Scratch> {
-    let cg = g.c_in / g.groups;
-    (0..g.groups).map(|i| im2col_of(x, g.n, g.h, g.w, g.k, g.stride, g.pad, i * cg..(i + 1) * cg)).collect()
-}
-
-/// The convolution `[c_out, n, oh, ow]` (rectified when `relu`) from each group's columns: each
-/// group's product fills its rows of the output.
-fn forward(cols: &[Scratch], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> FlexTensor {
-    let (rows, n_cols, og) = (g.rows(), g.cols(), g.c_out / g.groups);
-    let mut out = vec![0f32; g.c_out * n_cols];
-    for (i, c) in cols.iter().enumerate() {
-        gemm(
-            MatMut::from_row_major_slice_mut(&mut out[i * og * n_cols..(i + 1) * og * n_cols], og, n_cols),
-            MatRef::from_row_major_slice(&weight[i * og * rows..(i + 1) * og * rows], og, rows),
-            MatRef::from_row_major_slice(c, rows, n_cols),
-        );
-    }
-    add_bias(&mut out, n_cols, bias, relu);
-    tensor(out, [g.c_out, g.n, g.oh, g.ow])
-}
-
-/// The columns to keep for the backward pass are dropped above this size (all groups
-/// together) and rebuilt from the input then: the full AlexNet's conv1 at a batch of 128 would
-/// keep 560 MB.
-const KEEP_COLUMNS_BYTES: usize = 256 << 20;
 
 /// What the backward pass needs of the forward pass.
 #[derive(Clone)]
 struct Saved {
     geometry: Geometry,
     weight: FlexTensor,
-    /// The forward pass's columns, or the input to rebuild them from.
-    cols: Result<Arc<Vec<Scratch>>, FlexTensor>,
+    /// The input, to build the columns again from tile by tile.
+    input: FlexTensor,
     /// The rectified output, where the ReLU was fused in: its gradient passes where it is
     /// positive.
     relu_output: Option<FlexTensor>,
@@ -224,7 +158,6 @@ impl std::fmt::Debug for Saved {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Saved")
             .field("geometry", &self.geometry)
-            .field("columns_kept", &self.cols.is_ok())
             .field("relu", &self.relu_output.is_some())
             .finish()
     }
@@ -240,8 +173,8 @@ impl GemmConv for Flex {
         groups: usize,
         relu: bool,
     ) -> FlexTensor {
-        let g = Geometry::new(&x, &weight, stride, pad, groups);
-        forward(&columns(&values(&x), &g), &values(&weight), &values(&bias), &g, relu)
+        let g = geometry(&x, &weight, stride, pad, groups);
+        tensor(tiled::forward(&values(&x), &values(&weight), &values(&bias), &g, relu), [g.c_out, g.n, g.oh, g.ow])
     }
 }
 
@@ -256,108 +189,26 @@ impl Backward<Flex, 3> for GemmConvBackward {
         let grad = grads.consume::<Flex>(&ops.node);
         let s = ops.state;
         let g = s.geometry;
-        let (rows, n_cols, og) = (g.rows(), g.cols(), g.c_out / g.groups);
-        // The output's gradient `[c_out, n oh ow]`: one GEMM operand per group; through the
-        // fused ReLU, zero where its output is not positive (burn's `relu_backward`).
-        let dy_in = values(&grad);
-        let masked;
-        let dy_cm: &[f32] = match &s.relu_output {
-            Some(y) => {
-                let y = values(y);
-                let mut m = Scratch::dirty(dy_in.len());
-                m.par_chunks_mut(4096).zip(dy_in.par_chunks(4096)).zip(y.par_chunks(4096)).for_each(|((m, d), y)| {
-                    for ((m, d), y) in m.iter_mut().zip(d).zip(y) {
-                        *m = if *y <= 0.0 { 0.0 } else { *d };
-                    }
-                });
-                masked = m;
-                &masked
-            }
-            None => &dy_in,
-        };
+        let relu_output = s.relu_output.as_ref().map(values);
+        let grads_of = tiled::backward(
+            &values(&s.input),
+            &values(&s.weight),
+            &values(&grad),
+            relu_output.as_deref(),
+            &g,
+            node_w.is_some(),
+            node_x.is_some(),
+        );
         if let Some(node) = node_b {
-            let db: Vec<f32> = dy_cm.par_chunks(n_cols).map(|r| r.iter().sum()).collect();
-            grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(db, [g.c_out])));
+            grads.register::<Flex>(node.id, FlexTensor::from_data(TensorData::new(grads_of.bias, [g.c_out])));
         }
-        if let Some(node) = node_w {
-            let rebuilt;
-            let cols: &[Scratch] = match &s.cols {
-                Ok(c) => c,
-                Err(x) => {
-                    rebuilt = columns(&values(x), &g);
-                    &rebuilt
-                }
-            };
-            let mut dw = vec![0f32; g.c_out * rows];
-            for (i, c) in cols.iter().enumerate() {
-                gemm(
-                    MatMut::from_row_major_slice_mut(&mut dw[i * og * rows..(i + 1) * og * rows], og, rows),
-                    MatRef::from_row_major_slice(&dy_cm[i * og * n_cols..(i + 1) * og * n_cols], og, n_cols),
-                    MatRef::from_row_major_slice(c, rows, n_cols).transpose(),
-                );
-            }
+        if let (Some(node), Some(dw)) = (node_w, grads_of.weight) {
             grads.register::<Flex>(node.id, tensor(dw, [g.c_out, g.c_in / g.groups, g.k, g.k]));
         }
-        if let Some(node) = node_x {
-            grads.register::<Flex>(
-                node.id,
-                tensor(input_gradient(dy_cm, &values(&s.weight), &g), [g.c_in, g.n, g.h, g.w]),
-            );
+        if let (Some(node), Some(dx)) = (node_x, grads_of.input) {
+            grads.register::<Flex>(node.id, tensor(dx, [g.c_in, g.n, g.h, g.w]));
         }
     }
-}
-
-/// The input's gradient `[c_in, n, h, w]`: per group the columns' gradient `W_g^T dY_g`, each
-/// column's values added back where im2col took them (col2im).
-fn input_gradient(dy_cm: &[f32], weight: &[f32], g: &Geometry) -> Vec<f32> {
-    let (rows, n_cols, og, cg, k) = (g.rows(), g.cols(), g.c_out / g.groups, g.c_in / g.groups, g.k);
-    let (hp, wp) = (g.h + 2 * g.pad, g.w + 2 * g.pad);
-    let (s, hw) = (g.stride, g.h * g.w);
-    let mut dx = vec![0f32; g.c_in * g.n * hw];
-    // Both written in full before they are read (the GEMM's output; each channel's planes are
-    // cleared by its task).
-    let mut dcols = Scratch::dirty(rows * n_cols);
-    // Padded planes `[cg, n, hp, wp]` of one group, reused.
-    let mut padded = Scratch::dirty(cg * g.n * hp * wp);
-    for gi in 0..g.groups {
-        gemm(
-            MatMut::from_row_major_slice_mut(&mut dcols, rows, n_cols),
-            MatRef::from_row_major_slice(&weight[gi * og * rows..(gi + 1) * og * rows], og, rows).transpose(),
-            MatRef::from_row_major_slice(&dy_cm[gi * og * n_cols..(gi + 1) * og * n_cols], og, n_cols),
-        );
-        // A channel's k*k rows all land in its own planes: one task per channel, which then
-        // crops the padding into its planes of `dx`.
-        let group_dx = &mut dx[gi * cg * g.n * hw..(gi + 1) * cg * g.n * hw];
-        padded.par_chunks_mut(g.n * hp * wp).zip(group_dx.par_chunks_mut(g.n * hw)).enumerate().for_each(
-            |(c, (planes, dst))| {
-                planes.fill(0.0);
-                for kk in 0..k * k {
-                    let (kh, kw) = (kk / k, kk % k);
-                    let row = &dcols[(c * k * k + kk) * n_cols..(c * k * k + kk + 1) * n_cols];
-                    for (ny, line) in row.chunks(g.ow).enumerate() {
-                        let (i, y) = (ny / g.oh, ny % g.oh);
-                        let base = (i * hp + y * s + kh) * wp + kw;
-                        if s == 1 {
-                            for (d, v) in planes[base..base + g.ow].iter_mut().zip(line) {
-                                *d += v;
-                            }
-                        } else {
-                            for (xo, v) in line.iter().enumerate() {
-                                planes[base + xo * s] += v;
-                            }
-                        }
-                    }
-                }
-                for (i, image) in dst.chunks_mut(hw).enumerate() {
-                    for (y, line) in image.chunks_mut(g.w).enumerate() {
-                        let at = (i * hp + y + g.pad) * wp + g.pad;
-                        line.copy_from_slice(&planes[at..at + g.w]);
-                    }
-                }
-            },
-        );
-    }
-    dx
 }
 
 impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
@@ -372,15 +223,12 @@ impl<C: CheckpointStrategy> GemmConv for Autodiff<Flex, C> {
     ) -> FloatTensor<Self> {
         match GemmConvBackward.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
-                let g = Geometry::new(x.primitive(), weight.primitive(), stride, pad, groups);
-                let xv = values(x.primitive());
-                let cols = columns(&xv, &g);
-                let w = values(weight.primitive());
-                let out = forward(&cols, &w, &values(bias.primitive()), &g, relu);
-                let bytes = g.groups * g.rows() * g.cols() * std::mem::size_of::<f32>();
-                let cols = if bytes <= KEEP_COLUMNS_BYTES { Ok(Arc::new(cols)) } else { Err(x.primitive().clone()) };
+                let (xp, wp) = (x.primitive(), weight.primitive());
+                let g = geometry(xp, wp, stride, pad, groups);
+                let y = tiled::forward(&values(xp), &values(wp), &values(bias.primitive()), &g, relu);
+                let out = tensor(y, [g.c_out, g.n, g.oh, g.ow]);
                 let relu_output = relu.then(|| out.clone());
-                prep.finish(Saved { geometry: g, weight: weight.primitive().clone(), cols, relu_output }, out)
+                prep.finish(Saved { geometry: g, weight: wp.clone(), input: xp.clone(), relu_output }, out)
             }
             OpsKind::UnTracked(prep) => prep.finish(Flex::gemm_conv2d(
                 x.into_primitive(),

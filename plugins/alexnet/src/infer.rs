@@ -1,13 +1,13 @@
 //! Scoring on the CPU without burn's tensor graph: a trained [`AlexNetModel`]'s forward pass in
-//! evaluation mode (no dropout), its weights copied out once, each convolution one im2col and
-//! one GEMM per group over the whole batch.
+//! evaluation mode (no dropout), its weights copied out once, each convolution `crate::tiled`'s
+//! (im2col and a faer GEMM per group, a tile of images at a time), as in training.
 //!
 //! Written here rather than run through burn because of how burn 0.22's `flex` backend
 //! convolves: one im2col tile of at most 512 output pixels per image, one GEMM per tile that
 //! packs the weights again each time, and an NCHW to NHWC copy of every input on one thread.
 //! On `alexnet_small`'s maps (32x32 down to 7x7) those GEMMs are small and the packing and
-//! copies cost as much as the arithmetic. Batching every image's columns into one product per
-//! layer gives faer's GEMM large operands (see `countertop
+//! copies cost as much as the arithmetic. Tiles of whole images give faer's GEMM operands large
+//! enough to run at speed and small enough to stay in cache (see `crate::tiled` and `countertop
 //! bench alexnet`'s scoring column). Training stays on burn (it needs the gradients); this path
 //! only reads the weights, and the tests hold it to burn's own forward pass.
 //!
@@ -15,7 +15,7 @@
 //! layer's channel planes, with no transposition between layers.
 
 use crate::model::{AlexNetModel, Lrn};
-use crate::scratch::Scratch;
+use crate::tiled::{self, Geometry};
 use burn::nn::Linear;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
@@ -139,79 +139,15 @@ fn matmul(m: usize, n: usize, k: usize, dst: &mut [f32], lhs: &[f32], rhs: &[f32
 impl Conv {
     /// Convolution, bias and ReLU.
     fn forward(&self, x: &Maps) -> Maps {
-        let (k, s, p) = (self.k, self.stride, self.pad);
-        let oh = (x.h + 2 * p - k) / s + 1;
-        let ow = (x.w + 2 * p - k) / s + 1;
-        let (cg, og) = (self.c_in / self.groups, self.c_out / self.groups);
-        let rows = cg * k * k;
-        let cols_n = x.n * oh * ow;
-        let mut out = vec![0f32; self.c_out * cols_n];
-        for g in 0..self.groups {
-            let cols = im2col_of(&x.data, x.n, x.h, x.w, k, s, p, g * cg..(g + 1) * cg);
-            let w = &self.weight[g * og * rows..(g + 1) * og * rows];
-            matmul(og, cols_n, rows, &mut out[g * og * cols_n..(g + 1) * og * cols_n], w, &cols);
-        }
-        add_bias(&mut out, cols_n, &self.bias, true);
-        Maps { data: out, c: self.c_out, n: x.n, h: oh, w: ow }
+        let g = Geometry::new(
+            [x.c, x.n, x.h, x.w],
+            [self.c_out, self.c_in / self.groups, self.k, self.k],
+            self.stride,
+            self.pad,
+            self.groups,
+        );
+        Maps { data: tiled::forward(&x.data, &self.weight, &self.bias, &g, true), c: self.c_out, n: x.n, h: g.oh, w: g.ow }
     }
-}
-
-/// Adds `bias[c]` to each channel-major plane `c` (`plane` values each) of `out`, and with
-/// `relu` rectifies the sums as burn's `relu` does (zero where `v <= 0`, a NaN stays).
-pub(crate) fn add_bias(out: &mut [f32], plane: usize, bias: &[f32], relu: bool) {
-    out.par_chunks_mut(plane).zip(bias).for_each(|(row, b)| {
-        for v in row {
-            let s = *v + b;
-            *v = if relu && s <= 0.0 { 0.0 } else { s };
-        }
-    });
-}
-
-/// The im2col matrix of channels `channels` of the channel-major planes `data` `[c, n, h, w]`
-/// for a `k`x`k` kernel, stride `s`, padding `p`: row (c, kh, kw), column (n, y, x), row-major
-/// `[channels.len() k k, n oh ow]`.
-#[allow(clippy::too_many_arguments)] // the maps' sizes and the kernel's, named at the call sites
-pub(crate) fn im2col_of(
-    data: &[f32],
-    n: usize,
-    h: usize,
-    w: usize,
-    k: usize,
-    s: usize,
-    p: usize,
-    channels: std::ops::Range<usize>,
-) -> Scratch {
-    let oh = (h + 2 * p - k) / s + 1;
-    let ow = (w + 2 * p - k) / s + 1;
-    let cols_n = n * oh * ow;
-    // The input planes with `p` zeros around each image, so every patch row is one run.
-    let (hp, wp) = (h + 2 * p, w + 2 * p);
-    let plane = n * hp * wp;
-    let first = channels.start;
-    let mut padded = Scratch::zeroed(channels.len() * plane);
-    padded.par_chunks_mut(hp * wp).zip(data[first * n * h * w..].par_chunks(h * w)).for_each(|(dst, src)| {
-        for (y, line) in src.chunks(w).enumerate() {
-            dst[(y + p) * wp + p..(y + p) * wp + p + w].copy_from_slice(line);
-        }
-    });
-    // Every value is written below.
-    let mut cols = Scratch::dirty(channels.len() * k * k * cols_n);
-    cols.par_chunks_mut(cols_n).enumerate().for_each(|(r, row)| {
-        let (kh, kw) = ((r / k) % k, r % k);
-        let src = &padded[(r / (k * k)) * plane..(r / (k * k) + 1) * plane];
-        for (ny, dst) in row.chunks_mut(ow).enumerate() {
-            let (n, y) = (ny / oh, ny % oh);
-            let line = &src[(n * hp + y * s + kh) * wp + kw..(n * hp + y * s + kh + 1) * wp];
-            if s == 1 {
-                dst.copy_from_slice(&line[..ow]);
-            } else {
-                for (d, v) in dst.iter_mut().zip(line.iter().step_by(s)) {
-                    *d = *v;
-                }
-            }
-        }
-    });
-    cols
 }
 
 /// LRN across channels, as [`Lrn::forward`] computes it.
@@ -298,8 +234,9 @@ impl Forward {
         Ok(Self { convs, fcs, lrn: model.lrn.clone(), side })
     }
 
-    /// Images per GEMM batch: at most 64, fewer where one image's im2col columns are large
-    /// (the full AlexNet), so the column buffer stays under about 64 MB.
+    /// Images per scoring batch: at most 64, fewer where one image's largest layer is large (the
+    /// full AlexNet), so a batch's activations stay bounded (16 M values of im2col columns a
+    /// batch, the bound from when a batch's columns were built whole).
     pub fn batch(&self) -> usize {
         let mut side = self.side;
         let mut most = 0usize;

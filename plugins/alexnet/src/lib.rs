@@ -43,6 +43,7 @@ pub mod data;
 pub mod infer;
 pub mod model;
 mod scratch;
+mod tiled;
 
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
