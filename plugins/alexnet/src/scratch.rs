@@ -1,9 +1,10 @@
-//! Recycled f32 buffers for the convolutions' im2col columns and their gradients.
+//! Recycled f32 buffers for the convolutions' tiles: their padded planes, im2col columns,
+//! outputs and gradients (`crate::tiled`).
 //!
-//! A training step asks for the same large buffers every time (for `alexnet_small` at a batch
-//! of 32 about 80 MB of columns and column gradients). A fresh allocation of that size is
-//! zeroed by the allocator or page-faulted and cleared by the kernel on every step, which `perf`
-//! put at a sixth of a step; these buffers are written over in full before they are read, so a
+//! A training step asks for the same buffers every time. A fresh allocation is zeroed by the
+//! allocator or page-faulted and cleared by the kernel on every step, which `perf` put at a
+//! sixth of a step when the columns were built for the whole batch (session 23, about 80 MB a
+//! step for `alexnet_small`); these buffers are written over in full before they are read, so a
 //! recycled one serves as it is. Our own rather than a pool crate's: a lock around a short list,
 //! with buffers handed back on drop and a cap on what is kept, is all this needs.
 
@@ -37,9 +38,9 @@ impl Spares {
     }
 }
 
-/// The process's spares: at most 512 MiB, several times a training step's columns for
-/// `alexnet_small` (about 80 MB at a batch of 32). A buffer the cap has no room for (the full
-/// AlexNet's at the paper's batch of 128 are 448 to 562 MB each) is freed, as before.
+/// The process's spares: at most 512 MiB. Since the convolutions run in tiles of about 1 MB of
+/// columns a group, a step's buffers are a few MB; the cap bounds what a long-lived process
+/// keeps, and a buffer it has no room for is freed.
 static SPARE: Mutex<Spares> = Mutex::new(Spares { bufs: Vec::new(), cap: 512 << 20 });
 
 /// A buffer of f32 values taken from the spares (or allocated), handed back when dropped.
