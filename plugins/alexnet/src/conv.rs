@@ -156,10 +156,7 @@ struct Saved {
 
 impl std::fmt::Debug for Saved {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Saved")
-            .field("geometry", &self.geometry)
-            .field("relu", &self.relu_output.is_some())
-            .finish()
+        f.debug_struct("Saved").field("geometry", &self.geometry).field("relu", &self.relu_output.is_some()).finish()
     }
 }
 

@@ -146,7 +146,13 @@ impl Conv {
             self.pad,
             self.groups,
         );
-        Maps { data: tiled::forward(&x.data, &self.weight, &self.bias, &g, true), c: self.c_out, n: x.n, h: g.oh, w: g.ow }
+        Maps {
+            data: tiled::forward(&x.data, &self.weight, &self.bias, &g, true),
+            c: self.c_out,
+            n: x.n,
+            h: g.oh,
+            w: g.ow,
+        }
     }
 }
 

@@ -253,6 +253,24 @@ fn product(par: Par, accum: Accum, dst: MatMut<'_, f32>, lhs: MatRef<'_, f32>, r
     faer::linalg::matmul::matmul(dst, accum, lhs, rhs, 1.0, par);
 }
 
+/// Group `gi`'s kernels `[c_out / groups, rows]` of `weight`.
+fn group_weight<'a>(weight: &'a [f32], g: &Geometry, gi: usize) -> MatRef<'a, f32> {
+    let (og, rows) = (g.c_out / g.groups, g.rows());
+    MatRef::from_row_major_slice(&weight[gi * og * rows..(gi + 1) * og * rows], og, rows)
+}
+
+/// Channel-major maps `[channels, n, ...]` from pieces that each hold `channels` planes of
+/// their own consecutive images: `(values a channel, values)` in image order.
+fn join_channels(pieces: &[(usize, &[f32])], channels: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(pieces.iter().map(|(per, _)| per * channels).sum());
+    for c in 0..channels {
+        for &(per, values) in pieces {
+            out.extend_from_slice(&values[c * per..(c + 1) * per]);
+        }
+    }
+    out
+}
+
 /// The convolution `[c_out, n, oh, ow]` of the channel-major input `x` `[c_in, n, h, w]` with
 /// `weight` `[c_out, c_in / groups, k, k]` and `bias` `[c_out]`, rectified when `relu`.
 pub(crate) fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
@@ -278,7 +296,7 @@ fn forward_tiled(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bo
                     par,
                     Accum::Replace,
                     MatMut::from_row_major_slice_mut(&mut out[gi * og * t..(gi + 1) * og * t], og, t),
-                    MatRef::from_row_major_slice(&weight[gi * og * rows..(gi + 1) * og * rows], og, rows),
+                    group_weight(weight, g, gi),
                     MatRef::from_row_major_slice(&cols[..rows * t], rows, t),
                 );
             }
@@ -286,14 +304,9 @@ fn forward_tiled(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bo
             out
         })
         .collect();
-    let mut y = Vec::with_capacity(g.c_out * g.cols());
-    for c in 0..g.c_out {
-        for (images, part) in tiles.iter().zip(&parts) {
-            let t = images.len() * ohw;
-            y.extend_from_slice(&part[c * t..(c + 1) * t]);
-        }
-    }
-    y
+    let pieces: Vec<(usize, &[f32])> =
+        tiles.iter().zip(&parts).map(|(images, part)| (images.len() * ohw, &part[..])).collect();
+    join_channels(&pieces, g.c_out)
 }
 
 /// The gradients of one convolution: the bias's always, the weight's and the input's where
@@ -342,7 +355,8 @@ fn backward_tiled(
     want_input: bool,
     per: usize,
 ) -> Gradients {
-    let (rows, og, cg, ohw, hw, n_cols) = (g.rows(), g.c_out / g.groups, g.c_in / g.groups, g.oh * g.ow, g.h * g.w, g.cols());
+    let (rows, og, cg, ohw, hw, n_cols) =
+        (g.rows(), g.c_out / g.groups, g.c_in / g.groups, g.oh * g.ow, g.h * g.w, g.cols());
     let chunks = g.chunks();
     let par = inner_par(chunks.len());
     let parts: Vec<Part> = chunks
@@ -355,10 +369,17 @@ fn backward_tiled(
                 weight: want_weight.then(|| Scratch::dirty(g.c_out * rows)),
                 input: want_input.then(|| Scratch::zeroed(g.c_in * imgs * hw)),
             };
+            // One set of tile buffers for the run, sized for its largest tile: the output's
+            // gradient, the columns (then their gradient) and the phase planes, each written in
+            // full for a tile before it is read.
+            let most = per.min(imgs);
+            let mut d = Scratch::dirty(g.c_out * most * ohw);
+            let mut cols = Scratch::dirty(rows * most * ohw + SLACK);
+            let mut padded = Scratch::dirty(if want_weight { g.padded_planes(most) } else { 0 });
             for (ti, images) in tiles(run.clone(), per).enumerate() {
                 let t = images.len() * ohw;
                 // The tile's output gradient `[c_out, t]`, through the ReLU's mask.
-                let mut d = Scratch::dirty(g.c_out * t);
+                let d = &mut d[..g.c_out * t];
                 for (c, (dst, db)) in d.chunks_exact_mut(t).zip(part.bias.iter_mut()).enumerate() {
                     let at = c * n_cols + images.start * ohw;
                     let src = &dy[at..at + t];
@@ -373,9 +394,7 @@ fn backward_tiled(
                     *db += sum(dst);
                 }
                 // The tile's columns for the weight's gradient, then the columns' gradient in
-                // the same buffer: both written in full before they are read.
-                let mut cols = Scratch::dirty(rows * t + SLACK);
-                let mut padded = Scratch::dirty(if want_weight { g.padded_planes(images.len()) } else { 0 });
+                // the same buffer.
                 for gi in 0..g.groups {
                     let dyg = MatRef::from_row_major_slice(&d[gi * og * t..(gi + 1) * og * t], og, t);
                     if let Some(dw) = part.weight.as_mut() {
@@ -394,8 +413,7 @@ fn backward_tiled(
                             par,
                             Accum::Replace,
                             MatMut::from_row_major_slice_mut(&mut cols[..rows * t], rows, t),
-                            MatRef::from_row_major_slice(&weight[gi * og * rows..(gi + 1) * og * rows], og, rows)
-                                .transpose(),
+                            group_weight(weight, g, gi).transpose(),
                             dyg,
                         );
                         let group = &mut dx[gi * cg * imgs * hw..(gi + 1) * cg * imgs * hw];
@@ -426,15 +444,9 @@ fn backward_tiled(
         dw
     });
     let input = want_input.then(|| {
-        let mut dx = Vec::with_capacity(g.c_in * g.n * hw);
-        for c in 0..g.c_in {
-            for (run, p) in chunks.iter().zip(&parts) {
-                if let Some(part) = &p.input {
-                    dx.extend_from_slice(&part[c * run.len() * hw..(c + 1) * run.len() * hw]);
-                }
-            }
-        }
-        dx
+        let pieces: Vec<(usize, &[f32])> =
+            chunks.iter().zip(&parts).filter_map(|(run, p)| p.input.as_deref().map(|v| (run.len() * hw, v))).collect();
+        join_channels(&pieces, g.c_in)
     });
     Gradients { bias, weight, input }
 }
@@ -470,7 +482,10 @@ mod tests {
                         for ci in 0..cg {
                             for kh in 0..k {
                                 for kw in 0..k {
-                                    let (sy, sx) = ((yo * g.stride + kh) as isize - g.pad as isize, (xo * g.stride + kw) as isize - g.pad as isize);
+                                    let (sy, sx) = (
+                                        (yo * g.stride + kh) as isize - g.pad as isize,
+                                        (xo * g.stride + kw) as isize - g.pad as isize,
+                                    );
                                     if sy < 0 || sx < 0 || sy >= g.h as isize || sx >= g.w as isize {
                                         continue;
                                     }
@@ -537,7 +552,8 @@ mod tests {
                             let grads = backward_tiled(&x, &w, &dy, relu.then_some(&y[..]), &g, true, true, per);
                             (y, grads)
                         });
-                        let what = format!("n{n} k{k} s{stride} p{pad} g{groups} relu {relu} tile {per} threads {threads}");
+                        let what =
+                            format!("n{n} k{k} s{stride} p{pad} g{groups} relu {relu} tile {per} threads {threads}");
                         close(&format!("{what}: y"), &y, &want.y);
                         let (dw, dx) = (grads.weight.unwrap(), grads.input.unwrap());
                         close(&format!("{what}: dx"), &dx, &want.dx);
@@ -547,7 +563,9 @@ mod tests {
                         if per == 2 {
                             match &first {
                                 None => first = Some([y, dx, dw, grads.bias]),
-                                Some(f) => assert!(*f == [y, dx, dw, grads.bias], "{what}: bits differ from one thread's"),
+                                Some(f) => {
+                                    assert!(*f == [y, dx, dw, grads.bias], "{what}: bits differ from one thread's")
+                                }
                             }
                         }
                     }
@@ -571,11 +589,13 @@ mod tests {
         assert_eq!(g.tile_images(), 1);
         let g = Geometry::new([3, 35, 64, 64], [48, 3, 5, 5], 2, 2, 1);
         let runs = g.chunks();
-        assert_eq!(runs.iter().map(|r| r.len()).collect::<Vec<_>>(), [3; 11].iter().copied().chain([2]).collect::<Vec<_>>());
+        assert_eq!(
+            runs.iter().map(|r| r.len()).collect::<Vec<_>>(),
+            [3; 11].iter().copied().chain([2]).collect::<Vec<_>>()
+        );
         // 75 rows x 1024 pixels x 4 bytes = 300 KB: three images.
         assert_eq!(g.tile_images(), 3);
         let cut: Vec<_> = tiles(0..7, 3).collect();
         assert_eq!(cut, vec![0..3, 3..6, 6..7]);
     }
 }
-
