@@ -190,8 +190,10 @@ fn im2col(padded: &[f32], g: &Geometry, count: usize, cols: &mut [f32]) {
             for yo in 0..g.oh {
                 let (from, at) = ((yo * s + kh) * wq + kw / s, base + yo * ow);
                 let (dst, src) = (&mut cols[at..at + 8 * blocks], &src[from..from + 8 * blocks]);
-                for (d, v) in dst.chunks_exact_mut(8).zip(src.chunks_exact(8)) {
-                    d.copy_from_slice(v);
+                // As fixed-size arrays, so that each block is one vector load and store rather
+                // than a `memmove` call of a length the compiler does not know.
+                for (d, v) in dst.as_chunks_mut::<8>().0.iter_mut().zip(src.as_chunks::<8>().0) {
+                    *d = *v;
                 }
             }
         }
@@ -233,6 +235,15 @@ fn add_bias(out: &mut [f32], plane: usize, bias: &[f32], relu: bool) {
             let s = *v + b;
             *v = if relu && s <= 0.0 { 0.0 } else { s };
         }
+    }
+}
+
+/// `d = v` where `y <= 0` is false, else 0 (burn's `relu_backward`), as a bit mask: the compiler
+/// made the `if` it replaces a branch per value, which mispredicts about half the time (which
+/// values pass is data); the mask is a compare and an and.
+fn relu_mask(d: &mut [f32], v: &[f32], y: &[f32]) {
+    for ((d, v), y) in d.iter_mut().zip(v).zip(y) {
+        *d = f32::from_bits(v.to_bits() & ((*y <= 0.0) as u32).wrapping_sub(1));
     }
 }
 
@@ -384,11 +395,7 @@ fn backward_tiled(
                     let at = c * n_cols + images.start * ohw;
                     let src = &dy[at..at + t];
                     match relu_output {
-                        Some(y) => {
-                            for ((d, v), y) in dst.iter_mut().zip(src).zip(&y[at..at + t]) {
-                                *d = if *y <= 0.0 { 0.0 } else { *v };
-                            }
-                        }
+                        Some(y) => relu_mask(dst, src, &y[at..at + t]),
                         None => dst.copy_from_slice(src),
                     }
                     *db += sum(dst);
