@@ -106,6 +106,24 @@ impl Geometry {
         (TILE_BYTES / per_image.max(1)).max(1)
     }
 
+    /// The convolution whose output is this one's input gradient, where one exists: at stride 1
+    /// with `pad < k`, the gradient of the input `[c_in, count, h, w]` is the output's gradient
+    /// `[c_out, count, oh, ow]` framed by `k - 1 - pad` zeros and convolved (groups kept) with
+    /// the kernels flipped in both axes and their in and out channels swapped
+    /// ([`flipped_kernels`]).
+    fn transposed(&self, count: usize) -> Option<Geometry> {
+        (self.stride == 1 && self.pad < self.k).then(|| {
+            let og = self.c_out / self.groups;
+            Geometry::new(
+                [self.c_out, count, self.oh, self.ow],
+                [self.c_in, og, self.k, self.k],
+                1,
+                self.k - 1 - self.pad,
+                self.groups,
+            )
+        })
+    }
+
     /// The output positions `lo..hi` along one side whose input position `o * stride + offset -
     /// pad` falls inside the `size` input values (the rest read the padding).
     fn inside(&self, offset: usize, size: usize, outputs: usize) -> Range<usize> {
@@ -247,6 +265,26 @@ fn relu_mask(d: &mut [f32], v: &[f32], y: &[f32]) {
     }
 }
 
+/// The kernels of [`Geometry::transposed`]: `[c_in, c_out / groups, k, k]`, kernel `(j, o)` of
+/// group `gi` being kernel `(o, j)` of `weight` `[c_out, c_in / groups, k, k]` turned half a
+/// turn (`(a, b)` from `(k - 1 - a, k - 1 - b)`).
+fn flipped_kernels(weight: &[f32], g: &Geometry) -> Vec<f32> {
+    let (og, cg, kk) = (g.c_out / g.groups, g.c_in / g.groups, g.k * g.k);
+    let mut out = vec![0f32; weight.len()];
+    for gi in 0..g.groups {
+        for j in 0..cg {
+            for o in 0..og {
+                let from = &weight[((gi * og + o) * cg + j) * kk..][..kk];
+                let to = &mut out[((gi * cg + j) * og + o) * kk..][..kk];
+                for (t, f) in to.iter_mut().zip(from.iter().rev()) {
+                    *t = *f;
+                }
+            }
+        }
+    }
+    out
+}
+
 /// The sum of `v` in eight lanes (the compiler keeps a plain `iter().sum()` in order, one
 /// addition's latency a value).
 fn sum(v: &[f32]) -> f32 {
@@ -370,6 +408,12 @@ fn backward_tiled(
         (g.rows(), g.c_out / g.groups, g.c_in / g.groups, g.oh * g.ow, g.h * g.w, g.cols());
     let chunks = g.chunks();
     let par = inner_par(chunks.len());
+    // The input's gradient as a convolution where there is one ([`Geometry::transposed`]): a
+    // GEMM as deep as the kernels and the columns built by [`im2col`]'s block copies, instead
+    // of one only as deep as a group's output channels and [`col2im`]'s scattered additions,
+    // which at 7 to 15 values a row took a fifth of `alexnet_small`'s training step (`perf`,
+    // session 26; a copy of the same additions in blocks of 8 was slower still).
+    let flipped = want_input.then(|| g.transposed(1).map(|_| flipped_kernels(weight, g))).flatten();
     let parts: Vec<Part> = chunks
         .par_iter()
         .map(|run| {
@@ -378,7 +422,14 @@ fn backward_tiled(
                 bias: vec![0f32; g.c_out],
                 // Replaced by the first tile's product, then added to.
                 weight: want_weight.then(|| Scratch::dirty(g.c_out * rows)),
-                input: want_input.then(|| Scratch::zeroed(g.c_in * imgs * hw)),
+                // Written in full by the transposed convolution's tiles; added to by `col2im`.
+                input: want_input.then(|| {
+                    if flipped.is_some() {
+                        Scratch::dirty(g.c_in * imgs * hw)
+                    } else {
+                        Scratch::zeroed(g.c_in * imgs * hw)
+                    }
+                }),
             };
             // One set of tile buffers for the run, sized for its largest tile: the output's
             // gradient, the columns (then their gradient) and the phase planes, each written in
@@ -387,6 +438,15 @@ fn backward_tiled(
             let mut d = Scratch::dirty(g.c_out * most * ohw);
             let mut cols = Scratch::dirty(rows * most * ohw + SLACK);
             let mut padded = Scratch::dirty(if want_weight { g.padded_planes(most) } else { 0 });
+            // The transposed convolution's phase planes, columns and output `[c_in / groups, most h w]`.
+            let (mut t_padded, mut t_cols, mut t_out) = match (&flipped, g.transposed(most)) {
+                (Some(_), Some(gt)) => (
+                    Scratch::dirty(gt.padded_planes(most)),
+                    Scratch::dirty(gt.rows() * most * hw + SLACK),
+                    Scratch::dirty(cg * most * hw),
+                ),
+                _ => (Scratch::dirty(0), Scratch::dirty(0), Scratch::dirty(0)),
+            };
             for (ti, images) in tiles(run.clone(), per).enumerate() {
                 let t = images.len() * ohw;
                 // The tile's output gradient `[c_out, t]`, through the ReLU's mask.
@@ -415,7 +475,25 @@ fn backward_tiled(
                             MatRef::from_row_major_slice(&cols[..rows * t], rows, t).transpose(),
                         );
                     }
-                    if let Some(dx) = part.input.as_mut() {
+                    let first = images.start - run.start;
+                    if let (Some(dx), Some(flipped), Some(gt)) =
+                        (part.input.as_mut(), &flipped, g.transposed(images.len()))
+                    {
+                        let th = images.len() * hw;
+                        pad_planes(d, &gt, gi, 0..images.len(), &mut t_padded);
+                        im2col(&t_padded, &gt, images.len(), &mut t_cols);
+                        product(
+                            par,
+                            Accum::Replace,
+                            MatMut::from_row_major_slice_mut(&mut t_out[..cg * th], cg, th),
+                            group_weight(flipped, &gt, gi),
+                            MatRef::from_row_major_slice(&t_cols[..gt.rows() * th], gt.rows(), th),
+                        );
+                        for (j, plane) in t_out[..cg * th].chunks_exact(th).enumerate() {
+                            let at = ((gi * cg + j) * imgs + first) * hw;
+                            dx[at..at + th].copy_from_slice(plane);
+                        }
+                    } else if let Some(dx) = part.input.as_mut() {
                         product(
                             par,
                             Accum::Replace,
@@ -424,7 +502,7 @@ fn backward_tiled(
                             dyg,
                         );
                         let group = &mut dx[gi * cg * imgs * hw..(gi + 1) * cg * imgs * hw];
-                        col2im(&cols, g, images.start - run.start, images.len(), imgs, group);
+                        col2im(&cols, g, first, images.len(), imgs, group);
                     }
                 }
             }
