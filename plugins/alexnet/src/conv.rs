@@ -279,7 +279,7 @@ fn inverse_powers(d: &[f32], out: &mut [f32], beta: f32) {
 
 /// The LRN's output, its denominators `d` and their powers `d^-beta` (`[c, n, h, w]` each) of
 /// the channel-major values `x`, one task per channel.
-fn lrn_forward(
+pub(crate) fn lrn_forward(
     x: &[f32],
     shape: &[usize],
     window: (usize, usize),

@@ -38,22 +38,31 @@ pub fn sample_into(img: &Rgb8Image, window: Window, side: usize, mean: [f32; 3],
     let plane = side * side;
     let sx = window.w / side as f32;
     let sy = window.h / side as f32;
-    let px = |v: usize, u: usize, c: usize| img.data[(v * iw + u) * 3 + c] as f32;
+    // Each output column's two source columns (as offsets into a row of RGB bytes) and weight,
+    // worked out once rather than once a row: with them the loop below is loads and
+    // multiply-adds (the per-pixel version was a sixth of `alexnet_small`'s scoring time,
+    // `perf`, session 26). The arithmetic is the same, in the same order.
+    let columns: Vec<(usize, usize, f32)> = (0..side)
+        .map(|x| {
+            let xo = if window.flip { side - 1 - x } else { x };
+            let fx = (window.x0 + (xo as f32 + 0.5) * sx - 0.5).clamp(0.0, (iw - 1) as f32);
+            let x0 = fx.floor() as usize;
+            let x1 = (x0 + 1).min(iw - 1);
+            (x0 * 3, x1 * 3, fx - x0 as f32)
+        })
+        .collect();
     for y in 0..side {
         let fy = (window.y0 + (y as f32 + 0.5) * sy - 0.5).clamp(0.0, (ih - 1) as f32);
         let y0 = fy.floor() as usize;
         let y1 = (y0 + 1).min(ih - 1);
         let ty = fy - y0 as f32;
-        for x in 0..side {
-            let xo = if window.flip { side - 1 - x } else { x };
-            let fx = (window.x0 + (xo as f32 + 0.5) * sx - 0.5).clamp(0.0, (iw - 1) as f32);
-            let x0 = fx.floor() as usize;
-            let x1 = (x0 + 1).min(iw - 1);
-            let tx = fx - x0 as f32;
-            for c in 0..3 {
-                let top = px(y0, x0, c) * (1.0 - tx) + px(y0, x1, c) * tx;
-                let bot = px(y1, x0, c) * (1.0 - tx) + px(y1, x1, c) * tx;
-                out[c * plane + y * side + x] = (top * (1.0 - ty) + bot * ty - mean[c]) * scale;
+        let (top_row, bot_row) = (&img.data[y0 * iw * 3..(y0 + 1) * iw * 3], &img.data[y1 * iw * 3..(y1 + 1) * iw * 3]);
+        for (c, &m) in mean.iter().enumerate() {
+            let dst = &mut out[c * plane + y * side..c * plane + (y + 1) * side];
+            for (d, &(a, b, tx)) in dst.iter_mut().zip(&columns) {
+                let top = top_row[a + c] as f32 * (1.0 - tx) + top_row[b + c] as f32 * tx;
+                let bot = bot_row[a + c] as f32 * (1.0 - tx) + bot_row[b + c] as f32 * tx;
+                *d = (top * (1.0 - ty) + bot * ty - m) * scale;
             }
         }
     }
@@ -168,6 +177,50 @@ mod tests {
         let w = Window { flip: true, ..Window::full(&img) };
         sample_into(&img, w, 4, [50.0, 0.0, 0.0], 0.5, &mut out);
         assert_eq!(&out[4..8], &[25.0, 12.5, -12.5, -25.0]);
+    }
+
+    /// The resampling against the formula written out per output value (its form before the
+    /// columns' table, session 26), bit for bit: three channels that differ, a crop that is not
+    /// a whole number of pixels, both flips, an output larger and smaller than the source.
+    #[test]
+    fn resampling_equals_the_formula_per_value() {
+        let mut rng = ChaCha8Rng::seed_from_u64(26);
+        let mut img = Rgb8Image::new(13, 9);
+        for v in img.data.iter_mut() {
+            *v = rng.random_range(0..=255);
+        }
+        let (mean, scale) = ([101.5, 7.25, 200.0], 0.0173);
+        for side in [5usize, 17] {
+            for flip in [false, true] {
+                let w = Window { x0: 1.3, y0: 0.7, w: 10.9, h: 7.6, flip };
+                let mut out = vec![f32::NAN; 3 * side * side];
+                sample_into(&img, w, side, mean, scale, &mut out);
+                let (sx, sy) = (w.w / side as f32, w.h / side as f32);
+                let px = |v: usize, u: usize, c: usize| img.data[(v * 13 + u) * 3 + c] as f32;
+                for y in 0..side {
+                    let fy = (w.y0 + (y as f32 + 0.5) * sy - 0.5).clamp(0.0, 8.0);
+                    let (y0, ty) = (fy.floor() as usize, fy - fy.floor());
+                    let y1 = (y0 + 1).min(8);
+                    for x in 0..side {
+                        let xo = if flip { side - 1 - x } else { x };
+                        let fx = (w.x0 + (xo as f32 + 0.5) * sx - 0.5).clamp(0.0, 12.0);
+                        let (x0, tx) = (fx.floor() as usize, fx - fx.floor());
+                        let x1 = (x0 + 1).min(12);
+                        for c in 0..3 {
+                            let top = px(y0, x0, c) * (1.0 - tx) + px(y0, x1, c) * tx;
+                            let bot = px(y1, x0, c) * (1.0 - tx) + px(y1, x1, c) * tx;
+                            let want = (top * (1.0 - ty) + bot * ty - mean[c]) * scale;
+                            let got = out[c * side * side + y * side + x];
+                            assert_eq!(
+                                got.to_bits(),
+                                want.to_bits(),
+                                "side {side} flip {flip} ({x}, {y}) c{c}: {got} vs {want}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

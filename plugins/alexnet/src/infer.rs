@@ -156,44 +156,38 @@ impl Conv {
     }
 }
 
-/// LRN across channels, as [`Lrn::forward`] computes it.
+/// LRN across channels, as [`Lrn::forward`] computes it: the training pass's own
+/// (`conv::lrn_forward`), so that scoring gives training's numbers. The loop this replaced
+/// tested `beta` inside its loop and divided, which kept the compiler from vectorising it: it
+/// took about two thirds of `alexnet_small`'s scoring time (`countertop bench alexnet`,
+/// session 26: 537 images/s with LRN against 1661 without, one thread).
 fn lrn(l: &Lrn, x: &Maps) -> Maps {
-    let plane = x.n * x.h * x.w;
-    let (before, after) = ((l.size - 1) / 2, l.size / 2);
-    let mut out = vec![0f32; x.data.len()];
-    let (alpha, k, beta) = (l.alpha as f32, l.k as f32, l.beta as f32);
-    let squares: Vec<f32> = x.data.par_iter().map(|v| v * v).collect();
-    out.par_chunks_mut(plane).enumerate().for_each(|(c, dst)| {
-        let (lo, hi) = (c.saturating_sub(before), (c + after).min(x.c - 1));
-        let mut sums = vec![0f32; plane];
-        for j in lo..=hi {
-            for (s, &q) in sums.iter_mut().zip(&squares[j * plane..(j + 1) * plane]) {
-                *s += q;
-            }
-        }
-        for ((d, &v), &s) in dst.iter_mut().zip(&x.data[c * plane..(c + 1) * plane]).zip(&sums) {
-            let t = k + alpha * s;
-            let denominator = if beta == 0.75 { t.sqrt() * t.sqrt().sqrt() } else { t.powf(beta) };
-            *d = v / denominator;
-        }
-    });
-    Maps { data: out, ..*x }
+    let window = ((l.size - 1) / 2, l.size / 2);
+    let shape = [x.c, x.n, x.h, x.w];
+    let (y, ..) = crate::conv::lrn_forward(&x.data, &shape, window, l.alpha as f32, l.beta as f32, l.k as f32);
+    Maps { data: y, ..*x }
 }
 
 /// 3x3 max pooling with stride 2, no padding (the network's [`burn::nn::pool::MaxPool2d`]).
+///
+/// The maximum of each column of three input rows first, over whole rows (independent values
+/// the compiler vectorises), then of three of those per output: the nine maxima in one chain
+/// per output that this replaced were a fifth of `alexnet_small`'s scoring time (`perf`,
+/// session 26). `max` has no rounding, so the order gives the same values.
 fn max_pool(x: &Maps) -> Maps {
     let (oh, ow) = ((x.h - 3) / 2 + 1, (x.w - 3) / 2 + 1);
     let mut out = vec![0f32; x.c * x.n * oh * ow];
     out.par_chunks_mut(oh * ow).zip(x.data.par_chunks(x.h * x.w)).for_each(|(dst, src)| {
-        for y in 0..oh {
-            for xo in 0..ow {
-                let mut m = f32::NEG_INFINITY;
-                for dy in 0..3 {
-                    for v in &src[(2 * y + dy) * x.w + 2 * xo..(2 * y + dy) * x.w + 2 * xo + 3] {
-                        m = m.max(*v);
-                    }
-                }
-                dst[y * ow + xo] = m;
+        let mut columns = vec![0f32; x.w];
+        for (y, dst) in dst.chunks_exact_mut(ow).enumerate() {
+            let rows = &src[2 * y * x.w..(2 * y + 3) * x.w];
+            let (r0, rest) = rows.split_at(x.w);
+            let (r1, r2) = rest.split_at(x.w);
+            for (((m, a), b), c) in columns.iter_mut().zip(r0).zip(r1).zip(r2) {
+                *m = a.max(*b).max(*c);
+            }
+            for (xo, d) in dst.iter_mut().enumerate() {
+                *d = columns[2 * xo].max(columns[2 * xo + 1]).max(columns[2 * xo + 2]);
             }
         }
     });
