@@ -77,9 +77,12 @@ fn table4_reduced_through_slurm_equals_the_inline_run_and_a_cancelled_shard_is_r
     let exp = table4();
     let exp = exp.to_str().unwrap();
     // Replicate 0 of the first baseline trains long enough to be cancelled while it runs (its
-    // other two replicates, as long, would only add a minute of CI).
+    // other two replicates, as long, would only add a minute of CI). 150 iterations were enough
+    // until session 26's faster training: on that session's machine they took 3.2 s, and the
+    // shard finished within the 2 s between the cancel's SIGTERM and its SIGKILL; 600 run four
+    // times as long.
     let slow =
-        ["--set", "detection.baseline.0.classifier.iterations=150", "--set", "detection.baseline.0.replicates=1"];
+        ["--set", "detection.baseline.0.classifier.iterations=600", "--set", "detection.baseline.0.replicates=1"];
     let inline = t("inline");
     let inline_args: Vec<&str> = [exp, "--reduced", "--quiet", "--no-cache", "--out", inline.to_str().unwrap()]
         .into_iter()
@@ -120,7 +123,7 @@ fn table4_reduced_through_slurm_equals_the_inline_run_and_a_cancelled_shard_is_r
     }
     // The controller's cancel (not `--signal KILL`, which goes to slurmd and is lost while the
     // batch step is still being launched): SIGTERM, then SIGKILL after the local cluster's
-    // KillWait of 2 s, well before the 150-iteration training ends; under SIGTERM alone a
+    // KillWait of 2 s, well before the 600-iteration training ends; under SIGTERM alone a
     // shard would finish and commit its stage.
     assert!(Command::new("scancel").arg(&task).status().unwrap().success());
     // Its dependents can never run: the cluster drops them (kill_invalid_depend).
