@@ -3,7 +3,8 @@
 //! tile of images an im2col and a faer GEMM per group, the weights' gradient one GEMM per group
 //! and tile against the tile's columns (built again from the saved input), the input's (at
 //! stride 1) the convolution of the output's gradient with the flipped kernels, an im2col and a
-//! GEMM per group and tile (at other strides a GEMM and a col2im), the bias's a sum. The ReLU after it is fused in (`relu`).
+//! GEMM per group and tile (at other strides a GEMM and a col2im), the bias's a sum. The ReLU
+//! after it is fused in (`relu`).
 //!
 //! Why not burn's `Conv2d::forward` on `flex`: burn 0.22's `flex` convolution runs one GEMM per
 //! 512-pixel im2col tile of each image (repacking the weights each time), its weight gradient

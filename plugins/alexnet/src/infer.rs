@@ -173,7 +173,8 @@ fn lrn(l: &Lrn, x: &Maps) -> Maps {
 /// The maximum of each column of three input rows first, over whole rows (independent values
 /// the compiler vectorises), then of three of those per output: the nine maxima in one chain
 /// per output that this replaced were a fifth of `alexnet_small`'s scoring time (`perf`,
-/// session 26). `max` has no rounding, so the order gives the same values.
+/// session 26). `max` has no rounding, so the order gives the same values (but for a window of
+/// nine NaNs, NaN now where it was -inf).
 fn max_pool(x: &Maps) -> Maps {
     let (oh, ow) = ((x.h - 3) / 2 + 1, (x.w - 3) / 2 + 1);
     let mut out = vec![0f32; x.c * x.n * oh * ow];
