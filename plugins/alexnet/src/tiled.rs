@@ -110,7 +110,7 @@ impl Geometry {
     /// with `pad < k`, the gradient of the input `[c_in, count, h, w]` is the output's gradient
     /// `[c_out, count, oh, ow]` framed by `k - 1 - pad` zeros and convolved (groups kept) with
     /// the kernels flipped in both axes and their in and out channels swapped
-    /// ([`flipped_kernels`]).
+    /// ([`flipped_kernels`]). `None` at other strides and paddings.
     fn transposed(&self, count: usize) -> Option<Geometry> {
         (self.stride == 1 && self.pad < self.k).then(|| {
             let og = self.c_out / self.groups;
@@ -320,6 +320,35 @@ fn join_channels(pieces: &[(usize, &[f32])], channels: usize) -> Vec<f32> {
     out
 }
 
+/// Group `gi`'s output `[c_out / groups, count oh ow]` (before the bias) for images `images` of
+/// `x`, into `out`, through its phase planes in `padded` and its columns in `cols`: what the
+/// forward pass does for each tile, and the backward pass for the input's gradient as a
+/// convolution ([`Geometry::transposed`]).
+#[allow(clippy::too_many_arguments)] // the convolution's operands and its three buffers
+fn convolve_group(
+    par: Par,
+    x: &[f32],
+    weight: &[f32],
+    g: &Geometry,
+    gi: usize,
+    images: Range<usize>,
+    padded: &mut [f32],
+    cols: &mut [f32],
+    out: &mut [f32],
+) {
+    let (rows, og, t) = (g.rows(), g.c_out / g.groups, images.len() * g.oh * g.ow);
+    let count = images.len();
+    pad_planes(x, g, gi, images, padded);
+    im2col(padded, g, count, cols);
+    product(
+        par,
+        Accum::Replace,
+        MatMut::from_row_major_slice_mut(&mut out[..og * t], og, t),
+        group_weight(weight, g, gi),
+        MatRef::from_row_major_slice(&cols[..rows * t], rows, t),
+    );
+}
+
 /// The convolution `[c_out, n, oh, ow]` of the channel-major input `x` `[c_in, n, h, w]` with
 /// `weight` `[c_out, c_in / groups, k, k]` and `bias` `[c_out]`, rectified when `relu`.
 pub(crate) fn forward(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bool) -> Vec<f32> {
@@ -339,15 +368,8 @@ fn forward_tiled(x: &[f32], weight: &[f32], bias: &[f32], g: &Geometry, relu: bo
             let mut cols = Scratch::dirty(rows * t + SLACK);
             let mut out = Scratch::dirty(g.c_out * t);
             for gi in 0..g.groups {
-                pad_planes(x, g, gi, images.clone(), &mut padded);
-                im2col(&padded, g, images.len(), &mut cols);
-                product(
-                    par,
-                    Accum::Replace,
-                    MatMut::from_row_major_slice_mut(&mut out[gi * og * t..(gi + 1) * og * t], og, t),
-                    group_weight(weight, g, gi),
-                    MatRef::from_row_major_slice(&cols[..rows * t], rows, t),
-                );
+                let out = &mut out[gi * og * t..(gi + 1) * og * t];
+                convolve_group(par, x, weight, g, gi, images.clone(), &mut padded, &mut cols, out);
             }
             add_bias(&mut out, t, bias, relu);
             out
@@ -413,7 +435,7 @@ fn backward_tiled(
     // of one only as deep as a group's output channels and [`col2im`]'s scattered additions,
     // which at 7 to 15 values a row took a fifth of `alexnet_small`'s training step (`perf`,
     // session 26; a copy of the same additions in blocks of 8 was slower still).
-    let flipped = want_input.then(|| g.transposed(1).map(|_| flipped_kernels(weight, g))).flatten();
+    let flipped = (want_input && g.transposed(1).is_some()).then(|| flipped_kernels(weight, g));
     let parts: Vec<Part> = chunks
         .par_iter()
         .map(|run| {
@@ -439,14 +461,10 @@ fn backward_tiled(
             let mut cols = Scratch::dirty(rows * most * ohw + SLACK);
             let mut padded = Scratch::dirty(if want_weight { g.padded_planes(most) } else { 0 });
             // The transposed convolution's phase planes, columns and output `[c_in / groups, most h w]`.
-            let (mut t_padded, mut t_cols, mut t_out) = match (&flipped, g.transposed(most)) {
-                (Some(_), Some(gt)) => (
-                    Scratch::dirty(gt.padded_planes(most)),
-                    Scratch::dirty(gt.rows() * most * hw + SLACK),
-                    Scratch::dirty(cg * most * hw),
-                ),
-                _ => (Scratch::dirty(0), Scratch::dirty(0), Scratch::dirty(0)),
-            };
+            let mut t_bufs = flipped.as_ref().and(g.transposed(most)).map(|gt| {
+                let dirty = Scratch::dirty;
+                (dirty(gt.padded_planes(most)), dirty(gt.rows() * most * hw + SLACK), dirty(cg * most * hw))
+            });
             for (ti, images) in tiles(run.clone(), per).enumerate() {
                 let t = images.len() * ohw;
                 // The tile's output gradient `[c_out, t]`, through the ReLU's mask.
@@ -476,19 +494,11 @@ fn backward_tiled(
                         );
                     }
                     let first = images.start - run.start;
-                    if let (Some(dx), Some(flipped), Some(gt)) =
-                        (part.input.as_mut(), &flipped, g.transposed(images.len()))
+                    if let (Some(dx), Some(flipped), Some((t_padded, t_cols, t_out)), Some(gt)) =
+                        (part.input.as_mut(), &flipped, t_bufs.as_mut(), g.transposed(images.len()))
                     {
                         let th = images.len() * hw;
-                        pad_planes(d, &gt, gi, 0..images.len(), &mut t_padded);
-                        im2col(&t_padded, &gt, images.len(), &mut t_cols);
-                        product(
-                            par,
-                            Accum::Replace,
-                            MatMut::from_row_major_slice_mut(&mut t_out[..cg * th], cg, th),
-                            group_weight(flipped, &gt, gi),
-                            MatRef::from_row_major_slice(&t_cols[..gt.rows() * th], gt.rows(), th),
-                        );
+                        convolve_group(par, d, flipped, &gt, gi, 0..images.len(), t_padded, t_cols, t_out);
                         for (j, plane) in t_out[..cg * th].chunks_exact(th).enumerate() {
                             let at = ((gi * cg + j) * imgs + first) * hw;
                             dx[at..at + th].copy_from_slice(plane);
