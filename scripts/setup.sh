@@ -13,6 +13,7 @@
 #    in a real headless browser;
 #  - torch 2.15.0 and torchvision 0.29.2 (PyPI): the AlexNet plugin's pretrained import is
 #    checked against PyTorch, and the RPN plugin is benched against torchvision's RPN;
+#  - mdbook 0.5.4 (crates.io, `cargo install`): builds the book under docs/ (`mdbook build docs`);
 #  - a Rust toolchain is expected to be installed already (rustup; rustc >= 1.95).
 set -euo pipefail
 RERUN_VERSION=0.36.3
@@ -100,8 +101,23 @@ if ! python3 -c "import torchvision" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check "torchvision==0.29.2"
 fi
 python3 -c "import torchvision.ops" >/dev/null 2>&1 || { echo "setup: python3 cannot import torchvision after installing it" >&2; exit 1; }
+# mdbook, the book's builder (docs/book.toml), without its `serve` and `watch` features (a
+# live preview server and a file watcher; CI only builds) but with the book's search.
+MDBOOK_VERSION=0.5.4
+have_mdbook() {
+    local v
+    command -v mdbook >/dev/null 2>&1 || return 1
+    v="$(mdbook --version 2>/dev/null || true)"
+    [[ "$v" == *"$MDBOOK_VERSION"* ]]
+}
+if ! have_mdbook; then
+    echo "setup: installing mdbook $MDBOOK_VERSION (cargo install; builds the book under docs/)"
+    cargo install --quiet --locked mdbook --version "$MDBOOK_VERSION" --no-default-features --features search
+    hash -r
+fi
+have_mdbook || { echo "setup: mdbook $MDBOOK_VERSION is not on PATH after cargo install (is ~/.cargo/bin on PATH?)" >&2; exit 1; }
 # No usage analytics from test machines (and no banner in test output).
 rerun analytics disable >/dev/null 2>&1 || true
 rerun_version="$(rerun --version 2>/dev/null || true)"
 colmap_version="$(colmap help 2>/dev/null || true)"
-echo "setup: $(printf '%s\n' "$rerun_version" | head -n 1 | cut -d' ' -f1-2), $(printf '%s\n' "$colmap_version" | head -n 1 | cut -d' ' -f1-2), $(cargo --version)"
+echo "setup: $(printf '%s\n' "$rerun_version" | head -n 1 | cut -d' ' -f1-2), $(printf '%s\n' "$colmap_version" | head -n 1 | cut -d' ' -f1-2), $(mdbook --version), $(cargo --version)"

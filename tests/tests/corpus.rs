@@ -6,8 +6,8 @@
 //! fatal to the rest; an abort (a failed allocation) ends the test binary, which fails it.
 //!
 //! The files are made by `tests/corpus/generate.py` (run it after adding a case; it rewrites
-//! the files and the manifest). README's "Malformed-input corpus" table is checked against
-//! the counts per reader here, so it cannot go stale.
+//! the files and the manifest). The book's corpus page (docs/src/internals/corpus.md) shows
+//! the counts per reader, and is checked against them here, so it cannot go stale.
 //!
 //! The same binary holds the readers' fuzz targets (`corpus/fuzz.rs`, seeded from these
 //! files) and the property tests of projection, plane detection and clustering
@@ -237,7 +237,7 @@ fn every_malformed_input_is_refused_or_warned_and_every_good_one_read() {
         }
     }
 
-    // The table README shows.
+    // The table the book's corpus page shows.
     let mut table = String::from("| reader | cases | error | warning | accepted |\n|---|---:|---:|---:|---:|\n");
     let mut total = [0usize; 3];
     for (reader, c) in &counts {
@@ -257,6 +257,7 @@ fn every_malformed_input_is_refused_or_warned_and_every_good_one_read() {
         failures.join("\n")
     );
     assert!(manifest.case.len() >= 150, "the corpus has {} cases; it keeps at least 150", manifest.case.len());
-    let readme = std::fs::read_to_string(countertop_tests::workspace().join("README.md")).unwrap();
-    assert!(readme.contains(&table), "README's corpus table is not the corpus's; it should read:\n{table}");
+    let page = countertop_tests::workspace().join("docs/src/internals/corpus.md");
+    let text = std::fs::read_to_string(&page).unwrap();
+    assert!(text.contains(&table), "{}: its table is not the corpus's; it should read:\n{table}", page.display());
 }

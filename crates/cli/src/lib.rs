@@ -451,8 +451,13 @@ pub enum BenchCommand {
     },
 }
 
+/// The exit code when the reader of stdout goes away (`countertop inspect ... | head`), as a
+/// shell's SIGPIPE would give.
+pub const EXIT_BROKEN_PIPE: i32 = 141;
+
 /// Parse the process arguments and run, with `registry` providing the plugin kinds. Errors go
-/// to stderr with their context chain, and the exit code is 1.
+/// to stderr with their context chain, and the exit code is 1 (2 for a wrong command line,
+/// [`countertop_runner::interrupt::EXIT_CODE`] when stopped by Ctrl-C, [`EXIT_BROKEN_PIPE`]).
 pub fn main_with(registry: Registry) -> ExitCode {
     // `countertop inspect ... | head`: a reader that closes the pipe ends the program quietly
     // (exit 141, as a shell's SIGPIPE would), not with a panic's backtrace.
@@ -465,7 +470,7 @@ pub fn main_with(registry: Registry) -> ExitCode {
             .or_else(|| info.payload().downcast_ref::<&str>().copied())
             .unwrap_or("");
         if msg.contains("failed printing to stdout") && msg.contains("Broken pipe") {
-            std::process::exit(141);
+            std::process::exit(EXIT_BROKEN_PIPE);
         }
         default_hook(info);
     }));

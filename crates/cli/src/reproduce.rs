@@ -163,6 +163,7 @@ pub fn reproduce(registry: &Registry, a: &ReproduceArgs) -> Result<PathBuf> {
         let markdown = std::fs::read_to_string(dir.join("results.md")).unwrap_or_default();
         runs.push(TableRun { file, dir, results, markdown, seconds: t.elapsed().as_secs_f64() });
     }
+    figures(&out, &runs)?;
     let md = report_markdown(a, &out, &runs, started.elapsed().as_secs_f64());
     write_atomically(&out.join("report.md"), md.as_bytes())?;
     let html = report_html(&md, &out)?;
@@ -309,6 +310,89 @@ fn tables_of(markdown: &str) -> String {
     out
 }
 
+/// The report's own figures (under `figures/`): recall against proposals per frame across
+/// the methods of Tables 2 and 3 with the paper's, and AP per class for Tables 4 and 5.
+fn figures(out: &Path, runs: &[TableRun]) -> Result<()> {
+    use countertop_runner::{paper, plot};
+    let dir = out.join("figures");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut points = Vec::new();
+    for r in runs.iter().filter(|r| matches!(r.file, "table2_proposals" | "table3_easy_vs_kitchen")) {
+        let table = if r.file == "table2_proposals" { "Table 2" } else { "Table 3" };
+        for (method, m) in r.results.get("proposals").and_then(Value::as_object).into_iter().flatten() {
+            let (Some(recall), Some(ppf)) =
+                (f(m.pointer("/recall_at_0.5/avg")), f(m.get("proposals_per_frame")))
+            else {
+                continue;
+            };
+            points.push(plot::MethodPoint { label: format!("{method} ({table})"), proposals_per_frame: ppf, recall, paper: false });
+        }
+    }
+    if !points.is_empty() {
+        for (method, row) in paper::TABLE2 {
+            points.push(plot::MethodPoint {
+                label: format!("{method} (the paper, Table 2)"),
+                proposals_per_frame: paper::TABLE2_PROPOSALS_PER_FRAME,
+                recall: row[11] / 100.0,
+                paper: true,
+            });
+        }
+        points.push(plot::MethodPoint {
+            label: "single_view, easy scenes (the paper, Table 3)".into(),
+            proposals_per_frame: paper::TABLE3_PROPOSALS_PER_FRAME.0,
+            recall: paper::TABLE3_EASY_RECALL / 100.0,
+            paper: true,
+        });
+        plot::recall_vs_proposals(&dir.join("recall_vs_proposals.png"), &points)?;
+    }
+    for (file, name) in [("table4_detection", "table4"), ("table5_easy_turntable", "table5")] {
+        let Some(r) = runs.iter().find(|r| r.file == file) else { continue };
+        let Some(det) = r.results.get("detection").and_then(Value::as_object) else { continue };
+        // Classes in the order of the first baseline's AP table, the background last.
+        let mut classes: Vec<String> = det
+            .values()
+            .next()
+            .and_then(|b| b.get("ap"))
+            .and_then(Value::as_object)
+            .map(|ap| ap.keys().filter(|k| *k != "background").cloned().collect())
+            .unwrap_or_default();
+        let order = |c: &String| countertop_core::BIGBIRD_OBJECTS.iter().position(|o| o == c).unwrap_or(usize::MAX);
+        classes.sort_by_key(order);
+        classes.push("background".into());
+        let shown: Vec<String> = classes
+            .iter()
+            .map(|c| match countertop_core::BIGBIRD_OBJECTS.iter().position(|o| o == c) {
+                Some(k) => paper::SHORT_NAMES[k].to_string(),
+                None => c.replace('_', " "),
+            })
+            .collect();
+        let series: Vec<(String, Vec<Option<f64>>)> = det
+            .iter()
+            .map(|(b, v)| (b.clone(), classes.iter().map(|c| f(v.pointer(&format!("/ap/{c}")))).collect()))
+            .collect();
+        let title = if name == "table4" { "AP per class, Table 4" } else { "AP per class, Table 5" };
+        plot::ap_per_class(&dir.join(format!("ap_per_class_{name}.png")), title, &shown, &series)?;
+    }
+    Ok(())
+}
+
+/// The machine: its CPU model (Linux's /proc/cpuinfo), cores and OS.
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, m)| m.trim().to_string()))
+        .unwrap_or_else(|| "an unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!("{cpu}, {cores} cores, {} {}", std::env::consts::OS, std::env::consts::ARCH)
+}
+
+/// The command line as typed (the program named `countertop`).
+fn command_line() -> String {
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    args.insert(0, "countertop".into());
+    args.join(" ")
+}
+
 fn report_markdown(a: &ReproduceArgs, out: &Path, runs: &[TableRun], seconds: f64) -> String {
     let first = runs.first();
     let env: Option<Value> = first
@@ -330,6 +414,7 @@ fn report_markdown(a: &ReproduceArgs, out: &Path, runs: &[TableRun], seconds: f6
         env.as_ref().and_then(|e| e.get("threads")).and_then(Value::as_u64).unwrap_or(0),
         seconds,
     );
+    s += &format!("Made by `{}` at git commit {} on {}.\n\n", command_line(), env_str("git_commit"), machine());
     if a.reduced {
         s += "**The reduced schedule**: a quick check that every table runs. Its figures are not comparable with a \
               full run or with the paper.\n\n";
@@ -377,6 +462,17 @@ fn report_markdown(a: &ReproduceArgs, out: &Path, runs: &[TableRun], seconds: f6
         if png.is_file() {
             let rel = png.strip_prefix(out).unwrap_or(&png);
             s += &format!("\n![Recall against IoU, {title}]({})\n", rel.display());
+        }
+        let extra = match table {
+            2 => Some(("recall_vs_proposals.png", "Recall against proposals per frame, every method of Tables 2 and 3 (filled) and the paper's (hollow)")),
+            4 => Some(("ap_per_class_table4.png", "AP per class, Table 4")),
+            5 => Some(("ap_per_class_table5.png", "AP per class, Table 5")),
+            _ => None,
+        };
+        if let Some((file, alt)) = extra
+            && out.join("figures").join(file).is_file()
+        {
+            s += &format!("\n![{alt}](figures/{file})\n");
         }
     }
     s

@@ -15,6 +15,29 @@
 //!   of the top-left pixel; pixel `(i, j)` covers `[i, i+1) x [j, j+1)`.
 //! * **Depth.** Metres along the camera z axis; `0.0` (or any non-finite or negative value)
 //!   means "no measurement".
+//!
+//! # Example
+//!
+//! ```
+//! use countertop_core::{Box2, Cuboid, PointCloud};
+//!
+//! // A cloud in metres; `select` returns the chosen points (indices, not copies, go in).
+//! let cloud = PointCloud::from_positions(vec![[0.0, 0.0, 1.0], [0.2, 0.0, 1.0], [0.0, 0.3, 1.5]]);
+//! let near = cloud.select(&[0, 1]).unwrap();
+//! assert_eq!(near.len(), 2);
+//!
+//! // Boxes are half-open pixel rectangles; IoU as the evaluation computes it.
+//! let truth = Box2::new(10.0, 10.0, 50.0, 50.0);
+//! let proposal = Box2::new(20.0, 10.0, 60.0, 50.0);
+//! assert!((truth.iou(&proposal) - 0.6).abs() < 1e-6);
+//!
+//! // Cuboids from two opposite corners, in any order.
+//! let a = Cuboid::new([0.0, 0.0, 0.0], [1.0, 1.0, 1.0]);
+//! let b = Cuboid::new([1.0, 1.0, 2.0], [0.0, 0.0, 1.0]);
+//! assert_eq!(a.iou(&b), 0.0);
+//! ```
+
+#![warn(missing_docs)]
 
 pub mod boxes;
 pub mod camera;

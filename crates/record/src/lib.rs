@@ -40,6 +40,28 @@
 //!
 //! Scene, frame and object names are used as single path parts; [`part`] makes any string
 //! safe for that.
+//!
+//! The book's reference page on the recording (`docs/src/reference/recording.md`) is generated
+//! from [`paths`] and a real run's recording.
+//!
+//! # Example
+//!
+//! ```
+//! use countertop_core::PointCloud;
+//! use countertop_record::{Recorder, paths};
+//!
+//! assert_eq!(paths::fused("gmu_scene_001"), "world/gmu_scene_001/fused");
+//! assert_eq!(paths::level("my scene", "removed_50"), "world/my_scene/levels/removed_50");
+//!
+//! // A recording in memory (a run writes `run.rrd` with `Recorder::to_file`).
+//! let (rec, storage) = Recorder::memory("doc-example", 1000).unwrap();
+//! let cloud = PointCloud::from_positions(vec![[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]);
+//! rec.cloud(&paths::fused("kitchen"), &cloud, 0.01).unwrap();
+//! rec.flush().unwrap();
+//! assert!(!storage.take().is_empty());
+//! ```
+
+#![warn(missing_docs)]
 
 use countertop_core::{Box2, Cuboid, DepthImage, Intrinsics, PointCloud, Pose, Rgb8Image};
 use std::path::Path;

@@ -22,6 +22,8 @@
 //! as `<dir>.partial` (with a marker naming its configuration) and renamed when complete, so an
 //! interrupted run never looks finished, and the same command continues it.
 
+#![warn(missing_docs)]
+
 pub mod artifact;
 pub mod cache;
 pub mod config;
@@ -46,11 +48,23 @@ pub use shards::run_shard;
 use countertop_traits::Registry;
 
 /// A registry with every built-in plugin. A user's own `main` can register more kinds on it
-/// (or replace built-ins) and pass it to [`run`]:
+/// (or replace built-ins) and pass it to [`run`] (or to `countertop_cli::main_with`, which
+/// offers the whole command line):
 ///
-/// ```no_run
-/// let mut registry = countertop_runner::builtin_registry();
-/// // registry.clusterers.register("my_clusterer", countertop_traits::factory(...));
+/// ```
+/// let registry = countertop_runner::builtin_registry();
+/// assert!(registry.clusterers.kinds().contains(&"mean_shift"));
+///
+/// // Any section of an experiment file builds its plugin from here, checked.
+/// let planes: toml::Value = toml::from_str("kind = \"hough\"\n[hough]\nmin_plane_size = 800").unwrap();
+/// let built = registry.plane_detectors.build("planes", &planes).unwrap();
+/// assert_eq!(built.plugin.name(), "hough");
+/// // Every default filled in, as the run's config.toml writes it.
+/// assert_eq!(built.resolved["hough"]["min_plane_size"].as_integer(), Some(800));
+///
+/// let typo: toml::Value = toml::from_str("kind = \"hough\"\nmin_plane_sise = 800").unwrap();
+/// let Err(e) = registry.plane_detectors.build("planes", &typo) else { panic!("a typo was accepted") };
+/// assert!(e.to_string().contains("did you mean `min_plane_size`"), "{e}");
 /// ```
 pub fn builtin_registry() -> Registry {
     let mut r = Registry::default();

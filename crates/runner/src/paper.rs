@@ -54,3 +54,10 @@ pub const TABLE5: [(&str, [f64; 7]); 1] = [("turntable", [42.2, 71.7, 72.3, 49.0
 pub fn table5_row(baseline: &str) -> Option<&'static [f64; 7]> {
     TABLE5.iter().find(|(m, _)| *m == baseline).map(|(_, r)| r)
 }
+
+/// Proposals per frame behind Table 2's recall: "about 3000 proposals per image".
+pub const TABLE2_PROPOSALS_PER_FRAME: f64 = 3000.0;
+
+/// Table 3: proposals per frame of single-view 3D proposals on Washington RGB-D Scenes and on
+/// the kitchens.
+pub const TABLE3_PROPOSALS_PER_FRAME: (f64, f64) = (17.0, 2989.0);

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// What a stage's shard asks for unless `[executor.slurm.resources.<stage>]` says otherwise:
-/// sized from the built-in `small` preset (README, "On a Slurm cluster").
+/// sized from runs of the built-in `small` preset.
 pub fn default_resources(stage: &str) -> SlurmResources {
     let (time, mem, cpus) = match stage {
         "dataset" => ("00:30:00", "4G", 2),

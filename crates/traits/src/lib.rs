@@ -1,6 +1,6 @@
 //! # countertop-traits: the swap points
 //!
-//! Five extension points, each a small trait with a written contract:
+//! Six extension points, each a small trait with a written contract:
 //!
 //! | trait | input | output |
 //! |---|---|---|
@@ -17,9 +17,72 @@
 //!
 //! An experiment file picks one implementation per point with `kind = "..."` plus that
 //! implementation's own typed parameters. The [`Registry`] maps kinds to factories; built-in
-//! plugins are registered by the runner, and a user's own `main` can register more before
-//! running (see `countertop_runner::Registry::with_builtins`). Every factory turns its TOML
-//! table into checked parameters or a [`ConfigError`] that names the field.
+//! plugins are registered by the runner (`countertop_runner::builtin_registry`), and a user's
+//! own `main` can register more before running (`countertop_cli::main_with`). Every factory
+//! turns its TOML table into checked parameters or a [`ConfigError`] that names the field.
+//!
+//! Each trait has a conformance suite in [`conformance`] (empty and one-point input, invalid
+//! parameters, determinism under a seed, the output contract) that a plugin's tests run.
+//!
+//! # Example: a clusterer, registered and built from its TOML table
+//!
+//! ```
+//! use countertop_core::PointCloud;
+//! use countertop_traits::{ClusterId, Clusterer, ConfigError, Context, PluginError, Registry, check, factory};
+//!
+//! /// `kind = "one_cluster"`: every point in one cluster (a clusterer needs nothing more).
+//! #[derive(serde::Serialize, serde::Deserialize)]
+//! #[serde(deny_unknown_fields)]
+//! struct OneClusterParams {
+//!     /// Fewer points than this are noise (>= 1).
+//!     #[serde(default = "one")]
+//!     min_points: u64,
+//! }
+//! fn one() -> u64 {
+//!     1
+//! }
+//!
+//! struct OneCluster(OneClusterParams);
+//!
+//! impl Clusterer for OneCluster {
+//!     fn name(&self) -> &str {
+//!         "one_cluster"
+//!     }
+//!     fn cluster(&self, cloud: &PointCloud, radius_m: f32, _ctx: &Context) -> Result<Vec<Option<ClusterId>>, PluginError> {
+//!         if !(radius_m > 0.0) {
+//!             return Err(PluginError::bad_input("one_cluster", format!("radius {radius_m} m: expected > 0")));
+//!         }
+//!         let label = (cloud.len() as u64 >= self.0.min_points).then_some(0);
+//!         Ok(vec![label; cloud.len()])
+//!     }
+//! }
+//!
+//! let mut registry = Registry::default();
+//! registry.clusterers.register(
+//!     "one_cluster",
+//!     factory(|section, p: OneClusterParams| {
+//!         check::at_least(&format!("{section}.min_points"), p.min_points, 1)?;
+//!         Ok(Box::new(OneCluster(p)) as Box<dyn Clusterer>)
+//!     }),
+//! );
+//!
+//! // `[clusterer]` of an experiment file, as the runner hands it over.
+//! let section: toml::Value = toml::from_str("kind = \"one_cluster\"\n[one_cluster]\nmin_points = 2").unwrap();
+//! let built = registry.clusterers.build("clusterer", &section).unwrap();
+//! let cloud = PointCloud::from_positions(vec![[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.0, 0.1, 1.0]]);
+//! let labels = built.plugin.cluster(&cloud, 0.05, &Context::new(0)).unwrap();
+//! assert_eq!(labels, vec![Some(0); 3]);
+//! // The resolved parameters (defaults filled in) are what a run's config.toml records.
+//! assert_eq!(built.resolved["one_cluster"]["min_points"].as_integer(), Some(2));
+//!
+//! // A bad value is an error naming the dotted key, never a panic.
+//! let bad: toml::Value = toml::from_str("kind = \"one_cluster\"\nmin_points = 0").unwrap();
+//! let Err(e) = registry.clusterers.build("clusterer", &bad) else { panic!("min_points = 0 was accepted") };
+//! assert_eq!(e.field(), "clusterer.min_points");
+//! assert!(matches!(e, ConfigError::Invalid { .. }));
+//! ```
+
+#![warn(missing_docs)]
 
 mod config;
 pub mod conformance;

@@ -10,6 +10,10 @@ pub struct Built<T: ?Sized> {
     pub plugin: Box<T>,
     /// Its parameters as they will be used, `kind` included.
     pub resolved: toml::Table,
+    /// The Rust type its parameters were read into (`std::any::type_name`), where the factory
+    /// knows it (every [`factory`] does): what the generated configuration reference reads
+    /// the keys' documentation from.
+    pub params_type: Option<&'static str>,
 }
 
 /// Builds a plugin from its section of the experiment file. The first argument is the
@@ -122,7 +126,7 @@ impl<T: ?Sized> KindRegistry<T> {
         let mut resolved = others;
         resolved.insert("kind".into(), toml::Value::String(kind.clone()));
         resolved.insert(kind, toml::Value::Table(built.resolved));
-        Ok(Built { plugin: built.plugin, resolved })
+        Ok(Built { plugin: built.plugin, resolved, params_type: built.params_type })
     }
 }
 
@@ -159,6 +163,6 @@ where
             value: "?".into(),
             expected: format!("parameters that serialise to TOML ({e})"),
         })?;
-        Ok(Built { plugin: make(section, params)?, resolved })
+        Ok(Built { plugin: make(section, params)?, resolved, params_type: Some(std::any::type_name::<P>()) })
     })
 }

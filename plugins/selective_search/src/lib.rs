@@ -287,7 +287,11 @@ fn build(section: &str, value: &toml::Value) -> Result<Built<dyn ProposalGenerat
         value: "?".into(),
         expected: format!("parameters that serialise to TOML ({e})"),
     })?;
-    Ok(Built { plugin: Box::new(SelectiveSearch { params }), resolved })
+    Ok(Built {
+        plugin: Box::new(SelectiveSearch { params }),
+        resolved,
+        params_type: Some(std::any::type_name::<SelectiveSearchParams>()),
+    })
 }
 
 /// Register `selective_search` as a proposal generator.
