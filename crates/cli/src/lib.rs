@@ -55,7 +55,7 @@ pub enum Command {
         after_help = "Examples:\n  countertop run experiments/smoke.toml\n  countertop run experiments/smoke.toml --set clusterer.kind=euclidean --set experiment.seed=3\n  countertop run experiments/smoke.toml --out /tmp/run1\n  countertop run experiments/smoke.toml --cache /scratch/countertop-cache\n  countertop run experiments/smoke.toml --spawn          # watch it live in a viewer\n\nStages whose inputs did not change are loaded from the stage cache (~/.cache/countertop, or\n$COUNTERTOP_CACHE, or [cache] dir); the same command on an interrupted run continues it.\n\nThen: rerun <run dir>/run.rrd"
     )]
     Run {
-        /// The experiment file (TOML; see experiments/ and the README).
+        /// The experiment file (TOML; see experiments/ and the book's experiment files page).
         experiment: PathBuf,
         /// Override a value: KEY=VALUE with a dotted key, e.g. `proposals.radii_m=[0.02]`.
         /// The value is TOML; a bare word is a string. Repeatable.

@@ -320,12 +320,16 @@ fn figures(out: &Path, runs: &[TableRun]) -> Result<()> {
     for r in runs.iter().filter(|r| matches!(r.file, "table2_proposals" | "table3_easy_vs_kitchen")) {
         let table = if r.file == "table2_proposals" { "Table 2" } else { "Table 3" };
         for (method, m) in r.results.get("proposals").and_then(Value::as_object).into_iter().flatten() {
-            let (Some(recall), Some(ppf)) =
-                (f(m.pointer("/recall_at_0.5/avg")), f(m.get("proposals_per_frame")))
+            let (Some(recall), Some(ppf)) = (f(m.pointer("/recall_at_0.5/avg")), f(m.get("proposals_per_frame")))
             else {
                 continue;
             };
-            points.push(plot::MethodPoint { label: format!("{method} ({table})"), proposals_per_frame: ppf, recall, paper: false });
+            points.push(plot::MethodPoint {
+                label: format!("{method} ({table})"),
+                proposals_per_frame: ppf,
+                recall,
+                paper: false,
+            });
         }
     }
     if !points.is_empty() {
@@ -380,7 +384,12 @@ fn figures(out: &Path, runs: &[TableRun]) -> Result<()> {
 fn machine() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, m)| m.trim().to_string()))
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_string())
+        })
         .unwrap_or_else(|| "an unknown CPU".into());
     let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
     format!("{cpu}, {cores} cores, {} {}", std::env::consts::OS, std::env::consts::ARCH)
@@ -464,7 +473,10 @@ fn report_markdown(a: &ReproduceArgs, out: &Path, runs: &[TableRun], seconds: f6
             s += &format!("\n![Recall against IoU, {title}]({})\n", rel.display());
         }
         let extra = match table {
-            2 => Some(("recall_vs_proposals.png", "Recall against proposals per frame, every method of Tables 2 and 3 (filled) and the paper's (hollow)")),
+            2 => Some((
+                "recall_vs_proposals.png",
+                "Recall against proposals per frame, every method of Tables 2 and 3 (filled) and the paper's (hollow)",
+            )),
             4 => Some(("ap_per_class_table4.png", "AP per class, Table 4")),
             5 => Some(("ap_per_class_table5.png", "AP per class, Table 5")),
             _ => None,

@@ -759,9 +759,19 @@ fn reproduce_reduced_writes_a_report_a_real_browser_renders_and_a_second_call_lo
     // Single-view methods keep no scene cuboids: no "single_view: 0" read as a failure.
     assert!(!md.contains("single_view: 0") && md.contains("– (per frame, not kept)"), "{md}");
 
+    // The report's own figures: recall against proposals per frame across methods, AP per
+    // class of the detection tables; each drawn (not blank) and named in report.md.
+    for fig in ["recall_vs_proposals.png", "ap_per_class_table4.png", "ap_per_class_table5.png"] {
+        assert!(md.contains(&format!("](figures/{fig})")), "{fig} is not in report.md:\n{md}");
+        let img = image::open(first.join("figures").join(fig)).unwrap().to_rgb8();
+        let coloured = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+        assert!(coloured * 20 > img.len(), "{fig} is nearly blank ({coloured} of {} pixels drawn)", img.len());
+    }
+    assert!(md.contains("Made by `countertop reproduce --reduced"), "the report names its command:\n{md}");
+
     // The HTML page is self-contained: figures embedded, nothing fetched.
     let html = std::fs::read_to_string(first.join("report.html")).unwrap();
-    assert!(html.matches("data:image/png;base64,").count() >= 3, "the recall figures are embedded");
+    assert!(html.matches("data:image/png;base64,").count() >= 7, "the figures are embedded");
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "the page fetches nothing");
     // A real browser renders it: a screenshot that is not blank, and the tables' text in the
     // page it laid out.
@@ -793,7 +803,8 @@ fn reproduce_reduced_writes_a_report_a_real_browser_renders_and_a_second_call_lo
     let again = reproduce(&second);
     let findings = |m: &str| m[m.find("## The paper's findings").unwrap()..m.find("## Table 1").unwrap()].to_string();
     assert_eq!(findings(&md), findings(&again));
-    for run in std::fs::read_dir(&second).unwrap().flatten().filter(|e| e.path().is_dir()) {
+    for run in std::fs::read_dir(&second).unwrap().flatten().filter(|e| e.path().is_dir() && e.file_name() != "figures")
+    {
         let r: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(run.path().join("results.json")).unwrap()).unwrap();
         let computed: Vec<&serde_json::Value> = r["stages"]

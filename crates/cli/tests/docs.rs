@@ -15,9 +15,9 @@
 //! writes them anew.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
-mod common;
 #[path = "docs/cli_page.rs"]
 mod cli_page;
+mod common;
 #[path = "docs/config_page.rs"]
 mod config_page;
 #[path = "docs/links.rs"]
@@ -33,7 +33,11 @@ use std::path::{Path, PathBuf};
 /// A run of experiments/smoke.toml (no stage cache: nothing of another build's).
 fn smoke_run(dir: &Path) -> PathBuf {
     let out = dir.join("smoke");
-    let o = countertop().args(["run", "experiments/smoke.toml", "--quiet", "--no-cache", "--out"]).arg(&out).output().unwrap();
+    let o = countertop()
+        .args(["run", "experiments/smoke.toml", "--quiet", "--no-cache", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "smoke run failed: {}", String::from_utf8_lossy(&o.stderr));
     out
 }
@@ -98,7 +102,11 @@ fn links_checker_finds_missing_files_and_anchors() {
     let ws = tmp.path();
     std::fs::create_dir_all(ws.join("docs/src/a")).unwrap();
     std::fs::write(ws.join("README.md"), "[ok](docs/src/a/p.md#the-page) [bad](docs/src/a/q.md)\n").unwrap();
-    std::fs::write(ws.join("docs/src/a/p.md"), "# The page\n\n## `[planes.hough]`\n\n[x](#nope) [y](#planeshough) [z](../../../README.md)\n").unwrap();
+    std::fs::write(
+        ws.join("docs/src/a/p.md"),
+        "# The page\n\n## `[planes.hough]`\n\n[x](#nope) [y](#planeshough) [z](../../../README.md)\n",
+    )
+    .unwrap();
     let broken = links::broken(ws);
     assert_eq!(broken.len(), 3, "{broken:#?}");
     assert!(broken.iter().any(|b| b.contains("q.md") && b.contains("no such file")), "{broken:#?}");
@@ -138,7 +146,8 @@ fn readme_tour_runs_on_the_smoke_preset() {
     let t = tmp.path().display().to_string();
     let mut ran = Vec::new();
     for cmd in &commands {
-        let cmd = cmd.replace("experiments/benchmark.toml", "experiments/smoke.toml").replace("runs/", &format!("{t}/runs/"));
+        let cmd =
+            cmd.replace("experiments/benchmark.toml", "experiments/smoke.toml").replace("runs/", &format!("{t}/runs/"));
         let words: Vec<String> = cmd.split_whitespace().map(String::from).collect();
         let (program, args) = (words[0].as_str(), &words[1..]);
         let mut c = match program {

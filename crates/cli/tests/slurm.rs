@@ -78,7 +78,7 @@ fn table4_reduced_through_slurm_equals_the_inline_run_and_a_cancelled_shard_is_r
     let exp = exp.to_str().unwrap();
     // Replicate 0 of the first baseline trains long enough to be cancelled while it runs (its
     // other two replicates, as long, would only add a minute of CI). 150 iterations were enough
-    // until session 26's faster training: on that session's machine they took 3.2 s, and the
+    // until training got faster: on a faster machine they took 3.2 s, and the
     // shard finished within the 2 s between the cancel's SIGTERM and its SIGKILL; 600 run four
     // times as long.
     let slow =

@@ -7,7 +7,7 @@
 //!     entry.json                 stage, shard, key, when, every file's size and SHA-256,
 //!                                the input files it depends on (size, modification time)
 //!     part.rrd                   what the stage recorded while it ran (a Rerun recording)
-//!     ...                        the artifact: JSON, .safetensors, .ply, .png (see README)
+//!     ...                        the artifact: JSON, .safetensors, .ply, .png (the book's stage-cache page)
 //!   work/<key>/                  resumable state of a stage being computed (checkpoints),
 //!                                and generated turntables shared by runs and shards
 //!   locks/<key>.lock             held while a process computes that key

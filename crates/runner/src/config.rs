@@ -81,7 +81,7 @@ pub struct SlurmSection {
     pub extra_args: Vec<String>,
     /// Per stage (`dataset`, `poses`, `fusion`, `proposals`, `detection_training`,
     /// `detection_scoring`, and `join`, the job that joins the shards): `time`, `mem`,
-    /// `cpus_per_task`, over the defaults (see the README).
+    /// `cpus_per_task`, over the defaults ([`crate::slurm::default_resources`]).
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub resources: std::collections::BTreeMap<String, SlurmResources>,
     /// The Slurm commands (`sbatch`, `squeue`, `sacct`, `scancel`) are looked for here

@@ -9,7 +9,7 @@
 //! recordings/<experiment>/<timestamp>/
 //!   run.rrd          the Rerun recording of every stage
 //!   config.toml      the resolved configuration (defaults filled in)
-//!   results.json     machine-readable results (schema in the README), with every stage's key
+//!   results.json     machine-readable results (docs/src/reference/run-directory.md), with every stage's key
 //!   results.md       the tables, with the paper's numbers beside ours
 //!   recall_vs_iou.png
 //!   gt_matches.csv   every ground-truth box's best proposal

@@ -80,8 +80,10 @@ pub fn recall_vs_proposals(path: &Path, points: &[MethodPoint]) -> Result<()> {
     let (w, h) = (900u32, 600u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     let err = |e: &dyn std::fmt::Display| anyhow::anyhow!("{e}");
-    let finite: Vec<&MethodPoint> =
-        points.iter().filter(|p| p.proposals_per_frame > 0.0 && p.proposals_per_frame.is_finite() && p.recall.is_finite()).collect();
+    let finite: Vec<&MethodPoint> = points
+        .iter()
+        .filter(|p| p.proposals_per_frame > 0.0 && p.proposals_per_frame.is_finite() && p.recall.is_finite())
+        .collect();
     let lo = finite.iter().map(|p| p.proposals_per_frame).fold(f64::INFINITY, f64::min).min(10.0);
     let hi = finite.iter().map(|p| p.proposals_per_frame).fold(0.0, f64::max).max(100.0);
     {
@@ -171,8 +173,7 @@ pub fn ap_per_class(path: &Path, title: &str, classes: &[String], series: &[(Str
         // Class k's group spans [n-k-1, n-k) on the y axis; its name goes left of the axis.
         for (k, name) in classes.iter().enumerate() {
             let (_, y) = chart.backend_coord(&(0.0, (n - k) as f64 - 0.5));
-            root.draw(&Text::new(name.clone(), (16, y - 8), ("sans-serif", 15).into_font()))
-                .map_err(|e| err(&e))?;
+            root.draw(&Text::new(name.clone(), (16, y - 8), ("sans-serif", 15).into_font())).map_err(|e| err(&e))?;
         }
         chart
             .configure_series_labels()

@@ -41,7 +41,7 @@ pub fn sample_into(img: &Rgb8Image, window: Window, side: usize, mean: [f32; 3],
     // Each output column's two source columns (as offsets into a row of RGB bytes) and weight,
     // worked out once rather than once a row: with them the loop below is loads and
     // multiply-adds (the per-pixel version was a sixth of `alexnet_small`'s scoring time,
-    // `perf`, session 26). The arithmetic is the same, in the same order.
+    // by `perf`). The arithmetic is the same, in the same order.
     let columns: Vec<(usize, usize, f32)> = (0..side)
         .map(|x| {
             let xo = if window.flip { side - 1 - x } else { x };
@@ -180,7 +180,7 @@ mod tests {
     }
 
     /// The resampling against the formula written out per output value (its form before the
-    /// columns' table, session 26), bit for bit: three channels that differ, a crop that is not
+    /// columns' table), bit for bit: three channels that differ, a crop that is not
     /// a whole number of pixels, both flips, an output larger and smaller than the source.
     #[test]
     fn resampling_equals_the_formula_per_value() {

@@ -160,7 +160,7 @@ impl Conv {
 /// (`conv::lrn_forward`), so that scoring gives training's numbers. The loop this replaced
 /// tested `beta` inside its loop and divided, which kept the compiler from vectorising it: it
 /// took about two thirds of `alexnet_small`'s scoring time (`countertop bench alexnet`,
-/// session 26: 537 images/s with LRN against 1661 without, one thread).
+/// 537 images/s with LRN against 1661 without, one thread, at b80f043).
 fn lrn(l: &Lrn, x: &Maps) -> Maps {
     let window = ((l.size - 1) / 2, l.size / 2);
     let shape = [x.c, x.n, x.h, x.w];
@@ -173,7 +173,7 @@ fn lrn(l: &Lrn, x: &Maps) -> Maps {
 /// The maximum of each column of three input rows first, over whole rows (independent values
 /// the compiler vectorises), then of three of those per output: the nine maxima in one chain
 /// per output that this replaced were a fifth of `alexnet_small`'s scoring time (`perf`,
-/// session 26). `max` has no rounding, so the order gives the same values (but for a window of
+/// at b80f043). `max` has no rounding, so the order gives the same values (but for a window of
 /// nine NaNs, NaN now where it was -inf).
 fn max_pool(x: &Maps) -> Maps {
     let (oh, ow) = ((x.h - 3) / 2 + 1, (x.w - 3) / 2 + 1);

@@ -3,7 +3,7 @@
 //!
 //! A training step asks for the same buffers every time. A fresh allocation is zeroed by the
 //! allocator or page-faulted and cleared by the kernel on every step, which `perf` put at a
-//! sixth of a step when the columns were built for the whole batch (session 23, about 80 MB a
+//! sixth of a step when the columns were built for the whole batch (about 80 MB a
 //! step for `alexnet_small`); these buffers are written over in full before they are read, so a
 //! recycled one serves as it is. Our own rather than a pool crate's: a lock around a short list,
 //! with buffers handed back on drop and a cap on what is kept, is all this needs.

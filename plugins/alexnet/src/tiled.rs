@@ -6,7 +6,7 @@
 //! is 600 rows by 7200 columns, 17 MB a group) is written out to memory and read back from
 //! there by the GEMM, and on this machine's Zen 2 cores faer then ran at 41-43 GFLOP/s; the
 //! same product over tiles of one or two images whose columns are still in cache ran at 75-85
-//! (a probe of the layer shapes, session 24). So each tile's columns are built into a buffer of
+//! (a probe of the layer shapes). So each tile's columns are built into a buffer of
 //! about [`TILE_BYTES`] and multiplied at once, and the backward pass builds them again tile by
 //! tile rather than keeping the whole batch's (256 MB for the full AlexNet's conv1 at a batch
 //! of 128). The ReLU's mask, the bias and the layout changes ride on the copies in and out of
@@ -434,7 +434,7 @@ fn backward_tiled(
     // GEMM as deep as the kernels and the columns built by [`im2col`]'s block copies, instead
     // of one only as deep as a group's output channels and [`col2im`]'s scattered additions,
     // which at 7 to 15 values a row took a fifth of `alexnet_small`'s training step (`perf`,
-    // session 26; a copy of the same additions in blocks of 8 was slower still).
+    // at b80f043; a copy of the same additions in blocks of 8 was slower still).
     let flipped = (want_input && g.transposed(1).is_some()).then(|| flipped_kernels(weight, g));
     let parts: Vec<Part> = chunks
         .par_iter()

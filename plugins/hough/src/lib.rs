@@ -99,7 +99,7 @@ pub struct HoughParams {
     /// `every_component` says. Why: the accumulator's planes come in the order their
     /// cells fill, not by size, and on real depth an early plane fitted across two noisy
     /// surfaces keeps later ones from points they would hold. The polished planes are slabs
-    /// wherever most points lie, objects' faces included (README, "Real frames").
+    /// wherever most points lie, objects' faces included (the book's real-data page).
     #[serde(default)]
     pub polish_iterations: u64,
 }

@@ -33,7 +33,9 @@ fn probes(default: Option<&toml::Value>, ty: &str) -> Vec<toml::Value> {
         Some(V::Float(_)) => vec![float(-1.0), float(0.0), float(1e12)],
         Some(V::String(_)) => vec![V::String("?".into())],
         Some(V::Array(a)) => match a.first() {
-            Some(V::Integer(_)) => vec![V::Array(vec![int(0)]), V::Array(vec![]), V::Array(vec![int(1_000_000_000_000)])],
+            Some(V::Integer(_)) => {
+                vec![V::Array(vec![int(0)]), V::Array(vec![]), V::Array(vec![int(1_000_000_000_000)])]
+            }
             Some(V::Float(_)) => {
                 vec![V::Array(vec![float(-1.0)]), V::Array(vec![]), V::Array(vec![float(1e12)])]
             }
@@ -54,8 +56,8 @@ fn probes(default: Option<&toml::Value>, ty: &str) -> Vec<toml::Value> {
 /// Serde's own type messages ("u64", "a string") say nothing a type column does not.
 fn is_type_message(m: &str) -> bool {
     let m = m.trim();
-    ["u8", "u16", "u32", "u64", "usize", "i32", "i64", "f32", "f64", "a string", "a boolean", "a sequence"]
-        .contains(&m)
+    ["u8", "u16", "u32", "u64", "usize", "i32", "i64", "f32", "f64", "a string", "a boolean", "a sequence"].contains(&m)
+        || m == "a non-negative integer"
         || m.starts_with("a value")
 }
 
@@ -77,8 +79,8 @@ pub fn set(root: &mut toml::Value, path: &str, value: toml::Value) {
     let mut cur = root;
     for (i, p) in parts.iter().enumerate() {
         let last = i + 1 == parts.len();
-        if let (Ok(k), Some(a)) = (p.parse::<usize>(), cur.as_array_mut()) {
-            cur = &mut a[k];
+        if let (Ok(k), true) = (p.parse::<usize>(), cur.is_array()) {
+            cur = &mut cur.as_array_mut().expect("an array")[k];
             continue;
         }
         let t = cur.as_table_mut().expect("a table on the way");
@@ -100,10 +102,18 @@ struct Table<'a> {
     required: Vec<String>,
 }
 
-impl Table<'_> {
-    fn write(&self, out: &mut String, st: &Struct, path: &str, heading: &str, defaults: &toml::Table, skip: &[&str]) {
+impl<'a> Table<'a> {
+    fn write(
+        &self,
+        out: &mut String,
+        st: &'a Struct,
+        path: &str,
+        heading: &str,
+        defaults: &toml::Table,
+        skip: &[&str],
+    ) {
         let mut rows = String::new();
-        let mut nested: Vec<(String, &Struct, toml::Table)> = Vec::new();
+        let mut nested: Vec<(String, &'a Struct, toml::Table)> = Vec::new();
         self.rows(&mut rows, &mut nested, st, path, defaults, skip);
         writeln!(out, "{heading}\n").unwrap();
         if !st.doc.is_empty() {
@@ -118,17 +128,15 @@ impl Table<'_> {
         }
     }
 
-    fn rows<'s>(
+    fn rows(
         &self,
         rows: &mut String,
-        nested: &mut Vec<(String, &'s Struct, toml::Table)>,
-        st: &'s Struct,
+        nested: &mut Vec<(String, &'a Struct, toml::Table)>,
+        st: &'a Struct,
         path: &str,
         defaults: &toml::Table,
         skip: &[&str],
-    ) where
-        Self: 's,
-    {
+    ) {
         for f in &st.fields {
             if f.skipped || skip.contains(&f.key.as_str()) {
                 continue;
@@ -147,8 +155,15 @@ impl Table<'_> {
             {
                 nested.push((key_path.clone(), inner, t.clone()));
                 let shown = plain(&key_path);
-                writeln!(rows, "| `{}` | `{}` | table | see [`[{shown}]`](#{}) | {} |", f.key, cell(&f.ty), anchor(&shown), cell(&f.doc))
-                    .unwrap();
+                writeln!(
+                    rows,
+                    "| `{}` | `{}` | table | see [`[{shown}]`](#{}) | {} |",
+                    f.key,
+                    cell(&f.ty),
+                    anchor(&shown),
+                    cell(&f.doc)
+                )
+                .unwrap();
                 continue;
             }
             let mut checks: Vec<String> = Vec::new();
@@ -163,10 +178,9 @@ impl Table<'_> {
                 }
             }
             let default_cell = match default {
+                _ if self.required.contains(&f.key) => "required".into(),
+                _ if !f.has_default && !f.ty.starts_with("Option<") && !f.ty.starts_with("Vec<") => "required".into(),
                 Some(v) => inline(v),
-                None if self.required.contains(&f.key) || (!f.has_default && !f.ty.starts_with("Option<")) => {
-                    "required".into()
-                }
                 None => "none".into(),
             };
             writeln!(
@@ -219,6 +233,25 @@ fn kinds<T: ?Sized>(
                     params.insert(key.clone(), toml::Value::String(".".into()));
                     required.push(key);
                 }
+                // A required key whose placeholder is not one of its values: take its first.
+                Err(e @ (ConfigError::UnknownKind { .. } | ConfigError::Invalid { .. }))
+                    if required.iter().any(|k| e.field().ends_with(&format!(".{k}")))
+                        && params.values().any(|v| v.as_str() == Some(".")) =>
+                {
+                    let key = e.field().rsplit('.').next().unwrap_or("").to_string();
+                    let first = expected_of(&e)
+                        .unwrap_or_default()
+                        .trim_start_matches("one of ")
+                        .split([',', ' '])
+                        .map(|w| w.trim_matches(|c| c == '`' || c == '"'))
+                        .find(|w| !w.is_empty())
+                        .unwrap_or("")
+                        .to_string();
+                    if first.is_empty() || params.get(&key).and_then(|v| v.as_str()) != Some(".") {
+                        break None;
+                    }
+                    params.insert(key, toml::Value::String(first));
+                }
                 Err(_) => break None,
             }
         };
@@ -270,10 +303,12 @@ pub fn page(sources: &Sources, registry: &Registry) -> String {
         parse(&root).err()
     };
     let table = Table { sources, probe: &probe, required: Vec::new() };
-    let runner = |name: &str| sources.find(&format!("countertop_runner::{name}"), None).unwrap_or_else(|| panic!("{name}"));
+    let runner =
+        |name: &str| sources.find(&format!("countertop_runner::{name}"), None).unwrap_or_else(|| panic!("{name}"));
     let section = |k: &str| resolved.get(k).and_then(|v| v.as_table()).cloned().unwrap_or_default();
     let file_struct = runner("ExperimentFile");
-    let doc_of_section = |k: &str| file_struct.fields.iter().find(|f| f.key == k).map(|f| f.doc.clone()).unwrap_or_default();
+    let doc_of_section =
+        |k: &str| file_struct.fields.iter().find(|f| f.key == k).map(|f| f.doc.clone()).unwrap_or_default();
 
     let mut out = String::new();
     out += "# Experiment file keys\n\n";
@@ -292,7 +327,7 @@ pub fn page(sources: &Sources, registry: &Registry) -> String {
     let selection: Vec<String> = ["scenes", "max_scenes", "max_frames"]
         .iter()
         .filter_map(|k| spec.fields.iter().find(|f| f.key == *k))
-        .map(|f| format!("`{}` (`{}`): {}", f.key, f.ty, f.doc))
+        .map(|f| format!("| `{}` | `{}` | none | – | {} |", f.key, f.ty, f.doc))
         .collect();
     kinds(
         &mut out,
@@ -301,9 +336,10 @@ pub fn page(sources: &Sources, registry: &Registry) -> String {
         "dataset",
         "where the scenes come from",
         &format!(
-            "{} `[[dataset]]` runs several datasets in one experiment. Beside `kind`, every kind takes the selection keys {}.",
+            "{}\n\nBeside `kind`, every kind takes the selection keys, in `[dataset]` itself:\n\n\
+             | key | type | default | check | what it is |\n|---|---|---|---|---|\n{}",
             doc_of_section("dataset"),
-            selection.join("; ")
+            selection.join("\n")
         ),
     );
     kinds(&mut out, sources, &registry.pose_sources, "poses", "the pose source", &doc_of_section("poses"));

@@ -37,7 +37,9 @@ fn read_page(text: &str) -> Page {
     let mut ids = BTreeSet::new();
     let mut seen: BTreeMap<String, usize> = BTreeMap::new();
     let mut heading: Option<String> = None;
-    for (event, range) in Parser::new_ext(text, Options::ENABLE_TABLES | Options::ENABLE_HEADING_ATTRIBUTES).into_offset_iter() {
+    for (event, range) in
+        Parser::new_ext(text, Options::ENABLE_TABLES | Options::ENABLE_HEADING_ATTRIBUTES).into_offset_iter()
+    {
         match event {
             Event::Start(Tag::Heading { level, id, .. }) => {
                 let _: HeadingLevel = level;
@@ -106,7 +108,8 @@ fn md_files(dir: &Path, out: &mut Vec<PathBuf>) {
 /// as it is read from two places.
 pub fn broken(workspace: &Path) -> Vec<String> {
     let book = normalise(&workspace.join("docs/src"));
-    let mut files = vec![workspace.join("README.md"), workspace.join("CONTRIBUTING.md"), workspace.join("ARCHITECTURE.md")];
+    let mut files =
+        vec![workspace.join("README.md"), workspace.join("CONTRIBUTING.md"), workspace.join("ARCHITECTURE.md")];
     md_files(&book, &mut files);
     let files: Vec<PathBuf> = files.into_iter().map(|f| normalise(&f)).filter(|f| f.is_file()).collect();
     let pages: BTreeMap<PathBuf, Page> =
@@ -154,8 +157,13 @@ pub fn broken(workspace: &Path) -> Vec<String> {
             if let Some(a) = anchor {
                 match pages.get(&target) {
                     Some(p) if p.ids.contains(a) => {}
-                    Some(_) => problems.push(format!("{}:{line}: `{dest}`: {} has no heading `#{a}`", show(file), show(&target))),
-                    None => problems.push(format!("{}:{line}: `{dest}`: an anchor into a file that is not a page", show(file))),
+                    Some(_) => problems.push(format!(
+                        "{}:{line}: `{dest}`: {} has no heading `#{a}`",
+                        show(file),
+                        show(&target)
+                    )),
+                    None => problems
+                        .push(format!("{}:{line}: `{dest}`: an anchor into a file that is not a page", show(file))),
                 }
             }
         }

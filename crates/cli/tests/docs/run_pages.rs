@@ -138,7 +138,12 @@ fn json_struct(out: &mut String, sources: &Sources, st: &Struct, title: &str, se
         }
         writeln!(out, "| `{}` | `{}` | {} |", f.key, cell(&f.ty), cell(&f.doc)).unwrap();
         if let Some(s) = sources.inner_struct(&f.ty, &st.krate) {
-            let name = f.ty.split(|c: char| !(c.is_alphanumeric() || c == '_')).filter(|w| !w.is_empty()).last().unwrap_or("").to_string();
+            let name =
+                f.ty.split(|c: char| !(c.is_alphanumeric() || c == '_'))
+                    .filter(|w| !w.is_empty())
+                    .last()
+                    .unwrap_or("")
+                    .to_string();
             if seen.insert(name.clone()) {
                 inner.push((name, s.clone()));
             }
@@ -167,7 +172,8 @@ pub fn run_directory(sources: &Sources, run: &Path) -> String {
     out += "`countertop run` writes `recordings/<experiment>/<timestamp>/` (or `--out DIR`), first as \
             `<dir>.partial`, renamed when complete. The files below are those of a run of \
             `experiments/smoke.toml`.\n\n| file | what it is |\n|---|---|\n";
-    let mut names: Vec<String> = std::fs::read_dir(run).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut names: Vec<String> =
+        std::fs::read_dir(run).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     names.sort();
     for n in &names {
         let what = FILES.iter().find(|(f, _)| f == n).map(|(_, w)| *w).unwrap_or_else(|| {
@@ -183,7 +189,12 @@ pub fn run_directory(sources: &Sources, run: &Path) -> String {
     writeln!(out, "\n`env.json` holds {}.\n", keys.join(", ")).unwrap();
     let csv = std::fs::read_to_string(run.join("gt_matches.csv")).unwrap();
     let header = csv.lines().next().unwrap_or("");
-    writeln!(out, "`gt_matches.csv` has the columns {}.\n", header.split(',').map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", ")).unwrap();
+    writeln!(
+        out,
+        "`gt_matches.csv` has the columns {}.\n",
+        header.split(',').map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", ")
+    )
+    .unwrap();
     let version = sources
         .module("countertop_runner::report")
         .iter()
@@ -198,7 +209,8 @@ pub fn run_directory(sources: &Sources, run: &Path) -> String {
          is `Option` is left out when it has no value.\n"
     )
     .unwrap();
-    let results = sources.find("countertop_runner::report::Results", None).expect("Results in crates/runner/src/report.rs");
+    let results =
+        sources.find("countertop_runner::report::Results", None).expect("Results in crates/runner/src/report.rs");
     let mut seen = BTreeSet::new();
     json_struct(&mut out, sources, results, "The top level", &mut seen);
     out
@@ -240,7 +252,14 @@ pub fn errors(sources: &Sources) -> String {
         vec!["run", "experiments/smoke.toml", "--set", "clusterer.kind=kmeans"],
         vec!["run", "experiments/smoke.toml", "--set", "clusterer.kind=meanshift"],
         vec!["run", "experiments/smoke.toml", "--set", "experiment.colour=7"],
-        vec!["run", "experiments/smoke.toml", "--set", "dataset.kind=gmu_kitchens", "--set", "dataset.gmu_kitchens.path=/nonexistent"],
+        vec![
+            "run",
+            "experiments/smoke.toml",
+            "--set",
+            "dataset.kind=gmu_kitchens",
+            "--set",
+            "dataset.gmu_kitchens.path=/nonexistent",
+        ],
         vec!["run", "experiments/no_such_file.toml"],
         vec!["reproduce", "--tables", "6"],
     ] {

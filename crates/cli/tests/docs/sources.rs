@@ -29,8 +29,6 @@ pub struct Field {
 pub struct Struct {
     /// The crate it is in (`countertop_runner`).
     pub krate: String,
-    /// Its module path inside the crate (`config`, `stages::mod`), for messages.
-    pub file: PathBuf,
     /// Its doc comment, on one line.
     pub doc: String,
     /// Its fields, in order.
@@ -70,7 +68,8 @@ pub fn doc_of(attrs: &[syn::Attribute]) -> String {
         }
     }
     lines.retain(|l| !l.is_empty());
-    lines.join(" ")
+    // Intra-doc links (`[`Name`]`) read as code.
+    lines.join(" ").replace("[`", "`").replace("`]", "`")
 }
 
 fn clean_type(ty: &syn::Type) -> String {
@@ -158,7 +157,6 @@ impl Sources {
                         let fields = named.named.iter().filter_map(field_of).collect();
                         self.structs.entry(st.ident.to_string()).or_default().push(Struct {
                             krate: krate.to_string(),
-                            file: file.to_path_buf(),
                             doc: doc_of(&st.attrs),
                             fields,
                         });
@@ -220,11 +218,14 @@ impl Sources {
     /// The struct a field's type holds (through `Option`, `Vec`, maps' values and boxes), if
     /// any is in the sources.
     pub fn inner_struct(&self, ty: &str, krate: &str) -> Option<&Struct> {
-        let words: Vec<&str> = ty.split(|c: char| !(c.is_alphanumeric() || c == '_')).filter(|w| !w.is_empty()).collect();
+        let words: Vec<&str> =
+            ty.split(|c: char| !(c.is_alphanumeric() || c == '_')).filter(|w| !w.is_empty()).collect();
         words
             .iter()
             .rev()
-            .filter(|w| !matches!(**w, "Option" | "Vec" | "BTreeMap" | "HashMap" | "Box" | "String" | "std" | "collections"))
+            .filter(|w| {
+                !matches!(**w, "Option" | "Vec" | "BTreeMap" | "HashMap" | "Box" | "String" | "std" | "collections")
+            })
             .find_map(|w| self.find(w, Some(krate)))
     }
 
