@@ -5,7 +5,13 @@ use clap::CommandFactory as _;
 use std::fmt::Write as _;
 
 fn cell(s: &str) -> String {
-    s.replace('|', "\\|").replace('\n', " ")
+    super::sources::md_cell(s)
+}
+
+/// Text inside a code span of a table cell: only `|` needs escaping.
+#[allow(dead_code)]
+fn code(s: &str) -> String {
+    s.replace('|', "\\|")
 }
 
 fn arg_name(a: &clap::Arg) -> String {
@@ -32,7 +38,7 @@ fn write_command(out: &mut String, cmd: &clap::Command, path: &str, depth: usize
     let hashes = "#".repeat(depth.min(6));
     writeln!(out, "{hashes} `{path}`\n").unwrap();
     if let Some(about) = cmd.get_long_about().or(cmd.get_about()) {
-        writeln!(out, "{}\n", about.to_string().trim()).unwrap();
+        writeln!(out, "{}\n", cell(about.to_string().trim())).unwrap();
     }
     let usage = cmd.clone().render_usage().to_string();
     writeln!(out, "```text\n{}\n```\n", usage.trim()).unwrap();
@@ -58,7 +64,7 @@ fn write_command(out: &mut String, cmd: &clap::Command, path: &str, depth: usize
             } else {
                 format!(" One of {}.", possible.join(", "))
             };
-            writeln!(out, "| `{}` | {default} | {}{possible} |", cell(&arg_name(a)), cell(help.trim())).unwrap();
+            writeln!(out, "| `{}` | {default} | {}{possible} |", code(&arg_name(a)), cell(help.trim())).unwrap();
         }
         writeln!(out).unwrap();
     }

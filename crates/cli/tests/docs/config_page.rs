@@ -62,7 +62,13 @@ fn is_type_message(m: &str) -> bool {
 }
 
 fn cell(s: &str) -> String {
-    s.replace('|', "\\|").replace('\n', " ")
+    super::sources::md_cell(s)
+}
+
+/// Text inside a code span of a table cell: only `|` needs escaping.
+#[allow(dead_code)]
+fn code(s: &str) -> String {
+    s.replace('|', "\\|")
 }
 
 fn inline(v: &toml::Value) -> String {
@@ -117,7 +123,7 @@ impl<'a> Table<'a> {
         self.rows(&mut rows, &mut nested, st, path, defaults, skip);
         writeln!(out, "{heading}\n").unwrap();
         if !st.doc.is_empty() {
-            writeln!(out, "{}\n", st.doc).unwrap();
+            writeln!(out, "{}\n", cell(&st.doc)).unwrap();
         }
         if !rows.is_empty() {
             writeln!(out, "| key | type | default | check | what it is |\n|---|---|---|---|---|\n{rows}").unwrap();
@@ -159,7 +165,7 @@ impl<'a> Table<'a> {
                     rows,
                     "| `{}` | `{}` | table | see [`[{shown}]`](#{}) | {} |",
                     f.key,
-                    cell(&f.ty),
+                    code(&f.ty),
                     anchor(&shown),
                     cell(&f.doc)
                 )
@@ -187,7 +193,7 @@ impl<'a> Table<'a> {
                 rows,
                 "| `{}` | `{}` | {default_cell} | {} | {} |",
                 f.key,
-                cell(&f.ty),
+                code(&f.ty),
                 if checks.is_empty() { "–".to_string() } else { cell(&checks.join("; ")) },
                 cell(&f.doc)
             )
