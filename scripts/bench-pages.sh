@@ -22,13 +22,16 @@ for name in "${@:-render fusion meanshift}"; do
     var="BENCH_ARGS_$b"
     args="${!var:-}"
     echo "bench-pages: countertop bench $b $args" >&2
+    # The 1-minute load average as it starts: above 0 means something else shared the cores.
+    load="$(cut -d' ' -f1 /proc/loadavg 2>/dev/null || echo unknown)"
     table="$("$bin" bench "$b" $args)"
     {
       echo "## \`countertop bench $b${args:+ $args}\`"
       echo
-      echo "Provenance: \`countertop bench $b${args:+ $args}\` at git commit $commit on $machine, $(date -u +%Y-%m-%d)."
+      echo "Provenance: \`countertop bench $b${args:+ $args}\` at git commit $commit on $machine, $(date -u +%Y-%m-%d); the load average when it started: $load."
       echo
-      echo "$table"
+      # A blank line before each table that follows a line of text (Markdown needs it).
+      echo "$table" | awk '{ if (NR > 1 && prev != "" && prev !~ /^\|/ && $0 ~ /^\|/) print ""; print; prev = $0 }'
     } > "$out/$b.md"
   done
 done
