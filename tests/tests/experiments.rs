@@ -25,6 +25,7 @@ fn real_fixture(file: &Path, tmp: &Path) -> Option<(PathBuf, Vec<String>)> {
     let name = file.file_name()?.to_str()?;
     Some(match name {
         "pcl.toml" => (ws.join("tests/real/pcl"), Vec::new()),
+        "shelf_tote.toml" => (ws.join("tests/real/shelf_tote"), Vec::new()),
         "gmu_kitchens.toml" => {
             let kitchens = countertop_synth::generate(countertop_synth::Preset::Tiny, 0);
             countertop_synth::write::write_kitchen(&kitchens[0], &tmp.join("gmu"), || {}).unwrap();

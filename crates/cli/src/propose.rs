@@ -175,7 +175,12 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
         name: a.color.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "frame".into()),
         intrinsics: intrinsics.clone(),
         world_from_camera: Some(Pose::identity()),
-        source: FrameSource::Files { color_path: a.color.clone(), depth_path: depth_path.clone(), depth_units_per_m },
+        source: FrameSource::Files {
+            color_path: a.color.clone(),
+            depth_path: depth_path.clone(),
+            depth_units_per_m,
+            depth_encoding: Default::default(),
+        },
     };
     let images = frame.load().with_context(|| format!("reading {} and {}", a.color.display(), depth_path.display()))?;
     let scene = Scene {

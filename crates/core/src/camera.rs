@@ -313,6 +313,11 @@ impl Pose {
         [q.x, q.y, q.z]
     }
 
+    /// `self * other`: for `self = a_from_b` and `other = b_from_c`, `a_from_c`.
+    pub fn compose(&self, other: &Pose) -> Self {
+        Self(self.0 * other.0)
+    }
+
     /// The inverse transform (`camera_from_world` for a `world_from_camera` pose).
     pub fn inverse(&self) -> Self {
         Self(self.0.inverse())

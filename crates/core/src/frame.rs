@@ -1,6 +1,6 @@
 //! Frames, scenes and their ground truth.
 
-use crate::{Box2, ClassId, ClassSet, CoreError, DepthImage, Intrinsics, Pose, Rgb8Image};
+use crate::{Box2, ClassId, ClassSet, CoreError, DepthEncoding, DepthImage, Intrinsics, Pose, Rgb8Image};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -28,6 +28,9 @@ pub enum FrameSource {
         depth_path: PathBuf,
         /// Depth units per metre (1000 for millimetres).
         depth_units_per_m: f32,
+        /// How the 16-bit depth image stores its values (plain for every dataset but the
+        /// APC's Shelf & Tote).
+        depth_encoding: DepthEncoding,
     },
 }
 
@@ -57,9 +60,9 @@ impl Frame {
                 let cloud = crate::pcd::read(color_path)?;
                 Arc::new(FrameImages { color: cloud.color_image()?, depth: cloud.depth_image()? })
             }
-            FrameSource::Files { color_path, depth_path, depth_units_per_m } => Arc::new(FrameImages {
+            FrameSource::Files { color_path, depth_path, depth_units_per_m, depth_encoding } => Arc::new(FrameImages {
                 color: Rgb8Image::read(color_path)?,
-                depth: DepthImage::read(depth_path, *depth_units_per_m)?,
+                depth: DepthImage::read_encoded(depth_path, *depth_units_per_m, *depth_encoding)?,
             }),
         };
         let (c, d, k) = (&images.color, &images.depth, &self.intrinsics);

@@ -141,6 +141,37 @@ impl Rgb8Image {
     }
 }
 
+/// How a 16-bit depth image stores its values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthEncoding {
+    /// The value is the depth in units (millimetres, TUM's fifths of a millimetre, ...).
+    #[default]
+    Plain,
+    /// The depth's 16 bits rotated left by 3, as the Amazon Picking Challenge "Shelf & Tote"
+    /// benchmark writes it (`rgbd-utils/matlab/readDepth.m` of the APC vision toolbox reads
+    /// the depth as `((v << 13) | (v >> 3)) & 0xFFFF`, in tenths of a millimetre).
+    RotatedLeft3,
+}
+
+impl DepthEncoding {
+    /// The depth, in units, of a stored value.
+    pub fn decode(self, v: u16) -> u16 {
+        match self {
+            Self::Plain => v,
+            Self::RotatedLeft3 => v.rotate_right(3),
+        }
+    }
+
+    /// The stored value of a depth in units (the inverse of [`DepthEncoding::decode`]).
+    pub fn encode(self, units: u16) -> u16 {
+        match self {
+            Self::Plain => units,
+            Self::RotatedLeft3 => units.rotate_left(3),
+        }
+    }
+}
+
 /// A depth image in metres along the camera z axis; `0.0` means no measurement.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct DepthImage {
@@ -167,6 +198,11 @@ impl DepthImage {
     /// Read a 16-bit PNG or TIFF whose values are `units_per_m` per metre (1000 for
     /// millimetres, 5000 for TUM). A zero value is "no measurement".
     pub fn read_png_u16(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
+        Self::read_png_u16_encoded(path, units_per_m, DepthEncoding::Plain)
+    }
+
+    /// [`DepthImage::read_png_u16`] for values stored as `encoding` says.
+    pub fn read_png_u16_encoded(path: &Path, units_per_m: f32, encoding: DepthEncoding) -> Result<Self, CoreError> {
         crate::deps::note(path);
         let img = image::open(path).map_err(|e| CoreError::Image { path: path.to_owned(), message: e.to_string() })?;
         let img = match img {
@@ -182,7 +218,7 @@ impl DepthImage {
             }
         };
         let (width, height) = img.dimensions();
-        let depth_m = img.into_raw().into_iter().map(|v| v as f32 / units_per_m).collect();
+        let depth_m = img.into_raw().into_iter().map(|v| encoding.decode(v) as f32 / units_per_m).collect();
         Ok(Self { width, height, depth_m })
     }
 
@@ -191,6 +227,12 @@ impl DepthImage {
     /// file holding a `float32` tensor `depth` of shape `[height, width]` (what the stage cache
     /// keeps generated depth in, losslessly); both in `units_per_m` per metre (`1` for metres).
     pub fn read(path: &Path, units_per_m: f32) -> Result<Self, CoreError> {
+        Self::read_encoded(path, units_per_m, DepthEncoding::Plain)
+    }
+
+    /// [`DepthImage::read`] with the 16-bit images' values stored as `encoding` says (PCD and
+    /// safetensors files are always plain numbers).
+    pub fn read_encoded(path: &Path, units_per_m: f32, encoding: DepthEncoding) -> Result<Self, CoreError> {
         if is_pcd(path) {
             // An organized cloud's z is in metres whatever `units_per_m` says.
             return crate::pcd::read(path)?.depth_image();
@@ -209,7 +251,7 @@ impl DepthImage {
                 if units_per_m == 1.0 { values } else { values.into_iter().map(|v| v / units_per_m).collect() };
             return Ok(Self { width: width as u32, height: height as u32, depth_m });
         }
-        Self::read_png_u16(path, units_per_m)
+        Self::read_png_u16_encoded(path, units_per_m, encoding)
     }
 
     /// Write as a `.safetensors` file of metres, exactly (see [`DepthImage::read`]).

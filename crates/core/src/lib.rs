@@ -34,5 +34,5 @@ pub use classes::{BIGBIRD_OBJECTS, BIGBIRD_SHORT_NAMES, ClassId, ClassSet, Objec
 pub use cloud::PointCloud;
 pub use error::CoreError;
 pub use frame::{Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Scene, SparseModel};
-pub use images::{DepthImage, Rgb8Image};
+pub use images::{DepthEncoding, DepthImage, Rgb8Image};
 pub use proposals::{Proposal2d, Proposal3d, ProposalOrigin};

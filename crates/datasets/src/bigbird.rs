@@ -370,6 +370,7 @@ pub fn load_object(path: &Path, object: &str, opts: &BigBirdOptions) -> Result<(
                 color_path: v.color_path.clone(),
                 depth_path: v.depth_path.clone(),
                 depth_units_per_m: DEPTH_UNITS_PER_M,
+                depth_encoding: Default::default(),
             },
         });
     }

@@ -183,7 +183,12 @@ pub fn load_scene(
             name: format!("rgb_{n}"),
             intrinsics: k.clone(),
             world_from_camera: None,
-            source: FrameSource::Files { color_path: color_path.clone(), depth_path, depth_units_per_m: 1000.0 },
+            source: FrameSource::Files {
+                color_path: color_path.clone(),
+                depth_path,
+                depth_units_per_m: 1000.0,
+                depth_encoding: Default::default(),
+            },
         });
     }
     if frames.is_empty() {

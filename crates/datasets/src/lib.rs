@@ -15,6 +15,8 @@
 //! * [`redwood`]: Redwood / Open3D RGB-D folders and `trajectory.log` files.
 //! * [`rgbd_folder`]: a folder of one's own RGB-D pairs or organized PCD clouds, with
 //!   optional boxes.
+//! * [`shelf_tote`]: the Amazon Picking Challenge 2016 "Shelf & Tote" benchmark (scene folders
+//!   with `cam.info.txt`, rotated-bit depth, `segm/` labels), as its toolbox reads it.
 //! * [`bigbird`]: BigBird turntable objects (views, PBM masks; HDF5 depth with `--features hdf5`).
 //! * [`nyud`]: NYU Depth V2's labeled frames (`nyu_depth_v2_labeled.mat`, MATLAB v7.3, with
 //!   `--features hdf5`), the paper's background kitchens.
@@ -30,6 +32,7 @@ pub mod nyud;
 pub mod ply;
 pub mod redwood;
 pub mod rgbd_folder;
+pub mod shelf_tote;
 pub mod tum;
 pub mod voc;
 pub mod washington;

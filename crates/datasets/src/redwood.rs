@@ -308,6 +308,7 @@ pub fn load_sequence(dir: &Path, opts: &RedwoodOptions) -> Result<(Scene, LoadNo
                 color_path: colors[i].clone(),
                 depth_path: depths[i].clone(),
                 depth_units_per_m: DEPTH_UNITS_PER_M,
+                depth_encoding: Default::default(),
             },
         })
         .collect();

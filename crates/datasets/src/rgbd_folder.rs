@@ -340,6 +340,7 @@ pub fn load_scene(dir: &Path, opts: &FolderOptions) -> Result<(Scene, LoadNotes)
                 color_path: f.color.clone(),
                 depth_path: f.depth.clone(),
                 depth_units_per_m: units,
+                depth_encoding: Default::default(),
             },
         });
     }

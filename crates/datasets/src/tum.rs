@@ -352,6 +352,7 @@ pub fn load_sequence(dir: &Path, opts: &TumOptions) -> Result<(Scene, LoadNotes)
                 color_path: rgb[i].path.clone(),
                 depth_path: depth[j].path.clone(),
                 depth_units_per_m: DEPTH_UNITS_PER_M,
+                depth_encoding: Default::default(),
             },
         })
         .collect();
@@ -429,7 +430,7 @@ mod tests {
         let names: Vec<&str> = scene.frames.iter().map(|f| f.name.as_str()).collect();
         assert_eq!(names, ["0.000000", "0.100000", "0.300000"]);
         match &scene.frames[1].source {
-            FrameSource::Files { color_path, depth_path, depth_units_per_m } => {
+            FrameSource::Files { color_path, depth_path, depth_units_per_m, .. } => {
                 assert_eq!(color_path, &dir.join("rgb/0.100000.png"));
                 assert_eq!(depth_path, &dir.join("depth/0.110000.png"));
                 assert_eq!(*depth_units_per_m, 5000.0);

@@ -132,7 +132,12 @@ pub fn load_scene(path: &Path, name: &str, max_frames: Option<usize>) -> Result<
             name: format!("{i:05}"),
             intrinsics: k.clone(),
             world_from_camera: Some(*pose),
-            source: FrameSource::Files { color_path, depth_path, depth_units_per_m: 1000.0 },
+            source: FrameSource::Files {
+                color_path,
+                depth_path,
+                depth_units_per_m: 1000.0,
+                depth_encoding: Default::default(),
+            },
         });
     }
     // The labelled cloud: objects of the five categories, split into instances.
@@ -254,7 +259,12 @@ pub fn load_v1_sequence(
             name: format!("{name}_{i}"),
             intrinsics: k.clone(),
             world_from_camera: None,
-            source: FrameSource::Files { color_path, depth_path, depth_units_per_m: 1000.0 },
+            source: FrameSource::Files {
+                color_path,
+                depth_path,
+                depth_units_per_m: 1000.0,
+                depth_encoding: Default::default(),
+            },
         });
     }
     if frames.is_empty() {

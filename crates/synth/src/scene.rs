@@ -561,7 +561,7 @@ pub fn to_scene_in(synth: &SynthScene, classes: ClassSet, dir: &std::path::Path)
         let (color_path, depth_path) = (dir.join(c), dir.join(d));
         r.color.write(&color_path)?;
         r.depth.write_safetensors(&depth_path)?;
-        Ok(FrameSource::Files { color_path, depth_path, depth_units_per_m: 1.0 })
+        Ok(FrameSource::Files { color_path, depth_path, depth_units_per_m: 1.0, depth_encoding: Default::default() })
     })
 }
 

@@ -1,9 +1,9 @@
 //! The dataset kinds read from disk: `gmu_kitchens`, `washington_v2`, `washington_v1`, `tum_rgbd`, `redwood`,
-//! `rgbd_folder` and `bigbird`, each a thin [`DatasetSource`] over its reader in
+//! `rgbd_folder`, `shelf_tote` and `bigbird`, each a thin [`DatasetSource`] over its reader in
 //! `countertop-datasets`.
 
 use countertop_core::Intrinsics;
-use countertop_datasets::{DatasetError, bigbird, gmu, redwood, rgbd_folder, tum, washington};
+use countertop_datasets::{DatasetError, bigbird, gmu, redwood, rgbd_folder, shelf_tote, tum, washington};
 use countertop_traits::{ConfigError, Context, DatasetSource, LoadedScene, PluginError, Registry, check, factory};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -45,6 +45,12 @@ fn origin(kind: &str) -> &'static str {
             "an RGB-D folder is one's own capture: the reader expects <name>_rgb.<png|jpg|tiff> beside \
              <name>_depth.<png|tiff> (16-bit) or organized <name>.pcd clouds, in the folder or its subfolders (one \
              scene each), optionally boxes.toml; tests/real/pcl/ is an example"
+        }
+        "shelf_tote" => {
+            "the Shelf & Tote benchmark (Amazon Picking Challenge 2016) comes from https://vision.princeton.edu/projects/2016/apc/ \
+             (a sample scene in github.com/andyzeng/apc-vision-toolbox, data/sample/); the reader expects scene folders \
+             holding cam.info.txt, frame-XXXXXX.color.png, frame-XXXXXX.depth.png and segm/frame-XXXXXX.segm.png, with \
+             the calibration/ folder beside them"
         }
         "bigbird" => {
             "BigBird comes from https://rll.berkeley.edu/bigbird/; the reader expects <object>/NP{1..5}_{angle}.jpg \
@@ -349,6 +355,50 @@ impl DatasetSource for RgbdFolder {
     }
 }
 
+/// `kind = "shelf_tote"`: the Amazon Picking Challenge 2016 "Shelf & Tote" benchmark, scene
+/// folders as the benchmark ships them (see [`shelf_tote`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShelfToteParams {
+    /// A scene folder (holding `cam.info.txt`) or a folder of them (up to four levels down).
+    pub path: PathBuf,
+    /// `calibrated`: each frame's pose from the `calibration/` folder's camera-to-pivot poses,
+    /// as the benchmark's evaluation does (the recorded ones where no such folder is found);
+    /// `recorded`: the poses in `cam.info.txt`.
+    #[serde(default = "d_shelf_poses")]
+    pub poses: String,
+    /// The `calibration/` folder; absent: looked for in the scene's parent, grandparent and
+    /// great-grandparent folders.
+    #[serde(default)]
+    pub calibration: Option<PathBuf>,
+}
+
+fn d_shelf_poses() -> String {
+    "calibrated".into()
+}
+
+struct ShelfTote(ShelfToteParams, shelf_tote::PoseChoice);
+
+impl DatasetSource for ShelfTote {
+    fn name(&self) -> &str {
+        "shelf_tote"
+    }
+    fn scenes(&self) -> Result<Vec<String>, PluginError> {
+        existing_root(self.name(), &self.0.path)?;
+        let dirs = shelf_tote::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
+        Ok(dirs.iter().map(|d| shelf_tote::scene_name(&self.0.path, d)).collect())
+    }
+    fn load(&self, name: &str, max_frames: Option<usize>, _: &Context) -> Result<LoadedScene, PluginError> {
+        let dirs = shelf_tote::scene_dirs(&self.0.path).map_err(|e| external(self.name(), e))?;
+        let dir = dirs.into_iter().find(|d| shelf_tote::scene_name(&self.0.path, d) == name).ok_or_else(|| {
+            PluginError::bad_input(self.name(), format!("{name:?} is not a scene under {}", self.0.path.display()))
+        })?;
+        let opts = shelf_tote::ShelfToteOptions { calibration: self.0.calibration.clone(), poses: self.1, max_frames };
+        let (scene, n) = shelf_tote::load_scene(&self.0.path, &dir, &opts).map_err(|e| external(self.name(), e))?;
+        Ok(notes(scene, n))
+    }
+}
+
 /// `kind = "bigbird"`: BigBird turntable objects, one scene per object, its views as frames,
 /// ground-truth boxes from the masks.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -371,7 +421,7 @@ impl DatasetSource for BigBird {
         Some(
             "BigBird objects are turntable views, not scenes: their depth (`.h5`, 640x480) is not registered to the \
              colour views and the views have no world poses, so there is nothing to fuse or to propose from; \
-             a run needs a scene dataset (builtin, gmu_kitchens, washington_v2, washington_v1, tum_rgbd, redwood, rgbd_folder)"
+             a run needs a scene dataset (builtin, gmu_kitchens, washington_v2, washington_v1, tum_rgbd, redwood, rgbd_folder, shelf_tote)"
                 .into(),
         )
     }
@@ -437,6 +487,23 @@ pub fn register(registry: &mut Registry) {
                 k.validate(s)?;
             }
             Ok(Box::new(RgbdFolder(p)) as Box<dyn DatasetSource>)
+        }),
+    );
+    d.register(
+        "shelf_tote",
+        factory(|s, p: ShelfToteParams| {
+            let choice = match p.poses.as_str() {
+                "calibrated" => shelf_tote::PoseChoice::Calibrated,
+                "recorded" => shelf_tote::PoseChoice::Recorded,
+                other => {
+                    return Err(ConfigError::Invalid {
+                        field: format!("{s}.poses"),
+                        value: format!("{other:?}"),
+                        expected: "\"calibrated\" or \"recorded\"".into(),
+                    });
+                }
+            };
+            Ok(Box::new(ShelfTote(p, choice)) as Box<dyn DatasetSource>)
         }),
     );
     d.register("bigbird", factory(|_, p: BigBirdParams| Ok(Box::new(BigBird(p)) as Box<dyn DatasetSource>)));

@@ -7,6 +7,8 @@
 //! | `washington_v2` | Washington RGB-D Scenes v2 | `path` |
 //! | `tum_rgbd` | TUM RGB-D sequences | `path`, `max_time_difference_s`, `intrinsics` |
 //! | `redwood` | Redwood / Open3D RGB-D folders | `path`, `trajectory`, `intrinsics` |
+//! | `rgbd_folder` | a folder of one's own RGB-D frames or PCD clouds | `path`, `intrinsics`, `depth_units_per_m` |
+//! | `shelf_tote` | the APC 2016 Shelf & Tote benchmark | `path`, `poses`, `calibration` |
 //! | `bigbird` | BigBird turntable objects | `path`, `objects` |
 //!
 //! `scenes`, `max_scenes` and `max_frames` are the runner's, the same for every kind. The
@@ -106,5 +108,13 @@ mod tests {
         );
         countertop_traits::conformance::dataset(&r, "redwood", &at("redwood"), &[(bad_k, "intrinsics.width")]);
         countertop_traits::conformance::dataset(&r, "bigbird", &at("bb"), &[("path = \"x\"\nobjects = 3", "objects")]);
+        // The Shelf & Tote views in the repository (tests/real/shelf_tote, BSD-2).
+        let shelf = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/real/shelf_tote");
+        countertop_traits::conformance::dataset(
+            &r,
+            "shelf_tote",
+            &format!("path = {shelf:?}"),
+            &[("path = \"x\"\nposes = \"guessed\"", "poses"), ("path = \"x\"\ncalibration = 3", "calibration")],
+        );
     }
 }

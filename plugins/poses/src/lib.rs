@@ -639,6 +639,7 @@ mod tests {
                     color_path: dir.join(format!("rgb/{n}.png")),
                     depth_path: dir.join(format!("depth/{n}.png")),
                     depth_units_per_m: 5000.0,
+                    depth_encoding: Default::default(),
                 },
             })
             .collect();

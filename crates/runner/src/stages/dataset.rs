@@ -17,8 +17,8 @@ use crate::plan::{Plan, PlannedScene};
 use anyhow::{Context as _, Result};
 use countertop_core::tensors::{TensorFile, TensorWriter};
 use countertop_core::{
-    Box2, ClassId, ClassSet, Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics, Pose, Scene,
-    SparseModel,
+    Box2, ClassId, ClassSet, DepthEncoding, Frame, FrameImages, FrameSource, GroundTruth, GtBox, GtObject, Intrinsics,
+    Pose, Scene, SparseModel,
 };
 use countertop_record::{Recorder, Scope, paths};
 use countertop_traits::{Context, LoadedScene};
@@ -114,7 +114,14 @@ struct FrameDoc {
     color: PathBuf,
     depth: PathBuf,
     depth_units_per_m: f32,
+    /// How its 16-bit depth stores values (absent: plain).
+    #[serde(default, skip_serializing_if = "is_plain")]
+    depth_encoding: DepthEncoding,
     in_entry: bool,
+}
+
+fn is_plain(e: &DepthEncoding) -> bool {
+    *e == DepthEncoding::Plain
 }
 
 fn frame_files(k: usize) -> (String, String) {
@@ -180,15 +187,20 @@ impl Artifact for LoadedScene {
             .iter()
             .enumerate()
             .map(|(k, f)| match &f.source {
-                FrameSource::Files { color_path, depth_path, depth_units_per_m } if !made_here(f, made) => FrameDoc {
-                    name: f.name.clone(),
-                    intrinsics: f.intrinsics.clone(),
-                    world_from_camera: f.world_from_camera,
-                    color: absolute(color_path),
-                    depth: absolute(depth_path),
-                    depth_units_per_m: *depth_units_per_m,
-                    in_entry: false,
-                },
+                FrameSource::Files { color_path, depth_path, depth_units_per_m, depth_encoding }
+                    if !made_here(f, made) =>
+                {
+                    FrameDoc {
+                        name: f.name.clone(),
+                        intrinsics: f.intrinsics.clone(),
+                        world_from_camera: f.world_from_camera,
+                        color: absolute(color_path),
+                        depth: absolute(depth_path),
+                        depth_units_per_m: *depth_units_per_m,
+                        depth_encoding: *depth_encoding,
+                        in_entry: false,
+                    }
+                }
                 // In memory, or made by the loader: in the entry.
                 source => {
                     let (c, d) = frame_files(k);
@@ -201,6 +213,10 @@ impl Artifact for LoadedScene {
                         depth_units_per_m: match source {
                             FrameSource::Files { depth_units_per_m, .. } => *depth_units_per_m,
                             FrameSource::InMemory(_) => 1.0,
+                        },
+                        depth_encoding: match source {
+                            FrameSource::Files { depth_encoding, .. } => *depth_encoding,
+                            FrameSource::InMemory(_) => DepthEncoding::Plain,
                         },
                         in_entry: true,
                     }
@@ -237,7 +253,12 @@ impl Artifact for LoadedScene {
                     name: f.name,
                     intrinsics: f.intrinsics,
                     world_from_camera: f.world_from_camera,
-                    source: FrameSource::Files { color_path, depth_path, depth_units_per_m: f.depth_units_per_m },
+                    source: FrameSource::Files {
+                        color_path,
+                        depth_path,
+                        depth_units_per_m: f.depth_units_per_m,
+                        depth_encoding: f.depth_encoding,
+                    },
                 }
             })
             .collect();
