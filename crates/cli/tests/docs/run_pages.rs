@@ -94,7 +94,7 @@ pub fn recording(sources: &Sources, run: &Path) -> String {
             "countertop_record::paths::{name} is not on the recording page: add it to path_patterns in crates/cli/tests/docs/run_pages.rs"
         );
     }
-    out += "\n## Entity paths\n\n| entity path | what | logged in the smoke run |\n|---|---|---|\n";
+    out += "\n## Entity paths\n\n| entity path | what | archetypes in the smoke run |\n|---|---|---|\n";
     let mut constants: Vec<(String, String)> = sources
         .module("countertop_record::paths")
         .iter()
@@ -114,19 +114,15 @@ pub fn recording(sources: &Sources, run: &Path) -> String {
                 .iter()
                 .filter(|(e, _)| e.rsplit_once('/').is_some_and(|(parent, _)| matches(&concrete, parent)))
                 .collect();
-            below = " below it";
+            below = " (one level below)";
         }
         let logged = if hits.is_empty() {
             "–".to_string()
         } else {
             let comps: BTreeSet<&str> = hits.iter().flat_map(|(_, c)| c.iter().map(String::as_str)).collect();
             let archetypes: BTreeSet<&str> = comps.iter().map(|c| c.split(':').next().unwrap_or(c)).collect();
-            format!(
-                "{} {}{below}: {}",
-                hits.len(),
-                if hits.len() == 1 { "entity" } else { "entities" },
-                archetypes.iter().map(|a| format!("`{a}`")).collect::<Vec<_>>().join(", ")
-            )
+            // The archetypes, not the count of entities: that moves with every proposal setting.
+            format!("{}{below}", archetypes.iter().map(|a| format!("`{a}`")).collect::<Vec<_>>().join(", "))
         };
         writeln!(out, "| `{}` | {} | {logged} |", shown(&pattern), cell(&doc), logged = cell(&logged)).unwrap();
     }
@@ -152,8 +148,7 @@ fn json_struct(out: &mut String, sources: &Sources, st: &Struct, title: &str, se
         if let Some(s) = sources.inner_struct(&f.ty, &st.krate) {
             let name =
                 f.ty.split(|c: char| !(c.is_alphanumeric() || c == '_'))
-                    .filter(|w| !w.is_empty())
-                    .last()
+                    .rfind(|w| !w.is_empty())
                     .unwrap_or("")
                     .to_string();
             if seen.insert(name.clone()) {

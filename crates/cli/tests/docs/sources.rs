@@ -142,14 +142,14 @@ impl Sources {
                         "lib" | "main" => krate.clone(),
                         m => format!("{krate}::{}", m.trim_end_matches("::mod")),
                     };
-                    s.items(&krate, &module, &rel, &parsed.items);
+                    s.items(&krate, &module, &parsed.items);
                 }
             }
         }
         s
     }
 
-    fn items(&mut self, krate: &str, module: &str, file: &Path, items: &[syn::Item]) {
+    fn items(&mut self, krate: &str, module: &str, items: &[syn::Item]) {
         for item in items {
             match item {
                 syn::Item::Struct(st) => {
@@ -195,7 +195,7 @@ impl Sources {
                 }
                 syn::Item::Mod(m) => {
                     if let Some((_, inner)) = &m.content {
-                        self.items(krate, &format!("{module}::{}", m.ident), file, inner);
+                        self.items(krate, &format!("{module}::{}", m.ident), inner);
                     }
                 }
                 _ => {}
