@@ -11,7 +11,7 @@ fn colmap_registers_the_frames_and_scale_estimation_makes_them_metric() {
     // The renderer's ideal colour, not the Kinect v2 camera model: at tiny's 240x135 the
     // model's noise and its JPEG stream (applied at the rendered size, where its blocks are 8
     // times coarser than on a real 1080p frame) cost COLMAP features, and its worst camera
-    // centre went from 4.3-5.3 cm to 4.7-9.2 cm in three runs each (README). This test is
+    // centre went from 4.3-5.3 cm to 4.7-9.2 cm in three runs each. This test is
     // of the pose source and the scale estimation, so it keeps the geometry's own difficulty.
     synth.colour_camera = None;
     let mut scene = countertop_synth::to_scene(&synth);
@@ -77,5 +77,6 @@ fn colmap_registers_the_frames_and_scale_estimation_makes_them_metric() {
     );
     assert!(worst < 0.02 * extent, "worst camera centre error {worst} m, scene extent {extent} m");
     // The residual scale (how far the paper's estimate is from the best one) is reported,
-    // not asserted: on COLMAP's own reconstructions it varies from run to run (see README).
+    // not asserted: on COLMAP's own reconstructions it varies from run to run (off by 2 to
+    // 23% across runs; COLMAP is not deterministic across threads).
 }

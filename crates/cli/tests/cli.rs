@@ -969,7 +969,7 @@ fn bench_proposals_on_a_real_folder_tables_every_frame_and_its_planes_and_takes_
     // frame and less of none (the polish only keeps what raises the coverage), at least what
     // Open3D 0.20's segment_plane reached at its best on these clouds (as many planes, the
     // same 1.2 cm, iterations swept to 10,000: 96.4, 96.6 and 87.0%, the bench with its
-    // peers, README "Real frames"), and the table says what was set.
+    // peers, `countertop bench proposals --real`), and the table says what was set.
     let o = countertop()
         .current_dir(workspace())
         .args(["bench", "proposals", "--real", "tests/real/pcl", "--skip-peers"])
