@@ -250,28 +250,26 @@ fn readme_results_are_the_generated_pages() {
         ("Table 4", "docs/src/results/table4-small/results.md"),
     ];
     let mut checked = 0;
-    let mut page = String::new();
-    for line in block.lines().filter(|l| l.starts_with('|') && !l.starts_with("|---")) {
-        if let Some((_, file)) = pages.iter().find(|(t, _)| line.starts_with(&format!("| {t}"))) {
-            assert!(readme[..start].contains(file), "README does not cite {file} for its table");
-            page = std::fs::read_to_string(ws.join(file)).unwrap();
-            continue;
-        }
+    for line in block.lines().filter(|l| l.starts_with("| Table")) {
         let c = cells(line);
-        let name = c[0].split('`').nth(1).unwrap_or_else(|| panic!("no `method` in README row {line}"));
+        let (_, file) =
+            pages.iter().find(|(t, _)| c[0].starts_with(t)).unwrap_or_else(|| panic!("no page for row {line}"));
+        assert!(readme[..start].contains(file), "README does not cite {file} for its table");
+        let page = std::fs::read_to_string(ws.join(file)).unwrap();
+        let name = c[1].split('`').nth(1).unwrap_or_else(|| panic!("no `method` in README row {line}"));
         let row = |who: &str| {
             page.lines()
                 .find(|l| l.starts_with(&format!("| {name} ({who}) |")))
                 .map(cells)
-                .unwrap_or_else(|| panic!("no `{name} ({who})` row in the cited page"))
+                .unwrap_or_else(|| panic!("no `{name} ({who})` row in {file}"))
         };
         let (ours, paper) = (row("ours"), row("paper"));
-        for (k, want) in c.iter().enumerate().skip(1) {
-            let source = if k == 2 { &paper } else { &ours };
+        for (k, want) in c.iter().enumerate().skip(2) {
+            let source = if k == 3 { &paper } else { &ours };
             for n in numbers(want) {
                 assert!(
                     source.iter().any(|cell| numbers(cell).contains(&n)),
-                    "README's {n} for `{name}` is not in the cited page's row {source:?}"
+                    "README's {n} for `{name}` is not in {file}'s row {source:?}"
                 );
                 checked += 1;
             }
