@@ -93,6 +93,14 @@ fn the_real_pcl_experiment_scores_the_hand_drawn_boxes() {
     }
     let md = std::fs::read_to_string(dir.join("results.md")).unwrap();
     assert!(md.contains("the dataset's own objects") && md.contains("| laptop | 1 |"), "{md}");
+    // The scene table counts each folder's boxed objects (boxes.toml: 6, 6 and 13).
+    for (scene, n) in [("floor_bottles", 6), ("floor_laptop", 6), ("office", 13)] {
+        assert!(
+            md.contains(&format!("| {scene} | {n} | 1 | 1 |")),
+            "{scene}'s object count:
+{md}"
+        );
+    }
     assert!(!md.contains("coca cola"), "the paper's product columns do not apply to these objects:\n{md}");
 }
 

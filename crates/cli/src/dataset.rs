@@ -1,4 +1,6 @@
-//! `countertop inspect DATASET`: the paper's Table 1 for a dataset in the GMU Kitchens layout.
+//! `countertop inspect DATASET`: what a run would read from a dataset folder of any kind
+//! (scenes, frames, camera, depth units, boxes per object, the loader's notes), and the paper's
+//! Table 1 for a dataset in the GMU Kitchens layout.
 
 use anyhow::{Context as _, Result};
 use countertop_core::{DepthImage, Intrinsics, Pose};
@@ -131,6 +133,264 @@ pub fn table1_markdown(rows: &[SceneRow]) -> String {
         let dense = r.dense_points.map_or_else(|| "–".into(), |n| format!("{:.2} x 10^6", n as f64 / 1e6));
         let sparse = r.sparse_points.map_or_else(|| "–".into(), |n| n.to_string());
         s += &format!("| {} | {} | {} | {dense} | {sparse} |\n", r.scene, r.objects, r.frames);
+    }
+    s
+}
+
+/// The dataset kinds read from a folder, in the order `inspect` tries them (the most specific
+/// layouts first: a folder of one's own frames matches many a layout's images).
+pub const FOLDER_KINDS: [&str; 8] =
+    ["gmu_kitchens", "washington_v2", "washington_v1", "shelf_tote", "tum_rgbd", "redwood", "bigbird", "rgbd_folder"];
+
+/// One object's ground truth in a scene, as `inspect` lists it.
+#[derive(Debug, Serialize)]
+pub struct ObjectRow {
+    /// Its name (class).
+    pub name: String,
+    /// Its boxes in all.
+    pub boxes: usize,
+    /// Frames with a box of it.
+    pub frames: usize,
+    /// Whether recall and AP count it (flat objects and clutter do not).
+    pub evaluated: bool,
+    /// Whether the sensor sees no depth on it (reported apart).
+    pub transparent: bool,
+}
+
+/// What `inspect` tells of one scene of a dataset folder.
+#[derive(Debug, Serialize)]
+pub struct SceneReport {
+    /// The scene's name.
+    pub name: String,
+    /// Frames.
+    pub frames: usize,
+    /// Frames with a pose from the dataset.
+    pub frames_with_pose: usize,
+    /// The first frame's colour camera.
+    pub intrinsics: Option<Intrinsics>,
+    /// How depth is stored: units per metre and encoding (`None` for frames in memory).
+    pub depth_units_per_m: Option<f32>,
+    /// The depth images' encoding.
+    pub depth_encoding: Option<countertop_core::DepthEncoding>,
+    /// Share of the first frame's pixels with depth.
+    pub depth_valid_fraction: f64,
+    /// The first frame's depth percentiles 5, 50 and 95, metres (`None` without depth).
+    pub depth_percentiles_m: Option<[f32; 3]>,
+    /// Annotated objects (3D segments and boxes).
+    pub objects: usize,
+    /// Ground-truth boxes in all.
+    pub boxes: usize,
+    /// Per object.
+    pub per_object: Vec<ObjectRow>,
+    /// What the loader found (file variants, calibration, units).
+    pub notes: Vec<String>,
+    /// What the loader worked around.
+    pub warnings: Vec<String>,
+}
+
+/// What `inspect` tells of a dataset folder.
+#[derive(Debug, Serialize)]
+pub struct DatasetReport {
+    /// The folder.
+    pub path: PathBuf,
+    /// The dataset kind that reads it.
+    pub kind: String,
+    /// Its scenes.
+    pub scenes: Vec<SceneReport>,
+}
+
+/// Read the dataset folder `path` as `kind` (or as the first of [`FOLDER_KINDS`] whose reader
+/// finds scenes in it) and report on every scene: what a run would read, before the run.
+pub fn inspect_dataset(
+    registry: &countertop_traits::Registry,
+    path: &Path,
+    kind: Option<&str>,
+) -> Result<DatasetReport> {
+    let build = |k: &str| -> Result<Box<dyn countertop_traits::DatasetSource>> {
+        let mut t = toml::Table::new();
+        t.insert("kind".into(), toml::Value::String(k.into()));
+        t.insert("path".into(), toml::Value::String(path.display().to_string()));
+        Ok(registry.datasets.build("dataset", &toml::Value::Table(t))?.plugin)
+    };
+    let (kind, source, names) = match kind {
+        Some(k) => {
+            let s = build(k)?;
+            let names = s.scenes().with_context(|| format!("{} as a {k} dataset", path.display()))?;
+            (k.to_string(), s, names)
+        }
+        None => {
+            let mut why = Vec::new();
+            let mut found = None;
+            for k in FOLDER_KINDS {
+                let s = build(k)?;
+                match s.scenes() {
+                    Ok(n) if !n.is_empty() => {
+                        found = Some((k.to_string(), s, n));
+                        break;
+                    }
+                    Ok(_) => why.push(format!("{k}: no scenes")),
+                    Err(e) => why.push(format!("{k}: {e}")),
+                }
+            }
+            found.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{}: no dataset kind reads this folder (give one with --kind); each said:\n  {}",
+                    path.display(),
+                    why.join("\n  ")
+                )
+            })?
+        }
+    };
+    let ctx = countertop_traits::Context::new(0);
+    let mut scenes = Vec::new();
+    for name in names {
+        let loaded = source.load(&name, None, &ctx).with_context(|| format!("scene {name}"))?;
+        let s = &loaded.scene;
+        let first = s.frames.first();
+        let (units, encoding) = match first.map(|f| &f.source) {
+            Some(countertop_core::FrameSource::Files { depth_units_per_m, depth_encoding, .. }) => {
+                (Some(*depth_units_per_m), Some(*depth_encoding))
+            }
+            _ => (None, None),
+        };
+        let (valid, percentiles) = match first {
+            Some(f) => {
+                let images = f.load().with_context(|| format!("scene {name}, frame {}", f.name))?;
+                let mut z: Vec<f32> =
+                    images.depth.depth_m.iter().copied().filter(|d| d.is_finite() && *d > 0.0).collect();
+                let valid = z.len() as f64 / images.depth.depth_m.len().max(1) as f64;
+                z.sort_by(f32::total_cmp);
+                let at = |q: f64| z[((z.len() - 1) as f64 * q).round() as usize];
+                (valid, (!z.is_empty()).then(|| [at(0.05), at(0.5), at(0.95)]))
+            }
+            None => (0.0, None),
+        };
+        let mut per_object: Vec<ObjectRow> = s
+            .classes
+            .classes
+            .iter()
+            .map(|c| ObjectRow {
+                name: c.name.clone(),
+                boxes: 0,
+                frames: 0,
+                evaluated: c.evaluated,
+                transparent: c.transparent,
+            })
+            .collect();
+        let (mut boxes, mut objects) = (0, 0);
+        if let Some(gt) = &s.ground_truth {
+            objects = gt.object_count();
+            for frame in &gt.boxes_per_frame {
+                boxes += frame.len();
+                let mut seen = std::collections::BTreeSet::new();
+                for b in frame {
+                    if let Some(row) = per_object.get_mut(b.class.0 as usize) {
+                        row.boxes += 1;
+                        if seen.insert(b.class) {
+                            row.frames += 1;
+                        }
+                    }
+                }
+            }
+        }
+        per_object.retain(|r| r.boxes > 0);
+        scenes.push(SceneReport {
+            name: s.name.clone(),
+            frames: s.frames.len(),
+            frames_with_pose: s.frames.iter().filter(|f| f.world_from_camera.is_some()).count(),
+            intrinsics: first.map(|f| f.intrinsics.clone()),
+            depth_units_per_m: units,
+            depth_encoding: encoding,
+            depth_valid_fraction: valid,
+            depth_percentiles_m: percentiles,
+            objects,
+            boxes,
+            per_object,
+            notes: loaded.notes.clone(),
+            warnings: loaded.warnings.clone(),
+        });
+    }
+    Ok(DatasetReport { path: path.to_owned(), kind, scenes })
+}
+
+/// A dataset report as text.
+pub fn dataset_markdown(r: &DatasetReport) -> String {
+    let mut s = format!(
+        "{}: a `{}` dataset, {} scene{}\n",
+        r.path.display(),
+        r.kind,
+        r.scenes.len(),
+        if r.scenes.len() == 1 { "" } else { "s" }
+    );
+    for sc in &r.scenes {
+        s += &format!(
+            "\n## {}\n\n- frames: {} ({} with a pose from the dataset)\n",
+            sc.name, sc.frames, sc.frames_with_pose
+        );
+        if let Some(k) = &sc.intrinsics {
+            s += &format!(
+                "- camera: {}x{}, fx {:.2} fy {:.2} cx {:.2} cy {:.2}{}\n",
+                k.width,
+                k.height,
+                k.fx,
+                k.fy,
+                k.cx,
+                k.cy,
+                if k.distortion == countertop_core::Distortion::None { "" } else { " (with distortion)" }
+            );
+        }
+        match (sc.depth_units_per_m, sc.depth_encoding) {
+            (Some(u), Some(e)) => {
+                let unit = match u {
+                    1.0 => "metres".to_string(),
+                    1000.0 => "millimetres (1000 units per metre)".to_string(),
+                    _ => format!("{u} units per metre ({:.3} mm each)", 1000.0 / u),
+                };
+                let stored = match e {
+                    countertop_core::DepthEncoding::Plain => "",
+                    countertop_core::DepthEncoding::RotatedLeft3 => ", the 16 bits rotated left by 3 (Shelf & Tote)",
+                };
+                s += &format!("- depth: {unit}{stored}\n")
+            }
+            _ => s += "- depth: in memory (metres)\n",
+        }
+        match sc.depth_percentiles_m {
+            Some([a, b, c]) => {
+                s += &format!(
+                    "- first frame: {:.0}% of the pixels have depth; 5th, 50th and 95th percentiles {a:.2}, {b:.2}, {c:.2} m\n",
+                    100.0 * sc.depth_valid_fraction
+                )
+            }
+            None => s += "- first frame: no pixel has depth\n",
+        }
+        if sc.boxes == 0 {
+            s += "- ground truth: none\n";
+        } else {
+            s += &format!(
+                "- ground truth: {} boxes of {} objects\n\n| object | boxes | frames | evaluated |\n|---|---|---|---|\n",
+                sc.boxes, sc.objects
+            );
+            for o in &sc.per_object {
+                let how = match (o.evaluated, o.transparent) {
+                    (false, _) => "no (flat or clutter)",
+                    (true, true) => "apart (no depth on it)",
+                    (true, false) => "yes",
+                };
+                s += &format!("| {} | {} | {} | {how} |\n", o.name, o.boxes, o.frames);
+            }
+        }
+        if !sc.notes.is_empty() {
+            s += "\nThe loader found:\n\n";
+            for n in &sc.notes {
+                s += &format!("- {n}\n");
+            }
+        }
+        if !sc.warnings.is_empty() {
+            s += "\nWarnings:\n\n";
+            for w in &sc.warnings {
+                s += &format!("- {w}\n");
+            }
+        }
     }
     s
 }

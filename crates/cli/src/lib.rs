@@ -254,8 +254,13 @@ pub enum Command {
         after_help = "Examples:\n  countertop inspect recordings/smoke/<timestamp>\n  countertop inspect run.rrd --json\n  countertop inspect data/tiny"
     )]
     Inspect {
-        /// A run directory, an .rrd file, or a dataset written by `countertop synth`.
+        /// A run directory, an .rrd file, or a dataset folder of any kind (`countertop synth`
+        /// output, GMU Kitchens, Washington RGB-D, Shelf & Tote, TUM, Redwood, BigBird, a folder
+        /// of one's own frames).
         path: PathBuf,
+        /// The dataset kind to read a folder as (default: the first that finds scenes in it).
+        #[arg(long)]
+        kind: Option<String>,
         /// Print JSON instead of text.
         #[arg(long)]
         json: bool,
@@ -615,7 +620,7 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
         }
         Command::Synth { preset, seed, out } => synth(&preset, seed, &out),
         Command::Cache { what } => cache_command(what),
-        Command::Inspect { path, json } => inspect(&path, json),
+        Command::Inspect { path, kind, json } => inspect(registry, &path, kind.as_deref(), json),
         Command::Reproduce { tables, preset, reduced, out, experiments, cache, quiet } => {
             let args = reproduce::ReproduceArgs {
                 tables: reproduce::parse_tables(&tables)?,
@@ -982,7 +987,7 @@ fn bench_render(frames: usize) -> Result<()> {
     Ok(())
 }
 
-fn inspect(path: &Path, json: bool) -> Result<()> {
+fn inspect(registry: &Registry, path: &Path, kind: Option<&str>, json: bool) -> Result<()> {
     if path.is_file() && path.extension().is_some_and(|e| e == "rrd") {
         let tree = countertop_record::inspect::entity_tree(path)?;
         if !countertop_record::inspect::has_footer(path)? {
@@ -1014,17 +1019,22 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
         return Ok(());
     }
     if path.is_dir() {
-        let rows = dataset::table1(path)?;
-        if rows.is_empty() {
-            bail!(
-                "{}: not a run directory (no results.json), a recording (.rrd), or a dataset in the GMU Kitchens layout (no GMU_Kitchens/gmu_scene_*/Images)",
-                path.display()
-            );
-        }
+        let report = dataset::inspect_dataset(registry, path, kind).with_context(|| {
+            format!("{}: not a run directory (no results.json), so read as a dataset folder", path.display())
+        })?;
+        // GMU Kitchens (and `countertop synth` output): the paper's Table 1 too.
+        let rows = if report.kind == "gmu_kitchens" { dataset::table1(path)? } else { Vec::new() };
         if json {
-            println!("{}", serde_json::to_string_pretty(&rows)?);
+            let mut v = serde_json::to_value(&report)?;
+            if !rows.is_empty() {
+                v["table1"] = serde_json::to_value(&rows)?;
+            }
+            println!("{}", serde_json::to_string_pretty(&v)?);
         } else {
-            println!("{}", dataset::table1_markdown(&rows));
+            print!("{}", dataset::dataset_markdown(&report));
+            if !rows.is_empty() {
+                println!("\n## Table 1\n\n{}", dataset::table1_markdown(&rows));
+            }
         }
         return Ok(());
     }

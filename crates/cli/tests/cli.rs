@@ -414,7 +414,10 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
     }
     let o = countertop().arg("inspect").arg(&out).arg("--json").output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["kind"], "gmu_kitchens");
+    assert_eq!(v["scenes"][0]["frames"], 12);
+    let rows = &v["table1"];
     assert_eq!(rows[0]["frames"], 12);
     let n = rows[0]["objects"].as_u64().unwrap();
     assert!((10..=16).contains(&n), "{n} objects");
@@ -427,8 +430,8 @@ fn synth_writes_the_gmu_layout_and_inspect_reads_it() {
     let scene = out.join("GMU_Kitchens/gmu_scene_001");
     std::fs::write(scene.join("Images/rgb_999.png"), "").unwrap();
     let o = countertop().arg("inspect").arg(&out).arg("--json").output().unwrap();
-    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(rows[0]["frames"], 12);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["table1"][0]["frames"], 12);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("rgb_999.png") && e.contains("empty"), "{e}");
     std::fs::write(scene.join("sparse/0/points3D.txt"), "1 garbage\n").unwrap();
@@ -1094,4 +1097,39 @@ fn bench_rpn_trains_ours_and_torchvisions_on_the_same_kitchens_and_tables_both()
     }
     assert!(out.contains("training time ours / torchvision = "), "{out}");
     assert!(out.contains("torchvision: torch 2.15.0"), "{out}");
+}
+
+#[test]
+fn inspect_reads_a_dataset_folder_of_any_kind() {
+    // The Shelf & Tote views: found as that kind, with the camera, the depth's units and
+    // encoding, and the boxes per object.
+    let o = countertop().arg("inspect").arg(workspace().join("tests/real/shelf_tote")).output().unwrap();
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for w in [
+        "`shelf_tote` dataset",
+        "fx 615.20",
+        "rotated left by 3",
+        "12 boxes of 4 objects",
+        "| kleenex_tissue_box | 3 | 3 | yes |",
+    ] {
+        assert!(s.contains(w), "lacks {w:?}:\n{s}");
+    }
+    // A folder of one's own frames, as JSON.
+    let o = countertop().arg("inspect").arg(workspace().join("tests/real/tum_heldout")).arg("--json").output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["kind"], "rgbd_folder");
+    assert_eq!(v["scenes"][0]["depth_units_per_m"], 5000.0, "camera.toml's units: {v}");
+    // The wrong kind, or no kind at all, is an error naming the folder.
+    let o = countertop()
+        .args(["inspect", "--kind", "tum_rgbd"])
+        .arg(workspace().join("tests/real/shelf_tote"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("shelf_tote") && e.contains("tum_rgbd"), "{e}");
+    let empty = tempfile::tempdir().unwrap();
+    let o = countertop().arg("inspect").arg(empty.path()).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("no dataset kind reads this folder"), "{e}");
 }

@@ -109,6 +109,16 @@ pub struct GroundTruth {
     pub boxes_per_frame: Vec<Vec<GtBox>>,
 }
 
+impl GroundTruth {
+    /// How many objects are annotated: the distinct instances among the 3D segments and the
+    /// boxes (a dataset with boxes only, such as a folder's `boxes.toml`, has no segments).
+    pub fn object_count(&self) -> usize {
+        let mut ids: std::collections::BTreeSet<u32> = self.objects.iter().map(|o| o.instance).collect();
+        ids.extend(self.boxes_per_frame.iter().flatten().map(|b| b.instance));
+        ids.len()
+    }
+}
+
 /// A sparse structure-from-motion model: points and which frames saw them where.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SparseModel {

@@ -590,7 +590,7 @@ fn ground_truth(
     notes: &mut LoadNotes,
 ) -> Result<GroundTruth, DatasetError> {
     let mut boxes_per_frame = Vec::with_capacity(frames.len());
-    let mut segments: BTreeMap<u32, (ClassId, Vec<[f32; 3]>)> = BTreeMap::new();
+    let mut segments: BTreeMap<u32, (ClassId, Vec<Vec<[f32; 3]>>)> = BTreeMap::new();
     let (mut specks, mut fragments, mut missing) = (0usize, 0usize, 0usize);
     for f in frames {
         let path = dir.join("segm").join(format!("{}.segm.png", f.name));
@@ -669,14 +669,7 @@ fn ground_truth(
                 boxes.push(GtBox { instance, class, bbox: box_of(inst, w as usize), visible_fraction: None });
                 if let Some(pose) = &f.world_from_camera {
                     let seg = &mut segments.entry(instance).or_insert((class, Vec::new())).1;
-                    for &p in inst {
-                        let (i, j) = ((p % w as usize) as u32, (p / w as usize) as u32);
-                        if let Some(z) = depth.get(i, j) {
-                            let c = f.intrinsics.backproject_pixel(i, j, z as f64);
-                            let q = pose.transform_point(c);
-                            seg.push([q[0] as f32, q[1] as f32, q[2] as f32]);
-                        }
-                    }
+                    seg.push(segment_points(inst, &labels, v, w as usize, &depth, &f.intrinsics, pose));
                 }
             }
         }
@@ -684,7 +677,7 @@ fn ground_truth(
     }
     let objects = segments
         .into_iter()
-        .map(|(instance, (class, pts))| GtObject { instance, class, segment_in_world_m: thin_points(pts) })
+        .map(|(instance, (class, views))| GtObject { instance, class, segment_in_world_m: fuse_views(views) })
         .collect::<Vec<_>>();
     let n_boxes: usize = boxes_per_frame.iter().map(Vec::len).sum();
     notes.found.push(format!(
@@ -699,10 +692,73 @@ fn ground_truth(
     Ok(GroundTruth { objects, boxes_per_frame })
 }
 
-/// One point (the first) per voxel of [`SEGMENT_VOXEL_M`].
-fn thin_points(points: Vec<[f32; 3]>) -> Vec<[f32; 3]> {
-    let mut seen = std::collections::HashSet::new();
-    points.into_iter().filter(|p| seen.insert(p.map(|v| (v / SEGMENT_VOXEL_M).floor() as i64))).collect()
+/// One frame's view of an object instance in the world: its interior pixels (all eight
+/// neighbours share its label: the outline's pixels take depth from what is behind the
+/// object) whose depth lies within four robust standard deviations (at least 2 cm) of their
+/// median depth, back-projected.
+fn segment_points(
+    pixels: &[usize],
+    labels: &[u8],
+    label: u8,
+    w: usize,
+    depth: &DepthImage,
+    k: &Intrinsics,
+    world_from_camera: &Pose,
+) -> Vec<[f32; 3]> {
+    let h = labels.len() / w.max(1);
+    let interior = |p: usize| {
+        let (x, y) = (p % w, p / w);
+        x > 0
+            && y > 0
+            && x + 1 < w
+            && y + 1 < h
+            && [p - w - 1, p - w, p - w + 1, p - 1, p + 1, p + w - 1, p + w, p + w + 1]
+                .iter()
+                .all(|&q| labels[q] == label)
+    };
+    let measured: Vec<(usize, f32)> = pixels
+        .iter()
+        .filter(|&&p| interior(p))
+        .filter_map(|&p| depth.get((p % w) as u32, (p / w) as u32).map(|z| (p, z)))
+        .collect();
+    if measured.is_empty() {
+        return Vec::new();
+    }
+    let median = |mut v: Vec<f32>| {
+        v.sort_by(f32::total_cmp);
+        v[v.len() / 2]
+    };
+    let m = median(measured.iter().map(|&(_, z)| z).collect());
+    let mad = median(measured.iter().map(|&(_, z)| (z - m).abs()).collect());
+    let tol = (4.0 * 1.4826 * mad).max(0.02);
+    measured
+        .into_iter()
+        .filter(|&(_, z)| (z - m).abs() <= tol)
+        .map(|(p, z)| {
+            let c = k.backproject_pixel((p % w) as u32, (p / w) as u32, z as f64);
+            let q = world_from_camera.transform_point(c);
+            [q[0] as f32, q[1] as f32, q[2] as f32]
+        })
+        .collect()
+}
+
+/// An object's views as one segment: one point per voxel of [`SEGMENT_VOXEL_M`] (the first
+/// seen), and, for an object seen in three frames or more, only the voxels two frames or
+/// more agree on (a voxel one view alone puts there is a registration or depth error).
+fn fuse_views(views: Vec<Vec<[f32; 3]>>) -> Vec<[f32; 3]> {
+    let seen_in = views.iter().filter(|v| !v.is_empty()).count();
+    let need = if seen_in >= 3 { 2 } else { 1 };
+    let mut voxels: BTreeMap<[i64; 3], ([f32; 3], usize, usize)> = BTreeMap::new();
+    for (k, view) in views.iter().enumerate() {
+        for p in view {
+            let e = voxels.entry(p.map(|v| (v / SEGMENT_VOXEL_M).floor() as i64)).or_insert((*p, 0, usize::MAX));
+            if e.2 != k {
+                e.1 += 1;
+                e.2 = k;
+            }
+        }
+    }
+    voxels.into_values().filter(|&(_, n, _)| n >= need).map(|(p, _, _)| p).collect()
 }
 
 #[cfg(test)]

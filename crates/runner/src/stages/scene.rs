@@ -96,7 +96,7 @@ pub fn run_scene(
         name: scene.name.clone(),
         frames: scene.frames.len(),
         registered_frames: scene.frames.iter().filter(|f| f.world_from_camera.is_some()).count(),
-        objects: scene.ground_truth.as_ref().map_or(0, |g| g.objects.len()),
+        objects: scene.ground_truth.as_ref().map_or(0, countertop_core::GroundTruth::object_count),
         fused_points: f.value.0.len(),
         planes: sets.iter().map(|s| s.value.0.planes.len()).max().unwrap_or(0),
         // Only methods that keep a scene's 3D proposals (multi-view): single-view ones make
