@@ -17,6 +17,11 @@
 //! `max_planes` planes, after `trash_max` consecutive trash candidates, or after
 //! `max_samples` draws.
 //!
+//! Two departures from 3DTK for real, fused clouds: the votes are cast in coordinates centred
+//! on the cloud (a world origin far from the cloud turns small normal errors into large
+//! distance errors), and when no cell fills within a plane's share of the draws
+//! (`max_samples / max_planes` votes) the best-voted cell is the candidate.
+//!
 //! 3DTK's defaults are in centimetres (rho step 5, MaxPointPlaneDist 10, MinDist 50, MaxDist
 //! 500 for building-scale scans); ours are scaled to kitchen clouds fused at 1 cm.
 
@@ -313,10 +318,18 @@ impl PlaneDetector for Hough {
     fn detect(&self, cloud: &PointCloud, ctx: &Context) -> Result<Vec<Plane>, PluginError> {
         PluginError::check_finite_cloud(self.name(), cloud)?;
         let p = &self.params;
-        let pts = &cloud.positions_m;
-        if (pts.len() as u64) < p.min_plane_size.max(3) {
+        if (cloud.positions_m.len() as u64) < p.min_plane_size.max(3) {
             return Ok(Vec::new());
         }
+        // The votes are cast in coordinates centred on the cloud. A plane's distance from the
+        // origin moves by |p| sin(e) for a normal off by e, so in a world frame whose origin is
+        // far from the cloud (a robot's base 1.5 m from the shelf it looks into, a dataset's
+        // arbitrary origin) a fused surface's votes spread over many distance cells and no
+        // cell fills; 3DTK's scans are centred on their scanner.
+        let centre = centroid(&cloud.positions_m);
+        let centred: Vec<[f32; 3]> =
+            cloud.positions_m.iter().map(|q| [q[0] - centre[0], q[1] - centre[1], q[2] - centre[2]]).collect();
+        let pts = &centred;
         // Neighbours for the second and third point come from a grid of cell `max_dist_m`: the
         // first point's cell. (A KD-tree radius query returns thousands of points per draw on
         // a dense cloud; a cell lookup is constant time, and the distance test follows.)
@@ -334,6 +347,10 @@ impl PlaneDetector for Hough {
         let mut planes = Vec::new();
         let (mut trash, mut samples) = (0u64, 0u64);
         let (dmin, dmax) = (p.min_dist_m, p.max_dist_m);
+        // Each plane's share of the votes, after which the best-voted cell is taken.
+        let patience = (p.max_samples / p.max_planes.max(1)).max(1);
+        let min_votes = (p.accumulator_max / 5).max(3);
+        let mut since_reset = 0u64;
         let thr = p.max_point_plane_dist_m;
         while remaining.len() > stop_at.max(2)
             && (planes.len() as u64) < p.max_planes
@@ -370,9 +387,27 @@ impl PlaneDetector for Hough {
             let Some(cell) = self.cell(n, rho) else { continue };
             let votes = acc.entry(cell).or_insert(0);
             *votes += 1;
-            if (*votes as u64) < p.accumulator_max {
+            since_reset += 1;
+            let cell = if (*votes as u64) >= p.accumulator_max {
+                cell
+            } else if since_reset >= patience {
+                // No cell filled within this plane's share of the votes: on a noisy cloud (a
+                // fused real scan, a surface a centimetre thick) one plane's votes spread over
+                // many cells and none may reach the threshold before the draws run out. The
+                // best-voted cell is the candidate then, checked like any other.
+                match acc.iter().max_by_key(|(c, v)| (**v, std::cmp::Reverse(**c))) {
+                    Some((c, v)) if (*v as u64) >= min_votes => *c,
+                    _ => {
+                        since_reset = 0;
+                        acc.clear();
+                        trash += 1;
+                        continue;
+                    }
+                }
+            } else {
                 continue;
-            }
+            };
+            since_reset = 0;
             // A candidate: the cell's plane (its centre), refitted to its inliers.
             acc.clear();
             let phi = (cell.1 as f64 + 0.5) * PI / p.phi_num as f64;
@@ -445,11 +480,39 @@ impl PlaneDetector for Hough {
         if p.polish_iterations > 0 {
             polish(pts, &mut planes, thr, p.polish_iterations, &mut rng);
         }
+        for pl in &mut planes {
+            uncentre(pl, centre);
+        }
         planes.sort_by_key(|pl| std::cmp::Reverse(pl.inliers.len()));
         if ctx.recording() {
             ctx.log(LogItem::Planes { cloud, planes: &planes })?;
         }
         Ok(planes)
+    }
+}
+
+/// The mean of the points (in f64, so that a large cloud's sum keeps its precision).
+fn centroid(pts: &[[f32; 3]]) -> [f32; 3] {
+    let mut sum = [0.0f64; 3];
+    for q in pts {
+        for k in 0..3 {
+            sum[k] += q[k] as f64;
+        }
+    }
+    let n = pts.len().max(1) as f64;
+    sum.map(|v| (v / n) as f32)
+}
+
+/// A plane found in coordinates centred on `centre` as a plane of the cloud's own frame
+/// (Hesse normal form, distance `>= 0`).
+fn uncentre(pl: &mut Plane, centre: [f32; 3]) {
+    let n = pl.normal.map(|v| v as f64);
+    let d = pl.distance_m as f64 + n[0] * centre[0] as f64 + n[1] * centre[1] as f64 + n[2] * centre[2] as f64;
+    if d < 0.0 {
+        pl.normal = pl.normal.map(|v| -v);
+        pl.distance_m = -d as f32;
+    } else {
+        pl.distance_m = d as f32;
     }
 }
 
@@ -720,6 +783,32 @@ mod tests {
             PointCloud::from_positions(pts),
             vec![([0.0, 0.0, 1.0], 0.1, 12000), ([0.0, 1.0, 0.0], 1.2, 9600), ([0.0, 0.0, 1.0], 0.9, 1500)],
         )
+    }
+
+    #[test]
+    fn finds_the_planes_of_a_noisy_cloud_far_from_the_origin() {
+        // A floor and a wall, 1 cm thick (a fused real scan), 6 m from the origin (a dataset's
+        // world frame, a robot's base): voted in the world's coordinates, a normal off by one
+        // degree moves a plane's distance by 10 cm, and no cell fills.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut pts = Vec::new();
+        let mut noise = || rng.random_range(-0.005..0.005f32);
+        for i in 0..80 {
+            for j in 0..80 {
+                pts.push([6.0 + i as f32 * 0.01, j as f32 * 0.01, 1.0 + noise()]);
+                pts.push([6.0 + i as f32 * 0.01, 0.8 + noise(), 1.02 + j as f32 * 0.01]);
+            }
+        }
+        let h = Hough::new("planes", HoughParams::default()).unwrap();
+        let planes = h.detect(&PointCloud::from_positions(pts), &Context::new(3)).unwrap();
+        for (n, d) in [([0.0, 0.0, 1.0], 1.0), ([0.0, 1.0, 0.0], 0.8)] {
+            let found = planes.iter().any(|p| {
+                let dot: f64 = (0..3).map(|k| p.normal[k] as f64 * n[k]).sum();
+                dot > 0.999 && (p.distance_m as f64 - d).abs() < 0.01 && p.inliers.len() > 5000
+            });
+            let got: Vec<_> = planes.iter().map(|p| (p.normal, p.distance_m, p.inliers.len())).collect();
+            assert!(found, "{n:?} {d}: {got:?}");
+        }
     }
 
     #[test]
