@@ -321,12 +321,14 @@ impl PlaneDetector for Hough {
         if (cloud.positions_m.len() as u64) < p.min_plane_size.max(3) {
             return Ok(Vec::new());
         }
-        // The votes are cast in coordinates centred on the cloud. A plane's distance from the
-        // origin moves by |p| sin(e) for a normal off by e, so in a world frame whose origin is
-        // far from the cloud (a robot's base 1.5 m from the shelf it looks into, a dataset's
+        // The votes are cast about an origin near the cloud. A plane's distance from the origin
+        // moves by |p| sin(e) for a normal off by e, so in a world frame whose origin is far
+        // from the cloud (a robot's base 1.5 m from the shelf it looks into, a dataset's
         // arbitrary origin) a fused surface's votes spread over many distance cells and no
-        // cell fills; 3DTK's scans are centred on their scanner.
-        let centre = centroid(&cloud.positions_m);
+        // cell fills. The origin must not sit on the cloud's planes either (a plane through it
+        // splits its votes between n and -n): 3DTK's scans are centred on their scanner, a
+        // single frame on its camera. See `voting_origin`.
+        let centre = voting_origin(&cloud.positions_m);
         let centred: Vec<[f32; 3]> =
             cloud.positions_m.iter().map(|q| [q[0] - centre[0], q[1] - centre[1], q[2] - centre[2]]).collect();
         let pts = &centred;
@@ -491,8 +493,12 @@ impl PlaneDetector for Hough {
     }
 }
 
-/// The mean of the points (in f64, so that a large cloud's sum keeps its precision).
-fn centroid(pts: &[[f32; 3]]) -> [f32; 3] {
+/// The origin the votes are cast about: the cloud's own origin (a camera, a scanner: off
+/// every surface) where it lies within twice the radius of the cloud's bounding sphere
+/// (centroid, largest distance from it; a camera sits at its frustum's apex, outside the
+/// sphere), else the point at that distance from the centroid nearest to it; a point at that
+/// distance in a fixed oblique direction where the origin is the centroid itself.
+fn voting_origin(pts: &[[f32; 3]]) -> [f32; 3] {
     let mut sum = [0.0f64; 3];
     for q in pts {
         for k in 0..3 {
@@ -500,7 +506,20 @@ fn centroid(pts: &[[f32; 3]]) -> [f32; 3] {
         }
     }
     let n = pts.len().max(1) as f64;
-    sum.map(|v| (v / n) as f32)
+    let c = sum.map(|v| v / n);
+    let radius = pts
+        .iter()
+        .map(|q| norm([q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]]))
+        .fold(0.0f64, f64::max);
+    let reach = 2.0 * radius;
+    let away = norm(c);
+    if away <= reach && away > 1e-6 * radius.max(1e-9) {
+        return [0.0; 3];
+    }
+    // The unit direction from the centroid towards the origin (an oblique one, off the axes
+    // that floors and walls are aligned with, where the two coincide).
+    let dir = if away > 1e-6 * radius.max(1e-9) { c.map(|v| -v / away) } else { [0.48, 0.6, 0.64] };
+    [0, 1, 2].map(|k| (c[k] + dir[k] * reach) as f32)
 }
 
 /// A plane found in coordinates centred on `centre` as a plane of the cloud's own frame
