@@ -181,11 +181,17 @@ pub enum Command {
         /// single-view method, or its multi-view one's parameters on this one frame).
         #[arg(long, value_name = "EXPERIMENT")]
         config: Option<PathBuf>,
-        /// Mean-shift radii in metres, comma separated (default: the experiment's, else
-        /// 0.03,0.05,0.08).
+        /// The settings used without --config: `real` (real depth cameras: the planes,
+        /// clusterer and single-view settings of experiments/real/pcl.toml) or `paper` (the
+        /// plugins' defaults, the paper's pipeline as set for the built-in kitchens).
+        #[arg(long, value_enum, default_value_t = propose::Profile::Real, conflicts_with = "config")]
+        profile: propose::Profile,
+        /// Mean-shift radii in metres, comma separated (default: the experiment's, else the
+        /// profile's: 0.03,0.05,0.08,0.12,0.16,0.24 for `real`, 0.02,0.04 for `paper`).
         #[arg(long)]
         radii_m: Option<String>,
-        /// At most this many proposals (1 to 1000000; default: the experiment's, else 3000).
+        /// At most this many proposals (1 to 1000000; default: the experiment's, else the
+        /// profile's: 1000 for `real`, 3000 for `paper`).
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
         max_proposals: Option<u64>,
         /// Boxes drawn in proposals.png and shown in the recording (best first).
@@ -650,7 +656,18 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Propose { color, depth, depth_units_per_m, intrinsics, config, radii_m, max_proposals, draw, out } => {
+        Command::Propose {
+            color,
+            depth,
+            depth_units_per_m,
+            intrinsics,
+            config,
+            profile,
+            radii_m,
+            max_proposals,
+            draw,
+            out,
+        } => {
             propose::propose(
                 registry,
                 &propose::ProposeArgs {
@@ -659,6 +676,7 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
                     depth_units_per_m,
                     intrinsics,
                     config,
+                    profile,
                     radii_m,
                     max_proposals,
                     draw,

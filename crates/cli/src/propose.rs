@@ -21,6 +21,8 @@ pub struct ProposeArgs {
     pub intrinsics: Option<String>,
     /// An experiment file for `[planes]`, `[clusterer]`, `[proposals]`.
     pub config: Option<PathBuf>,
+    /// The settings used without `config`.
+    pub profile: Profile,
     /// Radii (comma separated), over the experiment's.
     pub radii_m: Option<String>,
     /// The budget, over the experiment's.
@@ -35,6 +37,23 @@ pub struct ProposeArgs {
 const SCENE: &str = "propose";
 /// The method name: single view, whatever the file's method was called.
 const METHOD: &str = "single_view";
+
+/// The settings `propose` uses when no experiment file is given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Profile {
+    /// Real depth cameras (Kinect, Xtion, RealSense): the planes, clusterer and single-view
+    /// settings of experiments/real/pcl.toml, chosen on PCL's Kinect frames and checked on
+    /// frames held out from that choice (tests/real/pcl_heldout, tests/real/tum_heldout).
+    #[default]
+    Real,
+    /// The plugins' own defaults: the paper's pipeline as set for the built-in kitchens'
+    /// noise-free rendered depth.
+    Paper,
+}
+
+/// The experiment file whose settings are the `real` profile, built in.
+const REAL_PROFILE_FILE: &str = "experiments/real/pcl.toml";
+const REAL_PROFILE: &str = include_str!("../../../experiments/real/pcl.toml");
 
 fn table(s: &str) -> Result<toml::Value> {
     Ok(toml::Value::Table(toml::from_str(s)?))
@@ -117,11 +136,25 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
             let method = one_frame_method(&file.proposals, p)?;
             (file.planes, file.clusterer, method, p.display().to_string())
         }
+        None if a.profile == Profile::Real => {
+            let file: toml::Table = toml::from_str(REAL_PROFILE)
+                .with_context(|| format!("the built-in copy of {REAL_PROFILE_FILE}"))?;
+            let section = |k: &str| {
+                file.get(k).cloned().ok_or_else(|| anyhow::anyhow!("the built-in {REAL_PROFILE_FILE} has no [{k}]"))
+            };
+            let method = one_frame_method(&section("proposals")?, Path::new(REAL_PROFILE_FILE))?;
+            (
+                section("planes")?,
+                section("clusterer")?,
+                method,
+                format!("the real-depth profile: {REAL_PROFILE_FILE}'s settings; --profile paper for the paper's"),
+            )
+        }
         None => (
             table("kind = \"hough\"")?,
             table("kind = \"mean_shift\"")?,
             table("kind = \"single_view\"")?,
-            "the defaults".to_string(),
+            "the paper profile: the plugins' defaults".to_string(),
         ),
     };
     if let Some(r) = &radii {

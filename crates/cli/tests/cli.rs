@@ -480,6 +480,85 @@ fn synth_is_byte_identical_for_a_seed_and_differs_for_another() {
     assert_ne!(img(&fa), img(&fc), "another seed gives another scene");
 }
 
+/// The best IoU any of `props` (proposals.json's `proposals`) reaches with `b`.
+fn best_iou(props: &[serde_json::Value], b: [f64; 4]) -> f64 {
+    props
+        .iter()
+        .map(|p| {
+            let q = &p["bbox"];
+            let q = ["min_x", "min_y", "max_x", "max_y"].map(|k| q[k].as_f64().unwrap());
+            let iw = (b[2].min(q[2]) - b[0].max(q[0])).max(0.0);
+            let ih = (b[3].min(q[3]) - b[1].max(q[1])).max(0.0);
+            let i = iw * ih;
+            i / ((b[2] - b[0]) * (b[3] - b[1]) + (q[2] - q[0]) * (q[3] - q[1]) - i)
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn propose_defaults_are_for_real_depth_and_find_the_objects_of_real_frames() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A PCL Kinect frame the real-depth settings were chosen on, and the TUM desk, held out
+    // from that choice (tests/real/*/README.md).
+    let frames: [(&str, &str, &[&str]); 2] = [
+        ("tests/real/pcl/floor_bottles", "milk_cartoon_all_small_clorox", &[
+            "--color",
+            "tests/real/pcl/floor_bottles/milk_cartoon_all_small_clorox.pcd",
+        ]),
+        ("tests/real/tum_heldout/desk", "desk", &[
+            "--color",
+            "tests/real/tum_heldout/desk/desk_rgb.png",
+            "--depth",
+            "tests/real/tum_heldout/desk/desk_depth.png",
+            "--intrinsics",
+            "525,525,319.5,239.5",
+            "--depth-units-per-m",
+            "5000",
+        ]),
+    ];
+    let run = |args: &[&str], extra: &[&str], to: &str| -> (serde_json::Value, String) {
+        let out = tmp.path().join(to);
+        let o = countertop().current_dir(workspace()).arg("propose").args(args).args(extra).arg("--out").arg(&out).output().unwrap();
+        assert!(o.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+        let j = serde_json::from_str(&std::fs::read_to_string(out.join("proposals.json")).unwrap()).unwrap();
+        (j, String::from_utf8_lossy(&o.stdout).into_owned())
+    };
+    for (i, (dir, frame, args)) in frames.iter().enumerate() {
+        let text = std::fs::read_to_string(workspace().join(dir).join("boxes.toml")).unwrap();
+        let gt: toml::Table = toml::from_str(&text).unwrap();
+        // The solid objects with depth: what a 3D method can find.
+        let solid: Vec<[f64; 4]> = gt["object"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|o| o["frame"].as_str() == Some(*frame))
+            .filter(|o| !["flat", "no_depth", "transparent"].iter().any(|k| o.get(*k).and_then(|v| v.as_bool()) == Some(true)))
+            .map(|o| {
+                let b: Vec<f64> = o["box"].as_array().unwrap().iter().map(|v| v.as_integer().unwrap() as f64).collect();
+                [b[0], b[1], b[2], b[3]]
+            })
+            .collect();
+        let found = |j: &serde_json::Value| {
+            let props = j["proposals"].as_array().unwrap();
+            solid.iter().filter(|b| best_iou(props, **b) >= 0.5).count()
+        };
+        let (default, said) = run(args, &[], &format!("d{i}"));
+        let (file, _) = run(args, &["--config", "experiments/real/pcl.toml"], &format!("f{i}"));
+        let (paper, said_paper) = run(args, &["--profile", "paper"], &format!("p{i}"));
+        // Without flags: the real-depth profile, said so, the same boxes as the file it names.
+        assert!(said.contains("real-depth profile") && said.contains("experiments/real/pcl.toml"), "{said}");
+        assert!(said_paper.contains("paper profile"), "{said_paper}");
+        assert_eq!(default["proposals"], file["proposals"], "{dir}");
+        assert_eq!(default["parameters"], file["parameters"], "{dir}");
+        // The kitchens' settings find few of a real frame's objects; the defaults most of
+        // them (floor_bottles: all 4 solid objects; the desk: 9 of its 13 at IoU 0.5, the
+        // kitchens' settings 3).
+        let (d, p) = (found(&default), found(&paper));
+        let floor = [4, 9][i];
+        assert!(d >= floor && d > p, "{dir}: defaults found {d} of {}, the paper profile {p}", solid.len());
+    }
+}
+
 #[test]
 fn propose_on_a_users_rgbd_pair() {
     let tmp = tempfile::tempdir().unwrap();

@@ -56,7 +56,7 @@ fn origin(kind: &str) -> &'static str {
             "BigBird comes from https://rll.berkeley.edu/bigbird/; the reader expects <object>/NP{1..5}_{angle}.jpg \
              with masks/ and calibration.h5 per object"
         }
-        _ => "see the README's dataset table for the layout",
+        _ => "see the book's data pages (docs/src/data/) for the layout",
     }
 }
 

@@ -26,8 +26,9 @@ pub struct Proposals3dParams {
     /// Fractions of the largest planes to remove, one cloud per entry (each in `(0, 1]`).
     #[serde(default = "d_fractions")]
     pub removal_fractions: Vec<f64>,
-    /// Clusterer radii in metres (each > 0). The paper's 0.3 to 1.0 has no unit; see the
-    /// README for how metres were chosen.
+    /// Clusterer radii in metres (each > 0). The paper's 0.3 to 1.0 has no unit; the
+    /// book's clusterer page (docs/src/guide/components/clusterers.md) says how metres were
+    /// chosen.
     #[serde(default = "d_radii")]
     pub radii_m: Vec<f64>,
     /// Clusters with fewer points are not proposals (>= 1).
