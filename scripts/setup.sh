@@ -101,10 +101,10 @@ if ! python3 -c "import torchvision" >/dev/null 2>&1; then
     python3 -m pip install --quiet --disable-pip-version-check "torchvision==0.29.2"
 fi
 python3 -c "import torchvision.ops" >/dev/null 2>&1 || { echo "setup: python3 cannot import torchvision after installing it" >&2; exit 1; }
-# mdbook, the book's builder (docs/book.toml), without its `serve` and `watch` features (a
-# live preview server and a file watcher; CI only builds) but with the book's search. A debug
-# build: it compiles in about half the time of a release one (5.5 against 11 minutes on two
-# shared cores) and builds this book in seconds all the same.
+# mdbook, the book's builder (docs/book.toml), without its default features (`serve`,
+# `watch` and the book's search index: CI only builds the book, and the search index's HTML
+# parser is most of mdbook's compile time), as a debug build (about half a release build's
+# compile time; it builds this book in seconds all the same).
 MDBOOK_VERSION=0.5.4
 have_mdbook() {
     local v
@@ -114,7 +114,7 @@ have_mdbook() {
 }
 if ! have_mdbook; then
     echo "setup: installing mdbook $MDBOOK_VERSION (cargo install; builds the book under docs/)"
-    cargo install --quiet --locked --debug mdbook --version "$MDBOOK_VERSION" --no-default-features --features search
+    cargo install --quiet --locked --debug mdbook --version "$MDBOOK_VERSION" --no-default-features
     hash -r
 fi
 have_mdbook || { echo "setup: mdbook $MDBOOK_VERSION is not on PATH after cargo install (is ~/.cargo/bin on PATH?)" >&2; exit 1; }
