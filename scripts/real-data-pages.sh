@@ -26,11 +26,12 @@ mkdir -p "$out"
 # name | experiment file | --set dataset.path (empty: the file's own)
 jobs=("pcl|experiments/real/pcl.toml|" "pcl_heldout|experiments/real/pcl.toml|tests/real/pcl_heldout"
       "tum_heldout|experiments/real/pcl.toml|tests/real/tum_heldout")
-[ "$shelf" != "-" ] && jobs+=("shelf_tote|experiments/real/shelf_tote.toml|$shelf")
+[ "$shelf" != "-" ] && jobs+=("shelf_tote|experiments/real/shelf_tote.toml|$shelf|<apc-vision-toolbox>/data/sample/scene-0000")
 rows=()
 for j in "${jobs[@]}"; do
-  IFS='|' read -r name file path <<< "$j"
-  cmd="countertop run $file${path:+ --set dataset.path=$path}"
+  IFS='|' read -r name file path shown <<< "$j"
+  # The command as the page shows it: a folder outside the repository by its place in the download.
+  cmd="countertop run $file${path:+ --set dataset.path=${shown:-$path}}"
   echo "real-data-pages: $cmd" >&2
   "$bin" run "$file" ${path:+--set "dataset.path=\"$path\""} --out "$runs/$name" --quiet >&2
   mkdir -p "$out/$name"

@@ -254,10 +254,10 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Describe a run directory, a recording (.rrd), or a dataset in the GMU Kitchens layout
-    /// (the paper's Table 1: scene, objects, frames, 3D points).
+    /// Describe a run directory, a recording (.rrd), or a dataset folder of any kind: frames,
+    /// poses, camera, depth units, boxes per object (and, for GMU Kitchens, the paper's Table 1).
     #[command(
-        after_help = "Examples:\n  countertop inspect recordings/smoke/<timestamp>\n  countertop inspect run.rrd --json\n  countertop inspect data/tiny"
+        after_help = "Examples:\n  countertop inspect recordings/smoke/<timestamp>\n  countertop inspect run.rrd --json\n  countertop inspect data/tiny\n  countertop inspect tests/real/shelf_tote\n  countertop inspect tests/real/pcl --kind rgbd_folder"
     )]
     Inspect {
         /// A run directory, an .rrd file, or a dataset folder of any kind (`countertop synth`
