@@ -62,10 +62,6 @@ pub struct Proposals3dParams {
     pub component_links_m: Vec<f64>,
     /// Hierarchical grouping of adjacent clusters (beyond the paper): every group of
     /// neighbouring clusters of one clustering, joined most-similar first, is a proposal too.
-    /// Default: on for `multi_view` (objects that planes and the clusterer split, such as books
-    /// standing against a shelf's wall, are found whole; the book's real-data results), off for
-    /// `single_view` (on real frames its groups take the budget from the clusters themselves);
-    /// `false` gives the paper's pipeline.
     #[serde(default)]
     pub grouping: bool,
     /// Grouping: clusters with points closer than this are neighbours (metres, > 0).
@@ -482,25 +478,13 @@ impl ProposalGenerator for SingleView {
     }
 }
 
-/// `multi_view`'s default for `grouping` (see [`Proposals3dParams::grouping`]).
-pub const MULTI_VIEW_GROUPING: bool = true;
-
 /// Register `multi_view` and `single_view`.
 pub fn register(registry: &mut Registry) {
-    let multi_view = factory(|s, p: Proposals3dParams| {
-        p.validate(s)?;
-        Ok(Box::new(MultiView { params: p }) as Box<dyn ProposalGenerator>)
-    });
-    // Grouping is on unless a file says otherwise for multi view (it costs single view, whose
-    // budget the groups crowd out: see `Proposals3dParams::grouping`).
     registry.proposal_generators.register(
         "multi_view",
-        Box::new(move |section, value| {
-            let mut value = value.clone();
-            if let Some(t) = value.as_table_mut() {
-                t.entry("grouping").or_insert(toml::Value::Boolean(MULTI_VIEW_GROUPING));
-            }
-            multi_view(section, &value)
+        factory(|s, p: Proposals3dParams| {
+            p.validate(s)?;
+            Ok(Box::new(MultiView { params: p }) as Box<dyn ProposalGenerator>)
         }),
     );
     registry.proposal_generators.register(
