@@ -667,23 +667,21 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             max_proposals,
             draw,
             out,
-        } => {
-            propose::propose(
-                registry,
-                &propose::ProposeArgs {
-                    color,
-                    depth,
-                    depth_units_per_m,
-                    intrinsics,
-                    config,
-                    profile,
-                    radii_m,
-                    max_proposals,
-                    draw,
-                    out,
-                },
-            )
-        }
+        } => propose::propose(
+            registry,
+            &propose::ProposeArgs {
+                color,
+                depth,
+                depth_units_per_m,
+                intrinsics,
+                config,
+                profile,
+                radii_m,
+                max_proposals,
+                draw,
+                out,
+            },
+        ),
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
         Command::Bench { what: BenchCommand::Alexnet { archs, iterations, thread_counts, skip_peers } } => {

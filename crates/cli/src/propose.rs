@@ -137,8 +137,8 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
             (file.planes, file.clusterer, method, p.display().to_string())
         }
         None if a.profile == Profile::Real => {
-            let file: toml::Table = toml::from_str(REAL_PROFILE)
-                .with_context(|| format!("the built-in copy of {REAL_PROFILE_FILE}"))?;
+            let file: toml::Table =
+                toml::from_str(REAL_PROFILE).with_context(|| format!("the built-in copy of {REAL_PROFILE_FILE}"))?;
             let section = |k: &str| {
                 file.get(k).cloned().ok_or_else(|| anyhow::anyhow!("the built-in {REAL_PROFILE_FILE} has no [{k}]"))
             };

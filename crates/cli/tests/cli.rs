@@ -501,24 +501,37 @@ fn propose_defaults_are_for_real_depth_and_find_the_objects_of_real_frames() {
     // A PCL Kinect frame the real-depth settings were chosen on, and the TUM desk, held out
     // from that choice (tests/real/*/README.md).
     let frames: [(&str, &str, &[&str]); 2] = [
-        ("tests/real/pcl/floor_bottles", "milk_cartoon_all_small_clorox", &[
-            "--color",
-            "tests/real/pcl/floor_bottles/milk_cartoon_all_small_clorox.pcd",
-        ]),
-        ("tests/real/tum_heldout/desk", "desk", &[
-            "--color",
-            "tests/real/tum_heldout/desk/desk_rgb.png",
-            "--depth",
-            "tests/real/tum_heldout/desk/desk_depth.png",
-            "--intrinsics",
-            "525,525,319.5,239.5",
-            "--depth-units-per-m",
-            "5000",
-        ]),
+        (
+            "tests/real/pcl/floor_bottles",
+            "milk_cartoon_all_small_clorox",
+            &["--color", "tests/real/pcl/floor_bottles/milk_cartoon_all_small_clorox.pcd"],
+        ),
+        (
+            "tests/real/tum_heldout/desk",
+            "desk",
+            &[
+                "--color",
+                "tests/real/tum_heldout/desk/desk_rgb.png",
+                "--depth",
+                "tests/real/tum_heldout/desk/desk_depth.png",
+                "--intrinsics",
+                "525,525,319.5,239.5",
+                "--depth-units-per-m",
+                "5000",
+            ],
+        ),
     ];
     let run = |args: &[&str], extra: &[&str], to: &str| -> (serde_json::Value, String) {
         let out = tmp.path().join(to);
-        let o = countertop().current_dir(workspace()).arg("propose").args(args).args(extra).arg("--out").arg(&out).output().unwrap();
+        let o = countertop()
+            .current_dir(workspace())
+            .arg("propose")
+            .args(args)
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
         let j = serde_json::from_str(&std::fs::read_to_string(out.join("proposals.json")).unwrap()).unwrap();
         (j, String::from_utf8_lossy(&o.stdout).into_owned())
@@ -532,7 +545,9 @@ fn propose_defaults_are_for_real_depth_and_find_the_objects_of_real_frames() {
             .unwrap()
             .iter()
             .filter(|o| o["frame"].as_str() == Some(*frame))
-            .filter(|o| !["flat", "no_depth", "transparent"].iter().any(|k| o.get(*k).and_then(|v| v.as_bool()) == Some(true)))
+            .filter(|o| {
+                !["flat", "no_depth", "transparent"].iter().any(|k| o.get(*k).and_then(|v| v.as_bool()) == Some(true))
+            })
             .map(|o| {
                 let b: Vec<f64> = o["box"].as_array().unwrap().iter().map(|v| v.as_integer().unwrap() as f64).collect();
                 [b[0], b[1], b[2], b[3]]

@@ -507,10 +507,8 @@ fn voting_origin(pts: &[[f32; 3]]) -> [f32; 3] {
     }
     let n = pts.len().max(1) as f64;
     let c = sum.map(|v| v / n);
-    let radius = pts
-        .iter()
-        .map(|q| norm([q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]]))
-        .fold(0.0f64, f64::max);
+    let radius =
+        pts.iter().map(|q| norm([q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]])).fold(0.0f64, f64::max);
     let reach = 2.0 * radius;
     let away = norm(c);
     if away <= reach && away > 1e-6 * radius.max(1e-9) {
