@@ -283,7 +283,7 @@ pub fn propose(registry: &Registry, a: &ProposeArgs) -> Result<()> {
         },
         "pixel_convention": "(0, 0) is the top-left corner of the top-left pixel; boxes are [min, max)",
         "camera_frame": "cuboids and planes in the camera's frame, metres: x right, y down, z forward (OpenCV)",
-        "score": "the rank of a box: the number of the frame's points in its cuboid (ranking = \"points\"), or that number discounted for nearly flat clusters (ranking = \"objectness\"); boxes are listed best first",
+        "score": "the rank of a box: the number of the frame's points in its cuboid, per cluster for a group of clusters (ranking = \"points\"), or that number discounted for nearly flat clusters (ranking = \"objectness\"); boxes are listed best first",
         "proposals": props.iter().map(|p| serde_json::json!({
             "bbox": p.bbox,
             "score": p.score,

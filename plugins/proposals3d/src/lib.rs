@@ -70,7 +70,8 @@ pub struct Proposals3dParams {
     /// Grouping: weight of colour similarity against size and fill (>= 0).
     #[serde(default = "d_colour_weight")]
     pub grouping_colour_weight: f64,
-    /// How 2D proposals are ranked when the budget cuts: `points` (larger clusters first) or
+    /// How 2D proposals are ranked when the budget cuts: `points` (larger clusters first; a
+    /// group of clusters by its points per cluster) or
     /// `objectness` (point count discounted for nearly flat clusters, see
     /// `ranking_thickness_m`).
     #[serde(default)]
@@ -147,7 +148,7 @@ fn d_min_visible() -> u64 {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Ranking {
-    /// Larger clusters first.
+    /// Larger clusters first (a group of clusters by its points per cluster).
     #[default]
     Points,
     /// Point count discounted for nearly flat clusters.
@@ -256,7 +257,10 @@ fn ranking_scores(
     proposals
         .par_iter()
         .map(|p| match params.ranking {
-            Ranking::Points => p.point_indices.len() as f32,
+            // A group ranks as the mean of the clusters it joins: ranked by its own point
+            // count, every group would come before its members and a budget would go to the
+            // largest unions first.
+            Ranking::Points => p.point_indices.len() as f32 / p.origin.clusters.max(1) as f32,
             Ranking::Objectness => objectness(
                 p.point_indices.iter().map(|&i| cloud.positions_m[i as usize]),
                 params.ranking_thickness_m as f32,
