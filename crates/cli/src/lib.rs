@@ -161,46 +161,7 @@ pub enum Command {
     #[command(
         after_help = "Examples:\n  countertop propose --color rgb_1.png --depth depth_1.png --depth-units-per-m 1000 \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n  countertop propose --config experiments/smoke.toml --color rgb_1.png --depth depth_1.png \\\n      --intrinsics 1047.76,1051.17,959.26,529.11 --out /tmp/props\n  countertop propose --color tests/real/pcl/office/office1.pcd --out /tmp/props   # an organized PCD cloud\n\nThen: rerun /tmp/props/propose.rrd"
     )]
-    Propose {
-        /// Colour image (PNG, JPEG or TIFF), or an organized PCD cloud (colour and depth in
-        /// one file; then --depth and --intrinsics may be left out).
-        #[arg(long)]
-        color: PathBuf,
-        /// 16-bit depth PNG or TIFF registered to the colour image (default: --color when it
-        /// is a .pcd cloud).
-        #[arg(long)]
-        depth: Option<PathBuf>,
-        /// Depth units per metre (1000 for millimetres, 5000 for TUM).
-        #[arg(long, default_value_t = 1000.0)]
-        depth_units_per_m: f32,
-        /// Colour intrinsics `fx,fy,cx,cy` in pixels (OpenCV convention); for a .pcd cloud,
-        /// recovered from its grid when left out.
-        #[arg(long, value_name = "FX,FY,CX,CY")]
-        intrinsics: Option<String>,
-        /// An experiment file whose `[planes]`, `[clusterer]` and `[proposals]` are used (its
-        /// single-view method, or its multi-view one's parameters on this one frame).
-        #[arg(long, value_name = "EXPERIMENT")]
-        config: Option<PathBuf>,
-        /// The settings used without --config: `real` (real depth cameras: the planes,
-        /// clusterer and single-view settings of experiments/real/pcl.toml) or `paper` (the
-        /// plugins' defaults, the paper's pipeline as set for the built-in kitchens).
-        #[arg(long, value_enum, default_value_t = propose::Profile::Real, conflicts_with = "config")]
-        profile: propose::Profile,
-        /// Mean-shift radii in metres, comma separated (default: the experiment's, else the
-        /// profile's: 0.03,0.05,0.08,0.12,0.16,0.24 for `real`, 0.02,0.04 for `paper`).
-        #[arg(long)]
-        radii_m: Option<String>,
-        /// At most this many proposals (1 to 1000000; default: the experiment's, else the
-        /// profile's: 1000 for `real`, 3000 for `paper`).
-        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
-        max_proposals: Option<u64>,
-        /// Boxes drawn in proposals.png and shown in the recording (best first).
-        #[arg(long, default_value_t = 30)]
-        draw: usize,
-        /// Output directory (created).
-        #[arg(long, value_name = "DIR")]
-        out: PathBuf,
-    },
+    Propose(propose::ProposeArgs),
     /// Benchmarks that print a table (timings as ratios against a baseline of the same run).
     #[command(after_help = "Example:\n  countertop bench render --frames 8")]
     Bench {
@@ -656,32 +617,7 @@ pub fn execute(registry: &Registry, cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Propose {
-            color,
-            depth,
-            depth_units_per_m,
-            intrinsics,
-            config,
-            profile,
-            radii_m,
-            max_proposals,
-            draw,
-            out,
-        } => propose::propose(
-            registry,
-            &propose::ProposeArgs {
-                color,
-                depth,
-                depth_units_per_m,
-                intrinsics,
-                config,
-                profile,
-                radii_m,
-                max_proposals,
-                draw,
-                out,
-            },
-        ),
+        Command::Propose(args) => propose::propose(registry, &args),
         Command::Bench { what: BenchCommand::Render { frames } } => bench_render(frames),
         Command::Bench { what: BenchCommand::Fusion { frames } } => bench_fusion(frames),
         Command::Bench { what: BenchCommand::Alexnet { archs, iterations, thread_counts, skip_peers } } => {

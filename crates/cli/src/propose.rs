@@ -8,28 +8,46 @@ use countertop_core::{Frame, FrameSource, Intrinsics, Pose, Scene};
 use countertop_traits::Registry;
 use std::path::{Path, PathBuf};
 
-/// What `propose` is given.
-#[derive(Debug, Clone)]
+/// What `propose` is given: its command-line arguments.
+#[derive(Debug, Clone, clap::Args)]
 pub struct ProposeArgs {
-    /// Colour image.
+    /// Colour image (PNG, JPEG or TIFF), or an organized PCD cloud (colour and depth in
+    /// one file; then --depth and --intrinsics may be left out).
+    #[arg(long)]
     pub color: PathBuf,
-    /// 16-bit depth image registered to it; absent: `color`, when that is a `.pcd` cloud.
+    /// 16-bit depth PNG or TIFF registered to the colour image (default: --color when it
+    /// is a .pcd cloud).
+    #[arg(long)]
     pub depth: Option<PathBuf>,
-    /// Depth units per metre.
+    /// Depth units per metre (1000 for millimetres, 5000 for TUM).
+    #[arg(long, default_value_t = 1000.0)]
     pub depth_units_per_m: f32,
-    /// `fx,fy,cx,cy`; absent: recovered from a `.pcd` cloud's grid.
+    /// Colour intrinsics `fx,fy,cx,cy` in pixels (OpenCV convention); for a .pcd cloud,
+    /// recovered from its grid when left out.
+    #[arg(long, value_name = "FX,FY,CX,CY")]
     pub intrinsics: Option<String>,
-    /// An experiment file for `[planes]`, `[clusterer]`, `[proposals]`.
+    /// An experiment file whose `[planes]`, `[clusterer]` and `[proposals]` are used (its
+    /// single-view method, or its multi-view one's parameters on this one frame).
+    #[arg(long, value_name = "EXPERIMENT")]
     pub config: Option<PathBuf>,
-    /// The settings used without `config`.
+    /// The settings used without --config: `real` (real depth cameras: the planes,
+    /// clusterer and single-view settings of experiments/real/pcl.toml) or `paper` (the
+    /// plugins' defaults, the paper's pipeline as set for the built-in kitchens).
+    #[arg(long, value_enum, default_value_t = Profile::Real, conflicts_with = "config")]
     pub profile: Profile,
-    /// Radii (comma separated), over the experiment's.
+    /// Mean-shift radii in metres, comma separated (default: the experiment's, else the
+    /// profile's: 0.03,0.05,0.08,0.12,0.16,0.24 for `real`, 0.02,0.04 for `paper`).
+    #[arg(long)]
     pub radii_m: Option<String>,
-    /// The budget, over the experiment's.
+    /// At most this many proposals (1 to 1000000; default: the experiment's, else the
+    /// profile's: 1000 for `real`, 3000 for `paper`).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_proposals: Option<u64>,
-    /// Boxes drawn.
+    /// Boxes drawn in proposals.png and shown in the recording (best first).
+    #[arg(long, default_value_t = 30)]
     pub draw: usize,
-    /// Output folder.
+    /// Output directory (created).
+    #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
 }
 

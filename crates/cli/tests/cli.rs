@@ -481,18 +481,11 @@ fn synth_is_byte_identical_for_a_seed_and_differs_for_another() {
 }
 
 /// The best IoU any of `props` (proposals.json's `proposals`) reaches with `b`.
-fn best_iou(props: &[serde_json::Value], b: [f64; 4]) -> f64 {
+fn best_iou(props: &[serde_json::Value], b: &countertop_core::Box2) -> f32 {
     props
         .iter()
-        .map(|p| {
-            let q = &p["bbox"];
-            let q = ["min_x", "min_y", "max_x", "max_y"].map(|k| q[k].as_f64().unwrap());
-            let iw = (b[2].min(q[2]) - b[0].max(q[0])).max(0.0);
-            let ih = (b[3].min(q[3]) - b[1].max(q[1])).max(0.0);
-            let i = iw * ih;
-            i / ((b[2] - b[0]) * (b[3] - b[1]) + (q[2] - q[0]) * (q[3] - q[1]) - i)
-        })
-        .fold(0.0, f64::max)
+        .map(|p| serde_json::from_value::<countertop_core::Box2>(p["bbox"].clone()).unwrap().iou(b))
+        .fold(0.0, f32::max)
 }
 
 #[test]
@@ -540,7 +533,7 @@ fn propose_defaults_are_for_real_depth_and_find_the_objects_of_real_frames() {
         let text = std::fs::read_to_string(workspace().join(dir).join("boxes.toml")).unwrap();
         let gt: toml::Table = toml::from_str(&text).unwrap();
         // The solid objects with depth: what a 3D method can find.
-        let solid: Vec<[f64; 4]> = gt["object"]
+        let solid: Vec<countertop_core::Box2> = gt["object"]
             .as_array()
             .unwrap()
             .iter()
@@ -549,13 +542,13 @@ fn propose_defaults_are_for_real_depth_and_find_the_objects_of_real_frames() {
                 !["flat", "no_depth", "transparent"].iter().any(|k| o.get(*k).and_then(|v| v.as_bool()) == Some(true))
             })
             .map(|o| {
-                let b: Vec<f64> = o["box"].as_array().unwrap().iter().map(|v| v.as_integer().unwrap() as f64).collect();
-                [b[0], b[1], b[2], b[3]]
+                let b: Vec<f32> = o["box"].as_array().unwrap().iter().map(|v| v.as_integer().unwrap() as f32).collect();
+                countertop_core::Box2::new(b[0], b[1], b[2], b[3])
             })
             .collect();
         let found = |j: &serde_json::Value| {
             let props = j["proposals"].as_array().unwrap();
-            solid.iter().filter(|b| best_iou(props, **b) >= 0.5).count()
+            solid.iter().filter(|b| best_iou(props, b) >= 0.5).count()
         };
         let (default, said) = run(args, &[], &format!("d{i}"));
         let (file, _) = run(args, &["--config", "experiments/real/pcl.toml"], &format!("f{i}"));

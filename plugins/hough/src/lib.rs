@@ -17,9 +17,9 @@
 //! `max_planes` planes, after `trash_max` consecutive trash candidates, or after
 //! `max_samples` draws.
 //!
-//! Two departures from 3DTK for real, fused clouds: the votes are cast in coordinates centred
-//! on the cloud (a world origin far from the cloud turns small normal errors into large
-//! distance errors), and when no cell fills within a plane's share of the draws
+//! Two departures from 3DTK for real, fused clouds: the votes are cast about an origin near the
+//! cloud (a world origin far from the cloud turns small normal errors into large distance
+//! errors; see `voting_origin`), and when no cell fills within a plane's share of the draws
 //! (`max_samples / max_planes` votes) the best-voted cell is the candidate.
 //!
 //! 3DTK's defaults are in centimetres (rho step 5, MaxPointPlaneDist 10, MinDist 50, MaxDist
@@ -511,16 +511,17 @@ fn voting_origin(pts: &[[f32; 3]]) -> [f32; 3] {
         pts.iter().map(|q| norm([q[0] as f64 - c[0], q[1] as f64 - c[1], q[2] as f64 - c[2]])).fold(0.0f64, f64::max);
     let reach = 2.0 * radius;
     let away = norm(c);
-    if away <= reach && away > 1e-6 * radius.max(1e-9) {
+    let at_centroid = away <= 1e-6 * radius.max(1e-9);
+    if away <= reach && !at_centroid {
         return [0.0; 3];
     }
     // The unit direction from the centroid towards the origin (an oblique one, off the axes
     // that floors and walls are aligned with, where the two coincide).
-    let dir = if away > 1e-6 * radius.max(1e-9) { c.map(|v| -v / away) } else { [0.48, 0.6, 0.64] };
+    let dir = if at_centroid { [0.48, 0.6, 0.64] } else { c.map(|v| -v / away) };
     [0, 1, 2].map(|k| (c[k] + dir[k] * reach) as f32)
 }
 
-/// A plane found in coordinates centred on `centre` as a plane of the cloud's own frame
+/// A plane found in coordinates about `centre` as a plane of the cloud's own frame
 /// (Hesse normal form, distance `>= 0`).
 fn uncentre(pl: &mut Plane, centre: [f32; 3]) {
     let n = pl.normal.map(|v| v as f64);
